@@ -1,0 +1,48 @@
+"""The ``atlas-balance`` command: a thin layer that parses, calls one library function, writes
+files and returns an exit code. Each subcommand lives in its own module here."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+from .common import USER_ERRORS, ArgumentParser, fail
+
+# subcommand modules, in the order shown by --help; a module missing from a checkout is skipped
+SUBCOMMANDS = ("demo", "simulate", "reproduce", "figures", "roa", "limit", "compare", "tune",
+               "robustness", "identify", "atlas")
+
+
+def build_parser() -> ArgumentParser:
+    parser = ArgumentParser(
+        prog="atlas-balance",
+        description="Balance recovery of a humanoid on one foot by the waist alone (acrobot model).",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
+    for name in SUBCOMMANDS:
+        try:
+            mod = importlib.import_module(f"{__name__}.{name}_cmd")
+        except ModuleNotFoundError as exc:
+            if exc.name == f"{__name__}.{name}_cmd":
+                continue
+            raise
+        mod.register(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except USER_ERRORS as exc:
+        return fail(str(exc))
+    except KeyboardInterrupt:
+        return fail("interrupted")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,166 @@
+"""Shared pieces of the thin command line: argument types, error handling, output.
+
+Every subcommand module defines ``register(subparsers)`` which adds its parser and sets
+``func=run`` where ``run(args) -> int``.  Expected errors are raised as :class:`UsageError` (or
+any of ``USER_ERRORS``) and become one line on stderr with exit status 2, never a traceback.
+Output files are written atomically (:func:`atomic_write`): never half-written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+from ..errors import InputError
+from ..model.params import AcrobotParams, load_params
+
+
+class UsageError(InputError):
+    """Bad input from the command line: reported in one line, exit status 2."""
+
+
+USER_ERRORS = (InputError,)
+
+
+class ArgumentParser(argparse.ArgumentParser):
+    """argparse that exits 2 with one line (its default also exits 2, with a usage block)."""
+
+    def error(self, message):
+        self.exit(2, f"atlas-balance: error: {message}\n")
+
+
+def finite_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
+    return v
+
+
+def nonneg_float_or_inf(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if math.isnan(v) or v < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return v
+
+
+def positive_float(text: str) -> float:
+    v = finite_float(text)
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return v
+
+
+def positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return v
+
+
+def add_params_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--params", default="seed-example", metavar="seed-example|FILE",
+                   help="acrobot parameters: the note's example or a TOML/JSON file")
+
+
+def add_limit_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tau-max", type=nonneg_float_or_inf, default=math.inf, metavar="NM",
+                   help="waist torque limit [N m] (default: none)")
+    p.add_argument("--q2-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD",
+                   help="waist joint limit [rad] (default: none)")
+
+
+def add_rate_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--control-rate", type=finite_float, default=1000.0, metavar="HZ",
+                   help="controller rate [Hz] (default 1000)")
+    p.add_argument("--physics-dt", type=finite_float, default=None, metavar="S",
+                   help="integrator step [s] (default: control period / 4)")
+
+
+def params_from_args(args) -> AcrobotParams:
+    return load_params(args.params)
+
+
+def json_clean(obj):
+    """Replace non-finite floats by None so the output is strict JSON."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {str(k): json_clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [json_clean(v) for v in obj]
+    if hasattr(obj, "tolist"):
+        return json_clean(obj.tolist())
+    return obj
+
+
+def print_json(obj) -> None:
+    print(json.dumps(json_clean(obj), indent=2))
+
+
+@contextmanager
+def atomic_write(path: str | Path, mode: str = "wb"):
+    """Yield a temporary file next to ``path``; rename it into place only on success."""
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.exists():
+        raise UsageError(f"output folder {str(parent)!r} does not exist")
+    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        with open(tmp, mode) as fh:
+            yield fh
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
+
+
+def atomic_path(path: str | Path):
+    """Like :func:`atomic_write` but yields a temporary *path* (for savers that take a name)."""
+    return _AtomicPath(Path(path))
+
+
+class _AtomicPath:
+    def __init__(self, path: Path):
+        self.path = path
+
+    def __enter__(self):
+        parent = self.path.parent if str(self.path.parent) else Path(".")
+        if not parent.exists():
+            raise UsageError(f"output folder {str(parent)!r} does not exist")
+        fd, self.tmp = tempfile.mkstemp(dir=parent, prefix=f".{self.path.stem}.", suffix=self.path.suffix)
+        os.close(fd)
+        return Path(self.tmp)
+
+    def __exit__(self, exc_type, exc, tb):
+        if exc_type is None:
+            os.replace(self.tmp, self.path)
+        else:
+            try:
+                os.unlink(self.tmp)
+            except OSError:
+                pass
+        return False
+
+
+def fail(message: str) -> int:
+    print(f"atlas-balance: error: {message}", file=sys.stderr)
+    return 2

@@ -1,0 +1,114 @@
+"""Compiled scalar kernels of the acrobot plant, shared by the single-run and batch simulators.
+
+These are the same equations as :mod:`atlas_balance.model.dynamics` written on scalars for
+numba; ``tests/test_kernels.py`` pins them to the broadcasting reference functions.
+
+Plant vector ``plant`` (float64, see :func:`plant_vector`):
+    0-4  a, b, c, d, e           the note's constants (eqs. 1-3)
+    5    tau_max                 waist torque limit [N m] (inf: none)
+    6    viscous                 waist viscous damping [N m s/rad]
+    7    coulomb                 waist Coulomb friction [N m]
+    8    coulomb_eps             velocity scale of the smoothed Coulomb term [rad/s]
+    9    coriolis                1.0 to include Coriolis/centrifugal terms, 0.0 to drop them
+
+Servo command ``cmd`` (float64[5], the joint-level interface, held over a control period):
+    tau_ff, q2_ref, q2d_ref, kp, kv
+    tau2 = clip(tau_ff + kp (q2_ref - q2) + kv (q2d_ref - q2d), -tau_max, tau_max)
+The servo is evaluated continuously (inside every integrator stage), as an analog or
+fast-inner-loop joint servo would be.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+N_PLANT = 10
+
+
+def plant_vector(params, tau_max=math.inf, viscous=0.0, coulomb=0.0, coulomb_eps=1e-3, coriolis=True):
+    a, b, c, d, e = params.constants
+    return np.array(
+        [a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, 1.0 if coriolis else 0.0], dtype=np.float64
+    )
+
+
+@njit(cache=True, fastmath=False)
+def servo_torque(plant, cmd, q2, qd2):
+    tau = cmd[0] + cmd[3] * (cmd[1] - q2) + cmd[4] * (cmd[2] - qd2)
+    tmax = plant[5]
+    if tau > tmax:
+        tau = tmax
+    elif tau < -tmax:
+        tau = -tmax
+    return tau
+
+
+@njit(cache=True)
+def accel(plant, q1, q2, qd1, qd2, tau2):
+    """(qdd1, qdd2) = M^-1 (tau - c - g), with waist friction subtracted from tau2."""
+    a = plant[0]
+    b = plant[1]
+    c = plant[2]
+    d = plant[3]
+    e = plant[4]
+    c2 = math.cos(q2)
+    s2 = math.sin(q2)
+    m11 = a + b + 2.0 * c * c2
+    m12 = b + c * c2
+    det = m11 * b - m12 * m12
+    s12 = e * math.sin(q1 + q2)
+    cor = plant[9]
+    tau = tau2 - plant[6] * qd2
+    if plant[7] != 0.0:
+        tau -= plant[7] * math.tanh(qd2 / plant[8])
+    r1 = cor * c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2) - (d * math.sin(q1) + s12)
+    r2 = tau - cor * c * s2 * qd1 * qd1 - s12
+    return (b * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+
+
+@njit(cache=True)
+def _deriv(plant, cmd, q1, q2, qd1, qd2):
+    tau = servo_torque(plant, cmd, q2, qd2)
+    a1, a2 = accel(plant, q1, q2, qd1, qd2, tau)
+    return a1, a2, tau
+
+
+@njit(cache=True)
+def rk4_step(plant, cmd, s, dt):
+    """One classical RK4 step of the state s = (q1, q2, qd1, qd2) in place; returns the torque
+    at the start of the step."""
+    q1, q2, w1, w2 = s[0], s[1], s[2], s[3]
+    k1a, k1b, tau0 = _deriv(plant, cmd, q1, q2, w1, w2)
+    h = 0.5 * dt
+    k2a, k2b, _ = _deriv(plant, cmd, q1 + h * w1, q2 + h * w2, w1 + h * k1a, w2 + h * k1b)
+    k3a, k3b, _ = _deriv(
+        plant, cmd, q1 + h * (w1 + h * k1a), q2 + h * (w2 + h * k1b), w1 + h * k2a, w2 + h * k2b
+    )
+    k4a, k4b, _ = _deriv(
+        plant, cmd, q1 + dt * (w1 + h * k2a), q2 + dt * (w2 + h * k2b), w1 + dt * k3a, w2 + dt * k3b
+    )
+    # positions: q + dt*(v1 + 2 v2 + 2 v3 + v4)/6 with v_i the stage velocities
+    v1a, v1b = w1, w2
+    v2a, v2b = w1 + h * k1a, w2 + h * k1b
+    v3a, v3b = w1 + h * k2a, w2 + h * k2b
+    v4a, v4b = w1 + dt * k3a, w2 + dt * k3b
+    s[0] = q1 + dt * (v1a + 2.0 * v2a + 2.0 * v3a + v4a) / 6.0
+    s[1] = q2 + dt * (v1b + 2.0 * v2b + 2.0 * v3b + v4b) / 6.0
+    s[2] = w1 + dt * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0
+    s[3] = w2 + dt * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0
+    return tau0
+
+
+@njit(cache=True)
+def advance(plant, cmd, s, dt, n_sub):
+    """n_sub RK4 steps of size dt under a held servo command. Returns the largest |tau2| seen
+    at the stage starts."""
+    tmax = 0.0
+    for _ in range(n_sub):
+        tau = rk4_step(plant, cmd, s, dt)
+        if abs(tau) > tmax:
+            tmax = abs(tau)
+    return tmax

@@ -1,0 +1,202 @@
+"""Acrobot parameters (note: "Acrobot dynamics", the seven mass properties and a…e).
+
+Conventions: see ``docs/conventions.md``. All quantities SI.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+from pathlib import Path
+
+from ..errors import InputError
+
+
+class ParameterError(InputError):
+    """A parameter value or parameter file that cannot describe a physical acrobot."""
+
+
+_FIELD_DOCS = {
+    "m1": ("kg", "mass of link 1 (lower body: stance leg to the waist joint)"),
+    "m2": ("kg", "mass of link 2 (upper body above the waist joint)"),
+    "L1": ("m", "distance from the stance ankle axis (joint 1) to the waist axis (joint 2)"),
+    "Lc1": ("m", "distance from joint 1 to the centre of mass of link 1, along link 1"),
+    "Lc2": ("m", "distance from joint 2 to the centre of mass of link 2, along link 2"),
+    "Ic1": ("kg m^2", "moment of inertia of link 1 about its centre of mass (roll axis)"),
+    "Ic2": ("kg m^2", "moment of inertia of link 2 about its centre of mass (roll axis)"),
+    "g": ("m/s^2", "gravitational acceleration"),
+}
+
+
+@dataclass(frozen=True)
+class AcrobotParams:
+    """Mass properties of the planar two-link acrobot.
+
+    Attributes (unit, meaning):
+        m1:  kg, mass of link 1 (lower body: stance leg, pelvis, lifted leg).
+        m2:  kg, mass of link 2 (upper body above back_bkx).
+        L1:  m, joint 1 (stance ankle) to joint 2 (waist) distance.
+        Lc1: m, joint 1 to the centre of mass of link 1.
+        Lc2: m, joint 2 to the centre of mass of link 2.
+        Ic1: kg m^2, inertia of link 1 about its own centre of mass.
+        Ic2: kg m^2, inertia of link 2 about its own centre of mass.
+        g:   m/s^2, gravity (default 9.81).
+
+    The note's constants a…e (eqs. 1-3) are derived properties, never stored.
+    Validation happens here, at construction: masses > 0, L1 > 0, inertias >= 0,
+    everything finite.
+    """
+
+    m1: float
+    m2: float
+    L1: float
+    Lc1: float
+    Lc2: float
+    Ic1: float
+    Ic2: float
+    g: float = 9.81
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise ParameterError(f"parameter {f.name}={value!r} is not a number") from None
+            if not math.isfinite(value):
+                raise ParameterError(f"parameter {f.name}={value!r} is not finite")
+            object.__setattr__(self, f.name, value)
+        for name in ("m1", "m2"):
+            if getattr(self, name) <= 0:
+                raise ParameterError(f"parameter {name}={getattr(self, name)!r} must be > 0 (a mass)")
+        if self.L1 <= 0:
+            raise ParameterError(f"parameter L1={self.L1!r} must be > 0 (a length)")
+        for name in ("Ic1", "Ic2"):
+            if getattr(self, name) < 0:
+                raise ParameterError(f"parameter {name}={getattr(self, name)!r} must be >= 0 (an inertia)")
+        if self.g <= 0:
+            raise ParameterError(f"parameter g={self.g!r} must be > 0")
+
+    # --- the note's constants (eqs. 1-3) ---------------------------------------------
+    @property
+    def a(self) -> float:
+        """a = Ic1 + m1 Lc1^2 + m2 L1^2  [kg m^2]."""
+        return self.Ic1 + self.m1 * self.Lc1**2 + self.m2 * self.L1**2
+
+    @property
+    def b(self) -> float:
+        """b = Ic2 + m2 Lc2^2  [kg m^2]."""
+        return self.Ic2 + self.m2 * self.Lc2**2
+
+    @property
+    def c(self) -> float:
+        """c = m2 L1 Lc2  [kg m^2]."""
+        return self.m2 * self.L1 * self.Lc2
+
+    @property
+    def d(self) -> float:
+        """d = -m1 g Lc1 - m2 g L1  [N m]  (negative for an upright robot)."""
+        return -self.m1 * self.g * self.Lc1 - self.m2 * self.g * self.L1
+
+    @property
+    def e(self) -> float:
+        """e = -m2 g Lc2  [N m]."""
+        return -self.m2 * self.g * self.Lc2
+
+    @property
+    def constants(self) -> tuple[float, float, float, float, float]:
+        """(a, b, c, d, e)."""
+        return (self.a, self.b, self.c, self.d, self.e)
+
+    @property
+    def total_mass(self) -> float:
+        return self.m1 + self.m2
+
+    # --- construction ---------------------------------------------------------------
+    @classmethod
+    def seed_example(cls) -> "AcrobotParams":
+        """The note's illustrative example: m = 1, L1 = 1, Lc = 0.5, Ic = 1/12."""
+        return cls(m1=1.0, m2=1.0, L1=1.0, Lc1=0.5, Lc2=0.5, Ic1=1.0 / 12.0, Ic2=1.0 / 12.0)
+
+    @classmethod
+    def from_mapping(cls, data: dict, source: str = "parameters") -> "AcrobotParams":
+        if not isinstance(data, dict):
+            raise ParameterError(f"{source}: expected a table of parameters, got {type(data).__name__}")
+        if "acrobot" in data and isinstance(data["acrobot"], dict):
+            data = data["acrobot"]
+        required = ["m1", "m2", "L1", "Lc1", "Lc2", "Ic1", "Ic2"]
+        missing = [k for k in required if k not in data]
+        if missing:
+            raise ParameterError(f"{source}: missing parameter(s) {', '.join(missing)}")
+        allowed = set(required) | {"g"}
+        unknown = sorted(k for k in data if k not in allowed)
+        if unknown:
+            raise ParameterError(f"{source}: unknown parameter(s) {', '.join(unknown)}")
+        for k, v in data.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ParameterError(f"{source}: parameter {k}={v!r} is not a number")
+        return cls(**{k: data[k] for k in data})
+
+    @classmethod
+    def from_file(cls, path: str | Path) -> "AcrobotParams":
+        """Load from a TOML or JSON file with keys m1, m2, L1, Lc1, Lc2, Ic1, Ic2 [, g].
+
+        The keys may sit at the top level or in an ``[acrobot]`` table.
+        """
+        path = Path(path)
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise ParameterError(f"cannot read parameters file {str(path)!r}: {exc.strerror}") from None
+        suffix = path.suffix.lower()
+        try:
+            if suffix == ".json":
+                data = json.loads(text)
+            elif suffix == ".toml":
+                import tomllib
+
+                data = tomllib.loads(text)
+            else:
+                raise ParameterError(
+                    f"parameters file {str(path)!r}: unknown format {suffix!r} (use .toml or .json)"
+                )
+        except (json.JSONDecodeError, ValueError) as exc:
+            if isinstance(exc, ParameterError):
+                raise
+            raise ParameterError(f"parameters file {str(path)!r} is malformed: {exc}") from None
+        return cls.from_mapping(data, source=f"parameters file {str(path)!r}")
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    def to_toml(self) -> str:
+        lines = ["# atlas-balance acrobot parameters (SI units; see docs/conventions.md)", "[acrobot]"]
+        for f in fields(self):
+            unit, meaning = _FIELD_DOCS[f.name]
+            lines.append(f"{f.name} = {getattr(self, f.name)!r}  # {unit}: {meaning}")
+        return "\n".join(lines) + "\n"
+
+    def scaled(self, **factors: float) -> "AcrobotParams":
+        """A copy with chosen fields multiplied by factors, e.g. ``scaled(m2=1.3)``."""
+        values = self.to_dict()
+        for k, f in factors.items():
+            if k not in values:
+                raise ParameterError(f"unknown parameter {k!r}")
+            values[k] = values[k] * f
+        return AcrobotParams(**values)
+
+
+def load_params(spec: str) -> AcrobotParams:
+    """``seed-example`` or a path to a TOML/JSON file."""
+    if spec in ("seed-example", "seed_example", "seed"):
+        return AcrobotParams.seed_example()
+    p = Path(spec)
+    if p.suffix.lower() not in (".toml", ".json"):
+        raise ParameterError(
+            f"unknown parameters preset {spec!r} (use 'seed-example' or a .toml/.json file)"
+        )
+    return AcrobotParams.from_file(p)
+
+
+FIELD_DOCS = _FIELD_DOCS
