@@ -1,0 +1,60 @@
+"""The linear capture bound (docs/capture-bound.md).
+
+Linearised about upright with the waist moved quickly (so D and h change only through gravity,
+d1 ~ 0), eqs. 15-16 give  D_ddot = omega^2 D + b4 q2  with  omega^2 = Kg1/M11.  The unstable
+mode z = D + h/omega obeys  z_dot = omega z + (b4/omega) q2, so with |q2| <= q2_max it can be
+brought back only if
+
+    |D + h/omega| < |b4| q2_max / omega^2.
+
+At rest (h = 0, q2 = 0, D = M11 q1) the largest recoverable lean is |b4| q2_max / Kg1.
+All quantities are evaluated at q2 = 0 (M11, M12, b4 of the upright robot).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..model.gravity import GravityModel, fit_gravity_model
+from ..model.params import AcrobotParams
+from ..model.state_space import input_gain
+from ..model.dynamics import mass_matrix_entries
+
+
+def _gravity(params, gravity):
+    return gravity if gravity is not None else fit_gravity_model(params).model
+
+
+def capture_constants(params: AcrobotParams, gravity: GravityModel | None = None) -> dict:
+    """omega [1/s], b4 [N m/rad], M11, M12 at upright, for the bound."""
+    gravity = _gravity(params, gravity)
+    m11, m12, _ = mass_matrix_entries(params, 0.0)
+    _, b4 = input_gain(params, gravity, 0.0)
+    omega = math.sqrt(gravity.Kg1 / float(m11))
+    return {"omega": omega, "b4": float(b4), "M11": float(m11), "M12": float(m12),
+            "Kg1": gravity.Kg1, "Kg2": gravity.Kg2}
+
+
+def capture_lean_bound(params: AcrobotParams, q2_max: float, gravity: GravityModel | None = None) -> float:
+    """Largest recoverable lean at rest, |b4| q2_max / Kg1 [rad] (inf when q2_max is inf)."""
+    gravity = _gravity(params, gravity)
+    if math.isinf(q2_max):
+        return math.inf
+    return abs(capture_constants(params, gravity)["b4"]) * q2_max / gravity.Kg1
+
+
+def unstable_mode(params: AcrobotParams, x, gravity: GravityModel | None = None) -> np.ndarray:
+    """z = D + h/omega for states x = (..., 4) (q1, q2, q1_dot, q2_dot), upright M."""
+    k = capture_constants(params, gravity)
+    x = np.asarray(x, dtype=float)
+    D = k["M11"] * x[..., 0] + k["M12"] * x[..., 1]
+    h = k["M11"] * x[..., 2] + k["M12"] * x[..., 3]
+    return D + h / k["omega"]
+
+
+def capture_margin(params: AcrobotParams, x, q2_max: float, gravity: GravityModel | None = None) -> np.ndarray:
+    """|b4| q2_max / omega^2 - |z|: positive inside the linear capture region."""
+    k = capture_constants(params, gravity)
+    return abs(k["b4"]) * q2_max / k["omega"] ** 2 - np.abs(unstable_mode(params, x, gravity))

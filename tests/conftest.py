@@ -1,0 +1,39 @@
+"""Shared fixtures. Data from ../shared/ (beside the repository) is for tests only and never
+copied into the project; tests that need it skip with a reason when it is absent."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import pytest
+
+from atlas_balance import AcrobotParams
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = Path(os.environ.get("ATLAS_BALANCE_SHARED", REPO.parent / "shared"))
+
+
+@pytest.fixture
+def seed_params() -> AcrobotParams:
+    return AcrobotParams.seed_example()
+
+
+@pytest.fixture
+def shared_dir() -> Path:
+    if not SHARED.is_dir():
+        pytest.skip(f"shared data folder {SHARED} is absent (set ATLAS_BALANCE_SHARED)")
+    return SHARED
+
+
+@pytest.fixture
+def atlas_urdf(shared_dir) -> Path:
+    p = shared_dir / "atlas" / "atlas_v5.urdf"
+    if not p.is_file():
+        pytest.skip(f"Atlas URDF {p} is absent")
+    return p
+
+
+@pytest.fixture
+def mujoco():
+    return pytest.importorskip("mujoco", reason="MuJoCo extra not installed (pip install atlas-balance[mujoco])")
