@@ -1,0 +1,159 @@
+"""AcrobotParams: validation at construction, the note's constants a...e, and file loading."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from atlas_balance import AcrobotParams, ParameterError, load_params
+from atlas_balance.errors import InputError
+
+SEED = dict(m1=1.0, m2=1.0, L1=1.0, Lc1=0.5, Lc2=0.5, Ic1=1.0 / 12.0, Ic2=1.0 / 12.0)
+
+
+def test_seed_example_constants_match_the_note(seed_params):
+    p = seed_params
+    g = 9.81
+    # a = Ic1 + m1 Lc1^2 + m2 L1^2, b = Ic2 + m2 Lc2^2, c = m2 L1 Lc2, d, e (note, eqs. 1-3)
+    assert p.a == pytest.approx(1 / 12 + 0.25 + 1.0, rel=1e-15)
+    assert p.b == pytest.approx(1 / 12 + 0.25, rel=1e-15)
+    assert p.c == pytest.approx(0.5, rel=1e-15)
+    assert p.d == pytest.approx(-0.5 * g - g, rel=1e-15)
+    assert p.e == pytest.approx(-0.5 * g, rel=1e-15)
+    assert p.constants == (p.a, p.b, p.c, p.d, p.e)
+    assert p.total_mass == 2.0
+
+
+def test_constants_are_derived_not_stored():
+    p = AcrobotParams(**SEED)
+    q = p.scaled(m2=2.0)
+    assert q.m2 == 2.0 and p.m2 == 1.0
+    assert q.c == pytest.approx(2.0 * p.c)
+    assert q.b == pytest.approx(1 / 12 + 2.0 * 0.25)
+
+
+def test_params_are_frozen(seed_params):
+    with pytest.raises(Exception):
+        seed_params.m1 = 2.0  # type: ignore[misc]
+
+
+def test_parameter_error_is_an_input_error():
+    assert issubclass(ParameterError, InputError)
+
+
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("m1", 0.0), ("m1", -1.0), ("m2", 0.0), ("m2", -0.5),
+        ("Ic1", -1e-6), ("Ic2", -1.0),
+        ("L1", 0.0), ("L1", -1.0),
+        ("g", 0.0), ("g", -9.81),
+        ("m1", math.nan), ("m2", math.inf), ("L1", -math.inf), ("Lc1", math.nan),
+        ("Lc2", math.inf), ("Ic1", math.nan), ("g", math.nan),
+        ("m1", "heavy"), ("Lc2", None),
+    ],
+)
+def test_invalid_values_raise_parameter_error_naming_the_field(field, value):
+    with pytest.raises(ParameterError) as info:
+        AcrobotParams(**{**SEED, field: value})
+    assert f"{field}=" in str(info.value)
+
+
+def test_zero_inertia_is_allowed():
+    p = AcrobotParams(**{**SEED, "Ic1": 0.0, "Ic2": 0.0})
+    assert p.a == pytest.approx(1.25)
+
+
+def test_numeric_strings_are_converted_to_float():
+    p = AcrobotParams(**{**SEED, "m1": "2"})
+    assert p.m1 == 2.0 and isinstance(p.m1, float)
+
+
+def test_scaled_rejects_unknown_field(seed_params):
+    with pytest.raises(ParameterError, match="mass"):
+        seed_params.scaled(mass=2.0)
+    with pytest.raises(ParameterError, match="m1"):
+        seed_params.scaled(m1=-1.0)
+
+
+def test_round_trip_through_toml(tmp_path, seed_params):
+    f = tmp_path / "p.toml"
+    f.write_text(seed_params.to_toml())
+    assert "[acrobot]" in f.read_text()
+    assert AcrobotParams.from_file(f) == seed_params
+    assert load_params(str(f)) == seed_params
+
+
+def test_toml_top_level_and_acrobot_table(tmp_path):
+    top = tmp_path / "top.toml"
+    top.write_text("\n".join(f"{k} = {v!r}" for k, v in SEED.items()) + "\ng = 9.8\n")
+    p = AcrobotParams.from_file(top)
+    assert p.g == 9.8 and p.Ic1 == pytest.approx(1 / 12)
+    tab = tmp_path / "tab.toml"
+    tab.write_text("[acrobot]\n" + "\n".join(f"{k} = {v!r}" for k, v in SEED.items()) + "\n")
+    assert AcrobotParams.from_file(tab) == AcrobotParams(**SEED)
+
+
+def test_json_top_level_and_acrobot_table(tmp_path):
+    f = tmp_path / "p.json"
+    f.write_text(json.dumps(SEED))
+    assert AcrobotParams.from_file(f) == AcrobotParams(**SEED)
+    f2 = tmp_path / "q.JSON"
+    f2.write_text(json.dumps({"acrobot": {**SEED, "g": 1.62}}))
+    assert AcrobotParams.from_file(f2).g == 1.62
+
+
+def test_integer_values_are_accepted(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text("m1 = 1\nm2 = 2\nL1 = 1\nLc1 = 0.5\nLc2 = 0.5\nIc1 = 0\nIc2 = 0\n")
+    assert AcrobotParams.from_file(f).m2 == 2.0
+
+
+@pytest.mark.parametrize(
+    "name, text, match",
+    [
+        ("bad.toml", "m1 = = 1\n", "malformed"),
+        ("bad.toml", "[acrobot\nm1 = 1\n", "malformed"),
+        ("bad.json", "{\"m1\": 1,", "malformed"),
+        ("bad.json", "[1, 2, 3]", "expected a table"),
+        ("miss.toml", "m1 = 1\nm2 = 1\n", "missing parameter"),
+        ("unk.toml", "\n".join(f"{k} = {v!r}" for k, v in SEED.items()) + "\nmass = 3\n", "mass"),
+        ("str.toml", "\n".join(f"{k} = {v!r}" for k, v in SEED.items() if k != "m1") + "\nm1 = 'one'\n", "m1"),
+        ("bool.json", json.dumps({**SEED, "m1": True}), "m1"),
+        ("neg.toml", "\n".join(f"{k} = {v!r}" for k, v in {**SEED, "m2": -1.0}.items()), "m2"),
+        ("nan.toml", "\n".join(f"{k} = {v!r}" for k, v in SEED.items() if k != "L1") + "\nL1 = nan\n", "L1"),
+    ],
+)
+def test_bad_files_raise_parameter_error(tmp_path, name, text, match):
+    f = tmp_path / name
+    f.write_text(text)
+    with pytest.raises(ParameterError, match=match):
+        AcrobotParams.from_file(f)
+
+
+def test_unknown_key_in_acrobot_table(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text("[acrobot]\n" + "\n".join(f"{k} = {v!r}" for k, v in SEED.items()) + "\nIc3 = 1.0\n")
+    with pytest.raises(ParameterError, match="Ic3"):
+        AcrobotParams.from_file(f)
+
+
+def test_missing_file_and_unknown_format(tmp_path):
+    with pytest.raises(ParameterError, match="cannot read"):
+        AcrobotParams.from_file(tmp_path / "absent.toml")
+    f = tmp_path / "p.yaml"
+    f.write_text("m1: 1\n")
+    with pytest.raises(ParameterError, match="unknown format"):
+        AcrobotParams.from_file(f)
+
+
+@pytest.mark.parametrize("spec", ["seed-example", "seed_example", "seed"])
+def test_load_params_presets(spec, seed_params):
+    assert load_params(spec) == seed_params
+
+
+def test_load_params_unknown_preset_names_it():
+    with pytest.raises(ParameterError, match="'atlas-v9'"):
+        load_params("atlas-v9")
