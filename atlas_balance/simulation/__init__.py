@@ -2,5 +2,7 @@
 
 from .simulate import SimulationError, SimulationOptions, SimulationResult, simulate
 from .kernels import STATUS_NAMES
+from .batch import BatchResult, simulate_batch
 
-__all__ = ["simulate", "SimulationOptions", "SimulationResult", "SimulationError", "STATUS_NAMES"]
+__all__ = ["simulate", "SimulationOptions", "SimulationResult", "SimulationError", "STATUS_NAMES",
+           "simulate_batch", "BatchResult"]
