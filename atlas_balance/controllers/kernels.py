@@ -142,7 +142,9 @@ def switching_step(cm, gains, cs, q1, q2, qd1, qd2, out):
         d, e = cm[3], cm[4]
         a, b, c = cm[0], cm[1], cm[2]
         m11b = a + b + 2.0 * c * math.cos(q2b_t)
-        q1_3 = q1 - (_fast_move_F(cm, q2b_t) - _fast_move_F(cm, q2))
+        # the equivalent instantaneous move happens ~2/wn after the switch (the lag of a
+        # critically damped tracking response): add the drift at the current momentum
+        q1_3 = q1 - (_fast_move_F(cm, q2b_t) - _fast_move_F(cm, q2)) + out[7] / m11 * (2.0 / wn)
         w1_3 = out[7] / m11b
         q1_star = -_fast_move_F(cm, q2b_t)
         v3 = -d * math.cos(q1_3) - e * math.cos(q1_3 + q2b_t)
@@ -206,7 +208,8 @@ def control_step(kind, cm, gains, cs, t, dt, q1, q2, qd1, qd2, out):
     elif kind == KIND_OPEN_LOOP:
         _transformed(cm, q1, q2, qd1, qd2, out)
         amp, half, kp, kd = gains[0], gains[1], gains[2], gains[3]
-        k = math.floor((t - cs[0]) / half + 1e-9)
+        # first segment half as long, so the waist velocity swings symmetrically about zero
+        k = math.floor((t - cs[0]) / half + 0.5 + 1e-9)
         sq = 1.0 if (k % 2) == 0 else -1.0
         out[0] = amp * sq + kp * (0.0 - q2) - kd * qd2
     else:

@@ -1,5 +1,6 @@
 """Open-loop experiments of Figs 6 and 7: a square-wave waist torque near saturation reversing
-every half period, plus proportional feedback keeping q2 near 0."""
+every half period (the first segment half as long, so the waist velocity swings
+symmetrically about zero), plus proportional feedback keeping q2 near 0."""
 
 from __future__ import annotations
 
@@ -15,7 +16,7 @@ class OscillationGains:
 
     amplitude: float = 9.0
     half_period: float = 0.1
-    kp_hold: float = 5.0
+    kp_hold: float = 10.0
     kd_hold: float = 0.0
 
     def __post_init__(self):

@@ -33,7 +33,7 @@ class SwitchingGains:
 
     q2a: float = 1.25
     q2b: float = 0.8
-    wn: float = 25.0
+    wn: float = 60.0
     zeta: float = 1.0
     tol_q: float = 0.02
     tol_qd: float = 0.2
