@@ -63,7 +63,12 @@ def register(sub) -> None:
     p.add_argument("--duration", type=str, default="5", metavar="S")
     add_rate_args(p)
     add_limit_args(p)
-    p.add_argument("--integrator", choices=("rk4", "scipy"), default="rk4")
+    p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
+                   help="waist velocity limit [rad/s] (default: none)")
+    p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",
+                   help="|q1| at which the robot counts as fallen [rad] (default pi/2)")
+    p.add_argument("--integrator", choices=("rk4", "scipy"), default="rk4",
+                   help="fixed-step RK4, or scipy's adaptive DOP853 as an accuracy reference")
     p.add_argument("--out", metavar="FILE.csv|FILE.npz", help="save the recorded run")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_gain_args(p)
@@ -97,7 +102,8 @@ def run(args) -> int:
     controller = make_controller(args.controller, params, **gains_from_args(args.controller, args))
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, integrator=args.integrator,
-        tau_max=args.tau_max, q2_limit=args.q2_limit,
+        tau_max=args.tau_max, q2_limit=args.q2_limit, q2d_limit=args.q2d_limit,
+        fall_bound=args.fall_bound,
     )
     result = simulate(params, controller, x0, duration, options)
     if args.out:
