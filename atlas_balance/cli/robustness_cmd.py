@@ -1,0 +1,134 @@
+"""``atlas-balance robustness``: success rate and settle time of a controller as each
+perturbation varies on its own, and in Monte Carlo together (analysis.robustness,
+docs/robustness.md). Numbers to JSON (--out), curves to PNG (--plot)."""
+
+from __future__ import annotations
+
+import json
+import math
+
+from .common import UsageError, add_limit_args, add_params_arg, atomic_path, atomic_write, json_clean, params_from_args
+from .simulate_cmd import add_gain_args, gains_from_args
+from .tune_cmd import LineProgress, _float_arg, _int_arg, add_q2d_limit_arg, check_limits, limit_options
+
+ROBUST_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr", "switching")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("robustness", help="success rate vs model error, noise, delay, friction, servo, torque limit")
+    add_params_arg(p)
+    p.add_argument("--controller", default="sliding-pd", metavar="|".join(ROBUST_CONTROLLERS))
+    add_limit_args(p)
+    add_q2d_limit_arg(p)
+    p.add_argument("--lean", type=_float_arg, default=0.03, metavar="RAD",
+                   help="test leans at rest +-RAD (default 0.03)")
+    p.add_argument("--samples", type=_int_arg, default=8, metavar="N",
+                   help="extra seeded test states, |q1| <= lean, |q1_dot| <= lean (default 8)")
+    p.add_argument("--duration", type=_float_arg, default=5.0, metavar="S", help="run length [s] (default 5)")
+    p.add_argument("--factors", default=None, metavar="LIST",
+                   help="comma-separated subset of factors (default all; e.g. param:m2,delay,angle_noise)")
+    p.add_argument("--levels", action="append", default=[], metavar="FACTOR=V1,V2,...",
+                   help="override sweep levels (repeatable; FACTOR may be 'param' for all seven; "
+                        "delay in seconds; torque_limit as fractions of the nominal peak torque)")
+    p.add_argument("--mc-samples", type=_int_arg, default=100, metavar="N",
+                   help="Monte Carlo samples, each over all test states (default 100; 0: none)")
+    p.add_argument("--mc-scale", type=_float_arg, default=0.2, metavar="F",
+                   help="Monte Carlo range as a fraction of each sweep range (0..1, default 0.2)")
+    p.add_argument("--seed", type=_int_arg, default=0, metavar="S", help="seed of test states, noise, Monte Carlo")
+    p.add_argument("--workers", type=_int_arg, default=1, metavar="N", help="batch worker processes (default 1)")
+    p.add_argument("--out", metavar="FILE.json", help="write the numbers here")
+    p.add_argument("--plot", metavar="FILE.png", help="write the curves here")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    add_gain_args(p)
+    p.set_defaults(func=run)
+
+
+def _parse_levels(items) -> dict:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise UsageError(f"--levels {item!r} must look like FACTOR=V1,V2,...")
+        name, values = item.split("=", 1)
+        try:
+            vals = tuple(float(v) for v in values.split(",") if v.strip())
+        except ValueError:
+            raise UsageError(f"--levels {item!r}: the values must be comma-separated numbers") from None
+        if not vals:
+            raise UsageError(f"--levels {item!r} has no values")
+        out[name.strip()] = vals
+    return out
+
+
+def run(args) -> int:
+    from ..analysis.robustness import make_test_states, robustness_study
+
+    if args.controller not in ROBUST_CONTROLLERS:
+        raise UsageError(f"--controller {args.controller!r} is not supported (choose from {', '.join(ROBUST_CONTROLLERS)})")
+    check_limits(args)
+    if not (math.isfinite(args.lean) and 0 < args.lean < math.pi / 2):
+        raise UsageError(f"--lean {args.lean!r} must be in (0, pi/2) rad")
+    if args.samples < 0:
+        raise UsageError(f"--samples {args.samples!r} must be >= 0")
+    if args.mc_samples < 0:
+        raise UsageError(f"--mc-samples {args.mc_samples!r} must be >= 0")
+    if not (math.isfinite(args.mc_scale) and 0 <= args.mc_scale <= 1):
+        raise UsageError(f"--mc-scale {args.mc_scale!r} must be in [0, 1]")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed!r} must be >= 0")
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers!r} must be >= 1")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration {args.duration!r} must be a finite number > 0")
+    if args.out and not args.out.lower().endswith(".json"):
+        raise UsageError(f"--out {args.out!r} must end in .json")
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise UsageError(f"--plot {args.plot!r} must end in .png")
+    params = params_from_args(args)
+    gains = gains_from_args(args.controller, args)
+    factors = [f.strip() for f in args.factors.split(",") if f.strip()] if args.factors else None
+    levels = _parse_levels(args.levels)
+    states = make_test_states(args.lean, args.samples, seed=args.seed)
+    report = robustness_study(
+        params, args.controller, gains, options=limit_options(args), states=states,
+        duration=args.duration, factors=factors, levels=levels, mc_samples=args.mc_samples,
+        mc_scale=args.mc_scale, seed=args.seed, workers=args.workers,
+        progress=LineProgress("robustness", quiet=args.quiet),
+    )
+    report["test_states_spec"] = {"lean": args.lean, "samples": args.samples, "seed": args.seed}
+    if args.out:
+        with atomic_write(args.out, "w") as fh:
+            json.dump(json_clean(report), fh, indent=2)
+    if args.plot:
+        from ..plotting.robustness_plots import plot_robustness
+
+        with atomic_path(args.plot) as tmp:
+            plot_robustness(report, tmp)
+    _print_summary(report)
+    if args.out:
+        print(f"saved   {args.out}")
+    if args.plot:
+        print(f"plot    {args.plot}")
+    return 0
+
+
+def _num(v, fmt=".3g"):
+    return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, fmt)
+
+
+def _print_summary(report) -> None:
+    nom = report["nominal"]
+    print(f"controller {report['controller']}: nominal success {nom['success_rate']:.2f} "
+          f"over {nom['n']} test states, median settle {_num(nom['median_settle_time'])} s")
+    for name, e in report["factors"].items():
+        cells = " ".join(f"{_num(l, '.3g')}:{r:.2f}" for l, r in zip(e["levels"], e["success_rate"]))
+        print(f"  {name:<16} {cells}")
+    mc = report["monte_carlo"]
+    if mc.get("samples"):
+        print(f"  monte carlo      {mc['samples']} samples at scale {mc['scale']:g}: success "
+              f"{mc['success_rate']:.2f}, all states recovered in {mc['fraction_all_recovered']:.2f} of samples")
+    h = report["headline"]
+    if "most_sensitive_param" in h:
+        print(f"  most sensitive parameter: {h['most_sensitive_param']}")
+    if "delay" in report["factors"]:
+        d = h.get("delay_below_50pct")
+        print(f"  delay with success < 50%: {'none up to ' + _num(max(report['factors']['delay']['levels'])) + ' s' if d is None else _num(d) + ' s'}")

@@ -1,0 +1,175 @@
+"""``atlas-balance tune``: search controller gains for the largest recoverable region under
+torque / waist-angle / waist-rate limits (analysis.tune, docs/tuning.md)."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+from .common import (
+    UsageError, add_limit_args, add_params_arg, atomic_write, json_clean, nonneg_float_or_inf,
+    params_from_args,
+)
+
+TUNE_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr")
+
+
+class LineProgress:
+    """Line-based progress on stderr, only when stderr is a terminal (and not --quiet)."""
+
+    def __init__(self, label: str, quiet: bool = False, stream=None, every: float = 1.0):
+        self.stream = stream if stream is not None else sys.stderr
+        isatty = getattr(self.stream, "isatty", None)
+        self.enabled = (not quiet) and bool(isatty and isatty())
+        self.label = label
+        self.every = every
+        self._last = -math.inf
+        self.t0 = time.perf_counter()
+
+    def __call__(self, done: int, total: int, text: str = "") -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if done < total and now - self._last < self.every:
+            return
+        self._last = now
+        self.stream.write(f"{self.label}: {done}/{total} ({now - self.t0:.0f} s) {text}\n")
+        self.stream.flush()
+
+
+def _int_arg(text: str) -> int:
+    import argparse
+
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+
+
+def _float_arg(text: str) -> float:
+    import argparse
+
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def add_q2d_limit_arg(p) -> None:
+    p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
+                   help="waist velocity limit [rad/s] (default: none)")
+
+
+def check_limits(args) -> None:
+    """Limits must be > 0 (inf allowed): a zero limit ends every run at once."""
+    for flag, name in (("--tau-max", "tau_max"), ("--q2-limit", "q2_limit"), ("--q2d-limit", "q2d_limit")):
+        v = getattr(args, name)
+        if not (v > 0):
+            raise UsageError(f"{flag} {v!r} must be > 0 (or inf for no limit)")
+
+
+def limit_options(args):
+    from ..simulation import SimulationOptions
+
+    return SimulationOptions(tau_max=args.tau_max, q2_limit=args.q2_limit, q2d_limit=args.q2d_limit)
+
+
+def register(sub) -> None:
+    p = sub.add_parser("tune", help="search gains for the largest recoverable region under limits")
+    add_params_arg(p)
+    p.add_argument("--controller", default="sliding-pd", metavar="|".join(TUNE_CONTROLLERS))
+    add_limit_args(p)
+    add_q2d_limit_arg(p)
+    p.add_argument("--budget", type=_int_arg, default=40, metavar="N", help="candidates to evaluate (default 40)")
+    p.add_argument("--seed", type=_int_arg, default=0, metavar="S", help="search seed (default 0)")
+    p.add_argument("--method", default="random-local", metavar="random|random-local|de",
+                   help="search method (default random-local)")
+    p.add_argument("--grid", type=_int_arg, default=11, metavar="N",
+                   help="test grid N x N on (q1, q1_dot), q2 = q2_dot = 0 (default 11)")
+    p.add_argument("--q1-span", type=_float_arg, default=None, metavar="RAD",
+                   help="grid half-width in q1 (default 1.2 x capture bound, or 0.2 without q2 limit)")
+    p.add_argument("--q1d-span", type=_float_arg, default=None, metavar="RAD/S",
+                   help="grid half-width in q1_dot (default omega x q1 span)")
+    p.add_argument("--duration", type=_float_arg, default=5.0, metavar="S", help="run length [s] (default 5)")
+    p.add_argument("--workers", type=_int_arg, default=1, metavar="N", help="batch worker processes (default 1)")
+    p.add_argument("--no-lean-scan", action="store_true", help="skip the lean-at-rest scan of default and best")
+    p.add_argument("--out", metavar="FILE.json", help="write the full report (every candidate) here")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..analysis.tune import METHODS, tune
+
+    if args.controller not in TUNE_CONTROLLERS:
+        raise UsageError(f"--controller {args.controller!r} cannot be tuned (choose from {', '.join(TUNE_CONTROLLERS)})")
+    if args.method not in METHODS:
+        raise UsageError(f"--method {args.method!r} is unknown (choose from {', '.join(METHODS)})")
+    check_limits(args)
+    if args.budget < 1:
+        raise UsageError(f"--budget {args.budget!r} must be >= 1")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed!r} must be >= 0")
+    if args.grid < 1:
+        raise UsageError(f"--grid {args.grid!r} must be >= 1")
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers!r} must be >= 1")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration {args.duration!r} must be a finite number > 0")
+    if args.q1_span is not None and not (math.isfinite(args.q1_span) and 0 < args.q1_span < math.pi / 2):
+        raise UsageError(f"--q1-span {args.q1_span!r} must be in (0, pi/2)")
+    if args.q1d_span is not None and not (math.isfinite(args.q1d_span) and args.q1d_span >= 0):
+        raise UsageError(f"--q1d-span {args.q1d_span!r} must be a finite number >= 0")
+    if args.out and not args.out.lower().endswith(".json"):
+        raise UsageError(f"--out {args.out!r} must end in .json")
+    params = params_from_args(args)
+    options = limit_options(args)
+    progress = LineProgress("tune", quiet=args.quiet)
+    report = tune(
+        params, args.controller, options=options, grid=args.grid, q1_span=args.q1_span,
+        q1d_span=args.q1d_span, duration=args.duration, budget=args.budget, seed=args.seed,
+        method=args.method, workers=args.workers, lean_scan=not args.no_lean_scan, progress=progress,
+    )
+    if args.out:
+        with atomic_write(args.out, "w") as fh:
+            json.dump(json_clean(report), fh, indent=2)
+    d, b = report["default"], report["best"]
+    print(f"controller      {report['controller']}  ({report['method']}, seed {report['seed']}, "
+          f"{len(report['candidates'])} candidates)")
+    print(f"test states     {report['n_test_states']}" + (
+        f"  (grid {report['test_grid']['n']}x{report['test_grid']['n']}, |q1| <= {report['test_grid']['q1_span']:.4g} rad, "
+        f"|q1d| <= {report['test_grid']['q1d_span']:.4g} rad/s)" if report["test_grid"] else ""))
+    print(f"default gains   {_fmt(d['gains'])}  recovered {d['success_fraction']:.3f}")
+    print(f"best gains      {_fmt(b['gains'])}  recovered {b['success_fraction']:.3f}  (candidate {b['index']})")
+    if "lean_at_rest" in report:
+        la = report["lean_at_rest"]
+        print(f"lean at rest    default {la['default']['both']:.4g} rad, best {la['best']['both']:.4g} rad"
+              f" (resolution {la['best']['resolution']:.2g})")
+    if report.get("capture_bound") is not None:
+        print(f"capture bound   {report['capture_bound']:.4g} rad (linear, at rest)")
+    print("simulate with   " + _flags(report["controller"], b["gains"]))
+    if args.out:
+        print(f"saved           {args.out}")
+    return 0
+
+
+def _fmt(gains: dict) -> str:
+    parts = []
+    for k, v in gains.items():
+        if isinstance(v, (list, tuple)):
+            parts.append(f"{k}=(" + ",".join(f"{x:.4g}" for x in v) + ")")
+        else:
+            parts.append(f"{k}={v:.4g}")
+    return " ".join(parts)
+
+
+def _flags(controller: str, gains: dict) -> str:
+    out = [f"--controller {controller}"]
+    for k, v in gains.items():
+        if isinstance(v, (list, tuple)):
+            out.append(f"--{k} " + ",".join(repr(float(x)) for x in v))
+        else:
+            out.append(f"--{k.replace('_', '-')} {float(v)!r}")
+    return " ".join(out)

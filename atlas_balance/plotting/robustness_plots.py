@@ -1,0 +1,80 @@
+"""Robustness curves: one subplot per factor (success rate and median settle time vs level),
+plus the Monte Carlo distribution of per-sample success rates."""
+
+from __future__ import annotations
+
+import math
+
+
+def _finite(v):
+    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
+
+
+def plot_robustness(report: dict, path) -> None:
+    """Write the figure of a :func:`atlas_balance.analysis.robustness.robustness_study` report."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    factors = report["factors"]
+    mc = report.get("monte_carlo", {})
+    n = len(factors) + (1 if mc.get("samples") else 0)
+    ncol = 4 if n > 6 else max(1, min(n, 3))
+    nrow = max(1, math.ceil(n / ncol))
+    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 2.8 * nrow), squeeze=False)
+    flat = axes.ravel()
+    for ax, (name, e) in zip(flat, factors.items()):
+        levels = list(e["levels"])
+        x_label = e["unit"]
+        if name == "torque_limit":
+            # plot against the fraction of nominal peak torque; the base (no limit) at the right
+            fr = e.get("peak_fraction", levels)
+            finite = [f for f in fr if _finite(f)]
+            right = (max(finite) * 1.25) if finite else 2.0
+            xs = [f if _finite(f) else right for f in fr]
+            x_label = "limit / nominal peak torque (right: base)"
+        elif name == "delay":
+            xs = [1e3 * v for v in levels]
+            x_label = "delay [ms]"
+        else:
+            xs = levels
+        order = sorted(range(len(xs)), key=lambda i: xs[i])
+        xs_o = [xs[i] for i in order]
+        sr = [e["success_rate"][i] for i in order]
+        st = [e["median_settle_time"][i] for i in order]
+        ax.plot(xs_o, sr, "o-", color="C0", label="success")
+        if "upright_rate" in e:
+            ax.plot(xs_o, [e["upright_rate"][i] for i in order], "^:", color="C2", ms=3, label="upright")
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(name, fontsize=9)
+        ax.set_xlabel(x_label, fontsize=8)
+        ax.tick_params(labelsize=7)
+        if name in ("angle_noise", "rate_noise", "servo_bandwidth") and all(v > 0 for v in xs_o[1:]):
+            if xs_o and xs_o[0] > 0:
+                ax.set_xscale("log")
+            else:
+                ax.set_xscale("symlog", linthresh=min(v for v in xs_o if v > 0))
+        ax2 = ax.twinx()
+        ax2.plot(xs_o, [v if _finite(v) else float("nan") for v in st], "s--", color="C1", ms=3)
+        ax2.set_ylabel("median settle [s]", fontsize=7, color="C1")
+        ax2.tick_params(labelsize=7, colors="C1")
+        ax.set_ylabel("success rate", fontsize=7, color="C0")
+    k = len(factors)
+    if mc.get("samples"):
+        ax = flat[k]
+        rates = mc.get("sample_success_rate", [])
+        ax.hist(rates, bins=11, range=(0, 1), color="C4")
+        ax.set_title(f"Monte Carlo ({mc['samples']} samples, scale {mc['scale']:g}): "
+                     f"success {mc['success_rate']:.2f}", fontsize=8)
+        ax.set_xlabel("success rate per sample", fontsize=8)
+        ax.tick_params(labelsize=7)
+        k += 1
+    for ax in flat[k:]:
+        ax.set_visible(False)
+    nom = report.get("nominal", {})
+    fig.suptitle(f"robustness of {report.get('controller', '?')}: nominal success "
+                 f"{nom.get('success_rate', float('nan')):.2f} on {nom.get('n', '?')} test states", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, format="png", dpi=110)
+    plt.close(fig)
