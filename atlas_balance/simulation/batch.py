@@ -142,11 +142,18 @@ def run_chunk(task: tuple) -> tuple:
     threads). Returns (start, final (n, 4), results (n, N_RES)). Top-level and picklable, so
     local processes and Dask workers run exactly this."""
     start, kind, cm, gains, plant, so, sensor, x0, n_steps, seed, threads = task
-    _set_threads(threads)
     n = x0.shape[0]
     final = np.empty((n, 4))
     results = np.empty((n, SK.N_RES))
-    SK.run_batch(kind, cm, gains, plant, so, sensor, np.ascontiguousarray(x0), n_steps, seed + start, final, results)
+    x0 = np.ascontiguousarray(x0, dtype=np.float64)
+    if threads <= 1:
+        SK.run_batch_serial(kind, cm, gains, plant, so, sensor, x0, n_steps, seed + start, final, results)
+    else:
+        import numba
+
+        _set_threads(threads)
+        with numba.parallel_chunksize(8):  # dynamic-ish scheduling: runs end at different times
+            SK.run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed + start, final, results)
     return start, final, results
 
 
@@ -258,14 +265,8 @@ def simulate_batch(
             backend = "processes"
             _run_processes(workers, tasks(1), collect)
         else:
-            import numba
-
-            before = numba.get_num_threads()
-            try:
-                for task in tasks(1):
-                    collect(run_chunk(task))
-            finally:
-                _set_threads(before)
+            for task in tasks(1):
+                collect(run_chunk(task))
     finally:
         if close is not None:
             close()
@@ -299,15 +300,51 @@ def _assemble(final, res, options, duration, elapsed, workers, backend) -> Batch
     )
 
 
-def _run_processes(workers, tasks, collect) -> None:
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+_POOLS: dict = {}
 
-    ctx = mp.get_context("spawn")  # numba's thread pool is not fork-safe
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init) as ex:
-        futures = [ex.submit(run_chunk, t) for t in tasks]
+
+def _pool(workers):
+    """A process pool of ``workers`` spawned processes, kept for later batches (starting a
+    process and loading the compiled kernels costs about a second)."""
+    import atexit
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    ex = _POOLS.get(workers)
+    if ex is None:
+        ctx = mp.get_context("spawn")  # numba's thread pool is not fork-safe
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
+        if not _POOLS:
+            atexit.register(shutdown_pools)
+        _POOLS[workers] = ex
+    return ex
+
+
+def shutdown_pools() -> None:
+    """Stop the local worker processes kept by :func:`simulate_batch`."""
+    while _POOLS:
+        _, ex = _POOLS.popitem()
+        ex.shutdown(wait=True, cancel_futures=True)
+
+
+def _run_processes(workers, tasks, collect) -> None:
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    ex = _pool(workers)
+    futures = [ex.submit(run_chunk, t) for t in tasks]
+    try:
         for fut in as_completed(futures):
             collect(fut.result())
+    except BrokenProcessPool:
+        _POOLS.pop(workers, None)
+        raise SimulationError(
+            f"a local worker process died (workers={workers}); run with workers=1 to see why"
+        ) from None
+    except BaseException:
+        for f in futures:
+            f.cancel()
+        raise
 
 
 class DaskUnavailable(SimulationError):

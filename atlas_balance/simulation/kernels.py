@@ -151,3 +151,23 @@ def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, resu
             final[i, j] = s[j]
         for j in range(8):
             results[i, j] = r[j]
+
+
+@njit(cache=True)
+def run_batch_serial(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
+    """run_batch on the calling thread only (no numba thread pool): for worker processes and
+    Dask worker threads, where a parallel kernel must not be launched concurrently."""
+    n = x0.shape[0]
+    dummy_t = np.zeros(1)
+    dummy_x = np.zeros((1, 4))
+    dummy_o = np.zeros((1, N_OUT))
+    s = np.zeros(4)
+    r = np.zeros(8)
+    for i in range(n):
+        for j in range(4):
+            s[j] = x0[i, j]
+        run_one(kind, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t, dummy_o, seed + i, r)
+        for j in range(4):
+            final[i, j] = s[j]
+        for j in range(8):
+            results[i, j] = r[j]

@@ -1,0 +1,185 @@
+"""``atlas-balance roa``: region of attraction on a 2-D slice of the state, or random samples.
+
+    atlas-balance roa --grid "q1=-0.1:0.1:81,q1d=-0.5:0.5:81" [--fixed q2=0,q2d=0]
+    atlas-balance roa --samples 10000 --box "q1=-0.1:0.1,q1d=-0.5:0.5" --seed 1
+
+Axes: q1, q2 [rad], q1d, q2d [rad/s]. See docs/roa.md.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+
+from ..controllers import make_controller
+from ..errors import InputError
+from ..simulation import SimulationOptions
+from .common import (
+    UsageError, add_limit_args, add_params_arg, add_rate_args, atomic_path, finite_float,
+    nonneg_float_or_inf, params_from_args, positive_int, print_json,
+)
+from .simulate_cmd import SIM_CONTROLLERS, add_gain_args, gains_from_args
+
+_ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?[^\s/:]+(?::\d{1,5})?$")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("roa", help="region of attraction: sweep a 2-D slice or random states")
+    add_params_arg(p)
+    p.add_argument("--controller", default="sliding-pd", metavar="|".join(SIM_CONTROLLERS))
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--grid", metavar='"A=LOW:HIGH:N,B=LOW:HIGH:N"',
+                      help='two swept axes of (q1, q2, q1d, q2d), e.g. "q1=-0.1:0.1:81,q1d=-0.5:0.5:81"')
+    what.add_argument("--samples", type=positive_int, metavar="N",
+                      help="N random states, uniform in --box (seeded by --seed)")
+    p.add_argument("--box", metavar='"A=LOW:HIGH,..."', default=None,
+                   help='box for --samples (default "q1=-0.1:0.1,q1d=-0.5:0.5")')
+    p.add_argument("--fixed", default="", metavar='"q2=0,q2d=0"',
+                   help="values of the axes not swept (default 0)")
+    p.add_argument("--seed", type=int, default=0, help="seed of --samples and of sensor noise (default 0)")
+    p.add_argument("--duration", type=str, default="3", metavar="S", help="seconds per run (default 3)")
+    add_rate_args(p)
+    add_limit_args(p)
+    p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
+                   help="waist velocity limit [rad/s] (default: none)")
+    p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",
+                   help="|q1| at which the robot counts as fallen [rad] (default pi/2)")
+    p.add_argument("--workers", type=positive_int, default=1, metavar="N",
+                   help="local processes (default 1: this process)")
+    p.add_argument("--dask-scheduler", metavar="ADDRESS",
+                   help="send chunks to an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+    p.add_argument("--dask-timeout", type=finite_float, default=5.0, metavar="S",
+                   help="seconds to wait for the Dask scheduler (default 5)")
+    p.add_argument("--chunk-size", type=positive_int, default=None, metavar="N",
+                   help="states per chunk (default 4096, smaller for many workers)")
+    p.add_argument("--out", metavar="FILE.npz", help="save axes, status and per-run metrics")
+    p.add_argument("--plot", metavar="FILE.png", help="save the ROA map")
+    p.add_argument("--limit-overlay", action="store_true",
+                   help="also draw the optimal-control limit of analysis/limit.py on the map (slow)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    add_gain_args(p)
+    p.set_defaults(func=run)
+
+
+def _duration(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise UsageError(f"--duration {text!r} is not a number") from None
+    if not (math.isfinite(v) and v > 0):
+        raise UsageError(f"--duration {text!r} must be a finite number > 0")
+    return v
+
+
+def _dask_client(address: str, timeout: float):
+    if not _ADDRESS.match(address.strip()):
+        raise UsageError(f"--dask-scheduler {address!r} is not an address like tcp://HOST:PORT")
+    if not timeout > 0:
+        raise UsageError(f"--dask-timeout {timeout!r} must be > 0")
+    from ..simulation.batch import connect_dask
+
+    try:
+        return connect_dask(address.strip(), timeout=timeout)
+    except InputError as exc:
+        raise UsageError(f"--dask-scheduler: {exc}") from None
+    except Exception as exc:  # anything distributed raises on a bad address
+        raise UsageError(f"--dask-scheduler {address!r}: {type(exc).__name__}: {exc}") from None
+
+
+def run(args) -> int:
+    from ..analysis import roa as R
+
+    params = params_from_args(args)
+    if args.controller not in SIM_CONTROLLERS:
+        raise UsageError(f"unknown controller {args.controller!r} (choose from {', '.join(SIM_CONTROLLERS)})")
+    duration = _duration(args.duration)
+    if args.out and not args.out.lower().endswith(".npz"):
+        raise UsageError(f"--out {args.out!r} must end in .npz")
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise UsageError(f"--plot {args.plot!r} must end in .png")
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed!r} must be >= 0")
+    if args.fall_bound <= 0 or args.fall_bound > math.pi / 2:
+        raise UsageError(f"--fall-bound {args.fall_bound!r} must be in (0, pi/2]")
+    fixed = R.parse_fixed(args.fixed)
+    if args.samples is None:
+        if args.box:
+            raise UsageError("--box goes with --samples (a grid takes --grid)")
+        axes = R.parse_grid(args.grid or "q1=-0.1:0.1:41,q1d=-0.5:0.5:41")
+    else:
+        box = R.parse_box(args.box or "q1=-0.1:0.1,q1d=-0.5:0.5")
+    controller = make_controller(args.controller, params, **gains_from_args(args.controller, args))
+    options = SimulationOptions(
+        control_rate=args.control_rate, physics_dt=args.physics_dt, tau_max=args.tau_max,
+        q2_limit=args.q2_limit, q2d_limit=args.q2d_limit, fall_bound=args.fall_bound, seed=args.seed,
+    )
+    client = _dask_client(args.dask_scheduler, args.dask_timeout) if args.dask_scheduler else None
+    progress = None
+    if not args.quiet and sys.stderr.isatty():
+        from ..progress import ProgressBar
+
+        progress = ProgressBar(0, label="roa", stream=sys.stderr)
+    kw = dict(workers=args.workers, dask_scheduler=client, chunk_size=args.chunk_size, progress=progress)
+    try:
+        if args.samples is None:
+            result = R.roa_grid(params, controller, axes, duration, options, fixed=fixed, **kw)
+        else:
+            result = R.roa_samples(params, controller, box, args.samples, duration, options,
+                                   fixed=fixed, seed=args.seed, **kw)
+    finally:
+        if client is not None:
+            client.close()
+    summary = result.summary()
+    summary.update({"controller": args.controller, "duration": duration,
+                    "limits": {"tau_max": args.tau_max, "q2_limit": args.q2_limit,
+                               "q2d_limit": args.q2d_limit, "fall_bound": args.fall_bound},
+                    "control_rate": args.control_rate, "physics_dt": options.step})
+    if args.out:
+        import numpy as np
+
+        with atomic_path(args.out) as tmp:
+            np.savez_compressed(tmp, **result.arrays())
+        summary["out"] = args.out
+    if args.plot:
+        boundary = None
+        if args.limit_overlay:
+            boundary = _limit_boundary(params, result, args)
+        from ..plotting.roa_plots import plot_roa
+
+        with atomic_path(args.plot) as tmp:
+            plot_roa(result, tmp, params, q2_limit=args.q2_limit, limit_boundary=boundary)
+        summary["plot"] = args.plot
+    if args.json:
+        print_json(summary)
+    else:
+        print(f"runs          {summary['n_runs']} ({', '.join(f'{k} {v}' for k, v in summary['counts'].items() if v)})")
+        print(f"success       {100 * summary['success_fraction']:.2f} %")
+        print(f"area          {summary['area']:.4g} {summary['area_units']}")
+        print(f"throughput    {summary['state_steps_per_second']:.3e} state-steps/s "
+              f"({summary['control_steps_per_second']:.3e} control steps/s, {summary['elapsed']:.2f} s)")
+        for k in ("out", "plot"):
+            if k in summary:
+                print(f"saved         {summary[k]}")
+    return 0
+
+
+def _limit_boundary(params, result, args):
+    """The optimal-control limit on the slice, if analysis/limit.py provides it."""
+    if result.kind != "grid":
+        raise UsageError("--limit-overlay needs --grid")
+    try:
+        from ..analysis.limit import Limits, limit_boundary_on_slice
+    except ImportError as exc:
+        raise UsageError(f"--limit-overlay is unavailable ({exc})") from None
+    lim = {}
+    for name in ("tau_max", "q2_limit", "q2d_limit"):
+        v = getattr(args, name)
+        if math.isfinite(v):
+            lim[name] = v
+    try:
+        limits = Limits(**lim)
+    except TypeError as exc:
+        raise UsageError(f"--limit-overlay: {exc}") from None
+    return limit_boundary_on_slice(params, axes=tuple(result.axes), fixed=result.fixed, limits=limits)

@@ -1,0 +1,105 @@
+"""ROA map: statuses of a 2-D slice (or random samples) coloured, with the linear capture bound
+(analysis/capture.py) drawn over it as the physical limit."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..simulation.kernels import STATUS_NAMES
+
+STATUS_COLOURS = {
+    "balanced": "#2ca02c",
+    "unsettled": "#ffbf00",
+    "fell": "#d62728",
+    "joint_limit": "#9467bd",
+    "diverged": "#7f7f7f",
+}
+LABELS = {"q1": "q1 [rad]", "q2": "q2 [rad]", "q1d": "q1_dot [rad/s]", "q2d": "q2_dot [rad/s]"}
+AXES = ("q1", "q2", "q1d", "q2d")
+NOTE_Q2_LIMIT = 0.6  # the note's "about +/- 0.6 rad" waist range
+
+
+def _capture_overlay(ax, params, axes, fixed, q2_limit, xlim, ylim, n=201):
+    """Contour capture_margin = 0 on the slice; returns the legend label or None."""
+    from ..analysis.capture import capture_margin
+
+    q2max = q2_limit if (q2_limit is not None and math.isfinite(q2_limit)) else NOTE_Q2_LIMIT
+    given = q2_limit is not None and math.isfinite(q2_limit)
+    a = np.linspace(*xlim, n)
+    b = np.linspace(*ylim, n)
+    A, B = np.meshgrid(a, b, indexing="ij")
+    x = np.zeros(A.shape + (4,))
+    for k, v in fixed.items():
+        x[..., AXES.index(k)] = v
+    x[..., AXES.index(axes[0])] = A
+    x[..., AXES.index(axes[1])] = B
+    m = capture_margin(params, x, q2max)
+    if not (np.nanmin(m) < 0 < np.nanmax(m)):
+        return None
+    ax.contour(A, B, m, levels=[0.0], colors="k", linewidths=1.5, linestyles="--")
+    src = f"q2 limit {q2max:g} rad" if given else f"note's waist range +/-{q2max:g} rad (no --q2-limit given)"
+    return f"linear capture bound |D + h/omega| = |b4| q2_max/omega^2 ({src})"
+
+
+def plot_roa(result, path, params, q2_limit: float | None = None, title: str | None = None,
+             limit_boundary: dict | None = None) -> None:
+    """Save the ROA map of a :class:`~atlas_balance.analysis.roa.RoaResult` to ``path``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    fig, ax = plt.subplots(figsize=(7.0, 6.4))
+    cmap = ListedColormap([STATUS_COLOURS[s] for s in STATUS_NAMES])
+    codes = result.batch.status_code
+    if result.kind == "grid":
+        a0, a1 = result.axes
+        v0, v1 = result.values
+        C = codes.reshape(v0.size, v1.size)
+        ax.pcolormesh(v0, v1, C.T, cmap=cmap, vmin=-0.5, vmax=len(STATUS_NAMES) - 0.5, shading="nearest")
+        xlim, ylim = (v0[0], v0[-1]), (v1[0], v1[-1])
+        fixed = result.fixed
+    else:
+        a0 = result.axes[0]
+        a1 = result.axes[1] if len(result.axes) > 1 else ("q1d" if a0 != "q1d" else "q1")
+        x = result.states
+        ax.scatter(x[:, AXES.index(a0)], x[:, AXES.index(a1)], c=codes, cmap=cmap, vmin=-0.5,
+                   vmax=len(STATUS_NAMES) - 0.5, s=6, linewidths=0)
+        lo0, hi0 = x[:, AXES.index(a0)].min(), x[:, AXES.index(a0)].max()
+        lo1, hi1 = x[:, AXES.index(a1)].min(), x[:, AXES.index(a1)].max()
+        xlim, ylim = (lo0, hi0 if hi0 > lo0 else lo0 + 1e-9), (lo1, hi1 if hi1 > lo1 else lo1 + 1e-9)
+        # other box axes vary too: draw the bound on the slice through the fixed values / zero
+        fixed = {k: v for k, v in result.fixed.items() if k not in (a0, a1)}
+    handles = [Patch(color=STATUS_COLOURS[s], label=s) for s in STATUS_NAMES
+               if np.any(codes == STATUS_NAMES.index(s))]
+    label = _capture_overlay(ax, params, (a0, a1), fixed, q2_limit, xlim, ylim)
+    if label:
+        from matplotlib.lines import Line2D
+
+        handles.append(Line2D([], [], color="k", ls="--", label=label))
+    if limit_boundary is not None:
+        from matplotlib.lines import Line2D
+
+        pts = np.asarray(limit_boundary["points"], dtype=float)
+        ok = np.asarray(limit_boundary["success"], dtype=bool)
+        if ok.any():
+            p = pts[ok]
+            p = np.vstack([p, p[:1]])
+            ax.plot(p[:, 0], p[:, 1], "b-o", ms=3, lw=1.2)
+            handles.append(Line2D([], [], color="b", marker="o", label="optimal-control limit (analysis/limit.py)"))
+    ax.set_xlim(*xlim)
+    ax.set_ylim(*ylim)
+    ax.set_xlabel(LABELS[a0])
+    ax.set_ylabel(LABELS[a1])
+    fx = ", ".join(f"{k}={v:g}" for k, v in result.fixed.items())
+    ax.set_title(title or f"Region of attraction: success {100 * result.success_fraction:.1f}%"
+                 + (f" ({fx})" if fx else ""))
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=7,
+              framealpha=0.85)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
