@@ -402,10 +402,10 @@ def _monte_carlo(ev, factors, levels_of, n, scale, seed, base_tau, peak_tau, opt
         if fam == "torque_limit":
             ranges[f] = (0.0, scale * 1.0 / min(lv))  # r = peak / tau
         elif fam == "servo_bandwidth":
-            ranges[f] = (math.exp(scale * math.log(min(lv))), math.exp(scale * math.log(max(lv))))
+            ranges[f] = (math.exp(scale * math.log(min(min(lv), 1.0))), math.exp(scale * math.log(max(max(lv), 1.0))))
         else:
             z = ZERO_LEVEL[fam]
-            ranges[f] = (z + scale * (min(lv) - z), z + scale * (max(lv) - z))
+            ranges[f] = (z + scale * (min(min(lv), z) - z), z + scale * (max(max(lv), z) - z))
     for i in range(n):
         cond = Condition()
         drawn = {}

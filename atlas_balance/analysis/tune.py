@@ -1,7 +1,8 @@
 """Gain tuning for the largest recoverable region under limits (docs/tuning.md).
 
 Objective: the *success fraction* on a fixed grid of test states on the (q1, q1_dot) slice with
-q2 = q2_dot = 0 — ``n x n`` points on [-q1_span, q1_span] x [-q1d_span, q1d_span]. A run
+q2 = q2_dot = 0 — n_q1 x n_q1d points (default 21 x 7) on [-q1_span, q1_span] x
+[-q1d_span, q1d_span]. A run
 succeeds when it ends ``balanced`` under the given torque, waist-angle and waist-rate limits.
 Ties are broken by the mean settle time of the successful runs (shorter is better); the scalar
 minimised by the optimisers is ``-(fraction - 1e-3 * mean_settle / duration)``.
@@ -125,18 +126,29 @@ def default_values(controller_name: str, space) -> list[float]:
     return vals
 
 
-def grid_states(q1_span: float, q1d_span: float, n: int) -> np.ndarray:
-    """n x n grid on [-q1_span, q1_span] x [-q1d_span, q1d_span], q2 = q2_dot = 0; (n^2, 4)."""
+def _grid_shape(n) -> tuple[int, int]:
+    if isinstance(n, (tuple, list)) and len(n) == 2:
+        a, b = n
+    else:
+        a = b = n
+    for v in (a, b):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+            raise TuneError(f"grid size {n!r} must be a whole number >= 1 (or a pair of them)")
+    return int(a), int(b)
+
+
+def grid_states(q1_span: float, q1d_span: float, n) -> np.ndarray:
+    """Grid of n_q1 x n_q1d states on [-q1_span, q1_span] x [-q1d_span, q1d_span] with
+    q2 = q2_dot = 0; ``n`` is one size for both axes or a pair (n_q1, n_q1d)."""
     if not (math.isfinite(q1_span) and 0 < q1_span < math.pi / 2):
         raise TuneError(f"q1 span {q1_span!r} must be in (0, pi/2) rad")
     if not (math.isfinite(q1d_span) and q1d_span >= 0):
         raise TuneError(f"q1_dot span {q1d_span!r} must be a finite number >= 0")
-    if not (isinstance(n, int) and n >= 1):
-        raise TuneError(f"grid size {n!r} must be a whole number >= 1")
-    q1 = np.linspace(-q1_span, q1_span, n) if n > 1 else np.array([q1_span])
-    w = np.linspace(-q1d_span, q1d_span, n) if n > 1 else np.array([0.0])
+    n1, n2 = _grid_shape(n)
+    q1 = np.linspace(-q1_span, q1_span, n1) if n1 > 1 else np.array([q1_span])
+    w = np.linspace(-q1d_span, q1d_span, n2) if n2 > 1 else np.array([0.0])
     Q1, W = np.meshgrid(q1, w, indexing="ij")
-    X = np.zeros((n * n, 4))
+    X = np.zeros((n1 * n2, 4))
     X[:, 0] = Q1.ravel()
     X[:, 2] = W.ravel()
     return X
@@ -195,7 +207,7 @@ def tune(
     *,
     options: SimulationOptions | None = None,
     states=None,
-    grid: int = 11,
+    grid=(21, 7),
     q1_span: float | None = None,
     q1d_span: float | None = None,
     duration: float = 5.0,
@@ -288,7 +300,7 @@ def tune(
         "limits": {"tau_max": options.tau_max, "q2_limit": options.q2_limit, "q2d_limit": options.q2d_limit},
         "objective": ("success fraction on the test grid of (q1, q1_dot) with q2 = q2_dot = 0; "
                       "ties broken by mean settle time"),
-        "test_grid": ({"q1_span": box[0], "q1d_span": box[1], "n": grid} if box else None),
+        "test_grid": ({"q1_span": box[0], "q1d_span": box[1], "shape": list(_grid_shape(grid))} if box else None),
         "n_test_states": int(states.shape[0]),
         "duration": duration,
         "method": method,

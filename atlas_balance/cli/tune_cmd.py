@@ -57,6 +57,19 @@ def _float_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
 
 
+def _grid_arg(text: str):
+    import argparse
+
+    parts = text.lower().split("x")
+    try:
+        vals = tuple(int(v) for v in parts)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} must be N or NxM whole numbers") from None
+    if len(vals) not in (1, 2) or any(v < 1 for v in vals):
+        raise argparse.ArgumentTypeError(f"{text!r} must be N or NxM whole numbers >= 1")
+    return vals * 2 if len(vals) == 1 else vals
+
+
 def add_q2d_limit_arg(p) -> None:
     p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
                    help="waist velocity limit [rad/s] (default: none)")
@@ -86,8 +99,8 @@ def register(sub) -> None:
     p.add_argument("--seed", type=_int_arg, default=0, metavar="S", help="search seed (default 0)")
     p.add_argument("--method", default="random-local", metavar="random|random-local|de",
                    help="search method (default random-local)")
-    p.add_argument("--grid", type=_int_arg, default=11, metavar="N",
-                   help="test grid N x N on (q1, q1_dot), q2 = q2_dot = 0 (default 11)")
+    p.add_argument("--grid", type=_grid_arg, default=(21, 7), metavar="N|NxM",
+                   help="test grid of N q1 values x M q1_dot values, q2 = q2_dot = 0 (default 21x7)")
     p.add_argument("--q1-span", type=_float_arg, default=None, metavar="RAD",
                    help="grid half-width in q1 (default 1.2 x capture bound, or 0.2 without q2 limit)")
     p.add_argument("--q1d-span", type=_float_arg, default=None, metavar="RAD/S",
@@ -112,8 +125,6 @@ def run(args) -> int:
         raise UsageError(f"--budget {args.budget!r} must be >= 1")
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed!r} must be >= 0")
-    if args.grid < 1:
-        raise UsageError(f"--grid {args.grid!r} must be >= 1")
     if args.workers < 1:
         raise UsageError(f"--workers {args.workers!r} must be >= 1")
     if not (math.isfinite(args.duration) and args.duration > 0):
@@ -139,7 +150,7 @@ def run(args) -> int:
     print(f"controller      {report['controller']}  ({report['method']}, seed {report['seed']}, "
           f"{len(report['candidates'])} candidates)")
     print(f"test states     {report['n_test_states']}" + (
-        f"  (grid {report['test_grid']['n']}x{report['test_grid']['n']}, |q1| <= {report['test_grid']['q1_span']:.4g} rad, "
+        f"  (grid {report['test_grid']['shape'][0]}x{report['test_grid']['shape'][1]}, |q1| <= {report['test_grid']['q1_span']:.4g} rad, "
         f"|q1d| <= {report['test_grid']['q1d_span']:.4g} rad/s)" if report["test_grid"] else ""))
     print(f"default gains   {_fmt(d['gains'])}  recovered {d['success_fraction']:.3f}")
     print(f"best gains      {_fmt(b['gains'])}  recovered {b['success_fraction']:.3f}  (candidate {b['index']})")

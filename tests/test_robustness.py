@@ -1,0 +1,169 @@
+"""Robustness study: zero perturbation reproduces plain simulate(), perturbations degrade,
+seeded noise is reproducible, bad settings are reported, and the CLI (subprocess)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from atlas_balance import AcrobotParams, SimulationOptions, make_controller, simulate
+from atlas_balance.analysis.robustness import (
+    PARAM_NAMES, RobustnessError, factor_names, first_below, make_test_states, robustness_study,
+    run_states,
+)
+from atlas_balance.errors import InputError
+
+ZERO_LEVELS = {"param": (1.0,), "angle_noise": (0.0,), "rate_noise": (0.0,), "delay": (0.0,),
+               "coulomb": (0.0,), "viscous": (0.0,), "servo_bandwidth": (1.0,), "torque_limit": (1.0,)}
+
+
+def _plain(params, name, states, duration, options=None):
+    ctrl = make_controller(name, params)
+    rs = [simulate(params, ctrl, x, duration, options or SimulationOptions()) for x in states]
+    return [r.status for r in rs], [r.settle_time for r in rs]
+
+
+def _js(obj):
+    from atlas_balance.cli.common import json_clean
+
+    return json.dumps(json_clean(obj), sort_keys=True)
+
+
+def _same(a, b):
+    return all((math.isnan(x) and math.isnan(y)) or x == y for x, y in zip(a, b))
+
+
+@pytest.mark.parametrize("name", ["sliding-pd", "sliding-torque"])
+def test_zero_perturbation_reproduces_nominal(seed_params, name):
+    states = make_test_states(0.03, 2, seed=1)
+    duration = 4.0
+    statuses, settle = _plain(seed_params, name, states, duration)
+    assert "balanced" in statuses  # the nominal controller works here, so the check is not vacuous
+    rep = robustness_study(seed_params, name, states=states, duration=duration, levels=ZERO_LEVELS,
+                           mc_samples=2, mc_scale=0.0, seed=3)
+    assert rep["nominal"]["statuses"] == statuses
+    assert _same(rep["nominal"]["settle_times"], settle)
+    for fname, e in rep["factors"].items():
+        # every zero level (first entry; for torque_limit the base = no limit) is the nominal run
+        run0 = e["runs"][0]
+        assert run0["statuses"] == statuses, fname
+        assert _same(run0["settle_times"], settle), fname
+    # Monte Carlo with zero range: every sample is the nominal result
+    mc = rep["monte_carlo"]
+    assert mc["success_rate"] == pytest.approx(np.mean([s == "balanced" for s in statuses]))
+    assert mc["sample_success_rate"] == [rep["nominal"]["success_rate"]] * 2
+
+
+def test_run_states_matches_simulate_with_noise(seed_params):
+    ctrl = make_controller("sliding-pd", seed_params)
+    states = make_test_states(0.03, 2, seed=0)
+    opts = SimulationOptions(angle_noise=3e-4, rate_noise=1e-3, seed=11)
+    got = run_states(seed_params, ctrl, states, 3.0, opts)
+    for i, x in enumerate(states):
+        r = simulate(seed_params, ctrl, x, 3.0, SimulationOptions(angle_noise=3e-4, rate_noise=1e-3, seed=11 + i))
+        assert got["status"][i] == r.status
+        assert _same([got["settle_time"][i]], [r.settle_time])
+        assert got["max_abs_q2"][i] == r.max_abs_q2
+
+
+def test_perturbations_degrade(seed_params):
+    states = make_test_states(0.03, 0)
+    rep = robustness_study(
+        seed_params, "sliding-pd", states=states, duration=5.0,
+        factors=["param:L1", "torque_limit", "angle_noise"],
+        levels={"param": (1.0, 1.1), "torque_limit": (0.1,), "angle_noise": (0.0, 0.01)}, mc_samples=0,
+    )
+    assert rep["nominal"]["success_rate"] == 1.0
+    f = rep["factors"]
+    # the controller's model is nominal, the plant's L1 is 10% longer: it falls / diverges
+    assert f["param:L1"]["success_rate"] == [1.0, 0.0]
+    # a torque limit of 10% of the nominal peak torque is too weak at this lean
+    assert f["torque_limit"]["levels"][1] == pytest.approx(0.1 * rep["nominal_peak_tau"])
+    assert f["torque_limit"]["success_rate"][1] < 1.0
+    assert f["angle_noise"]["success_rate"][1] < 1.0
+    assert rep["headline"]["most_sensitive_param"] == "L1"
+
+
+def test_servo_bandwidth_scales_pd_gains(seed_params):
+    states = make_test_states(0.03, 0)
+    rep = robustness_study(seed_params, "sliding-pd", states=states, duration=3.0,
+                           factors=["servo_bandwidth"], levels={"servo_bandwidth": (0.5, 1.0)}, mc_samples=0)
+    e = rep["factors"]["servo_bandwidth"]
+    assert e["kp"] == [2000.0 * 0.25, 2000.0]
+    assert e["kv"] == [30.0, 60.0]
+    b = seed_params.b
+    assert e["nominal_omega_bw"] == pytest.approx(math.sqrt(2000.0 / b))
+    assert e["nominal_zeta"] == pytest.approx(60.0 / (2 * b * math.sqrt(2000.0 / b)))
+    assert "servo_bandwidth" not in factor_names("lqr")
+    with pytest.raises(RobustnessError, match="servo_bandwidth"):
+        robustness_study(seed_params, "lqr", states=states, factors=["servo_bandwidth"], mc_samples=0)
+
+
+def test_noise_sweep_is_seeded(seed_params):
+    states = make_test_states(0.03, 1)
+    kw = dict(states=states, duration=3.0, factors=["rate_noise"], levels={"rate_noise": (3e-3,)},
+              mc_samples=1, mc_scale=0.3)
+    a = robustness_study(seed_params, "sliding-pd", seed=5, **kw)
+    b = robustness_study(seed_params, "sliding-pd", seed=5, **kw)
+    assert _js(a["factors"]) == _js(b["factors"])  # (NaN settle times compare as null)
+    assert a["monte_carlo"]["draws"] == b["monte_carlo"]["draws"]
+    c = robustness_study(seed_params, "sliding-pd", seed=6, **kw)
+    assert c["monte_carlo"]["draws"] != a["monte_carlo"]["draws"]
+
+
+def test_bad_settings(seed_params):
+    states = make_test_states(0.03, 0)
+    with pytest.raises(InputError, match="foo"):
+        robustness_study(seed_params, "sliding-pd", states=states, factors=["foo"])
+    with pytest.raises(InputError, match="-0.01"):
+        robustness_study(seed_params, "sliding-pd", states=states, factors=["delay"],
+                         levels={"delay": (-0.01,)}, mc_samples=0)
+    with pytest.raises(InputError, match="scale"):
+        robustness_study(seed_params, "sliding-pd", states=states, factors=["delay"], mc_scale=2.0)
+    with pytest.raises(InputError, match="lean"):
+        make_test_states(2.0)
+    assert first_below([0, 1, 2], [1.0, 0.4, 0.0]) == 1
+    assert first_below([0, 1], [1.0, 0.9]) is None
+    assert len(PARAM_NAMES) == 7
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=120)
+
+
+def test_cli_writes_json_and_png(tmp_path):
+    out, png = tmp_path / "r.json", tmp_path / "r.png"
+    p = _cli("robustness", "--params", "seed-example", "--controller", "sliding-pd", "--samples", "0",
+             "--factors", "delay,param:m2", "--levels", "delay=0,0.02", "--levels", "param=0.9,1.0",
+             "--mc-samples", "2", "--duration", "3", "--out", str(out), "--plot", str(png), "--quiet",
+             cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(out.read_text())
+    assert rep["factors"]["delay"]["levels"] == [0.0, 0.02]
+    assert rep["factors"]["delay"]["delay_periods"] == [0, 20]
+    assert len(rep["factors"]["delay"]["success_rate"]) == 2
+    assert rep["nominal"]["statuses"] == ["balanced", "balanced"]
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert p.stderr == ""  # --quiet and not a terminal: no progress
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--tau-max", "-5"], "-5"),
+    (["--q2-limit", "0"], "--q2-limit 0.0"),
+    (["--q2d-limit", "abc"], "abc"),
+    (["--levels", "delay=-0.01"], "-0.01"),
+    (["--factors", "nosuch"], "nosuch"),
+    (["--mc-scale", "3"], "--mc-scale 3.0"),
+])
+def test_cli_bad_input_exits_2(tmp_path, args, needle):
+    p = _cli("robustness", "--samples", "0", "--mc-samples", "0", "--duration", "1", *args, cwd=tmp_path)
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr
