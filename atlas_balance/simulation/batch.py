@@ -371,11 +371,13 @@ def _run_dask(address, tasks, collect) -> None:
     own = not hasattr(address, "submit")
     client = connect_dask(address) if own else address
     try:
-        from distributed import as_completed
-
         futures = client.map(run_chunk, list(tasks), pure=False)
-        for fut in as_completed(futures):
-            collect(fut.result())
+        try:
+            for fut in futures:  # in order; the cluster runs them concurrently meanwhile
+                collect(fut.result())
+        except BaseException:
+            client.cancel(futures)
+            raise
     finally:
         if own:
             client.close()
