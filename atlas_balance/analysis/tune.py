@@ -112,7 +112,8 @@ def gains_from_vector(controller_name: str, space, values) -> dict:
 
 
 def default_values(controller_name: str, space) -> list[float]:
-    """The controller's default gains as a vector of the space (clipped into the box)."""
+    """The controller's default gains as a vector of the space (not clipped: the default
+    candidate is the true default even when it lies outside the search box)."""
     ctrl = make_controller(controller_name, AcrobotParams.seed_example())
     g = ctrl.gains
     vals = []
@@ -122,7 +123,7 @@ def default_values(controller_name: str, space) -> list[float]:
             v = g.Q[idx]
         else:
             v = getattr(g, r.name)
-        vals.append(min(max(float(v), r.low), r.high))
+        vals.append(float(v))
     return vals
 
 
@@ -261,7 +262,7 @@ def tune(
         return ev["objective"]
 
     v0 = default_values(controller_name, space)
-    u0 = np.array([r.unit_of(v) for r, v in zip(space, v0)])
+    u0 = np.clip([r.unit_of(v) for r, v in zip(space, v0)], 0.0, 1.0)
     rng = np.random.default_rng(seed)
     dim = len(space)
     try:

@@ -1,0 +1,143 @@
+"""Gain tuning: the objective is the success fraction on the test states, the search is seeded
+and reported, it keeps the default as a candidate, improves a region when a better gain set is
+in the box, and the CLI reports bad limits with exit 2."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from atlas_balance import SimulationOptions, make_controller, simulate
+from atlas_balance.analysis.tune import (
+    GainRange, TuneError, default_box, evaluate, grid_states, largest_lean_at_rest, tune,
+)
+from atlas_balance.analysis.capture import capture_lean_bound
+from atlas_balance.errors import InputError
+
+LIMITS = SimulationOptions(q2_limit=0.6)
+
+
+def _strip(rep):
+    rep = dict(rep)
+    rep.pop("elapsed_s")
+    return json.dumps(rep, sort_keys=True, default=str)
+
+
+def test_grid_states_and_default_box(seed_params):
+    X = grid_states(0.04, 0.1, (5, 3))
+    assert X.shape == (15, 4)
+    assert np.all(X[:, 1] == 0) and np.all(X[:, 3] == 0)
+    assert X[:, 0].min() == -0.04 and X[:, 0].max() == 0.04
+    assert sorted(set(X[:, 2])) == [-0.1, 0.0, 0.1]
+    span, rate = default_box(seed_params, 0.6)
+    assert span == pytest.approx(1.2 * capture_lean_bound(seed_params, 0.6))
+    assert default_box(seed_params, math.inf)[0] == 0.2
+    with pytest.raises(InputError):
+        grid_states(2.0, 0.1, 3)
+    with pytest.raises(InputError):
+        grid_states(0.1, 0.1, 0)
+
+
+def test_objective_is_success_fraction(seed_params):
+    X = grid_states(0.04, 0.05, (5, 2))
+    ev = evaluate(seed_params, "sliding-pd", {}, X, 4.0, LIMITS)
+    ctrl = make_controller("sliding-pd", seed_params)
+    ok = [simulate(seed_params, ctrl, x, 4.0, LIMITS).status == "balanced" for x in X]
+    assert ev["n_success"] == sum(ok)
+    assert ev["success_fraction"] == pytest.approx(np.mean(ok))
+    assert 0 < ev["success_fraction"] < 1  # the limit binds somewhere on this grid
+
+
+def test_search_is_seeded_reported_and_keeps_default(seed_params):
+    kw = dict(options=LIMITS, grid=(3, 1), duration=3.0, budget=4, lean_scan=False)
+    a = tune(seed_params, "sliding-torque", seed=1, **kw)
+    b = tune(seed_params, "sliding-torque", seed=1, **kw)
+    c = tune(seed_params, "sliding-torque", seed=2, **kw)
+    assert _strip(a) == _strip(b)
+    assert [x["gains"] for x in a["candidates"]] != [x["gains"] for x in c["candidates"]]
+    assert len(a["candidates"]) == 4
+    first = a["candidates"][0]
+    assert first["phase"] == "default" and first["gains"] == {"lam": 4.0, "uhat": 100.0, "sigma_lin": 10.0}
+    for cand in a["candidates"]:
+        assert set(cand) >= {"index", "gains", "success_fraction", "mean_settle_time", "objective"}
+    assert a["best"]["success_fraction"] == max(x["success_fraction"] for x in a["candidates"])
+    assert a["best"]["success_fraction"] >= a["default"]["success_fraction"]
+
+
+def test_search_finds_a_larger_region(seed_params):
+    """Leans at rest of 0.024 rad: the default gains hit the 0.6 rad waist limit, gains with a
+    slower surface and a sharper boundary layer (inside this box) recover them."""
+    states = np.array([[0.024, 0, 0, 0], [-0.024, 0, 0, 0]])
+    space = (GainRange("lam", 2.8, 3.4), GainRange("uhat", 500.0, 1000.0), GainRange("sigma_lin", 0.5, 1.5))
+    rep = tune(seed_params, "sliding-torque", options=LIMITS, states=states, duration=5.0, budget=4,
+               seed=0, space=space, method="random", lean_scan=False)
+    assert rep["default"]["success_fraction"] == 0.0
+    assert rep["best"]["success_fraction"] == 1.0
+
+
+def test_de_respects_budget_and_lqr_gains(seed_params):
+    rep = tune(seed_params, "lqr", options=LIMITS, grid=(3, 1), duration=2.0, budget=5, seed=0,
+               method="de", lean_scan=False)
+    assert len(rep["candidates"]) == 5
+    g = rep["best"]["gains"]
+    assert len(g["Q"]) == 4 and g["R"] > 0
+    make_controller("lqr", seed_params, **g)  # the reported gains are usable as they are
+
+
+def test_lean_scan(seed_params):
+    res = largest_lean_at_rest(seed_params, "sliding-pd", {}, LIMITS, 4.0, 0.04, n=20)
+    assert res["positive"] == res["negative"] == res["both"]  # the acrobot is symmetric
+    assert 0.018 <= res["both"] <= 0.024  # the defaults recover about 0.022 rad with a 0.6 rad waist
+
+
+@pytest.mark.parametrize("kw, needle", [
+    ({"budget": 0}, "budget"), ({"method": "grid"}, "grid"), ({"seed": -1}, "seed"),
+])
+def test_bad_settings(seed_params, kw, needle):
+    with pytest.raises(TuneError, match=needle):
+        tune(seed_params, "sliding-pd", grid=(2, 1), lean_scan=False, **kw)
+    with pytest.raises(InputError, match="switching"):
+        tune(seed_params, "switching", budget=1)
+    with pytest.raises(InputError, match="lam"):
+        GainRange("lam", 2.0, 1.0)
+
+
+def _cli(*args, cwd):
+    return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True, text=True,
+                          cwd=cwd, timeout=120)
+
+
+def test_cli_writes_report(tmp_path):
+    out = tmp_path / "tune.json"
+    p = _cli("tune", "--params", "seed-example", "--controller", "sliding-pd", "--q2-limit", "0.6",
+             "--budget", "3", "--seed", "4", "--grid", "3x1", "--duration", "3", "--no-lean-scan",
+             "--out", str(out), "--quiet", cwd=tmp_path)
+    assert p.returncode == 0, p.stderr
+    rep = json.loads(out.read_text())
+    assert rep["seed"] == 4 and rep["budget"] == 3 and len(rep["candidates"]) == 3
+    assert rep["limits"]["q2_limit"] == 0.6 and rep["limits"]["tau_max"] is None  # inf -> null
+    assert rep["test_grid"]["shape"] == [3, 1]
+    assert "--controller sliding-pd --lam" in p.stdout
+    assert p.stderr == ""
+
+
+@pytest.mark.parametrize("args, needle", [
+    (["--q2-limit", "-0.6"], "-0.6"),
+    (["--tau-max", "0"], "--tau-max 0.0"),
+    (["--q2d-limit", "fast"], "fast"),
+    (["--budget", "0"], "--budget 0"),
+    (["--controller", "switching"], "switching"),
+    (["--grid", "3x0"], "3x0"),
+    (["--params", "nofile.toml"], "nofile.toml"),
+])
+def test_cli_bad_input_exits_2(tmp_path, args, needle):
+    p = _cli("tune", "--budget", "1", "--grid", "2x1", "--duration", "1", "--no-lean-scan", *args, cwd=tmp_path)
+    assert p.returncode == 2
+    assert "Traceback" not in p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr
