@@ -1,0 +1,144 @@
+"""`atlas-balance simulate` run as a subprocess: JSON output, saved runs, and bad inputs (each
+exit 2 with one stderr line naming the value, never a traceback)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from atlas_balance.simulation.io import load_run
+
+GOOD_TOML = "[acrobot]\nm1 = 1.0\nm2 = 1.0\nL1 = 1.0\nLc1 = 0.5\nLc2 = 0.5\nIc1 = 0.0833\nIc2 = 0.0833\n"
+
+
+def run_cli(*args, cwd=None, timeout=120):
+    return subprocess.run(
+        [sys.executable, "-m", "atlas_balance", "simulate", *args],
+        capture_output=True, text=True, cwd=cwd, timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def workdir(tmp_path_factory) -> Path:
+    d = tmp_path_factory.mktemp("cli")
+    (d / "good.toml").write_text(GOOD_TOML)
+    (d / "massless.toml").write_text(GOOD_TOML.replace("m2 = 1.0", "m2 = 0.0"))
+    (d / "broken.toml").write_text("[acrobot\nm1 = 1.0\n")
+    (d / "extra.toml").write_text(GOOD_TOML + "m3 = 4.0\n")
+    return d
+
+
+# name -> (arguments, text the single stderr line must contain)
+BAD = {
+    "mass_le_0": (["--params", "massless.toml"], "m2=0.0"),
+    "malformed_toml": (["--params", "broken.toml"], "malformed"),
+    "unknown_key": (["--params", "extra.toml"], "m3"),
+    "missing_params_file": (["--params", "absent.toml"], "absent.toml"),
+    "unknown_preset": (["--params", "atlas-v9"], "atlas-v9"),
+    "unknown_controller": (["--controller", "pid"], "pid"),
+    "q1_lying_down": (["--q1", "2"], "--q1"),
+    "q1_nan": (["--q1", "nan"], "nan"),
+    "q2_not_a_number": (["--q2", "abc"], "abc"),
+    "duration_zero": (["--duration", "0"], "--duration"),
+    "control_rate_zero": (["--control-rate", "0"], "--control-rate"),
+    "tau_max_negative": (["--tau-max", "-1"], "-1"),
+    "physics_dt_not_dividing": (["--physics-dt", "0.0003"], "physics_dt"),
+    "bad_out_suffix": (["--out", "run.txt"], "run.txt"),
+    "gain_for_wrong_controller": (["--controller", "none", "--lam", "3"], "--lam"),
+    "bad_gain_value": (["--controller", "sliding-pd", "--lam", "-3"], "lam"),
+    "bad_lqr_Q": (["--controller", "lqr", "--Q", "1,2"], "Q"),
+}
+
+
+@pytest.fixture(scope="module")
+def bad_runs(workdir):
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        futures = {}
+        for k, (args, _) in BAD.items():
+            short = [] if "--duration" in args else ["--duration", "0.01"]  # fail fast if accepted
+            futures[k] = pool.submit(run_cli, *args, *short, cwd=workdir)
+        return {k: f.result() for k, f in futures.items()}
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_input_exits_2_with_one_line(bad_runs, case):
+    proc = bad_runs[case]
+    _, needle = BAD[case]
+    assert proc.returncode == 2, (proc.stdout, proc.stderr)
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert lines[0].startswith("atlas-balance: error:")
+    assert needle in lines[0], lines[0]
+    assert proc.stdout == ""
+
+
+@pytest.fixture(scope="module")
+def sliding_json(workdir):
+    proc = run_cli("--controller", "sliding-pd", "--q1", "0.05", "--duration", "3", "--json", cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+def test_json_output_keys_and_values(sliding_json):
+    s = sliding_json
+    for key in ("status", "settle_time", "reach_time", "max_abs_q2", "max_abs_tau2", "final_state", "params", "gains"):
+        assert key in s
+    assert s["status"] == "balanced"
+    assert 0 < s["settle_time"] < 3 and 0 < s["reach_time"] < 1
+    assert len(s["final_state"]) == 4 and max(abs(v) for v in s["final_state"]) < 0.01
+    assert s["params"]["m1"] == 1.0 and s["params"]["Ic2"] == pytest.approx(1 / 12)
+    assert s["gains"]["lam"] == 4.0 and s["gains"]["u_max"] is None  # inf is written as null
+    assert s["controller"] == "sliding-pd"
+
+
+def test_falling_run_exits_0_and_reach_time_null_for_non_sliding(workdir):
+    proc = run_cli("--controller", "none", "--q1", "0.05", "--duration", "5", "--json", cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    s = json.loads(proc.stdout)
+    assert s["status"] == "fell"
+    assert s["reach_time"] is None and s["settle_time"] is None
+    assert abs(s["final_state"][0]) >= math.pi / 2
+
+
+@pytest.mark.parametrize("suffix", ["csv", "npz"])
+def test_out_file_is_written_and_loadable(workdir, suffix):
+    out = workdir / f"run.{suffix}"
+    proc = run_cli("--params", "good.toml", "--controller", "sliding-torque", "--q1", "0.05", "--duration", "0.5",
+                   "--tau-max", "60", "--lam", "3.5", "--out", out.name, cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    assert "status" in proc.stdout and "saved" in proc.stdout
+    header, cols = load_run(out)
+    assert header["params"]["Ic1"] == 0.0833
+    assert header["gains"]["lam"] == 3.5 and header["controller"] == "sliding-torque"
+    assert header["options"]["tau_max"] == 60.0
+    for c in ("t", "q1", "q2", "q1_dot", "q2_dot", "tau2", "sigma", "u", "q2_ref"):
+        assert c in cols and cols[c].shape == (501,)
+    assert cols["q1"][0] == 0.05 and np.max(np.abs(cols["tau2"])) <= 60.0
+    np.testing.assert_allclose(np.diff(cols["t"]), 1e-3, atol=1e-9)
+    assert not [p.name for p in workdir.iterdir() if p.name.startswith(".run")]  # no temp files left
+
+
+def test_failing_write_leaves_no_file(workdir):
+    target = workdir / "missing" / "run.csv"
+    before = set(workdir.iterdir())
+    proc = run_cli("--duration", "0.05", "--out", str(target), cwd=workdir)
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "missing" in lines[0] and "Traceback" not in proc.stderr
+    assert not target.exists() and not target.parent.exists()
+    assert set(workdir.iterdir()) == before
+
+
+def test_human_readable_output(workdir):
+    proc = run_cli("--controller", "sliding-torque", "--q1", "0.05", "--duration", "0.2", cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.startswith("status")
+    assert "final_state" in proc.stdout and proc.stderr == ""
