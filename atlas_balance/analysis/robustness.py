@@ -44,7 +44,7 @@ DEFAULT_LEVELS = {
     "param": (0.7, 0.8, 0.9, 0.95, 1.0, 1.05, 1.1, 1.2, 1.3),
     "angle_noise": (0.0, 1e-4, 3e-4, 1e-3, 3e-3, 1e-2),
     "rate_noise": (0.0, 1e-3, 3e-3, 1e-2, 3e-2, 1e-1),
-    "delay": (0.0, 0.001, 0.002, 0.003, 0.005, 0.0075, 0.010, 0.015, 0.020),
+    "delay": (0.0, 0.001, 0.002, 0.003, 0.005, 0.0075, 0.010, 0.015, 0.020, 0.030, 0.040, 0.050, 0.060),
     "coulomb": (0.0, 0.5, 1.0, 2.0, 5.0, 10.0),
     "viscous": (0.0, 0.5, 1.0, 2.0, 5.0, 10.0),
     "servo_bandwidth": (0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.5, 2.0),
@@ -394,6 +394,7 @@ def _monte_carlo(ev, factors, levels_of, n, scale, seed, base_tau, peak_tau, opt
     draws = []
     rates = []
     all_success = []
+    all_upright = []
     all_settle = []
     ranges = {}
     for f in factors:
@@ -431,6 +432,7 @@ def _monte_carlo(ev, factors, levels_of, n, scale, seed, base_tau, peak_tau, opt
         draws.append(drawn)
         rates.append(s["success_rate"])
         all_success.append(runs["success"])
+        all_upright.append(np.isin(runs["status"], ("balanced", "unsettled")))
         all_settle.append(runs["settle_time"])
         tick(f"monte carlo {i + 1}/{n}: success {s['success_rate']:.2f}")
     out = {"samples": n, "scale": scale, "ranges": {k: list(v) for k, v in ranges.items()},
@@ -451,6 +453,7 @@ def _monte_carlo(ev, factors, levels_of, n, scale, seed, base_tau, peak_tau, opt
             corr[f] = math.nan
     out.update({
         "success_rate": float(succ.mean()),
+        "upright_rate": float(np.concatenate(all_upright).mean()),
         "median_settle_time": float(np.median(st)) if st.size else math.nan,
         "fraction_all_recovered": float(np.mean(rates == 1.0)),
         "sample_success_rate": rates.tolist(),
@@ -488,6 +491,13 @@ def headline(report: dict) -> dict:
         out["servo_bandwidth_below_50pct"] = first_below([e["levels"][i] for i in order],
                                                          [e["success_rate"][i] for i in order])
     mc = report.get("monte_carlo", {})
+    for name in ("angle_noise", "rate_noise"):
+        if name in f:
+            out[f"{name}_upright_below_50pct"] = first_below(f[name]["levels"], f[name]["upright_rate"])
     if mc.get("samples"):
         out["monte_carlo_success_rate"] = mc["success_rate"]
+        out["monte_carlo_upright_rate"] = mc["upright_rate"]
+        corr = {k: v for k, v in mc["correlation_with_success"].items() if math.isfinite(v)}
+        if corr:
+            out["monte_carlo_most_harmful"] = min(corr, key=corr.get)
     return out

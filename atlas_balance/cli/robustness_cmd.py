@@ -25,6 +25,10 @@ def register(sub) -> None:
     p.add_argument("--samples", type=_int_arg, default=8, metavar="N",
                    help="extra seeded test states, |q1| <= lean, |q1_dot| <= lean (default 8)")
     p.add_argument("--duration", type=_float_arg, default=5.0, metavar="S", help="run length [s] (default 5)")
+    p.add_argument("--settle-angle-tol", type=_float_arg, default=0.01, metavar="RAD",
+                   help="upright band on |q1|, |q2| for 'balanced' (default 0.01)")
+    p.add_argument("--settle-rate-tol", type=_float_arg, default=0.05, metavar="RAD/S",
+                   help="band on |q1_dot|, |q2_dot| for 'balanced' (default 0.05; noise makes the true rates jitter)")
     p.add_argument("--factors", default=None, metavar="LIST",
                    help="comma-separated subset of factors (default all; e.g. param:m2,delay,angle_noise)")
     p.add_argument("--levels", action="append", default=[], metavar="FACTOR=V1,V2,...",
@@ -79,6 +83,9 @@ def run(args) -> int:
         raise UsageError(f"--workers {args.workers!r} must be >= 1")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise UsageError(f"--duration {args.duration!r} must be a finite number > 0")
+    for flag, v in (("--settle-angle-tol", args.settle_angle_tol), ("--settle-rate-tol", args.settle_rate_tol)):
+        if not (math.isfinite(v) and v > 0):
+            raise UsageError(f"{flag} {v!r} must be a finite number > 0")
     if args.out and not args.out.lower().endswith(".json"):
         raise UsageError(f"--out {args.out!r} must end in .json")
     if args.plot and not args.plot.lower().endswith(".png"):
@@ -88,8 +95,12 @@ def run(args) -> int:
     factors = [f.strip() for f in args.factors.split(",") if f.strip()] if args.factors else None
     levels = _parse_levels(args.levels)
     states = make_test_states(args.lean, args.samples, seed=args.seed)
+    from dataclasses import replace
+
+    options = replace(limit_options(args), settle_angle_tol=args.settle_angle_tol,
+                      settle_rate_tol=args.settle_rate_tol)
     report = robustness_study(
-        params, args.controller, gains, options=limit_options(args), states=states,
+        params, args.controller, gains, options=options, states=states,
         duration=args.duration, factors=factors, levels=levels, mc_samples=args.mc_samples,
         mc_scale=args.mc_scale, seed=args.seed, workers=args.workers,
         progress=LineProgress("robustness", quiet=args.quiet),
@@ -125,7 +136,8 @@ def _print_summary(report) -> None:
     mc = report["monte_carlo"]
     if mc.get("samples"):
         print(f"  monte carlo      {mc['samples']} samples at scale {mc['scale']:g}: success "
-              f"{mc['success_rate']:.2f}, all states recovered in {mc['fraction_all_recovered']:.2f} of samples")
+              f"{mc['success_rate']:.2f} (upright {mc['upright_rate']:.2f}), all states recovered in "
+              f"{mc['fraction_all_recovered']:.2f} of samples")
     h = report["headline"]
     if "most_sensitive_param" in h:
         print(f"  most sensitive parameter: {h['most_sensitive_param']}")
