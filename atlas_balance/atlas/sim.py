@@ -1,0 +1,270 @@
+"""Whole-robot single-support balance in MuJoCo, with the acrobot controllers on back_bkx.
+
+The loop (1 kHz control by default, physics step 1 ms):
+
+1. place the robot at the posture, stance ankle roll at akx_posture + theta0 + lean, foot flat;
+2. settle 0.3 s with the stance ankle locked by a stiff servo (contact comes to rest);
+3. release the ankle (servo gains exactly zero: zero ankle torque from then on), and run:
+   each control period, after ``mj_step1`` (kinematics of the current state), measure
+   q1 = theta - theta0 (theta: absolute lean of the talus about -x), q2 = -(back_bkx -
+   back_bkx_posture) and their rates, call the controller, and write its command to the
+   back_bkx servo as joint-space set-points; the servo (force-limited to the URDF effort,
+   position-limited by the joint range) runs at the physics rate with those set-points.
+
+A constant waist feed-forward equal to the static waist gravity torque at the balanced pose is
+added (``gravity_ff``): the acrobot model has none at its upright (it assumes link 2's COM on the
+link line), the real upper body does (its COM is ~0.09 rad off the link-1 line).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers import make_controller
+from ..errors import InputError
+from ..identification.reduce import WAIST_JOINT, Identification, identify
+from .gains import atlas_gains
+from .model import AtlasModel, build_model, import_mujoco, place, talus_reference
+
+STATUSES = ("balanced", "unsettled", "fell", "joint_limit", "foot_tipped")
+FALL_BOUND = 0.3  # rad of q1
+FOOT_TIP_BOUND = 0.05  # rad of stance-foot roll
+PUSH_DURATION = 0.05  # s
+
+
+class AtlasSimError(InputError):
+    pass
+
+
+@dataclass
+class AtlasResult:
+    """Signals at the control instants (n,) / (n, 2) and the run's status.
+
+    q, qd: acrobot coordinates (q1 = lean from the balanced pose, q2 = waist), rad, rad/s;
+    back_bkx, ankle: URDF joint angles; back_torque, ankle_torque: joint torques applied in the
+    step [N m]; com_y: lateral COM relative to the stance ankle axis [m] (+ = left);
+    foot_edges: (right, left) sole edges relative to the ankle axis [m].
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    back_bkx: np.ndarray
+    ankle: np.ndarray
+    back_torque: np.ndarray
+    ankle_torque: np.ndarray
+    com_y: np.ndarray
+    foot_roll: np.ndarray
+    status: str
+    message: str
+    controller: str
+    gains: dict
+    lean: float
+    push: float
+    foot_edges: tuple
+    waist_limits: tuple
+    wall_time: float
+    sim_time: float
+    settle_time: float = math.nan
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def real_time_factor(self) -> float:
+        return self.sim_time / self.wall_time if self.wall_time > 0 else math.inf
+
+    def summary(self) -> dict:
+        def num(v):
+            v = float(v)
+            return v if math.isfinite(v) else None
+
+        return {
+            "status": self.status,
+            "message": self.message,
+            "controller": self.controller,
+            "gains": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.gains.items()},
+            "lean": self.lean,
+            "push": self.push,
+            "duration": num(self.t[-1]),
+            "settle_time": num(self.settle_time),
+            "max_abs_back_bkx": num(np.max(np.abs(self.back_bkx))),
+            "max_abs_back_torque": num(np.max(np.abs(self.back_torque))),
+            "max_abs_ankle_torque": num(np.max(np.abs(self.ankle_torque))),
+            "max_abs_q1": num(np.max(np.abs(self.q[:, 0]))),
+            "max_abs_q2": num(np.max(np.abs(self.q[:, 1]))),
+            "max_abs_foot_roll": num(np.max(np.abs(self.foot_roll))),
+            "final_state": [num(v) for v in np.concatenate([self.q[-1], self.qd[-1]])],
+            "waist_limits": list(self.waist_limits),
+            "foot_edges": list(self.foot_edges),
+            "real_time_factor": num(self.real_time_factor),
+            **self.extra,
+        }
+
+    def save_npz(self, path) -> None:
+        np.savez(path, t=self.t, q=self.q, qd=self.qd, back_bkx=self.back_bkx, ankle=self.ankle,
+                 back_torque=self.back_torque, ankle_torque=self.ankle_torque, com_y=self.com_y,
+                 foot_roll=self.foot_roll, foot_edges=np.array(self.foot_edges),
+                 status=np.array(self.status))
+
+
+class AtlasBalance:
+    """A compiled single-support model with its identification: run many balance trials."""
+
+    def __init__(self, urdf=None, stance="right", posture="zero", lift=0.5, physics_dt=0.001,
+                 control_rate=1000.0, model: AtlasModel | None = None):
+        if not (math.isfinite(control_rate) and control_rate > 0):
+            raise AtlasSimError(f"control_rate={control_rate!r} must be > 0")
+        self.am = model or build_model(urdf, stance, posture, lift, physics_dt)
+        self.ident: Identification = identify(self.am.robot, self.am.stance, self.am.posture)
+        ctrl_dt = 1.0 / control_rate
+        self.n_sub = int(round(ctrl_dt / self.am.model.opt.timestep))
+        if self.n_sub < 1 or abs(self.n_sub * self.am.model.opt.timestep - ctrl_dt) > 1e-9:
+            raise AtlasSimError(
+                f"control period {ctrl_dt!r} s must be a whole number of physics steps "
+                f"({self.am.model.opt.timestep!r} s)")
+        self.control_dt = ctrl_dt
+        self.R_ref = talus_reference(self.am)
+        pr = self.ident.planar
+        self.theta0 = self.ident.posture_offset
+        self.waist_gravity = float(pr.waist_gravity(self.theta0, 0.0))
+        self.ankle_post = self.am.posture.get(self.am.names["ankle"], 0.0)
+        self.waist_post = self.am.posture.get(WAIST_JOINT, 0.0)
+
+    @property
+    def params(self):
+        return self.ident.params
+
+    def measure(self, data) -> tuple[float, float, float, float]:
+        """(q1, q2, q1_dot, q2_dot) of the current state (after mj_step1 / mj_forward)."""
+        ids = self.am.ids
+        R = data.xmat[ids["talus"]].reshape(3, 3) @ self.R_ref.T
+        theta = -math.atan2(R[2, 1], R[2, 2])
+        thd = -float(data.cvel[ids["talus"], 0])
+        q2 = -(float(data.qpos[ids["waist_qpos"]]) - self.waist_post)
+        q2d = -float(data.qvel[ids["waist_dof"]])
+        return theta - self.theta0, q2, thd, q2d
+
+    def controller(self, name: str, **gains):
+        g = {**atlas_gains(name, self.params, self.am.waist_effort), **gains}
+        return make_controller(name, self.params, **g), g
+
+    def run(self, controller: str = "sliding-pd", lean: float = 0.0, push: float = 0.0,
+            duration: float = 5.0, gains: dict | None = None, settle: float = 0.3,
+            gravity_ff: bool = True, settle_hold: float = 0.5, angle_tol: float = 0.01,
+            rate_tol: float = 0.05, record_frames: int = 0) -> AtlasResult:
+        mujoco = import_mujoco()
+        for nm, v in (("lean", lean), ("push", push), ("duration", duration), ("settle", settle)):
+            if not math.isfinite(v):
+                raise AtlasSimError(f"{nm}={v!r} is not finite")
+        if abs(lean) >= FALL_BOUND:
+            raise AtlasSimError(f"lean={lean!r} must satisfy |lean| < {FALL_BOUND} rad")
+        if duration <= 0:
+            raise AtlasSimError(f"duration={duration!r} must be > 0")
+        am, m, ids = self.am, self.am.model, self.am.ids
+        ctrl, g = self.controller(controller, **(gains or {}))
+        d = am.new_data()
+        ankle0 = self.ankle_post + self.theta0 + lean
+        place(am, d, ankle0, self.waist_post)
+        wa, aa = ids["waist_act"], ids["ankle_act"]
+        # settle: ankle locked, waist held
+        kp_h, kv_h = 2.0e4, 1.0e3
+        m.actuator_biasprm[wa, 1:3] = (-kp_h, -kv_h)
+        d.ctrl[wa] = kp_h * self.waist_post - self.waist_gravity
+        m.actuator_gainprm[aa, 0] = 2.0e4
+        m.actuator_biasprm[aa, 1:3] = (-2.0e4, -1.0e3)
+        d.ctrl[aa] = ankle0
+        for _ in range(int(round(settle / m.opt.timestep))):
+            mujoco.mj_step(m, d)
+        # release the ankle: zero torque from now on
+        m.actuator_gainprm[aa, 0] = 0.0
+        m.actuator_biasprm[aa, :] = 0.0
+        d.ctrl[aa] = 0.0
+        d.time = 0.0
+        n = int(round(duration / self.control_dt))
+        rec = np.full((n + 1, 12), np.nan)
+        frames = []
+        frame_every = max(1, (n + 1) // record_frames) if record_frames else 0
+        mujoco.mj_step1(m, d)
+        q = self.measure(d)
+        ctrl.reset(0.0, q[:2], q[2:], self.control_dt)
+        lo, hi = am.waist_range
+        push_force = push / PUSH_DURATION
+        ff = self.waist_gravity if gravity_ff else 0.0
+        status, message = None, ""
+        last_out = 0.0
+        ed = self.ident.foot_y
+        root_z0 = float(d.xpos[ids["root"], 2])
+        swing = set(ids["swing_geoms"])
+        t0 = time.perf_counter()
+        k = 0
+        for k in range(n + 1):
+            t = k * self.control_dt
+            q1, q2, q1d, q2d = self.measure(d)
+            bkx = float(d.qpos[ids["waist_qpos"]])
+            Rf = d.xmat[ids["foot"]].reshape(3, 3)
+            foot_roll = math.atan2(Rf[2, 1], Rf[2, 2])
+            com_y = float(d.subtree_com[ids["root"], 1])
+            anchor_y = float(d.xanchor[ids["ankle_jnt"], 1])
+            if frame_every and k % frame_every == 0:
+                frames.append((t, d.xpos.copy()))
+            if not (abs(q1) <= angle_tol and abs(q2) <= angle_tol and abs(q1d) <= rate_tol and abs(q2d) <= rate_tol):
+                last_out = t
+            # status checks on the current state
+            if not math.isfinite(q1 + q2 + q1d + q2d):
+                status, message = "fell", "the state became non-finite"
+            elif abs(q1) >= FALL_BOUND or float(d.xpos[ids["root"], 2]) < root_z0 - 0.3:
+                status, message = "fell", f"|q1| reached {FALL_BOUND} rad"
+            elif bkx >= hi - 1e-3 or bkx <= lo + 1e-3:
+                status, message = "joint_limit", "back_bkx reached its position limit"
+            elif abs(foot_roll) >= FOOT_TIP_BOUND:
+                status, message = "foot_tipped", f"the stance foot rolled {foot_roll:+.3f} rad (tipping on its edge)"
+            elif k % 10 == 0 and d.ncon:
+                geoms = d.contact.geom[: d.ncon]
+                if np.isin(geoms, list(swing)).any():
+                    status, message = "fell", "the lifted foot touched the ground"
+            cmd = ctrl(t, (q1, q2), (q1d, q2d))
+            tau_ff, q2r, q2dr, kp, kv = cmd
+            m.actuator_biasprm[wa, 1] = -kp
+            m.actuator_biasprm[wa, 2] = -kv
+            d.ctrl[wa] = -(tau_ff + ff) + kp * (self.waist_post - q2r) + kv * (-q2dr)
+            d.xfrc_applied[ids["utorso"], 1] = push_force if t < PUSH_DURATION else 0.0
+            mujoco.mj_step2(m, d)
+            rec[k] = (t, q1, q2, q1d, q2d, bkx, float(d.qpos[ids["ankle_qpos"]]),
+                      float(d.actuator_force[wa]),
+                      float(d.actuator_force[aa] + d.qfrc_passive[ids["ankle_dof"]]),
+                      com_y - anchor_y, foot_roll, 0.0)
+            if status is not None or k == n:
+                break
+            for _ in range(self.n_sub - 1):
+                mujoco.mj_step(m, d)
+                if d.actuator_force[aa] != 0.0 or d.qfrc_passive[ids["ankle_dof"]] != 0.0:
+                    rec[k, 11] = 1.0
+            mujoco.mj_step1(m, d)
+        wall = time.perf_counter() - t0
+        r = rec[: k + 1]
+        t_end = float(r[-1, 0])
+        settle_time = math.nan
+        if status is None:
+            if t_end - last_out >= settle_hold:
+                status, message = "balanced", "upright and at rest within the settle band"
+                settle_time = last_out
+            else:
+                status, message = "unsettled", "did not settle within the duration"
+        # reset the shared model's waist servo
+        m.actuator_biasprm[wa, :] = 0.0
+        res = AtlasResult(
+            t=r[:, 0], q=r[:, 1:3], qd=r[:, 3:5], back_bkx=r[:, 5], ankle=r[:, 6], back_torque=r[:, 7],
+            ankle_torque=r[:, 8], com_y=r[:, 9], foot_roll=r[:, 10], status=status, message=message,
+            controller=controller, gains=g, lean=float(lean), push=float(push),
+            foot_edges=tuple(ed), waist_limits=(lo, hi), wall_time=wall, sim_time=t_end,
+            settle_time=settle_time,
+        )
+        res.extra["ankle_torque_nonzero_substeps"] = int(np.nansum(r[:, 11]))
+        res.extra["posture_offset"] = self.theta0
+        res.extra["waist_gravity_ff"] = ff
+        if frames:
+            res.extra["frames"] = frames
+        return res
