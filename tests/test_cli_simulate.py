@@ -142,3 +142,12 @@ def test_human_readable_output(workdir):
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.startswith("status")
     assert "final_state" in proc.stdout and proc.stderr == ""
+
+
+@pytest.mark.xfail(strict=True, reason="bug: a non-UTF-8 params file escapes as UnicodeDecodeError "
+                   "(params.py from_file catches only OSError): traceback and exit 1")
+def test_non_utf8_params_file_exits_2(workdir):
+    (workdir / "binary.toml").write_bytes(b"\xff\xfe\x00m1 = 1\n")
+    proc = run_cli("--params", "binary.toml", "--duration", "0.01", cwd=workdir)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "binary.toml" in proc.stderr

@@ -157,3 +157,12 @@ def test_load_params_presets(spec, seed_params):
 def test_load_params_unknown_preset_names_it():
     with pytest.raises(ParameterError, match="'atlas-v9'"):
         load_params("atlas-v9")
+
+
+@pytest.mark.xfail(strict=True, reason="bug: params.py from_file catches only OSError around read_text(); "
+                   "a non-UTF-8 file raises UnicodeDecodeError (a traceback, exit 1, in the CLI)")
+def test_non_utf8_file_raises_parameter_error(tmp_path):
+    f = tmp_path / "binary.toml"
+    f.write_bytes(b"\xff\xfe\x00m1 = 1\n")
+    with pytest.raises(ParameterError, match="binary.toml"):
+        AcrobotParams.from_file(f)
