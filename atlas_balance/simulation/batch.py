@@ -351,19 +351,54 @@ class DaskUnavailable(SimulationError):
     """The Dask extra is missing or the scheduler cannot be reached."""
 
 
+def _probe(address: str, timeout: float) -> None:
+    """Fail fast on a TCP address nothing listens on (refused, unroutable, unknown host)."""
+    import socket
+
+    scheme, sep, rest = address.partition("://")
+    if not sep:
+        scheme, rest = "tcp", address
+    if scheme not in ("tcp", "tls"):
+        return
+    host, _, port = rest.rpartition(":")
+    if not host or not port.isdigit():
+        raise DaskUnavailable(f"dask scheduler address {address!r} must look like tcp://HOST:PORT")
+    host = host.strip("[]")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise DaskUnavailable(f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s ({why})") from None
+
+
 def connect_dask(address: str, timeout: float = 5.0):
     """A ``distributed.Client`` for ``address`` or a :class:`DaskUnavailable` naming why."""
     try:
-        from distributed import Client
+        import distributed
     except ImportError:
         raise DaskUnavailable("--dask-scheduler needs the Dask extra: pip install 'atlas-balance[dask]'") from None
     if not isinstance(address, str) or not address.strip():
         raise DaskUnavailable(f"dask scheduler address {address!r} is empty")
+    address = address.strip()
+    _probe(address, timeout)
+    made = []
+
+    class _Client(distributed.Client):
+        def __init__(self, *a, **k):
+            made.append(self)
+            super().__init__(*a, **k)
+
     try:
-        return Client(address, timeout=f"{timeout}s", set_as_default=False)
-    except (OSError, TimeoutError, ValueError) as exc:
+        return _Client(address, timeout=f"{timeout}s", set_as_default=False)
+    except Exception as exc:
+        for c in made:  # a half-built client would try (and fail, noisily) to close at exit
+            try:
+                c.status = "closed"
+            except Exception:
+                pass
         raise DaskUnavailable(
-            f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s ({type(exc).__name__})"
+            f"cannot connect to a Dask scheduler at {address!r} within {timeout:g} s ({type(exc).__name__})"
         ) from None
 
 
