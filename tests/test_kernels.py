@@ -157,3 +157,18 @@ def test_sliding_u_max_saturates(seed_params):
     out = np.zeros(CK.N_OUT)
     u = CK.sliding_mode_u(cm, gains, 0.1, 0.0, 0.0, 0.0, out)
     assert abs(u) == 3.0
+
+
+def test_waist_friction_only_dissipates_energy(seed_params):
+    """With zero commanded torque, viscous and Coulomb waist friction never add energy."""
+    from atlas_balance import total_energy
+
+    plant = MK.plant_vector(seed_params, viscous=0.5, coulomb=0.3, coulomb_eps=0.01)
+    cmd = np.zeros(5)
+    s = np.array([2.5, -1.0, 1.0, -2.0])
+    E = [total_energy(seed_params, s[:2], s[2:])]
+    for _ in range(2000):
+        MK.rk4_step(plant, cmd, s, 1e-3)
+        E.append(total_energy(seed_params, s[:2], s[2:]))
+    dE = np.diff(E)
+    assert np.all(dE <= 1e-9) and E[-1] < E[0] - 0.1
