@@ -89,6 +89,18 @@ def test_perturbations_degrade(seed_params):
     assert rep["headline"]["most_sensitive_param"] == "L1"
 
 
+def test_coulomb_friction_breaks_torque_control_not_the_pd_interface(seed_params):
+    """The note's reason for the PD interface: waist Coulomb friction. 2 N m is harmless to the
+    stiff servo of sliding-pd and fatal to computed-torque sliding-torque."""
+    states = make_test_states(0.03, 0)
+    kw = dict(states=states, duration=5.0, factors=["coulomb"], levels={"coulomb": (2.0,)}, mc_samples=0)
+    pd = robustness_study(seed_params, "sliding-pd", **kw)["factors"]["coulomb"]
+    tq = robustness_study(seed_params, "sliding-torque", **kw)["factors"]["coulomb"]
+    assert pd["levels"] == [2.0]
+    assert pd["success_rate"] == [1.0]
+    assert tq["success_rate"] == [0.0]
+
+
 def test_servo_bandwidth_scales_pd_gains(seed_params):
     states = make_test_states(0.03, 0)
     rep = robustness_study(seed_params, "sliding-pd", states=states, duration=3.0,

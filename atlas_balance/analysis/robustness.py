@@ -17,7 +17,7 @@ Factors (name: what varies; the "zero" level is the nominal condition):
   kept at its nominal value; so ratio r gives kp = r^2 kp0, kv = r kv0; zero 1.0. Only for
   controllers that use the servo gains (``sliding-pd``).
 * ``torque_limit`` [N m]: waist torque limit, levels as fractions of the nominal peak torque
-  over the test states; zero = the base limit (default none).
+  over the successfully recovered test states; zero = the base limit (default none).
 
 With every factor at its zero level the runs are exactly the nominal runs (same options, same
 controller, a parameter copy scaled by 1.0), so the zero level reproduces plain
@@ -321,7 +321,9 @@ def robustness_study(
                "max_abs_tau2": nominal_runs["max_abs_tau2"].tolist(),
                "max_abs_q2": nominal_runs["max_abs_q2"].tolist()}
     tick("nominal")
-    finite_tau = np.asarray(nominal_runs["max_abs_tau2"])[np.isfinite(nominal_runs["max_abs_tau2"])]
+    taus = np.asarray(nominal_runs["max_abs_tau2"], float)
+    ok = np.asarray(nominal_runs["success"], bool) & np.isfinite(taus)
+    finite_tau = taus[ok] if ok.any() else taus[np.isfinite(taus)]  # peak of the recovered runs
     peak_tau = float(np.max(finite_tau)) if finite_tau.size else math.nan
     if not math.isfinite(peak_tau) or peak_tau <= 0:
         peak_tau = float(ev.controller.params.total_mass * params.g)  # fallback scale

@@ -57,9 +57,12 @@ def plot_robustness(report: dict, path) -> None:
                 ax.set_xscale("symlog", linthresh=min(v for v in xs_o if v > 0))
         ax2 = ax.twinx()
         ax2.plot(xs_o, [v if _finite(v) else float("nan") for v in st], "s--", color="C1", ms=3)
+        ax2.ticklabel_format(axis="y", useOffset=False)
         ax2.set_ylabel("median settle [s]", fontsize=7, color="C1")
         ax2.tick_params(labelsize=7, colors="C1")
         ax.set_ylabel("success rate", fontsize=7, color="C0")
+    if factors:
+        flat[0].legend(fontsize=6, loc="lower left")
     k = len(factors)
     if mc.get("samples"):
         ax = flat[k]
