@@ -144,10 +144,20 @@ def test_human_readable_output(workdir):
     assert "final_state" in proc.stdout and proc.stderr == ""
 
 
-@pytest.mark.xfail(strict=True, reason="bug: a non-UTF-8 params file escapes as UnicodeDecodeError "
-                   "(params.py from_file catches only OSError): traceback and exit 1")
 def test_non_utf8_params_file_exits_2(workdir):
     (workdir / "binary.toml").write_bytes(b"\xff\xfe\x00m1 = 1\n")
     proc = run_cli("--params", "binary.toml", "--duration", "0.01", cwd=workdir)
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and "binary.toml" in proc.stderr
+
+
+def test_output_file_has_default_permissions(workdir):
+    """Atomic writes go through mkstemp (0600); the final file must get the umask's mode."""
+    import os
+    import stat
+
+    mask = os.umask(0)
+    os.umask(mask)
+    proc = run_cli("--duration", "0.01", "--out", "run.csv", cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    assert stat.S_IMODE((workdir / "run.csv").stat().st_mode) == 0o666 & ~mask

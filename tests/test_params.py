@@ -159,8 +159,6 @@ def test_load_params_unknown_preset_names_it():
         load_params("atlas-v9")
 
 
-@pytest.mark.xfail(strict=True, reason="bug: params.py from_file catches only OSError around read_text(); "
-                   "a non-UTF-8 file raises UnicodeDecodeError (a traceback, exit 1, in the CLI)")
 def test_non_utf8_file_raises_parameter_error(tmp_path):
     f = tmp_path / "binary.toml"
     f.write_bytes(b"\xff\xfe\x00m1 = 1\n")

@@ -121,6 +121,7 @@ def atomic_write(path: str | Path, mode: str = "wb"):
         raise UsageError(f"output folder {str(parent)!r} does not exist")
     fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=path.suffix)
     os.close(fd)
+    _public_mode(tmp)
     try:
         with open(tmp, mode) as fh:
             yield fh
@@ -148,6 +149,7 @@ class _AtomicPath:
             raise UsageError(f"output folder {str(parent)!r} does not exist")
         fd, self.tmp = tempfile.mkstemp(dir=parent, prefix=f".{self.path.stem}.", suffix=self.path.suffix)
         os.close(fd)
+        _public_mode(self.tmp)
         return Path(self.tmp)
 
     def __exit__(self, exc_type, exc, tb):
@@ -159,6 +161,13 @@ class _AtomicPath:
             except OSError:
                 pass
         return False
+
+
+def _public_mode(tmp) -> None:
+    """mkstemp creates 0600 files; give the output the permissions a plain open() would."""
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o666 & ~mask)
 
 
 def fail(message: str) -> int:

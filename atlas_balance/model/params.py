@@ -146,7 +146,9 @@ class AcrobotParams:
         """
         path = Path(path)
         try:
-            text = path.read_text()
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise ParameterError(f"parameters file {str(path)!r} is not UTF-8 text: {exc.reason}") from None
         except OSError as exc:
             raise ParameterError(f"cannot read parameters file {str(path)!r}: {exc.strerror}") from None
         suffix = path.suffix.lower()
