@@ -141,3 +141,29 @@ def test_cli_bad_input_exits_2(tmp_path, args, needle):
     assert "Traceback" not in p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], p.stderr
+
+
+class _Stream:
+    def __init__(self, tty):
+        self.tty, self.text = tty, ""
+
+    def isatty(self):
+        return self.tty
+
+    def write(self, s):
+        self.text += s
+
+    def flush(self):
+        pass
+
+
+def test_line_progress_only_on_a_terminal():
+    from atlas_balance.cli.tune_cmd import LineProgress
+
+    tty, pipe, quiet = _Stream(True), _Stream(False), _Stream(True)
+    for stream, q in ((tty, False), (pipe, False), (quiet, True)):
+        prog = LineProgress("tune", quiet=q, stream=stream, every=0.0)
+        prog(1, 2, "a")
+        prog(2, 2, "b")
+    assert tty.text.count("\n") == 2 and "tune: 2/2" in tty.text and tty.text.endswith("b\n")
+    assert pipe.text == "" and quiet.text == ""
