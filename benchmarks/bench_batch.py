@@ -116,7 +116,8 @@ def bench_ours(params, n, duration, workers) -> dict:
     x0[:, 0] = rng.uniform(-0.1, 0.1, n)
     x0[:, 2] = rng.uniform(-0.5, 0.5, n)
     opts = SimulationOptions(control_rate=1000.0)
-    simulate_batch(params, ctrl, x0[:8], 0.01, opts)  # compile / load the cache
+    # compile / load the cache, and start the worker processes (kept for later batches)
+    simulate_batch(params, ctrl, x0[:64], 0.01, opts, workers=workers, chunk_size=8)
     r = simulate_batch(params, ctrl, x0, duration, opts, workers=workers)
     s = r.summary()
     return {k: s[k] for k in ("n_runs", "duration", "state_steps", "control_steps", "elapsed",
@@ -129,11 +130,11 @@ import resource, sys, time, json
 import numpy as np
 from atlas_balance import AcrobotParams, SimulationOptions, make_controller, simulate_batch
 if __name__ == "__main__":
-    workers = int(sys.argv[1])
+    workers, a, b = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
     p = AcrobotParams.seed_example()
     c = make_controller("sliding-pd", p)
-    q1 = np.linspace(-0.3, 0.3, 1000)
-    q1d = np.linspace(-1.5, 1.5, 1000)
+    q1 = np.linspace(-a, a, 1000)
+    q1d = np.linspace(-b, b, 1000)
     Q1, Q1D = np.meshgrid(q1, q1d, indexing="ij")
     x0 = np.zeros((Q1.size, 4)); x0[:, 0] = Q1.ravel(); x0[:, 2] = Q1D.ravel()
     t = time.perf_counter()
@@ -141,7 +142,8 @@ if __name__ == "__main__":
     el = time.perf_counter() - t
     self_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     child_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
-    print(json.dumps({"n_runs": r.n_runs, "duration": 3.0, "elapsed": el,
+    print(json.dumps({"n_runs": r.n_runs, "duration": 3.0, "elapsed": el, "workers": workers,
+                      "grid": f"q1=-{a}:{a}:1000,q1d=-{b}:{b}:1000", "counts": r.counts(),
                       "state_steps": r.state_steps,
                       "state_steps_per_second": r.state_steps_per_second,
                       "success_fraction": float(r.success.mean()),
@@ -149,8 +151,9 @@ if __name__ == "__main__":
 """
 
 
-def bench_memory(workers) -> dict:
-    out = subprocess.run([sys.executable, "-c", _MEMORY_CHILD, str(workers)], capture_output=True, text=True)
+def bench_memory(workers, q1_range=0.6, q1d_range=3.0) -> dict:
+    out = subprocess.run([sys.executable, "-c", _MEMORY_CHILD, str(workers), str(q1_range), str(q1d_range)],
+                         capture_output=True, text=True)
     if out.returncode != 0:
         return {"error": out.stderr.strip().splitlines()[-1:]}
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -163,7 +166,13 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=2, help="processes (ours) and rollout threads (MuJoCo)")
     ap.add_argument("--mj-n", type=int, default=10_000, help="states in the MuJoCo rollout")
     ap.add_argument("--mj-steps", type=int, default=100, help="steps per MuJoCo rollout")
+    ap.add_argument("--rounds", type=int, default=3,
+                    help="alternate ours and MuJoCo this many times; the ratio is the median (a shared "
+                         "machine's load then hits both alike)")
     ap.add_argument("--memory", action="store_true", help="also the 1e6 x 3 s peak-memory sweep")
+    ap.add_argument("--memory-only", action="store_true", help="only the peak-memory sweep")
+    ap.add_argument("--memory-grid", type=float, nargs=2, default=(0.6, 3.0), metavar=("Q1", "Q1D"),
+                    help="half-widths of the 1000 x 1000 q1 x q1_dot grid of the memory sweep")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -173,12 +182,30 @@ def main(argv=None) -> int:
     step = SimulationOptions(control_rate=1000.0).step
     report = {"machine_cpus": os.cpu_count(), "physics_dt": step,
               "state_step": "one RK4 physics step of one state"}
+    if args.memory_only:
+        report["memory_1e6_x_3s"] = bench_memory(args.workers, *args.memory_grid)
+        print(json.dumps(report, indent=2))
+        return 0
     report["mujoco_vs_ours_passive_max_abs_diff"] = check_equivalence(params, step)
-    report["ours"] = bench_ours(params, args.n, args.duration, args.workers)
-    report["mujoco"] = bench_mujoco(params, step, args.mj_n, args.mj_steps, args.workers)
-    report["ratio"] = report["ours"]["state_steps_per_second"] / report["mujoco"]["state_steps_per_second"]
+    rounds = []
+    for _ in range(max(1, args.rounds)):
+        o = bench_ours(params, args.n, args.duration, args.workers)
+        m = bench_mujoco(params, step, args.mj_n, args.mj_steps, args.workers)
+        rounds.append({"ours": o, "mujoco": m,
+                       "ratio": o["state_steps_per_second"] / m["state_steps_per_second"]})
+    med = sorted(range(len(rounds)), key=lambda i: rounds[i]["ratio"])[len(rounds) // 2]
+    report["rounds"] = [{"ours_state_steps_per_second": r["ours"]["state_steps_per_second"],
+                         "mujoco_state_steps_per_second": r["mujoco"]["state_steps_per_second"],
+                         "ratio": r["ratio"]} for r in rounds]
+    report["ours"] = rounds[med]["ours"]
+    report["mujoco"] = rounds[med]["mujoco"]
+    report["ratio"] = rounds[med]["ratio"]
+    try:
+        report["load_average"] = os.getloadavg()
+    except OSError:
+        pass
     if args.memory:
-        report["memory_1e6_x_3s"] = bench_memory(args.workers)
+        report["memory_1e6_x_3s"] = bench_memory(args.workers, *args.memory_grid)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -190,7 +217,10 @@ def main(argv=None) -> int:
           f"{o['state_steps_per_second']:.3e} state-steps/s ({o['control_steps_per_second']:.3e} control steps/s)")
     print(f"mujoco passive rollout RK4:    {m['n']} states x {m['nstep']} steps, {m['threads']} thread(s): "
           f"{m['state_steps']:.3e} state-steps in {m['elapsed']:.2f} s = {m['state_steps_per_second']:.3e} state-steps/s")
-    print(f"ratio ours / mujoco: {report['ratio']:.1f}x (target >= 50x)")
+    print(f"ratio ours / mujoco: {report['ratio']:.1f}x (median of {len(report['rounds'])} alternating rounds: "
+          + ", ".join(f"{r['ratio']:.1f}x" for r in report["rounds"]) + "; target >= 50x)")
+    if "load_average" in report:
+        print("load average (1, 5, 15 min): " + ", ".join(f"{v:.2f}" for v in report["load_average"]))
     if args.memory:
         mm = report["memory_1e6_x_3s"]
         if "error" in mm:
