@@ -43,9 +43,12 @@ def import_mujoco():
 
 
 #: Servo stiffness of the frozen joints: the URDF effort reached at this error [rad].
-HOLD_ERROR = 0.001
+HOLD_ERROR = 0.002
 #: Damping of the frozen-joint servos as a fraction of their stiffness [s].
-HOLD_DAMPING_TIME = 0.01
+HOLD_DAMPING_TIME = 0.02
+#: Rotor inertia added to every held joint [kg m^2]: keeps the stiff servos on light distal
+#: links (hands, lidar, feet) stable at a 1 ms step; the two acrobot joints get none.
+HOLD_ARMATURE = 0.1
 #: Ankle lock (settling and static experiments) [N m/rad, N m s/rad].
 ANKLE_LOCK_KP = 2.0e4
 ANKLE_LOCK_KV = 1.0e3
@@ -127,6 +130,15 @@ def build_model(urdf: str | Path | RobotModel, stance: str = "right", posture="z
     floor.friction = list(FRICTION)
     floor.solref = list(CONTACT_SOLREF)
     floor.solimp = list(CONTACT_SOLIMP)
+    # a weld of the stance foot to the world, off by default: static experiments switch it on
+    weld = spec.add_equality()
+    weld.name = "stance_foot_weld"
+    weld.type = mujoco.mjtEq.mjEQ_WELD
+    weld.objtype = mujoco.mjtObj.mjOBJ_BODY
+    weld.name1 = names["foot"]
+    weld.name2 = "world"
+    weld.active = False
+    weld.solref = [0.002, 1.0]
     hold = {}
     for j in spec.joints:
         if j.type != mujoco.mjtJoint.mjJNT_HINGE:
@@ -157,6 +169,7 @@ def build_model(urdf: str | Path | RobotModel, stance: str = "right", posture="z
             a.gainprm[0] = kp
             a.biasprm[1], a.biasprm[2] = -kp, -kv
             hold[j.name] = (kp, kv)
+            j.armature = HOLD_ARMATURE
     try:
         model = spec.compile()
     except Exception as exc:
@@ -177,6 +190,7 @@ def build_model(urdf: str | Path | RobotModel, stance: str = "right", posture="z
         "talus": bid(talus), "foot": bid(names["foot"]), "swing_foot": bid(names["swing_foot"]),
         "utorso": bid(robot.joints[WAIST_JOINT].child), "root": bid(robot.root),
         "floor_geom": mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, "floor"),
+        "foot_weld": mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_EQUALITY, "stance_foot_weld"),
     }
     am.ids["foot_geoms"] = [i for i in range(model.ngeom) if model.geom_bodyid[i] == am.ids["foot"]]
     am.ids["swing_geoms"] = [i for i in range(model.ngeom) if model.geom_bodyid[i] == am.ids["swing_foot"]]
@@ -229,6 +243,23 @@ def place(am: AtlasModel, data, ankle: float, waist: float, foot_z: float = 0.0)
         if jn in (WAIST_JOINT,):
             continue
         data.ctrl[ai] = data.qpos[hq[jn]]
+    mujoco.mj_forward(m, data)
+
+
+def weld_foot(am: AtlasModel, data) -> None:
+    """Weld the stance foot to the world where it is now (static experiments)."""
+    mujoco = import_mujoco()
+    m, i = am.model, am.ids["foot_weld"]
+    f = am.ids["foot"]
+    # eq_data (weld): anchor on body 2 (3), relpose of body 1 in body 2 (pos 3, quat 4), torquescale
+    # relpose = pose of body 2 (world) in body 1's (foot) frame
+    R = data.xmat[f].reshape(3, 3)
+    m.eq_data[i, :] = 0.0
+    m.eq_data[i, 3:6] = -R.T @ data.xpos[f]
+    q = data.xquat[f]
+    m.eq_data[i, 6:10] = (q[0], -q[1], -q[2], -q[3])
+    m.eq_data[i, 10] = 1.0
+    data.eq_active[i] = 1
     mujoco.mj_forward(m, data)
 
 
