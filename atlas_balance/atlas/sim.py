@@ -114,10 +114,10 @@ class AtlasBalance:
     """A compiled single-support model with its identification: run many balance trials."""
 
     def __init__(self, urdf=None, stance="right", posture="zero", lift=0.5, physics_dt=0.001,
-                 control_rate=1000.0, model: AtlasModel | None = None):
+                 control_rate=1000.0, model: AtlasModel | None = None, robot=None):
         if not (math.isfinite(control_rate) and control_rate > 0):
             raise AtlasSimError(f"control_rate={control_rate!r} must be > 0")
-        self.am = model or build_model(urdf, stance, posture, lift, physics_dt)
+        self.am = model or build_model(urdf, stance, posture, lift, physics_dt, robot=robot)
         self.ident: Identification = identify(self.am.robot, self.am.stance, self.am.posture)
         ctrl_dt = 1.0 / control_rate
         self.n_sub = int(round(ctrl_dt / self.am.model.opt.timestep))
@@ -268,3 +268,70 @@ class AtlasBalance:
         if frames:
             res.extra["frames"] = frames
         return res
+
+
+def push_initial_velocity(ab: AtlasBalance, push: float) -> tuple[float, float]:
+    """Acrobot (q1_dot, q2_dot) right after a lateral impulse ``push`` [N s] (+ = toward the
+    robot's left) at the torso's centre of mass, from the impulse-momentum balance
+    M(0) dq_dot = J^T P with J the torso COM's lateral Jacobian at the balanced pose."""
+    pr = ab.ident.planar
+    y1, z1, y2, z2 = pr.configure(ab.theta0, 0.0)
+    names = pr.link2.names
+    torso = ab.am.robot.joints[WAIST_JOINT].child
+    i = names.index(torso) if torso in names else int(np.argmax(pr.link2.mass))
+    from ..identification.reduce import _rot_yz
+
+    wy, wz = _rot_yz(pr.waist_yz[0], pr.waist_yz[1], ab.theta0)
+    zp = float(z2[i])
+    J = np.array([zp, zp - float(wz)])
+    p = ab.params
+    M = np.array([[p.a + p.b + 2 * p.c, p.b + p.c], [p.b + p.c, p.b]])
+    dq = np.linalg.solve(M, J * push)
+    return float(dq[0]), float(dq[1])
+
+
+def acrobot_prediction(ab: AtlasBalance, controller: str, lean: float = 0.0, push: float = 0.0,
+                       duration: float = 6.0, gains: dict | None = None) -> dict:
+    """The same case on the identified acrobot (package simulator) with the URDF's waist torque
+    and position limits and the same gains."""
+    from ..simulation import SimulationOptions, simulate
+
+    ctrl, g = ab.controller(controller, **(gains or {}))
+    qd1, qd2 = push_initial_velocity(ab, push) if push else (0.0, 0.0)
+    lo, hi = ab.am.waist_range
+    opts = SimulationOptions(control_rate=1.0 / ab.control_dt, tau_max=ab.am.waist_effort,
+                             q2_limit=min(abs(lo), abs(hi)), fall_bound=FALL_BOUND)
+    res = simulate(ab.params, ctrl, [lean, 0.0, qd1, qd2], duration, opts)
+    s = res.summary()
+    return {"status": s["status"], "max_abs_q2": s["max_abs_q2"], "max_abs_tau2": s["max_abs_tau2"],
+            "settle_time": s["settle_time"], "initial_state": [lean, 0.0, qd1, qd2]}
+
+
+def recovery_limits(ab: AtlasBalance, controller: str, kind: str = "lean", duration: float = 6.0,
+                    hi: float | None = None, iterations: int = 7, gains: dict | None = None,
+                    accept=("balanced",)) -> dict:
+    """Largest recoverable lean [rad] or push [N s] toward each side, in 3D and on the acrobot,
+    by bisection (a case is recovered when its status is in ``accept``)."""
+    if kind not in ("lean", "push"):
+        raise AtlasSimError(f"kind={kind!r} must be 'lean' or 'push'")
+    hi = hi if hi is not None else (0.06 if kind == "lean" else 60.0)
+    out = {}
+    for side, sgn in (("left", 1.0), ("right", -1.0)):
+        for model in ("3d", "acrobot"):
+            lo_v, hi_v = 0.0, hi
+            for _ in range(iterations):
+                mid = 0.5 * (lo_v + hi_v)
+                kw = {kind: sgn * mid}
+                if model == "3d":
+                    st = ab.run(controller, duration=duration, gains=gains, **kw).status
+                else:
+                    st = acrobot_prediction(ab, controller, duration=duration, gains=gains, **kw)["status"]
+                if st in accept:
+                    lo_v = mid
+                else:
+                    hi_v = mid
+            out[f"{model}_{side}"] = lo_v
+    out["kind"] = kind
+    out["unit"] = "rad" if kind == "lean" else "N s"
+    out["resolution"] = hi / 2**iterations
+    return out
