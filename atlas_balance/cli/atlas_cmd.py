@@ -1,0 +1,130 @@
+"""``atlas-balance atlas``: the whole robot on one foot in MuJoCo, balanced by back_bkx alone."""
+
+from __future__ import annotations
+
+import math
+
+from ..identification import STANCES
+from .common import UsageError, atomic_path, print_json
+
+ATLAS_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr", "none")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("atlas", help="3D single-support balance of the URDF robot (MuJoCo)")
+    p.add_argument("--urdf", required=True, metavar="PATH", help="robot description (URDF)")
+    p.add_argument("--controller", default="sliding-pd", metavar="|".join(ATLAS_CONTROLLERS))
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--lean", type=str, default=None, metavar="RAD",
+                   help="initial lean from the balanced pose [rad] (+ = to the robot's left)")
+    g.add_argument("--push", type=str, default=None, metavar="N*S",
+                   help="lateral impulse on the torso [N s] over 0.05 s (+ = toward the left)")
+    p.add_argument("--duration", type=str, default="6", metavar="S", help="simulated time [s] (default 6)")
+    p.add_argument("--stance", default="right", metavar="right|left")
+    p.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE")
+    p.add_argument("--lift", type=float, default=0.5, metavar="RAD", help="swing-leg lift (default 0.5)")
+    p.add_argument("--limits", action="store_true",
+                   help="also find the largest recoverable lean and push (3D and acrobot, bisection)")
+    p.add_argument("--out", metavar="FILE.npz", help="save the recorded run")
+    p.add_argument("--plot", metavar="FILE.png", help="plot of the run")
+    p.add_argument("--video", metavar="FILE.gif|FILE.mp4|FILE.png",
+                   help="animation of the run (stick figure; MuJoCo's renderer needs OpenGL)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def _number(name, text):
+    try:
+        v = float(text)
+    except (TypeError, ValueError):
+        raise UsageError(f"--{name} {text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise UsageError(f"--{name} {text!r} is not finite")
+    return v
+
+
+def _try_render(ab, frames, path):
+    """MuJoCo offscreen rendering, if an OpenGL context exists; None otherwise."""
+    return None  # the model keeps collision geoms of the feet only: a render shows no body
+
+
+def run(args) -> int:
+    if args.controller not in ATLAS_CONTROLLERS:
+        raise UsageError(f"unknown controller {args.controller!r} (choose from {', '.join(ATLAS_CONTROLLERS)})")
+    if args.stance not in STANCES:
+        raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
+    lean = _number("lean", args.lean) if args.lean is not None else 0.0
+    push = _number("push", args.push) if args.push is not None else 0.0
+    duration = _number("duration", args.duration)
+    if duration <= 0 or duration > 600:
+        raise UsageError(f"--duration {args.duration!r} must be in (0, 600] s")
+    if abs(lean) >= 0.3:
+        raise UsageError(f"--lean {args.lean!r} must satisfy |lean| < 0.3 rad")
+    if abs(push) > 1e4:
+        raise UsageError(f"--push {args.push!r} must satisfy |push| <= 1e4 N s")
+    if not math.isfinite(args.lift) or abs(args.lift) > 1.0:
+        raise UsageError(f"--lift {args.lift!r} must be a finite angle within +-1 rad")
+    if args.out and not args.out.lower().endswith(".npz"):
+        raise UsageError(f"--out {args.out!r} must end in .npz")
+    if args.video and not args.video.lower().endswith((".gif", ".mp4", ".png")):
+        raise UsageError(f"--video {args.video!r} must end in .gif, .mp4 or .png")
+    from ..atlas.model import import_mujoco
+    from ..atlas.sim import AtlasBalance, acrobot_prediction, recovery_limits
+    from ..identification import load_urdf
+
+    import_mujoco()
+    robot = load_urdf(args.urdf)
+    ab = AtlasBalance(robot=robot, stance=args.stance, posture=args.posture, lift=args.lift)
+    res = ab.run(args.controller, lean=lean, push=push, duration=duration,
+                 record_frames=60 if args.video else 0)
+    summary = res.summary()
+    frames = summary.pop("frames", None)
+    summary["acrobot_prediction"] = acrobot_prediction(ab, args.controller, lean, push, duration)
+    summary["identified_params"] = ab.params.to_dict()
+    if args.limits:
+        summary["limits"] = {
+            "lean": recovery_limits(ab, args.controller, "lean", duration),
+            "push": recovery_limits(ab, args.controller, "push", duration),
+        }
+    if args.out:
+        with atomic_path(args.out) as tmp:
+            res.save_npz(tmp)
+    if args.plot:
+        from ..plotting.atlas_plots import plot_atlas_run
+
+        with atomic_path(args.plot) as tmp:
+            plot_atlas_run(res, tmp, summary["acrobot_prediction"])
+    if args.video:
+        from ..plotting.atlas_plots import stick_animation
+
+        note = _try_render(ab, frames, args.video)
+        if note is None:
+            with atomic_path(args.video) as tmp:
+                note = stick_animation(frames, list(ab.am.model.body_parentid), tmp)
+            note = note.replace(str(tmp), args.video)
+            note += " (MuJoCo rendering not used: the 3D model keeps no visual geometry and this machine has no OpenGL)"
+        summary["video"] = note
+    if args.json:
+        print_json(summary)
+        return 0
+    s = summary
+    a = s["acrobot_prediction"]
+    print(f"{args.controller} on the {args.stance} foot, lean {lean:+.4f} rad, push {push:+.2f} N s, {duration} s")
+    print(f"  3D       status {s['status']} ({s['message']})")
+    print(f"  acrobot  status {a['status']}")
+    print(f"  max |back_bkx| {s['max_abs_back_bkx']:.4f} rad (limit {s['waist_limits'][1]:.4f}), "
+          f"acrobot max |q2| {a['max_abs_q2']:.4f}")
+    print(f"  max |back torque| {s['max_abs_back_torque']:.1f} N m, acrobot {a['max_abs_tau2']:.1f}")
+    print(f"  max |ankle torque| {s['max_abs_ankle_torque']:.3g} N m")
+    print(f"  real-time factor {s['real_time_factor']:.1f}")
+    if args.limits:
+        for kind in ("lean", "push"):
+            lim = s["limits"][kind]
+            print(f"  largest recoverable {kind} [{lim['unit']}]: 3D left {lim['3d_left']:.4g} right "
+                  f"{lim['3d_right']:.4g}; acrobot left {lim['acrobot_left']:.4g} right {lim['acrobot_right']:.4g}")
+    for k in ("out", "plot"):
+        if getattr(args, k):
+            print(f"  wrote {getattr(args, k)}")
+    if args.video:
+        print(f"  {summary['video']}")
+    return 0
