@@ -154,7 +154,11 @@ class AtlasBalance:
     def run(self, controller: str = "sliding-pd", lean: float = 0.0, push: float = 0.0,
             duration: float = 5.0, gains: dict | None = None, settle: float = 0.3,
             gravity_ff: bool = True, settle_hold: float = 0.5, angle_tol: float = 0.01,
-            rate_tol: float = 0.05, record_frames: int = 0) -> AtlasResult:
+            rate_tol: float = 0.05, waist_tol: float = 0.05, record_frames: int = 0) -> AtlasResult:
+        """One run. ``balanced``: for the last ``settle_hold`` s, |q1| <= angle_tol, |q2| <=
+        waist_tol (the waist may come to rest a little off its posture, on the equilibrium line
+        g = 0: the 3D robot's small model errors move the rest pose there) and both rates <=
+        rate_tol. Otherwise ``unsettled`` unless a failure ended the run first."""
         mujoco = import_mujoco()
         for nm, v in (("lean", lean), ("push", push), ("duration", duration), ("settle", settle)):
             if not math.isfinite(v):
@@ -210,7 +214,7 @@ class AtlasBalance:
             anchor_y = float(d.xanchor[ids["ankle_jnt"], 1])
             if frame_every and k % frame_every == 0:
                 frames.append((t, d.xpos.copy()))
-            if not (abs(q1) <= angle_tol and abs(q2) <= angle_tol and abs(q1d) <= rate_tol and abs(q2d) <= rate_tol):
+            if not (abs(q1) <= angle_tol and abs(q2) <= waist_tol and abs(q1d) <= rate_tol and abs(q2d) <= rate_tol):
                 last_out = t
             # status checks on the current state
             if not math.isfinite(q1 + q2 + q1d + q2d):
