@@ -202,51 +202,73 @@ class AtlasBalance:
         ed = self.ident.foot_y
         root_z0 = float(d.xpos[ids["root"], 2])
         swing = set(ids["swing_geoms"])
+        # hot loop: local names, plain floats, the compiled control kernel called directly
+        from ..controllers.kernels import control_step
+
+        xmat, cvel, qpos, qvel = d.xmat, d.cvel, d.qpos, d.qvel
+        scom, xanchor, xpos = d.subtree_com, d.xanchor, d.xpos
+        act_force, qfrc_passive, ctrl_arr, biasprm = d.actuator_force, d.qfrc_passive, d.ctrl, m.actuator_biasprm
+        talus, foot, root, utorso = ids["talus"], ids["foot"], ids["root"], ids["utorso"]
+        wq, wd, aq, ad, aj = ids["waist_qpos"], ids["waist_dof"], ids["ankle_qpos"], ids["ankle_dof"], ids["ankle_jnt"]
+        Rr = self.R_ref.tolist()
+        th0, wpost, dt = self.theta0, self.waist_post, self.control_dt
+        kind, cmv, gvec, cst, outv = ctrl.kind, ctrl.model_vector, ctrl.gain_vector, ctrl.cstate, ctrl.out
+        n_extra = self.n_sub - 1
+        swing_list = list(swing)
+        atan2, isfinite = math.atan2, math.isfinite
+        mj_step, mj_step1, mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
+        pushing = push_force != 0.0
         t0 = time.perf_counter()
+        c0 = time.process_time()
         k = 0
         for k in range(n + 1):
-            t = k * self.control_dt
-            q1, q2, q1d, q2d = self.measure(d)
-            bkx = float(d.qpos[ids["waist_qpos"]])
-            Rf = d.xmat[ids["foot"]].reshape(3, 3)
-            foot_roll = math.atan2(Rf[2, 1], Rf[2, 2])
-            com_y = float(d.subtree_com[ids["root"], 1])
-            anchor_y = float(d.xanchor[ids["ankle_jnt"], 1])
+            t = k * dt
+            r_t = xmat[talus].tolist()
+            # rotation of the talus relative to its reference, about world x (row 2 of R R_ref^T)
+            s21 = r_t[6] * Rr[1][0] + r_t[7] * Rr[1][1] + r_t[8] * Rr[1][2]
+            s22 = r_t[6] * Rr[2][0] + r_t[7] * Rr[2][1] + r_t[8] * Rr[2][2]
+            q1 = -atan2(s21, s22) - th0
+            q1d = -float(cvel[talus, 0])
+            bkx = float(qpos[wq])
+            q2 = wpost - bkx
+            q2d = -float(qvel[wd])
+            r_f = xmat[foot].tolist()
+            foot_roll = atan2(r_f[7], r_f[8])
+            com_y = float(scom[root, 1]) - float(xanchor[aj, 1])
             if frame_every and k % frame_every == 0:
-                frames.append((t, d.xpos.copy()))
+                frames.append((t, xpos.copy()))
             if not (abs(q1) <= angle_tol and abs(q2) <= waist_tol and abs(q1d) <= rate_tol and abs(q2d) <= rate_tol):
                 last_out = t
             # status checks on the current state
-            if not math.isfinite(q1 + q2 + q1d + q2d):
+            if not isfinite(q1 + q2 + q1d + q2d):
                 status, message = "fell", "the state became non-finite"
-            elif abs(q1) >= FALL_BOUND or float(d.xpos[ids["root"], 2]) < root_z0 - 0.3:
+            elif abs(q1) >= FALL_BOUND or float(xpos[root, 2]) < root_z0 - 0.3:
                 status, message = "fell", f"|q1| reached {FALL_BOUND} rad"
             elif bkx >= hi - 1e-3 or bkx <= lo + 1e-3:
                 status, message = "joint_limit", "back_bkx reached its position limit"
             elif abs(foot_roll) >= FOOT_TIP_BOUND:
                 status, message = "foot_tipped", f"the stance foot rolled {foot_roll:+.3f} rad (tipping on its edge)"
             elif k % 10 == 0 and d.ncon:
-                geoms = d.contact.geom[: d.ncon]
-                if np.isin(geoms, list(swing)).any():
+                if np.isin(d.contact.geom[: d.ncon], swing_list).any():
                     status, message = "fell", "the lifted foot touched the ground"
-            cmd = ctrl(t, (q1, q2), (q1d, q2d))
-            tau_ff, q2r, q2dr, kp, kv = cmd
-            m.actuator_biasprm[wa, 1] = -kp
-            m.actuator_biasprm[wa, 2] = -kv
-            d.ctrl[wa] = -(tau_ff + ff) + kp * (self.waist_post - q2r) + kv * (-q2dr)
-            d.xfrc_applied[ids["utorso"], 1] = push_force if t < PUSH_DURATION else 0.0
-            mujoco.mj_step2(m, d)
-            rec[k] = (t, q1, q2, q1d, q2d, bkx, float(d.qpos[ids["ankle_qpos"]]),
-                      float(d.actuator_force[wa]),
-                      float(d.actuator_force[aa] + d.qfrc_passive[ids["ankle_dof"]]),
-                      com_y - anchor_y, foot_roll, 0.0)
+            control_step(kind, cmv, gvec, cst, t, dt, q1, q2, q1d, q2d, outv)
+            tau_ff, q2r, q2dr, kp, kv = outv[:5].tolist()
+            biasprm[wa, 1] = -kp
+            biasprm[wa, 2] = -kv
+            ctrl_arr[wa] = -(tau_ff + ff) + kp * (wpost - q2r) - kv * q2dr
+            if pushing:
+                d.xfrc_applied[utorso, 1] = push_force if t < PUSH_DURATION else 0.0
+            mj_step2(m, d)
+            rec[k] = (t, q1, q2, q1d, q2d, bkx, float(qpos[aq]), float(act_force[wa]),
+                      float(act_force[aa]) + float(qfrc_passive[ad]), com_y, foot_roll, 0.0)
             if status is not None or k == n:
                 break
-            for _ in range(self.n_sub - 1):
-                mujoco.mj_step(m, d)
-                if d.actuator_force[aa] != 0.0 or d.qfrc_passive[ids["ankle_dof"]] != 0.0:
+            for _ in range(n_extra):
+                mj_step(m, d)
+                if act_force[aa] != 0.0 or qfrc_passive[ad] != 0.0:
                     rec[k, 11] = 1.0
-            mujoco.mj_step1(m, d)
+            mj_step1(m, d)
+        cpu = time.process_time() - c0
         wall = time.perf_counter() - t0
         r = rec[: k + 1]
         t_end = float(r[-1, 0])
@@ -267,6 +289,7 @@ class AtlasBalance:
             settle_time=settle_time,
         )
         res.extra["ankle_torque_nonzero_substeps"] = int(np.nansum(r[:, 11]))
+        res.extra["cpu_real_time_factor"] = t_end / cpu if cpu > 0 else math.inf
         res.extra["posture_offset"] = self.theta0
         res.extra["waist_gravity_ff"] = ff
         if frames:
