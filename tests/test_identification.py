@@ -192,6 +192,10 @@ def test_computed_matches_measured_on_3d_simulation(atlas_urdf, mujoco):
     moves = fast_moves(ab, reversals=8)
     c = compare(ab.ident, static, moves)
     assert static["n_poses"] >= 12
+    # pose by pose the measured gravity load matches the multibody computation within 20 N m
+    # (the loads span about +-60 N m in the band)
+    assert static["max_abs_diff_g"] < 20.0
+    assert np.ptp(static["g_measured"]) > 60.0
     assert abs(c["Kg1_multibody"]["rel_diff"]) < 0.08
     assert abs(c["Kg2_multibody"]["rel_diff"]) < 0.08
     assert abs(c["equilibrium_slope"]["rel_diff"]) < 0.08
