@@ -106,3 +106,24 @@ def test_atlas_json(atlas_urdf, mujoco, tmp_path, capsys):
     assert d["max_abs_back_bkx"] < 0.5236
     assert d["status"] in ("balanced", "unsettled")
     assert npz.stat().st_size > 0 and png.stat().st_size > 0
+
+
+def test_mujoco_missing_is_a_one_line_error(atlas_urdf, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # import mujoco -> ImportError
+    assert main(["atlas", "--urdf", str(atlas_urdf), "--duration", "0.1"]) == 2
+    assert "install atlas-balance[mujoco]" in _err(capsys)
+    assert main(["identify", "--urdf", str(atlas_urdf), "--measure"]) == 2
+    assert "install atlas-balance[mujoco]" in _err(capsys)
+    # the computed reduction itself needs no MuJoCo
+    assert main(["identify", "--urdf", str(atlas_urdf), "--json"]) == 0
+
+
+def test_atlas_video_png(atlas_urdf, mujoco, tmp_path, capsys):
+    png = tmp_path / "v.png"
+    assert main(["atlas", "--urdf", str(atlas_urdf), "--controller", "none", "--lean", "0.005",
+                 "--duration", "0.3", "--video", str(png), "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert png.stat().st_size > 1000
+    assert str(png) in d["video"]

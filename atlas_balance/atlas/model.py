@@ -87,7 +87,8 @@ def _with_free_root(text: str, root: str) -> str:
 
 
 def build_model(urdf: str | Path | RobotModel, stance: str = "right", posture="zero",
-                lift: float = 0.5, physics_dt: float = 0.001, robot: RobotModel | None = None) -> AtlasModel:
+                lift: float = 0.5, physics_dt: float = 0.001, robot: RobotModel | None = None,
+                keep_visual: bool = False) -> AtlasModel:
     """Compile the single-support model. ``posture`` as in
     :func:`atlas_balance.identification.posture_angles`; ``lift`` bends the swing leg [rad]."""
     mujoco = import_mujoco()
@@ -109,6 +110,8 @@ def build_model(urdf: str | Path | RobotModel, stance: str = "right", posture="z
     except Exception as exc:  # MuJoCo raises ValueError with its parser message
         raise UrdfError(f"MuJoCo cannot load URDF {str(path)!r}: {str(exc).splitlines()[0]}") from None
     spec.option.timestep = physics_dt
+    if keep_visual:  # for rendering only: keep the non-colliding collision shapes as visuals
+        spec.compiler.discardvisual = False
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_PYRAMIDAL
     feet = {names["foot"], names["swing_foot"]}

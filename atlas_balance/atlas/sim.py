@@ -236,7 +236,7 @@ class AtlasBalance:
             foot_roll = atan2(r_f[7], r_f[8])
             com_y = float(scom[root, 1]) - float(xanchor[aj, 1])
             if frame_every and k % frame_every == 0:
-                frames.append((t, xpos.copy()))
+                frames.append((t, xpos.copy(), qpos.copy()))
             if not (abs(q1) <= angle_tol and abs(q2) <= waist_tol and abs(q1d) <= rate_tol and abs(q2d) <= rate_tol):
                 last_out = t
             # status checks on the current state

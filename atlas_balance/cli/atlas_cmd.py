@@ -28,7 +28,8 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="FILE.npz", help="save the recorded run")
     p.add_argument("--plot", metavar="FILE.png", help="plot of the run")
     p.add_argument("--video", metavar="FILE.gif|FILE.mp4|FILE.png",
-                   help="animation of the run (stick figure; MuJoCo's renderer needs OpenGL)")
+                   help="animation of the run (MuJoCo offscreen rendering when OpenGL/EGL works, "
+                        "else a stick figure)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -43,9 +44,29 @@ def _number(name, text):
     return v
 
 
-def _try_render(ab, frames, path):
-    """MuJoCo offscreen rendering, if an OpenGL context exists; None otherwise."""
-    return None  # the model keeps collision geoms of the feet only: a render shows no body
+def _video(ab, frames, path: str) -> str:
+    """MuJoCo offscreen rendering if an OpenGL context exists, else a stick figure."""
+    import shutil
+    from pathlib import Path
+
+    from ..atlas.render import RenderUnavailable, render_run
+
+    target = Path(path)
+    why = ""
+    if target.suffix.lower() == ".mp4" and shutil.which("ffmpeg") is None:
+        target = target.with_suffix(".gif")
+        why = "ffmpeg not found, wrote a GIF instead of MP4; "
+    try:
+        with atomic_path(target) as tmp:
+            note = render_run(ab, [(f[0], f[2]) for f in frames], tmp)
+        return why + note.replace(str(tmp), str(target))
+    except RenderUnavailable as exc:
+        why += f"{exc}; "
+    from ..plotting.atlas_plots import stick_animation
+
+    with atomic_path(target) as tmp:
+        note = stick_animation([(f[0], f[1]) for f in frames], list(ab.am.model.body_parentid), tmp)
+    return why + note.replace(str(tmp), str(target))
 
 
 def run(args) -> int:
@@ -68,6 +89,10 @@ def run(args) -> int:
         raise UsageError(f"--out {args.out!r} must end in .npz")
     if args.video and not args.video.lower().endswith((".gif", ".mp4", ".png")):
         raise UsageError(f"--video {args.video!r} must end in .gif, .mp4 or .png")
+    import os
+
+    if args.video:
+        os.environ.setdefault("MUJOCO_GL", "egl")  # headless offscreen rendering, if available
     from ..atlas.model import import_mujoco
     from ..atlas.sim import AtlasBalance, acrobot_prediction, recovery_limits
     from ..identification import load_urdf
@@ -95,15 +120,7 @@ def run(args) -> int:
         with atomic_path(args.plot) as tmp:
             plot_atlas_run(res, tmp, summary["acrobot_prediction"])
     if args.video:
-        from ..plotting.atlas_plots import stick_animation
-
-        note = _try_render(ab, frames, args.video)
-        if note is None:
-            with atomic_path(args.video) as tmp:
-                note = stick_animation(frames, list(ab.am.model.body_parentid), tmp)
-            note = note.replace(str(tmp), args.video)
-            note += " (MuJoCo rendering not used: the 3D model keeps no visual geometry and this machine has no OpenGL)"
-        summary["video"] = note
+        summary["video"] = _video(ab, frames, args.video)
     if args.json:
         print_json(summary)
         return 0
