@@ -196,7 +196,8 @@ class AtlasBalance:
         ctrl.reset(0.0, q[:2], q[2:], self.control_dt)
         lo, hi = am.waist_range
         push_force = push / PUSH_DURATION
-        ff = self.waist_gravity if gravity_ff else 0.0
+        # "none" is zero control: no waist torque at all, not even the feed-forward
+        ff = self.waist_gravity if (gravity_ff and controller != "none") else 0.0
         status, message = None, ""
         last_out = 0.0
         ed = self.ident.foot_y
