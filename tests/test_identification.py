@@ -11,7 +11,7 @@ import pytest
 
 from atlas_balance import AcrobotParams, gravity_vector, mass_matrix
 from atlas_balance.identification import (
-    Bodies, IdentificationError, PlanarRobot, UrdfError, identify, load_urdf, parse_urdf,
+    IdentificationError, PlanarRobot, UrdfError, identify, load_urdf, parse_urdf,
     posture_angles, reduce_planar,
 )
 from atlas_balance.identification.reduce import bodies_from_mujoco

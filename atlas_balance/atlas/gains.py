@@ -28,7 +28,6 @@ on the acrobot model with the robot's torque and waist limits:
 
 from __future__ import annotations
 
-import math
 
 from ..model.params import AcrobotParams
 

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .reduce import FIT_Q1, FIT_Q2, WAIST_JOINT
+from .reduce import FIT_Q1, FIT_Q2
 
 
 def static_gravity_grid(ab, n1: int = 7, n2: int = 7, settle: float = 1.0,
