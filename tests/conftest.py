@@ -19,14 +19,14 @@ def seed_params() -> AcrobotParams:
     return AcrobotParams.seed_example()
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def shared_dir() -> Path:
     if not SHARED.is_dir():
         pytest.skip(f"shared data folder {SHARED} is absent (set ATLAS_BALANCE_SHARED)")
     return SHARED
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def atlas_urdf(shared_dir) -> Path:
     p = shared_dir / "atlas" / "atlas_v5.urdf"
     if not p.is_file():

@@ -3,9 +3,6 @@ stance ankle torque is exactly zero in every step, the waist stays within its li
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -14,12 +11,9 @@ LIMIT = 0.523599
 
 
 @pytest.fixture(scope="module")
-def ab(request):
+def ab(atlas_urdf):
     pytest.importorskip("mujoco", reason="MuJoCo extra not installed (pip install atlas-balance[mujoco])")
-    shared = Path(os.environ.get("ATLAS_BALANCE_SHARED", Path(__file__).resolve().parents[2] / "shared"))
-    urdf = shared / "atlas" / "atlas_v5.urdf"  # same rule as conftest.atlas_urdf (module scope here)
-    if not urdf.is_file():
-        pytest.skip(f"Atlas URDF {urdf} is absent (set ATLAS_BALANCE_SHARED)")
+    urdf = atlas_urdf
     from atlas_balance.atlas import AtlasBalance
 
     return AtlasBalance(urdf)
