@@ -175,3 +175,16 @@ def test_bad_input(seed_params, x0, kw, match):
     duration = kw.pop("duration", 0.1)
     with pytest.raises(InputError, match=match):
         simulate_batch(seed_params, make_controller("none", seed_params), x0, duration, **kw)
+
+
+def test_keep_records_chosen_runs(seed_params):
+    ctrl = make_controller("sliding-pd", seed_params)
+    x0 = _states(5)
+    r = simulate_batch(seed_params, ctrl, x0, 1.0, keep=[0, 3])
+    assert sorted(r.trajectories) == [0, 3]
+    for i, tr in r.trajectories.items():
+        assert tr.status == r.status[i]
+        np.testing.assert_array_equal(tr.final_state, r.final_state[i])
+    assert simulate_batch(seed_params, ctrl, x0, 1.0).trajectories == {}
+    with pytest.raises(InputError, match="keep index 9"):
+        simulate_batch(seed_params, ctrl, x0, 0.1, keep=[9])

@@ -173,11 +173,11 @@ def _limit_boundary(params, result, args):
         from ..analysis.limit import Limits, limit_boundary_on_slice
     except ImportError as exc:
         raise UsageError(f"--limit-overlay is unavailable ({exc})") from None
-    lim = {}
-    for name in ("tau_max", "q2_limit", "q2d_limit"):
+    lim = {"q1_max": args.fall_bound}
+    for name, key in (("tau_max", "tau_max"), ("q2_limit", "q2_max"), ("q2d_limit", "q2d_max")):
         v = getattr(args, name)
         if math.isfinite(v):
-            lim[name] = v
+            lim[key] = v
     try:
         limits = Limits(**lim)
     except TypeError as exc:

@@ -69,6 +69,7 @@ class BatchResult:
     workers: int = 1
     backend: str = "local"
     options: dict = field(default_factory=dict)
+    trajectories: dict = field(default_factory=dict)  # run index -> SimulationResult (``keep``)
 
     @property
     def control_steps_per_second(self) -> float:
@@ -197,6 +198,7 @@ def simulate_batch(
     chunk_size: int | None = None,
     progress=None,
     seed: int | None = None,
+    keep=None,
 ) -> BatchResult:
     """Simulate every initial state of ``x0`` (shape (N, 4): q1, q2, q1_dot, q2_dot) for
     ``duration`` seconds, with the semantics of :func:`simulate` (same options, same kernel).
@@ -207,7 +209,9 @@ def simulate_batch(
     ``workers``: 1 = this process; N > 1 = N local processes.  ``dask_scheduler``: address of
     an existing Dask scheduler to map the chunks on.  ``chunk_size``: states per chunk
     (default 4096, smaller when that would leave workers idle).  ``progress``: see
-    :func:`_progress_callback`.  No trajectories are kept; use :func:`simulate` for one run.
+    :func:`_progress_callback`.  No trajectories are kept unless asked: ``keep`` = run indices
+    whose recorded :class:`SimulationResult` (from :func:`simulate`, the same kernel) goes into
+    ``result.trajectories``.
     """
     if options is None:
         options = SimulationOptions()
@@ -229,6 +233,16 @@ def simulate_batch(
             chunk = max(64, min(DEFAULT_CHUNK, -(-n // (4 * max(workers, 2)))))
     else:
         chunk = _check_int("chunk_size", chunk_size, 1)
+    keep_idx = []
+    if keep is not None:
+        try:
+            keep_idx = [int(i) for i in np.atleast_1d(np.asarray(keep, dtype=np.int64))]
+        except (TypeError, ValueError):
+            raise SimulationError(f"keep={keep!r} must be run indices") from None
+        for i in keep_idx:
+            if not -n <= i < n:
+                raise SimulationError(f"keep index {i} is outside 0..{n - 1}")
+        keep_idx = [i % n for i in keep_idx]
     plant_p = plant_params or params
     common = (
         int(controller.kind), np.ascontiguousarray(controller.model_vector, dtype=np.float64),
@@ -271,7 +285,16 @@ def simulate_batch(
         if close is not None:
             close()
     elapsed = time.perf_counter() - t0
-    return _assemble(final, res, options, duration, elapsed, workers, backend)
+    out = _assemble(final, res, options, duration, elapsed, workers, backend)
+    if keep is not None:
+        from dataclasses import replace
+
+        from .simulate import simulate
+
+        for i in keep_idx:
+            out.trajectories[i] = simulate(params, controller, x[i], duration,
+                                           replace(options, seed=seed + i), plant_params)
+    return out
 
 
 def _assemble(final, res, options, duration, elapsed, workers, backend) -> BatchResult:
