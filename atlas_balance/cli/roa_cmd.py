@@ -56,7 +56,10 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="FILE.npz", help="save axes, status and per-run metrics")
     p.add_argument("--plot", metavar="FILE.png", help="save the ROA map")
     p.add_argument("--limit-overlay", action="store_true",
-                   help="also draw the optimal-control limit of analysis/limit.py on the map (slow)")
+                   help="also draw the optimal-control limit of analysis/limit.py on the map "
+                        "(one trajectory optimisation per ray: minutes)")
+    p.add_argument("--limit-rays", type=positive_int, default=8, metavar="N",
+                   help="rays of --limit-overlay (default 8, at least 3)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_gain_args(p)
@@ -182,4 +185,5 @@ def _limit_boundary(params, result, args):
         limits = Limits(**lim)
     except TypeError as exc:
         raise UsageError(f"--limit-overlay: {exc}") from None
-    return limit_boundary_on_slice(params, axes=tuple(result.axes), fixed=result.fixed, limits=limits)
+    return limit_boundary_on_slice(params, axes=tuple(result.axes), fixed=result.fixed, limits=limits,
+                                   n_rays=args.limit_rays)
