@@ -396,13 +396,16 @@ def max_recoverable_scale(
     s_max: float | None = None,
     s_hint: float | None = None,
     feasibility_max_iter: int = 300,
+    try_s_max: bool = False,
 ) -> LimitSolution:
     """Largest s such that base + s * direction is physically recoverable.
 
     One NLP maximising s, warm-started from a feasible solve at ``s_hint`` (default: 0.7 times
     the linear capture estimate along the ray, at most 0.05 when q2 is unlimited; divided by 3 up
     to four times until feasible; those feasibility solves stop after ``feasibility_max_iter``
-    IPOPT iterations). The solution carries the
+    IPOPT iterations). With ``try_s_max`` a feasibility solve at s_max comes first, and if it
+    succeeds that is the answer (``extra["at_s_max"]``: the ray leaves the region of interest
+    before it leaves the recoverable set). The solution carries the
     torque history; check it with :func:`replay`. ``success`` is False when no feasible start
     was found (then ``scale`` is 0) or the maximisation did not converge.
     """
@@ -423,6 +426,13 @@ def max_recoverable_scale(
         raise LimitError(f"s_hint={s_hint!r} must be in (0, s_max]")
     feas = None
     fsettings = replace(settings, max_iter=min(settings.max_iter, feasibility_max_iter))
+    if try_s_max:
+        edge = _solve(params, base, s_max * direction, limits, fsettings, False)
+        if edge.success:
+            edge.scale = s_max
+            edge.x0 = base + s_max * direction
+            edge.extra["at_s_max"] = True
+            return edge
     for _ in range(5):
         cand = _solve(params, base, s_try * direction, limits, fsettings, False)
         if cand.success:
@@ -617,14 +627,18 @@ def limit_boundary_on_slice(
     n_rays: int = 16,
     settings: LimitSettings | None = None,
     scales=None,
+    box=None,
 ) -> dict:
     """Boundary of the physically recoverable set on a 2-D slice, along ``n_rays`` rays from the
     slice's origin (the fixed state with zeros on ``axes``).
 
     Ray j has angle theta_j = 2 pi j / n_rays in the slice scaled by ``scales`` = (sa, sb)
     (default: 0.1 rad for angles, 0.5 rad/s for rates), i.e. direction (sa cos, sb sin).
-    Returns {"angles", "points" (n_rays, 2) in slice units, "radius" (the s of each ray, nan
-    where the solve failed), "success", "axes", "fixed"}.
+    ``box`` = ((a_lo, a_hi), (b_lo, b_hi)) clips the rays to a region of interest (e.g. the
+    plotted slice): a ray that is still recoverable at the box edge ends there, flagged in
+    ``clipped``.  Returns {"axes", "fixed", "angles", "scales", "radius" (s of each ray, nan
+    where the solve failed), "points" (n_rays, 2) in slice units, "success", "clipped"}.
+    About one to three NLP solves per ray.
     """
     limits = limits or Limits()
     settings = settings or LimitSettings()
@@ -642,37 +656,63 @@ def limit_boundary_on_slice(
         base[i] = float(v)
     if scales is None:
         scales = tuple(0.1 if STATE_NAMES[i] in ("q1", "q2") else 0.5 for i in (ia, ib))
+    if box is not None:
+        box = tuple((float(lo), float(hi)) for lo, hi in box)
+        if len(box) != 2 or any(not (lo < 0 < hi) for lo, hi in box):
+            raise LimitError(f"box={box!r} must be two (low, high) ranges around 0")
     theta = 2 * np.pi * np.arange(n_rays) / n_rays
     radius = np.full(n_rays, np.nan)
     pts = np.full((n_rays, 2), np.nan)
     ok = np.zeros(n_rays, dtype=bool)
+    clipped = np.zeros(n_rays, dtype=bool)
     for j, th in enumerate(theta):
         d = np.zeros(4)
         d[ia] = scales[0] * math.cos(th)
         d[ib] = scales[1] * math.sin(th)
         d[np.abs(d) < 1e-15] = 0.0
-        sol = max_recoverable_scale(params, d, limits, settings, base=base)
+        s_max = _default_s_max(base, d, limits)
+        if box is not None:
+            for i, (lo, hi) in zip((ia, ib), box):
+                if d[i] > 0:
+                    s_max = min(s_max, hi / d[i])
+                elif d[i] < 0:
+                    s_max = min(s_max, lo / d[i])
+        hint = min(_capture_hint(params, base, d, limits), s_max)
+        edge_first = (not math.isfinite(limits.q2_max)) or hint >= 0.7 * s_max
+        sol = max_recoverable_scale(params, d, limits, settings, base=base, s_max=s_max,
+                                    s_hint=min(hint, 0.5 * s_max), try_s_max=edge_first)
         if sol.success:
             ok[j] = True
             radius[j] = sol.scale
+            clipped[j] = bool(sol.extra.get("at_s_max")) or sol.scale >= s_max * (1 - 1e-6)
             pts[j] = (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib])
     return {"axes": tuple(axes), "fixed": fixed, "angles": theta, "scales": tuple(scales),
-            "radius": radius, "points": pts, "success": ok}
+            "radius": radius, "points": pts, "success": ok, "clipped": clipped}
 
 
 def inside_boundary(boundary: dict, a, b) -> np.ndarray:
-    """Whether slice points (a, b) lie inside the star-shaped region of :func:`limit_boundary_on_slice`
-    (radius interpolated linearly in angle between rays; failed rays count as radius 0)."""
-    sa, sb = boundary["scales"]
+    """Whether slice points (a, b) lie inside the star polygon through the boundary points of
+    :func:`limit_boundary_on_slice` (straight edges between neighbouring rays; a failed ray
+    counts as a vertex at the slice origin)."""
     ia, ib = (_slice_index(x) for x in boundary["axes"])
     base = np.zeros(4)
     for k, v in boundary["fixed"].items():
         base[_slice_index(k)] = v
-    u = (np.asarray(a, dtype=float) - base[ia]) / sa
-    v = (np.asarray(b, dtype=float) - base[ib]) / sb
-    r = np.hypot(u, v)
-    ang = np.mod(np.arctan2(v, u), 2 * np.pi)
-    th = np.append(boundary["angles"], 2 * np.pi)
-    rad = np.nan_to_num(np.asarray(boundary["radius"], dtype=float), nan=0.0)
-    rad = np.append(rad, rad[0])
-    return r <= np.interp(ang, th, rad)
+    pts = np.array(boundary["points"], dtype=float)
+    bad = ~np.all(np.isfinite(pts), axis=1)
+    pts[bad] = (base[ia], base[ib])
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    x = np.broadcast_to(a, shape).ravel()
+    y = np.broadcast_to(b, shape).ravel()
+    inside = np.zeros(x.shape, dtype=bool)
+    n = len(pts)
+    for i in range(n):  # even-odd ray casting
+        x1, y1 = pts[i]
+        x2, y2 = pts[(i + 1) % n]
+        cond = (y1 > y) != (y2 > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+        inside ^= cond & (x < xc)
+    return inside.reshape(shape)

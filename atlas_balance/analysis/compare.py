@@ -1,0 +1,276 @@
+"""Comparison of the controllers against the physical limit (issue 3, "Compare").
+
+For every controller: the largest recoverable lean at rest in each direction, the area of its
+region of attraction (ROA) on a standard slice, each as a fraction of the physical limit
+(:mod:`.limit`), and the settle time from a reference lean.
+
+* Largest recoverable lean: a geometric scan of q1 in (0, 1.5] rad (``n_scan`` runs, batch),
+  then bisection (``n_bisect`` single runs) between the last balanced and the first failed
+  lean of the scan: the edge of the recoverable interval that contains q1 = 0.
+* Standard slice: (q1, q1_dot) with q2 = q2_dot = 0, q1 in [-0.1, 0.1] rad, q1_dot in
+  [-0.5, 0.5] rad/s, a 41 x 41 grid; "recovered" = status ``balanced`` within ``duration``.
+* The physical area on the slice: grid points inside the star polygon through the optimised
+  boundary rays (:func:`.limit.limit_boundary_on_slice`, 16 rays clipped to the slice), or,
+  with ``physical_area="capture"``, inside the linear capture band |D + h/omega| <
+  |b4| q2_max / omega^2 clipped to the slice.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..controllers import make_controller
+from ..errors import InputError
+from ..model.params import AcrobotParams
+from ..simulation import SimulationOptions, simulate
+
+COMPARE_CONTROLLERS = ("none", "lqr", "sliding-torque", "sliding-pd", "switching")
+
+STANDARD_SLICE = {"axes": ("q1", "q1d"), "q1": (-0.1, 0.1), "q1d": (-0.5, 0.5), "n": 41}
+
+
+class CompareError(InputError):
+    """A comparison setting that cannot be used."""
+
+
+def _batch_fn():
+    try:
+        from ..simulation.batch import simulate_batch
+    except ImportError:  # the batch module is optional in older checkouts
+        return None
+    return simulate_batch
+
+
+def run_states(params, controller, X, duration, options):
+    """(success (N,), settle_time (N,), max_abs_q2 (N,)) of runs from the rows of X; uses
+    :func:`simulate_batch` when present, else a loop of :func:`simulate`."""
+    X = np.atleast_2d(np.asarray(X, dtype=float))
+    fn = _batch_fn()
+    if fn is not None:
+        r = fn(params, controller, X, duration, options)
+        return (np.asarray(r.success, dtype=bool), np.asarray(r.settle_time, dtype=float),
+                np.asarray(r.max_abs_q2, dtype=float))
+    ok = np.zeros(len(X), dtype=bool)
+    st = np.full(len(X), np.nan)
+    mq = np.full(len(X), np.nan)
+    for i, x in enumerate(X):
+        r = simulate(params, controller, x, duration, options)
+        ok[i] = r.status == "balanced"
+        st[i] = r.settle_time
+        mq[i] = r.max_abs_q2
+    return ok, st, mq
+
+
+def max_recoverable_lean(params, controller, sign, options, duration=8.0, q1_max=1.5,
+                         n_scan=24, n_bisect=16, q1_min=1e-3, details=False):
+    """Largest |q1| at rest (q2 = rates = 0) in direction ``sign`` from which the controller
+    balances: the largest balanced lean of a geometric scan of (q1_min, q1_max], refined by
+    bisection towards the next (failed) scanned lean. 0 if no scanned lean balances, q1_max if
+    all do. With ``details``, also returns whether some smaller scanned lean failed (the
+    recoverable leans then do not form one interval around 0)."""
+    scan = np.geomspace(q1_min, q1_max, n_scan)
+    X = np.zeros((n_scan, 4))
+    X[:, 0] = sign * scan
+    ok, _, _ = run_states(params, controller, X, duration, options)
+    if not ok.any():
+        value, gaps = 0.0, False
+    elif ok.all():
+        value, gaps = float(q1_max), False
+    else:
+        i = int(np.nonzero(ok)[0][-1])
+        gaps = bool(not ok[: i + 1].all())
+        if i == n_scan - 1:
+            value = float(q1_max)
+        else:
+            lo, hi = scan[i], scan[i + 1]
+            for _ in range(n_bisect):
+                mid = 0.5 * (lo + hi)
+                r = simulate(params, controller, [sign * mid, 0.0, 0.0, 0.0], duration, options)
+                if r.status == "balanced":
+                    lo = mid
+                else:
+                    hi = mid
+            value = float(lo)
+    return (value, gaps) if details else value
+
+
+def slice_grid(slice_spec=None):
+    s = dict(STANDARD_SLICE if slice_spec is None else slice_spec)
+    a, b = s["axes"]
+    ga = np.linspace(*s[a], s["n"])
+    gb = np.linspace(*s[b], s["n"])
+    A, B = np.meshgrid(ga, gb, indexing="ij")
+    return s, A, B
+
+
+def _states_on_slice(s, A, B):
+    from .limit import STATE_NAMES
+
+    X = np.zeros(A.shape + (4,))
+    X[..., STATE_NAMES.index(s["axes"][0])] = A
+    X[..., STATE_NAMES.index(s["axes"][1])] = B
+    return X.reshape(-1, 4)
+
+
+@dataclass
+class ComparisonResult:
+    """rows: one dict per controller; physical: the physical limit (lean, area); slice: the
+    standard slice spec; grids for the plot (A, B, success per controller, physical mask)."""
+
+    rows: list
+    physical: dict
+    slice: dict
+    limits: dict
+    reference_lean: float
+    duration: float
+    grid_a: np.ndarray
+    grid_b: np.ndarray
+    roa: dict
+    physical_mask: np.ndarray
+    boundary: dict | None = None
+    notes: list = field(default_factory=list)
+
+    def summary(self) -> dict:
+        b = self.boundary
+        return {
+            "limits": self.limits,
+            "slice": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.slice.items()},
+            "reference_lean": self.reference_lean,
+            "duration": self.duration,
+            "physical": self.physical,
+            "controllers": self.rows,
+            "boundary_points": None if b is None else np.asarray(b["points"]).tolist(),
+            "notes": self.notes,
+        }
+
+
+def compare_controllers(
+    params: AcrobotParams,
+    limits=None,
+    controllers=COMPARE_CONTROLLERS,
+    reference_lean: float = 0.02,
+    duration: float = 8.0,
+    slice_spec=None,
+    physical_area: str = "rays",
+    n_rays: int = 16,
+    limit_settings=None,
+    options: SimulationOptions | None = None,
+    physical: dict | None = None,
+) -> ComparisonResult:
+    """Compare ``controllers`` (command-line names) under ``limits`` (a :class:`.limit.Limits`).
+
+    The simulations use ``options`` (default: the simulator's defaults, 1 kHz) with the limits'
+    tau_max, q2_limit, q2d_limit. ``physical`` may pass a precomputed
+    :func:`.limit.physical_limit` result for the same limits.
+    """
+    from .capture import capture_constants, capture_lean_bound
+    from .limit import Limits, limit_boundary_on_slice, inside_boundary, physical_limit
+
+    limits = limits or Limits()
+    if physical_area not in ("rays", "capture"):
+        raise CompareError(f"physical_area={physical_area!r} must be 'rays' or 'capture'")
+    if not (math.isfinite(reference_lean) and 0 < abs(reference_lean) < math.pi / 2):
+        raise CompareError(f"reference lean {reference_lean!r} must be in (0, pi/2) in magnitude")
+    if not (math.isfinite(duration) and duration > 0):
+        raise CompareError(f"duration={duration!r} must be a finite number > 0")
+    base = options or SimulationOptions()
+    opts = SimulationOptions(**{**base.__dict__, "tau_max": limits.tau_max, "q2_limit": limits.q2_max,
+                                "q2d_limit": limits.q2d_max})
+    notes = []
+    if physical is None:
+        physical = physical_limit(params, limits, limit_settings)
+    lean_pos, lean_neg = physical["max_lean_positive"], physical["max_lean_negative"]
+    s, A, B = slice_grid(slice_spec)
+    X = _states_on_slice(s, A, B)
+    cell = (s[s["axes"][0]][1] - s[s["axes"][0]][0]) / (s["n"] - 1) * (
+        s[s["axes"][1]][1] - s[s["axes"][1]][0]) / (s["n"] - 1)
+    boundary = None
+    if physical_area == "rays":
+        boundary = limit_boundary_on_slice(
+            params, s["axes"], {}, limits, n_rays=n_rays, settings=limit_settings,
+            box=(s[s["axes"][0]], s[s["axes"][1]]),
+        )
+        mask = inside_boundary(boundary, A, B)
+        notes.append(f"physical area: grid points inside the star polygon of {n_rays} optimised rays "
+                     f"(clipped to the slice)")
+    else:
+        k = capture_constants(params)
+        zmax = abs(k["b4"]) * limits.q2_max / k["omega"] ** 2
+        Xg = X.reshape(A.shape + (4,))
+        z = k["M11"] * Xg[..., 0] + k["M12"] * Xg[..., 1] + (k["M11"] * Xg[..., 2] + k["M12"] * Xg[..., 3]) / k["omega"]
+        mask = np.abs(z) < zmax
+        notes.append("physical area: the linear capture band |D + h/omega| < |b4| q2_max/omega^2 "
+                     "clipped to the slice")
+    phys_count = int(mask.sum())
+    physical_summary = {
+        "max_lean_positive": lean_pos,
+        "max_lean_negative": lean_neg,
+        "capture_bound": capture_lean_bound(params, limits.q2_max),
+        "area": phys_count * cell,
+        "area_points": phys_count,
+        "area_method": physical_area,
+        "bounds": physical.get("bounds"),
+        "horizon": physical.get("horizon"),
+    }
+    rows = []
+    roa = {}
+    for name in controllers:
+        ctrl = make_controller(name, params)
+        lp, gp = max_recoverable_lean(params, ctrl, 1.0, opts, duration, details=True)
+        ln, gn = max_recoverable_lean(params, ctrl, -1.0, opts, duration, details=True)
+        ln = -ln
+        ok, _, _ = run_states(params, ctrl, X, duration, opts)
+        ok = ok.reshape(A.shape)
+        roa[name] = ok
+        r = simulate(params, ctrl, [reference_lean, 0.0, 0.0, 0.0], duration, opts)
+        n_ok = int(ok.sum())
+        rows.append({
+            "controller": name,
+            "max_lean_positive": lp,
+            "max_lean_negative": ln,
+            "lean_fraction_positive": (lp / lean_pos) if lean_pos else None,
+            "lean_fraction_negative": (ln / lean_neg) if lean_neg else None,
+            "lean_gaps": bool(gp or gn),
+            "roa_area": n_ok * cell,
+            "roa_points": n_ok,
+            "area_fraction": (n_ok / phys_count) if phys_count else None,
+            "outside_physical_points": int((ok & ~mask).sum()),
+            "settle_time": float(r.settle_time) if r.status == "balanced" else None,
+            "reference_status": r.status,
+            "reference_max_abs_q2": float(r.max_abs_q2),
+            "reference_max_abs_tau2": float(r.max_abs_tau2),
+        })
+    return ComparisonResult(
+        rows=rows, physical=physical_summary, slice=s, limits=limits.to_dict(),
+        reference_lean=float(reference_lean), duration=float(duration), grid_a=A, grid_b=B,
+        roa=roa, physical_mask=mask, boundary=boundary, notes=notes,
+    )
+
+
+def format_table(result: ComparisonResult) -> str:
+    """Markdown table of a comparison (also what the terminal shows)."""
+
+    def f(v, spec):
+        return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+
+    p = result.physical
+    lines = [
+        "| controller | max lean + [rad] | fraction | max lean − [rad] | fraction | ROA area | fraction "
+        f"| settle time from q1 = {result.reference_lean:g} [s] |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in result.rows:
+        lines.append(
+            f"| {r['controller']} | {f(r['max_lean_positive'], '.4f')} | {f(r['lean_fraction_positive'], '.2f')} "
+            f"| {f(r['max_lean_negative'], '.4f')} | {f(r['lean_fraction_negative'], '.2f')} "
+            f"| {f(r['roa_area'], '.4f')} | {f(r['area_fraction'], '.2f')} "
+            f"| {f(r['settle_time'], '.2f') if r['settle_time'] is not None else r['reference_status']} |"
+        )
+    lines.append(
+        f"| **physical limit** | {f(p['max_lean_positive'], '.4f')} | 1 | {f(p['max_lean_negative'], '.4f')} | 1 "
+        f"| {f(p['area'], '.4f')} | 1 | – |"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,171 @@
+"""Physical limit (trajectory optimisation) and the linear capture bound."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from atlas_balance import AcrobotParams, forward_dynamics, make_controller
+from atlas_balance.analysis.capture import capture_constants, capture_lean_bound
+from atlas_balance.analysis.compare import max_recoverable_lean
+from atlas_balance.analysis.limit import (
+    LimitError, Limits, LimitSettings, OptionalDependencyError, casadi_dynamics, inside_boundary,
+    physical_limit, replay,
+)
+from atlas_balance.errors import InputError
+from atlas_balance.model.gravity import fit_gravity_model
+from atlas_balance.simulation import SimulationOptions
+
+# a coarse discretisation that keeps each solve to a few seconds: 3 s horizon, 100 intervals of
+# 30 ms, RK4 step 3 ms (the replay runs the simulator's kernel at the same step)
+FAST = LimitSettings(horizon=3.0, n_intervals=100, step=3e-3, replay_rate=1.0 / 3e-3)
+
+
+@pytest.fixture(scope="module")
+def limit_06():
+    pytest.importorskip("casadi", reason="casadi extra not installed (atlas-balance[optimize])")
+    p = AcrobotParams.seed_example()
+    return physical_limit(p, Limits(q2_max=0.6), FAST)
+
+
+def test_casadi_dynamics_match_forward_dynamics(seed_params):
+    pytest.importorskip("casadi")
+    f = casadi_dynamics(seed_params)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x = rng.uniform([-1, -2, -3, -5], [1, 2, 3, 5])
+        tau = rng.uniform(-50, 50)
+        got = np.asarray(f(x, tau)).ravel()
+        want = forward_dynamics(seed_params, x[:2], x[2:], tau)
+        np.testing.assert_allclose(got[:2], x[2:], rtol=0, atol=0)
+        np.testing.assert_allclose(got[2:], want, rtol=1e-12, atol=1e-12)
+
+
+def test_capture_bound_equals_its_formula(seed_params):
+    p = seed_params
+    gm = fit_gravity_model(p).model
+    m11 = p.a + p.b + 2 * p.c
+    m12 = p.b + p.c
+    b4 = gm.Kg2 - gm.Kg1 * m12 / m11
+    for q2max in (0.3, 0.6, 1.0):
+        assert capture_lean_bound(p, q2max) == pytest.approx(abs(b4) * q2max / gm.Kg1, rel=1e-12)
+    k = capture_constants(p)
+    assert k["omega"] == pytest.approx(math.sqrt(gm.Kg1 / m11))
+    # |D + h/omega| < |b4| q2max / omega^2 at rest: M11 q1 < |b4| q2max M11/Kg1
+    assert abs(b4) * 0.6 / k["omega"] ** 2 / m11 == pytest.approx(capture_lean_bound(p, 0.6))
+    assert math.isinf(capture_lean_bound(p, math.inf))
+    assert capture_lean_bound(p, 0.6) == pytest.approx(0.0408, abs=5e-4)
+
+
+@pytest.mark.parametrize("q2max", [0.3, 0.6])
+def test_capture_bound_brackets_fast_waist_controller(seed_params, q2max):
+    """The sliding-mode torque controller moves the waist quickly: its largest recoverable lean
+    lies below the capture bound, and within a factor of a few of it."""
+    ctrl = make_controller("sliding-torque", seed_params)
+    opts = SimulationOptions(q2_limit=q2max)
+    lean = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0)
+    bound = capture_lean_bound(seed_params, q2max)
+    assert 0.3 * bound < lean < bound
+
+
+def test_limits_validation():
+    for kw in ({"q2_max": -1.0}, {"q2_max": 0.0}, {"tau_max": float("nan")}, {"q1_max": 2.0}):
+        with pytest.raises(LimitError) as e:
+            Limits(**kw)
+        assert str(next(iter(kw))) in str(e.value)
+    with pytest.raises(LimitError, match="step"):
+        LimitSettings(step=0.7e-3)
+    assert issubclass(LimitError, InputError)
+
+
+def test_missing_casadi_names_the_extra(monkeypatch, seed_params):
+    monkeypatch.setitem(sys.modules, "casadi", None)
+    with pytest.raises(OptionalDependencyError, match=r"atlas-balance\[optimize\]"):
+        casadi_dynamics(seed_params)
+
+
+def test_optimised_limit_is_feasible_on_replay(seed_params, limit_06):
+    r = limit_06
+    lp, ln = r["max_lean_positive"], r["max_lean_negative"]
+    assert lp is not None and ln is not None
+    # symmetric acrobot: the two directions agree
+    assert lp == pytest.approx(-ln, rel=1e-3)
+    # the optimised (nonlinear, finite-rate) limit lies below the linear bound, and near it
+    assert 0.7 * r["capture_bound"] < lp < r["capture_bound"]
+    lim = Limits(q2_max=0.6)
+    for key in ("positive", "negative"):
+        sol = r["solutions"][key]
+        rp = replay(seed_params, sol, lim)
+        assert rp.ok, rp.summary()
+        assert rp.final_error < 1e-3
+        assert rp.max_abs_q2 <= 0.6 * (1 + 1e-3)
+        assert rp.max_abs_q1 < math.pi / 2
+        assert abs(rp.x[0, 0]) == pytest.approx(abs(sol.scale))
+    assert r["horizon"] == 3.0 and r["terminal_tol"] == 0.0
+
+
+def test_replay_detects_a_wrong_torque_history(seed_params, limit_06):
+    sol = limit_06["solutions"]["positive"]
+    bad = type(sol)(**{**sol.__dict__, "tau": sol.tau * 0.9})
+    assert not replay(seed_params, bad, Limits(q2_max=0.6)).ok
+
+
+def test_no_controller_beats_the_physical_limit(seed_params, limit_06):
+    b = limit_06["bounds"]
+    opts = SimulationOptions(q2_limit=0.6, tau_max=b["tau_max"], q2d_limit=b["q2d_max"])
+    best = limit_06["max_lean_positive"]
+    for name in ("none", "lqr", "sliding-torque", "sliding-pd", "switching"):
+        ctrl = make_controller(name, seed_params)
+        lean = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0, n_bisect=10)
+        assert lean <= best, name
+
+
+def test_inside_boundary_star_polygon():
+    # a diamond of radius 1 in scaled units
+    b = {"axes": ("q1", "q1d"), "fixed": {}, "scales": (0.1, 0.5),
+         "angles": np.array([0, 0.5, 1, 1.5]) * np.pi,
+         "points": np.array([[0.1, 0], [0, 0.5], [-0.1, 0], [0, -0.5]]), "radius": np.ones(4)}
+    assert inside_boundary(b, 0.0, 0.0)
+    assert inside_boundary(b, 0.04, 0.2)
+    assert not inside_boundary(b, 0.06, 0.3)
+    assert not inside_boundary(b, 0.11, 0.0)
+
+
+def _cli(*args, timeout=120):
+    return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--q2-limit", "-1"], "-1"),
+    (["--q2-limit", "0"], "--q2-limit"),
+    (["--tau-max", "abc"], "abc"),
+    (["--q2d-limit", "0"], "--q2d-limit"),
+    (["--horizon", "-3"], "--horizon"),
+    (["--intervals", "x"], "--intervals"),
+    (["--x0", "0.1,0"], "--x0"),
+    (["--params", "nope.yaml"], "nope.yaml"),
+])
+def test_limit_cli_bad_input(args, word):
+    r = _cli("limit", *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_limit_cli_json():
+    pytest.importorskip("casadi")
+    r = _cli("limit", "--q2-limit", "0.6", "--intervals", "60", "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    for key in ("max_lean_positive", "max_lean_negative", "capture_bound", "horizon", "bounds", "replay"):
+        assert key in out
+    assert 0.02 < out["max_lean_positive"] < out["capture_bound"]
+    assert out["max_lean_negative"] < 0
+    assert out["replay"]["positive"]["ok"]
