@@ -231,6 +231,8 @@ def simulate_batch(
         chunk = DEFAULT_CHUNK
         if workers > 1 or dask_scheduler:
             chunk = max(64, min(DEFAULT_CHUNK, -(-n // (4 * max(workers, 2)))))
+        if progress not in (None, False):  # about 50 updates of the bar
+            chunk = max(256, min(chunk, -(-n // 50)))
     else:
         chunk = _check_int("chunk_size", chunk_size, 1)
     keep_idx = []
