@@ -30,7 +30,8 @@ def register(sub) -> None:
     p.add_argument("--controller", default="sliding-pd", metavar="|".join(SIM_CONTROLLERS))
     what = p.add_mutually_exclusive_group()
     what.add_argument("--grid", metavar='"A=LOW:HIGH:N,B=LOW:HIGH:N"',
-                      help='two swept axes of (q1, q2, q1d, q2d), e.g. "q1=-0.1:0.1:81,q1d=-0.5:0.5:81"')
+                      help='two swept axes of (q1, q2, q1d, q2d), e.g. "q1=-0.1:0.1:81,q1d=-0.5:0.5:81" '
+                           '(default "q1=-0.1:0.1:41,q1d=-0.5:0.5:41")')
     what.add_argument("--samples", type=positive_int, metavar="N",
                       help="N random states, uniform in --box (seeded by --seed)")
     p.add_argument("--box", metavar='"A=LOW:HIGH,..."', default=None,
