@@ -21,9 +21,9 @@ from atlas_balance.errors import InputError
 from atlas_balance.model.gravity import fit_gravity_model
 from atlas_balance.simulation import SimulationOptions
 
-# a coarse discretisation that keeps each solve to a few seconds: 3 s horizon, 100 intervals of
-# 30 ms, RK4 step 3 ms (the replay runs the simulator's kernel at the same step)
-FAST = LimitSettings(horizon=3.0, n_intervals=100, step=3e-3, replay_rate=1.0 / 3e-3)
+# a coarse discretisation that keeps each solve to a few seconds: 3 s horizon, 60 intervals of
+# 50 ms, RK4 step 5 ms (the replay runs the simulator's kernel at the same step)
+FAST = LimitSettings(horizon=3.0, n_intervals=60, step=5e-3, replay_rate=200.0)
 
 
 @pytest.fixture(scope="module")
@@ -148,6 +148,7 @@ def _cli(*args, timeout=120):
     (["--q2d-limit", "0"], "--q2d-limit"),
     (["--horizon", "-3"], "--horizon"),
     (["--intervals", "x"], "--intervals"),
+    (["--step", "0.007"], "--step"),
     (["--x0", "0.1,0"], "--x0"),
     (["--params", "nope.yaml"], "nope.yaml"),
 ])
@@ -161,7 +162,7 @@ def test_limit_cli_bad_input(args, word):
 
 def test_limit_cli_json():
     pytest.importorskip("casadi")
-    r = _cli("limit", "--q2-limit", "0.6", "--intervals", "60", "--json")
+    r = _cli("limit", "--q2-limit", "0.6", "--intervals", "30", "--step", "0.01", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     for key in ("max_lean_positive", "max_lean_negative", "capture_bound", "horizon", "bounds", "replay"):

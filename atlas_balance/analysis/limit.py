@@ -250,6 +250,7 @@ class LimitSolution:
 
 
 _PRINT_TIME = False
+_EXTRA_IPOPT: dict = {}
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -300,7 +301,7 @@ def _builder(params: AcrobotParams, settings: LimitSettings):
         "physical_limit", "ipopt", {"x": w, "p": P, "f": f, "g": g},
         {"print_time": _PRINT_TIME, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
          "ipopt.tol": settings.ipopt_tol, "ipopt.max_iter": settings.max_iter,
-         "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive"},
+         "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive", **_EXTRA_IPOPT},
     )
     _BUILD_CACHE.clear()  # keep one problem in memory
     _BUILD_CACHE[key] = solver

@@ -28,6 +28,8 @@ def register(sub) -> None:
                    help="physical limit: horizon of x(T) = 0 [s] (default 3)")
     p.add_argument("--intervals", type=str, default="300", metavar="N",
                    help="physical limit: zero-order-hold torque intervals (default 300)")
+    p.add_argument("--step", type=str, default="0.002", metavar="S",
+                   help="physical limit: RK4 step [s] (default 0.002)")
     p.add_argument("--plot", metavar="FILE.png", default=None, help="save the figure (default compare.png)")
     p.add_argument("--no-plot", action="store_true", help="do not write the figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")

@@ -35,6 +35,8 @@ def register(sub) -> None:
                    help="horizon T of the terminal condition x(T) = 0 [s] (default 3)")
     p.add_argument("--intervals", type=str, default="300", metavar="N",
                    help="number of zero-order-hold torque intervals (default 300)")
+    p.add_argument("--step", type=str, default="0.002", metavar="S",
+                   help="RK4 step inside the NLP and in the replay [s] (default 0.002)")
     p.add_argument("--x0", type=str, default=None, metavar="Q1,Q2,Q1D,Q2D",
                    help="instead of the lean at rest: is this initial state recoverable, and by what "
                         "margin (largest recoverable multiple of it)?")
@@ -57,7 +59,16 @@ def _settings(args):
         raise UsageError(f"--intervals {args.intervals!r} is not a whole number") from None
     if n < 2:
         raise UsageError(f"--intervals {args.intervals!r} must be >= 2")
-    return LimitSettings(horizon=T, n_intervals=n)
+    try:
+        h = float(args.step)
+    except ValueError:
+        raise UsageError(f"--step {args.step!r} is not a number") from None
+    if not (math.isfinite(h) and 0 < h <= T / n):
+        raise UsageError(f"--step {args.step!r} must be > 0 and at most the interval {T / n:g} s")
+    k = T / n / h
+    if abs(k - round(k)) > 1e-6:
+        raise UsageError(f"--step {args.step!r} must divide the interval horizon/intervals = {T / n:g} s")
+    return LimitSettings(horizon=T, n_intervals=n, step=h, replay_rate=1.0 / h)
 
 
 def _fmt(v, spec=".5f"):
