@@ -100,10 +100,16 @@ def bench_mujoco(params, timestep, n, nstep, threads) -> dict:
     datas = [mujoco.MjData(m) for _ in range(threads)]
     state = np.empty((n, nstep, nstate))
     rollout.rollout(m, datas, x0[: min(n, 16)], ctrl[: min(n, 16)], nstep=nstep)  # warm-up
-    t0 = time.perf_counter()
-    rollout.rollout(m, datas, x0, ctrl, nstep=nstep, state=state)
-    el = time.perf_counter() - t0
-    return {"n": n, "nstep": nstep, "threads": threads, "elapsed": el,
+    best = None
+    # MuJoCo's default chunking and a coarser one; the faster counts (fair to MuJoCo)
+    for chunk in (None, max(1, n // (4 * threads))):
+        t0 = time.perf_counter()
+        rollout.rollout(m, datas, x0, ctrl, nstep=nstep, state=state, chunk_size=chunk)
+        el = time.perf_counter() - t0
+        if best is None or el < best[0]:
+            best = (el, chunk)
+    el, chunk = best
+    return {"n": n, "nstep": nstep, "threads": threads, "elapsed": el, "chunk_size": chunk,
             "state_steps": n * nstep, "state_steps_per_second": n * nstep / el}
 
 
