@@ -109,3 +109,15 @@ def test_workers_equal_single_process(seed_params):
     assert b.batch.backend == "processes"
     np.testing.assert_array_equal(a.status, b.status)
     assert np.array_equal(a.batch.final_state, b.batch.final_state, equal_nan=True)
+
+
+def test_plots_grid_and_samples(seed_params, tmp_path):
+    pytest.importorskip("matplotlib")
+    from atlas_balance.plotting.roa_plots import plot_roa
+
+    ctrl = make_controller("sliding-pd", seed_params)
+    g = roa_grid(seed_params, ctrl, "q1=-0.1:0.1:5,q1d=-0.5:0.5:5", 0.5, FAST)
+    s = roa_samples(seed_params, ctrl, "q1=-0.1:0.1", 15, 0.5, FAST, seed=1)  # one box axis
+    for r, q2max, name in ((g, 0.6, "g.png"), (g, None, "g0.png"), (s, 0.5, "s.png")):
+        plot_roa(r, tmp_path / name, seed_params, q2_limit=q2max)
+        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
