@@ -580,7 +580,9 @@ def physical_limit(
     """Largest lean at rest in each direction (q1 with q2 = q1_dot = q2_dot = 0) from which the
     robot can be brought to rest upright, next to the linear capture bound |b4| q2_max / Kg1.
 
-    Returns a dict with max_lean_positive, max_lean_negative (<= 0), capture_bound [rad], the
+    Returns a dict with max_lean_positive, max_lean_negative (<= 0), capture_bound [rad] (with
+    the fitted gravity model, as the controllers use; capture_bound_tangent with the tangent
+    model at upright), the
     horizon and tolerances, the imposed bounds, solver status and (verify=True) the replay check.
     """
     from .capture import capture_constants, capture_lean_bound
@@ -591,12 +593,16 @@ def physical_limit(
     for key, sign in (("positive", 1.0), ("negative", -1.0)):
         sol = max_recoverable_scale(params, (sign, 0.0, 0.0, 0.0), limits, settings)
         out[key] = sol
+    from ..model.gravity import linearized_gravity_model
+
     cb = capture_lean_bound(params, limits.q2_max, gravity)
+    cbt = capture_lean_bound(params, limits.q2_max, linearized_gravity_model(params))
     k = capture_constants(params, gravity)
     res = {
         "max_lean_positive": out["positive"].scale if out["positive"].success else None,
         "max_lean_negative": -out["negative"].scale if out["negative"].success else None,
         "capture_bound": cb,
+        "capture_bound_tangent": cbt,
         "capture_constants": k,
         "limits": limits.to_dict(),
         "bounds": effective_bounds(limits, settings),

@@ -1,0 +1,115 @@
+"""compare: controllers against the physical limit."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from atlas_balance import make_controller
+from atlas_balance.analysis.capture import capture_lean_bound
+from atlas_balance.analysis.compare import (
+    CompareError, compare_controllers, format_table, max_recoverable_lean, run_states,
+)
+from atlas_balance.analysis.limit import Limits
+from atlas_balance.simulation import SimulationOptions, simulate
+
+FAKE_PHYSICAL = {"max_lean_positive": 0.0373, "max_lean_negative": -0.0373, "bounds": {}, "horizon": 3.0}
+
+
+def test_max_recoverable_lean_is_an_edge(seed_params):
+    ctrl = make_controller("sliding-torque", seed_params)
+    opts = SimulationOptions(q2_limit=0.6)
+    lean = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0)
+    assert 0.0 < lean < capture_lean_bound(seed_params, 0.6)
+    assert simulate(seed_params, ctrl, [lean, 0, 0, 0], 8.0, opts).status == "balanced"
+    assert simulate(seed_params, ctrl, [lean * 1.01, 0, 0, 0], 8.0, opts).status != "balanced"
+    # no control never balances a lean
+    assert max_recoverable_lean(seed_params, make_controller("none", seed_params), 1.0, opts) == 0.0
+
+
+def test_run_states_matches_single_runs(seed_params):
+    ctrl = make_controller("lqr", seed_params)
+    opts = SimulationOptions(q2_limit=0.6)
+    X = np.array([[0.01, 0, 0, 0], [0.03, 0, 0, 0], [0.0, 0, 0.05, 0]])
+    ok, st, _ = run_states(seed_params, ctrl, X, 8.0, opts)
+    for i, x in enumerate(X):
+        r = simulate(seed_params, ctrl, x, 8.0, opts)
+        assert ok[i] == (r.status == "balanced")
+
+
+def test_compare_controllers_capture_area(seed_params, tmp_path):
+    lim = Limits(q2_max=0.6)
+    spec = {"axes": ("q1", "q1d"), "q1": (-0.1, 0.1), "q1d": (-0.5, 0.5), "n": 11}
+    res = compare_controllers(seed_params, lim, ("none", "sliding-torque"), slice_spec=spec,
+                              physical_area="capture", physical=FAKE_PHYSICAL)
+    rows = {r["controller"]: r for r in res.rows}
+    assert rows["none"]["max_lean_positive"] == 0.0
+    st = rows["sliding-torque"]
+    assert st["max_lean_positive"] == pytest.approx(-st["max_lean_negative"], rel=1e-3)
+    assert st["lean_fraction_positive"] == pytest.approx(st["max_lean_positive"] / 0.0373)
+    assert st["area_fraction"] == pytest.approx(st["roa_points"] / res.physical["area_points"])
+    assert 0 < st["area_fraction"] <= 1.0
+    assert st["outside_physical_points"] == 0
+    assert st["settle_time"] is not None and 0 < st["settle_time"] < 8
+    # the capture band on the slice: |q1 + q1d/omega| < bound
+    assert res.physical_mask.shape == (11, 11)
+    assert res.physical_mask[5, 5] and not res.physical_mask[0, 5]
+    table = format_table(res)
+    assert "sliding-torque" in table and "physical limit" in table
+    from atlas_balance.plotting.compare_plots import plot_comparison
+
+    out = tmp_path / "c.png"
+    plot_comparison(res, out)
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_compare_rejects_bad_settings(seed_params):
+    with pytest.raises(CompareError, match="physical_area"):
+        compare_controllers(seed_params, Limits(), physical_area="guess", physical=FAKE_PHYSICAL)
+    with pytest.raises(CompareError, match="reference lean"):
+        compare_controllers(seed_params, Limits(), reference_lean=2.0, physical=FAKE_PHYSICAL)
+
+
+def _cli(*args, timeout=150):
+    return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True, text=True,
+                          timeout=timeout)
+
+
+@pytest.mark.parametrize("args, word", [
+    (["--q2-limit", "-0.6"], "-0.6"),
+    (["--q2-limit", "0"], "--q2-limit"),
+    (["--tau-max", "x"], "x"),
+    (["--controllers", "lqr,magic"], "magic"),
+    (["--grid", "1"], "--grid"),
+    (["--reference-lean", "2"], "--reference-lean"),
+    (["--plot", "out.jpg"], "out.jpg"),
+])
+def test_compare_cli_bad_input(args, word):
+    r = _cli("compare", *args)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0], r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_compare_cli_json_and_png(tmp_path):
+    pytest.importorskip("casadi")
+    png = tmp_path / "cmp.png"
+    r = _cli("compare", "--q2-limit", "0.6", "--controllers", "lqr,sliding-torque", "--grid", "9",
+             "--physical-area", "capture", "--intervals", "30", "--step", "0.01", "--plot", str(png), "--json")
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    names = [row["controller"] for row in out["controllers"]]
+    assert names == ["lqr", "sliding-torque"]
+    phys = out["physical"]
+    assert 0 < phys["max_lean_positive"] < phys["capture_bound"]
+    for row in out["controllers"]:
+        assert row["max_lean_positive"] <= phys["max_lean_positive"]
+        assert 0 <= row["lean_fraction_positive"] <= 1
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert not math.isnan(out["reference_lean"])
