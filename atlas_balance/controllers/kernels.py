@@ -31,7 +31,7 @@ INTERNAL_NAMES = ("sigma", "D", "h", "g", "g_dot", "u", "phase", "b4")
 PHASE_NAMES = ("lean", "freeze", "reverse", "freeze-2", "straighten", "catch")
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _transformed(cm, q1, q2, qd1, qd2, out):
     """Fill D, h, g, g_dot, b4 of eq. 12/15 into out; return (m11, m12, b4, a43)."""
     a, b, c = cm[0], cm[1], cm[2]
@@ -49,7 +49,7 @@ def _transformed(cm, q1, q2, qd1, qd2, out):
     return m11, m12, b4, a43
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def computed_torque(cm, q1, q2, qd1, qd2, q2dd):
     """tau2 achieving q2_ddot = q2dd under the controller's model (eq. 8)."""
     a, b, c, d, e = cm[0], cm[1], cm[2], cm[3], cm[4]
@@ -69,7 +69,7 @@ def computed_torque(cm, q1, q2, qd1, qd2, q2dd):
     return (q2dd - beta) / minv22
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out):
     """Eqs. 19-26: u = u_nom - u_hat sat(sigma / sigma_lin) sign(b4). Returns u."""
     lam, uhat, slin, use_sgn, umax = gains[0], gains[1], gains[2], gains[3], gains[4]
@@ -101,7 +101,7 @@ def sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out):
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _fast_move_F(cm, x):
     """F(x) = int_0^x M12/M11 dq2 in closed form (|x| < pi): the fast-move curve is
     q1 = const - F(q2), i.e. dq1/dq2 = -M12/M11 at constant angular momentum."""
@@ -112,18 +112,18 @@ def _fast_move_F(cm, x):
     return 0.5 * x + (b - a) / r * math.atan(math.sqrt((A - B) / (A + B)) * math.tan(0.5 * x))
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _track(cm, gains_wn, gains_zeta, target, q1, q2, qd1, qd2):
     u = gains_wn * gains_wn * (target - q2) - 2.0 * gains_zeta * gains_wn * qd2
     return u, computed_torque(cm, q1, q2, qd1, qd2, u)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _lqr_torque(gains, off, q1, q2, qd1, qd2):
     return -(gains[off] * q1 + gains[off + 1] * q2 + gains[off + 2] * qd1 + gains[off + 3] * qd2)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def switching_step(cm, gains, cs, q1, q2, qd1, qd2, out):
     """Fig 8 state machine. gains: q2a, q2b, wn, zeta, tol_q, tol_qd, K(4) of the catch LQR.
     cs: 0 phase, 1 fall sign, 2 target, 3 sign of qd1 on entering freeze-2."""
@@ -172,7 +172,7 @@ def switching_step(cm, gains, cs, q1, q2, qd1, qd2, out):
         out[10] = u
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def control_step(kind, cm, gains, cs, t, dt, q1, q2, qd1, qd2, out):
     """One call of controller ``kind`` at time t on the measured state; fills ``out``."""
     out[0] = 0.0
@@ -216,7 +216,7 @@ def control_step(kind, cm, gains, cs, t, dt, q1, q2, qd1, qd2, out):
         _transformed(cm, q1, q2, qd1, qd2, out)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def control_reset(kind, cm, gains, cs, t0, q1, q2, qd1, qd2):
     for i in range(cs.shape[0]):
         cs[i] = 0.0

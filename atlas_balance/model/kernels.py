@@ -35,7 +35,7 @@ def plant_vector(params, tau_max=math.inf, viscous=0.0, coulomb=0.0, coulomb_eps
     )
 
 
-@njit(cache=True, fastmath=False)
+@njit(cache=True, error_model="numpy", inline="always")
 def servo_torque(plant, cmd, q2, qd2):
     tau = cmd[0] + cmd[3] * (cmd[1] - q2) + cmd[4] * (cmd[2] - qd2)
     tmax = plant[5]
@@ -46,7 +46,7 @@ def servo_torque(plant, cmd, q2, qd2):
     return tau
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def accel(plant, q1, q2, qd1, qd2, tau2):
     """(qdd1, qdd2) = M^-1 (tau - c - g), with waist friction subtracted from tau2."""
     a = plant[0]
@@ -69,14 +69,14 @@ def accel(plant, q1, q2, qd1, qd2, tau2):
     return (b * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def _deriv(plant, cmd, q1, q2, qd1, qd2):
     tau = servo_torque(plant, cmd, q2, qd2)
     a1, a2 = accel(plant, q1, q2, qd1, qd2, tau)
     return a1, a2, tau
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def rk4_step(plant, cmd, s, dt):
     """One classical RK4 step of the state s = (q1, q2, qd1, qd2) in place; returns the torque
     at the start of the step."""
@@ -102,7 +102,7 @@ def rk4_step(plant, cmd, s, dt):
     return tau0
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy", inline="always")
 def advance(plant, cmd, s, dt, n_sub):
     """n_sub RK4 steps of size dt under a held servo command. Returns the largest |tau2| seen
     at the stage starts."""

@@ -34,7 +34,7 @@ STATUS_DIVERGED = 4
 STATUS_NAMES = ("unsettled", "balanced", "fell", "joint_limit", "diverged")
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, rec_x, rec_tau, rec_out, seed, res):
     """Run one closed-loop simulation from state s (modified in place to the final state).
 
@@ -136,7 +136,7 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
     res[6] = t - t0
 
 
-@njit(cache=True, parallel=True)
+@njit(cache=True, parallel=True, error_model="numpy")
 def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
     """run_one over every row of x0 (no recording), in parallel threads."""
     n = x0.shape[0]
@@ -153,7 +153,7 @@ def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, resu
             results[i, j] = r[j]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_batch_serial(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
     """run_batch on the calling thread only (no numba thread pool): for worker processes and
     Dask worker threads, where a parallel kernel must not be launched concurrently."""
