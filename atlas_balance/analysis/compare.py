@@ -159,13 +159,20 @@ def compare_controllers(
     limit_settings=None,
     options: SimulationOptions | None = None,
     physical: dict | None = None,
+    progress=None,
 ) -> ComparisonResult:
     """Compare ``controllers`` (command-line names) under ``limits`` (a :class:`.limit.Limits`).
 
     The simulations use ``options`` (default: the simulator's defaults, 1 kHz) with the limits'
     tau_max, q2_limit, q2d_limit. ``physical`` may pass a precomputed
-    :func:`.limit.physical_limit` result for the same limits.
+    :func:`.limit.physical_limit` result for the same limits. ``progress(message)`` is called
+    as the stages finish.
     """
+
+    def say(msg):
+        if progress is not None:
+            progress(msg)
+
     from .capture import capture_constants, capture_lean_bound
     from .limit import Limits, limit_boundary_on_slice, inside_boundary, physical_limit
 
@@ -182,6 +189,7 @@ def compare_controllers(
     notes = []
     if physical is None:
         physical = physical_limit(params, limits, limit_settings)
+    say(f"physical limit: lean {physical['max_lean_positive']}, {physical['max_lean_negative']}")
     lean_pos, lean_neg = physical["max_lean_positive"], physical["max_lean_negative"]
     s, A, B = slice_grid(slice_spec)
     X = _states_on_slice(s, A, B)
@@ -192,6 +200,7 @@ def compare_controllers(
         boundary = limit_boundary_on_slice(
             params, s["axes"], {}, limits, n_rays=n_rays, settings=limit_settings,
             box=(s[s["axes"][0]], s[s["axes"][1]]),
+            progress=lambda j, n: say(f"boundary ray {j}/{n}"),
         )
         mask = inside_boundary(boundary, A, B)
         notes.append(f"physical area: grid points inside the star polygon of {n_rays} optimised rays "
@@ -227,6 +236,7 @@ def compare_controllers(
         roa[name] = ok
         r = simulate(params, ctrl, [reference_lean, 0.0, 0.0, 0.0], duration, opts)
         n_ok = int(ok.sum())
+        say(f"controller {name} done")
         rows.append({
             "controller": name,
             "max_lean_positive": lp,

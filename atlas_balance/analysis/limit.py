@@ -398,6 +398,7 @@ def max_recoverable_scale(
     s_hint: float | None = None,
     feasibility_max_iter: int = 300,
     try_s_max: bool = False,
+    guess: LimitSolution | None = None,
 ) -> LimitSolution:
     """Largest s such that base + s * direction is physically recoverable.
 
@@ -406,7 +407,8 @@ def max_recoverable_scale(
     to four times until feasible; those feasibility solves stop after ``feasibility_max_iter``
     IPOPT iterations). With ``try_s_max`` a feasibility solve at s_max comes first, and if it
     succeeds that is the answer (``extra["at_s_max"]``: the ray leaves the region of interest
-    before it leaves the recoverable set). The solution carries the
+    before it leaves the recoverable set). ``guess`` (e.g. the solution of a neighbouring ray)
+    initialises the first feasibility solve. The solution carries the
     torque history; check it with :func:`replay`. ``success`` is False when no feasible start
     was found (then ``scale`` is 0) or the maximisation did not converge.
     """
@@ -428,14 +430,15 @@ def max_recoverable_scale(
     feas = None
     fsettings = replace(settings, max_iter=min(settings.max_iter, feasibility_max_iter))
     if try_s_max:
-        edge = _solve(params, base, s_max * direction, limits, fsettings, False)
+        edge = _solve(params, base, s_max * direction, limits, fsettings, False, guess=guess)
         if edge.success:
             edge.scale = s_max
             edge.x0 = base + s_max * direction
             edge.extra["at_s_max"] = True
             return edge
-    for _ in range(5):
-        cand = _solve(params, base, s_try * direction, limits, fsettings, False)
+    for attempt in range(5):
+        cand = _solve(params, base, s_try * direction, limits, fsettings, False,
+                      guess=guess if attempt == 0 else None)
         if cand.success:
             feas = cand
             break
@@ -635,6 +638,7 @@ def limit_boundary_on_slice(
     settings: LimitSettings | None = None,
     scales=None,
     box=None,
+    progress=None,
 ) -> dict:
     """Boundary of the physically recoverable set on a 2-D slice, along ``n_rays`` rays from the
     slice's origin (the fixed state with zeros on ``axes``).
@@ -672,6 +676,7 @@ def limit_boundary_on_slice(
     pts = np.full((n_rays, 2), np.nan)
     ok = np.zeros(n_rays, dtype=bool)
     clipped = np.zeros(n_rays, dtype=bool)
+    prev = None
     for j, th in enumerate(theta):
         d = np.zeros(4)
         d[ia] = scales[0] * math.cos(th)
@@ -687,12 +692,16 @@ def limit_boundary_on_slice(
         hint = min(_capture_hint(params, base, d, limits), s_max)
         edge_first = (not math.isfinite(limits.q2_max)) or hint >= 0.7 * s_max
         sol = max_recoverable_scale(params, d, limits, settings, base=base, s_max=s_max,
-                                    s_hint=min(hint, 0.5 * s_max), try_s_max=edge_first)
+                                    s_hint=min(hint, 0.5 * s_max), try_s_max=edge_first,
+                                    feasibility_max_iter=150, guess=prev)
+        if progress is not None:
+            progress(j + 1, n_rays)
         if sol.success:
             ok[j] = True
             radius[j] = sol.scale
             clipped[j] = bool(sol.extra.get("at_s_max")) or sol.scale >= s_max * (1 - 1e-6)
             pts[j] = (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib])
+            prev = sol
     return {"axes": tuple(axes), "fixed": fixed, "angles": theta, "scales": tuple(scales),
             "radius": radius, "points": pts, "success": ok, "clipped": clipped}
 

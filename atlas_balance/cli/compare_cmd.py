@@ -33,6 +33,7 @@ def register(sub) -> None:
     p.add_argument("--plot", metavar="FILE.png", default=None, help="save the figure (default compare.png)")
     p.add_argument("--no-plot", action="store_true", help="do not write the figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--verbose", action="store_true", help="report progress on stderr")
     p.set_defaults(func=run)
 
 
@@ -46,6 +47,13 @@ def _num(flag, text, kind=float, low=None, high=None):
     if (low is not None and v < low) or (high is not None and v > high):
         raise UsageError(f"{flag} {text!r} must be in [{low}, {high}]")
     return v
+
+
+def _progress(msg):
+    import sys
+    import time
+
+    print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
 def run(args) -> int:
@@ -74,7 +82,8 @@ def run(args) -> int:
     spec = dict(STANDARD_SLICE, n=n)
     settings = _settings(args)
     res = compare_controllers(params, limits, names, reference_lean=ref, duration=duration, slice_spec=spec,
-                              physical_area=args.physical_area, n_rays=rays, limit_settings=settings)
+                              physical_area=args.physical_area, n_rays=rays, limit_settings=settings,
+                              progress=_progress if args.verbose else None)
     if plot is not None:
         from ..plotting.compare_plots import plot_comparison
 
