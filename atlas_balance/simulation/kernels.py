@@ -84,13 +84,17 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
         if not (abs(s[0]) <= tol_q and abs(s[1]) <= tol_q and abs(s[2]) <= tol_w and abs(s[3]) <= tol_w):
             last_out = t
         # ---- measurement: delay then noise ----
-        slot = k % (MAX_DELAY + 1)
-        for j in range(4):
-            buf[slot, j] = s[j]
-        src = (k - delay) if k >= delay else 0
-        src = src % (MAX_DELAY + 1)
-        for j in range(4):
-            m[j] = buf[src, j]
+        if delay == 0:
+            for j in range(4):
+                m[j] = s[j]
+        else:
+            slot = k % (MAX_DELAY + 1)
+            for j in range(4):
+                buf[slot, j] = s[j]
+            src = (k - delay) if k >= delay else 0
+            src = src % (MAX_DELAY + 1)
+            for j in range(4):
+                m[j] = buf[src, j]
         if noisy:
             m[0] += sensor[0] * np.random.standard_normal()
             m[1] += sensor[0] * np.random.standard_normal()
