@@ -10,7 +10,10 @@ region of attraction (ROA) on a standard slice, each as a fraction of the physic
 * Standard slice: (q1, q1_dot) with q2 = q2_dot = 0, q1 in [-0.1, 0.1] rad, q1_dot in
   [-0.5, 0.5] rad/s, a 41 x 41 grid; "recovered" = status ``balanced`` within ``duration``.
 * The physical area on the slice: grid points inside the star polygon through the optimised
-  boundary rays (:func:`.limit.limit_boundary_on_slice`, 16 rays clipped to the slice), or,
+  boundary rays (:func:`.limit.limit_boundary_on_slice`, 16 uniform rays plus up to 8 adaptive
+  ones, clipped to the slice), united with the grid points some controller recovers (each such
+  run is itself an admissible torque history, so the union is still a certified lower bound
+  of the physical set up to the polygon's interpolation); or,
   with ``physical_area="capture"``, inside the linear capture band |D + h/omega| <
   |b4| q2_max / omega^2 clipped to the slice.
 """
@@ -156,6 +159,7 @@ def compare_controllers(
     slice_spec=None,
     physical_area: str = "rays",
     n_rays: int = 16,
+    refine_rays: int = 8,
     limit_settings=None,
     options: SimulationOptions | None = None,
     physical: dict | None = None,
@@ -200,11 +204,13 @@ def compare_controllers(
         boundary = limit_boundary_on_slice(
             params, s["axes"], {}, limits, n_rays=n_rays, settings=limit_settings,
             box=(s[s["axes"][0]], s[s["axes"][1]]),
-            progress=lambda j, n: say(f"boundary ray {j}/{n}"),
+            progress=lambda j, n: say(f"boundary ray {j}/{n}"), refine=refine_rays,
         )
         mask = inside_boundary(boundary, A, B)
-        notes.append(f"physical area: grid points inside the star polygon of {n_rays} optimised rays "
-                     f"(clipped to the slice)")
+        notes.append(f"physical area: grid points inside the star polygon of {len(boundary['angles'])} "
+                     f"optimised rays ({n_rays} uniform + adaptive refinement, clipped to the slice), "
+                     f"united with the points some controller recovers (a run is itself an admissible "
+                     f"torque history)")
     else:
         k = capture_constants(params)
         zmax = abs(k["b4"]) * limits.q2_max / k["omega"] ** 2
@@ -213,19 +219,9 @@ def compare_controllers(
         mask = np.abs(z) < zmax
         notes.append("physical area: the linear capture band |D + h/omega| < |b4| q2_max/omega^2 "
                      "clipped to the slice")
-    phys_count = int(mask.sum())
-    physical_summary = {
-        "max_lean_positive": lean_pos,
-        "max_lean_negative": lean_neg,
-        "capture_bound": capture_lean_bound(params, limits.q2_max),
-        "area": phys_count * cell,
-        "area_points": phys_count,
-        "area_method": physical_area,
-        "bounds": physical.get("bounds"),
-        "horizon": physical.get("horizon"),
-    }
     rows = []
     roa = {}
+    polygon_mask = mask.copy()
     for name in controllers:
         ctrl = make_controller(name, params)
         lp, gp = max_recoverable_lean(params, ctrl, 1.0, opts, duration, details=True)
@@ -246,13 +242,29 @@ def compare_controllers(
             "lean_gaps": bool(gp or gn),
             "roa_area": n_ok * cell,
             "roa_points": n_ok,
-            "area_fraction": (n_ok / phys_count) if phys_count else None,
-            "outside_physical_points": int((ok & ~mask).sum()),
+            "outside_physical_points": int((ok & ~polygon_mask).sum()),
             "settle_time": float(r.settle_time) if r.status == "balanced" else None,
             "reference_status": r.status,
             "reference_max_abs_q2": float(r.max_abs_q2),
             "reference_max_abs_tau2": float(r.max_abs_tau2),
         })
+    if physical_area == "rays":
+        for ok in roa.values():
+            mask = mask | ok
+    phys_count = int(mask.sum())
+    physical_summary = {
+        "max_lean_positive": lean_pos,
+        "max_lean_negative": lean_neg,
+        "capture_bound": capture_lean_bound(params, limits.q2_max),
+        "area": phys_count * cell,
+        "area_points": phys_count,
+        "area_method": physical_area,
+        "bounds": physical.get("bounds"),
+        "horizon": physical.get("horizon"),
+    }
+    physical_summary["area_points_polygon"] = int(polygon_mask.sum())
+    for row in rows:
+        row["area_fraction"] = (row["roa_points"] / phys_count) if phys_count else None
     return ComparisonResult(
         rows=rows, physical=physical_summary, slice=s, limits=limits.to_dict(),
         reference_lean=float(reference_lean), duration=float(duration), grid_a=A, grid_b=B,

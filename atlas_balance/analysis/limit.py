@@ -639,6 +639,8 @@ def limit_boundary_on_slice(
     scales=None,
     box=None,
     progress=None,
+    refine: int = 0,
+    refine_ratio: float = 1.6,
 ) -> dict:
     """Boundary of the physically recoverable set on a 2-D slice, along ``n_rays`` rays from the
     slice's origin (the fixed state with zeros on ``axes``).
@@ -649,6 +651,9 @@ def limit_boundary_on_slice(
     plotted slice): a ray that is still recoverable at the box edge ends there, flagged in
     ``clipped``.  Returns {"axes", "fixed", "angles", "scales", "radius" (s of each ray, nan
     where the solve failed), "points" (n_rays, 2) in slice units, "success", "clipped"}.
+    With ``refine`` > 0, up to that many extra rays are added, each halving the angle between
+    the two neighbouring rays whose radii differ most (ratio > ``refine_ratio``): thin regions
+    such as the capture strip of a limited waist are otherwise cut by the polygon's chords.
     About one to three NLP solves per ray.
     """
     limits = limits or Limits()
@@ -671,13 +676,10 @@ def limit_boundary_on_slice(
         box = tuple((float(lo), float(hi)) for lo, hi in box)
         if len(box) != 2 or any(not (lo < 0 < hi) for lo, hi in box):
             raise LimitError(f"box={box!r} must be two (low, high) ranges around 0")
-    theta = 2 * np.pi * np.arange(n_rays) / n_rays
-    radius = np.full(n_rays, np.nan)
-    pts = np.full((n_rays, 2), np.nan)
-    ok = np.zeros(n_rays, dtype=bool)
-    clipped = np.zeros(n_rays, dtype=bool)
-    prev = None
-    for j, th in enumerate(theta):
+    state = {"prev": None, "done": 0}
+    total = n_rays + refine
+
+    def ray(th):
         d = np.zeros(4)
         d[ia] = scales[0] * math.cos(th)
         d[ib] = scales[1] * math.sin(th)
@@ -693,15 +695,42 @@ def limit_boundary_on_slice(
         edge_first = (not math.isfinite(limits.q2_max)) or hint >= 0.7 * s_max
         sol = max_recoverable_scale(params, d, limits, settings, base=base, s_max=s_max,
                                     s_hint=min(hint, 0.5 * s_max), try_s_max=edge_first,
-                                    feasibility_max_iter=150, guess=prev)
+                                    feasibility_max_iter=150, guess=state["prev"])
+        state["done"] += 1
         if progress is not None:
-            progress(j + 1, n_rays)
-        if sol.success:
-            ok[j] = True
-            radius[j] = sol.scale
-            clipped[j] = bool(sol.extra.get("at_s_max")) or sol.scale >= s_max * (1 - 1e-6)
-            pts[j] = (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib])
-            prev = sol
+            progress(state["done"], total)
+        if not sol.success:
+            return (th, False, math.nan, False, (math.nan, math.nan))
+        state["prev"] = sol
+        clip = bool(sol.extra.get("at_s_max")) or sol.scale >= s_max * (1 - 1e-6)
+        return (th, True, sol.scale, clip, (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib]))
+
+    rays = [ray(th) for th in 2 * np.pi * np.arange(n_rays) / n_rays]
+    for _ in range(refine):
+        # split the widest radius contrast between neighbouring rays (the chord of the star
+        # polygon cuts the region there); failed rays count as radius 0
+        best, worst = None, refine_ratio
+        for j in range(len(rays)):
+            r1, r2 = rays[j], rays[(j + 1) % len(rays)]
+            gap = (r2[0] - r1[0]) % (2 * np.pi)
+            if gap < 2 * np.pi / (8 * n_rays):
+                continue
+            a1 = r1[2] if r1[1] else 0.0
+            a2 = r2[2] if r2[1] else 0.0
+            ratio = max(a1, a2) / max(min(a1, a2), 1e-12)
+            if ratio > worst:
+                best, worst = j, ratio
+        if best is None:
+            break
+        r1 = rays[best]
+        th = r1[0] + 0.5 * ((rays[(best + 1) % len(rays)][0] - r1[0]) % (2 * np.pi))
+        rays.insert(best + 1, ray(th % (2 * np.pi)))
+        rays.sort(key=lambda r: r[0])
+    theta = np.array([r[0] for r in rays])
+    ok = np.array([r[1] for r in rays], dtype=bool)
+    radius = np.array([r[2] for r in rays], dtype=float)
+    clipped = np.array([r[3] for r in rays], dtype=bool)
+    pts = np.array([r[4] for r in rays], dtype=float)
     return {"axes": tuple(axes), "fixed": fixed, "angles": theta, "scales": tuple(scales),
             "radius": radius, "points": pts, "success": ok, "clipped": clipped}
 

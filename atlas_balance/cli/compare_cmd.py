@@ -24,6 +24,8 @@ def register(sub) -> None:
     p.add_argument("--physical-area", choices=("rays", "capture"), default="rays",
                    help="physical area on the slice: optimised boundary rays (default) or the linear capture band")
     p.add_argument("--rays", type=str, default="16", metavar="N", help="number of boundary rays (default 16)")
+    p.add_argument("--refine-rays", type=str, default="8", metavar="N",
+                   help="extra adaptive boundary rays where the region is thin (default 8)")
     p.add_argument("--horizon", type=str, default="3", metavar="S",
                    help="physical limit: horizon of x(T) = 0 [s] (default 3)")
     p.add_argument("--intervals", type=str, default="300", metavar="N",
@@ -76,13 +78,14 @@ def run(args) -> int:
         raise UsageError(f"--duration {args.duration!r} must be > 0")
     n = _num("--grid", args.grid, int, 3, 401)
     rays = _num("--rays", args.rays, int, 3, 360)
+    refine = _num("--refine-rays", args.refine_rays, int, 0, 360)
     plot = None if args.no_plot else (args.plot or "compare.png")
     if plot is not None and not plot.lower().endswith(".png"):
         raise UsageError(f"--plot {plot!r} must end in .png")
     spec = dict(STANDARD_SLICE, n=n)
     settings = _settings(args)
     res = compare_controllers(params, limits, names, reference_lean=ref, duration=duration, slice_spec=spec,
-                              physical_area=args.physical_area, n_rays=rays, limit_settings=settings,
+                              physical_area=args.physical_area, n_rays=rays, refine_rays=refine, limit_settings=settings,
                               progress=_progress if args.verbose else None)
     if plot is not None:
         from ..plotting.compare_plots import plot_comparison
