@@ -262,3 +262,20 @@ def test_switching_starts_by_leaning_into_the_fall(seed_params):
         cmd = c(0.0, np.array([q1, 0.0]), np.array([0.0, 0.0]))
         assert np.sign(cmd.tau_ff) == sign
         assert np.sign(c.internals["u"]) == sign
+
+
+def test_sliding_defaults_scale_with_the_robot():
+    """for_model reproduces the example's defaults and scales sigma_lin with M11, kp/kv with b."""
+    from atlas_balance import AcrobotParams
+    from atlas_balance.controllers import make_controller
+    from atlas_balance.controllers.sliding_mode import SlidingModeGains
+
+    ex = AcrobotParams.seed_example()
+    assert SlidingModeGains.for_model(ex) == SlidingModeGains()
+    big = AcrobotParams(m1=46.4, m2=125.5, L1=1.08, Lc1=0.612, Lc2=0.249, Ic1=4.82, Ic2=10.9)
+    g = make_controller("sliding-pd", big).gains
+    m11 = big.a + big.b + 2 * big.c
+    assert g.sigma_lin == pytest.approx(10.0 * m11 / (8.0 / 3.0))
+    assert g.kp == pytest.approx(2000.0 * big.b / (1.0 / 3.0))
+    assert g.kv == pytest.approx(60.0 * big.b / (1.0 / 3.0))
+    assert make_controller("sliding-pd", big, kp=5.0).gains.kp == 5.0  # explicit gains win

@@ -35,6 +35,8 @@ def make_controller(name: str, params, gravity=None, **gains) -> Controller:
     unknown = set(gains) - set(gains_cls.__dataclass_fields__)
     if unknown:
         raise GainError(f"controller {name!r} has no gain(s) {', '.join(sorted(unknown))}")
+    if hasattr(gains_cls, "for_model"):  # defaults scaled to the robot
+        return cls(params, gains_cls.for_model(params, **gains), gravity)
     return cls(params, gains_cls(**gains), gravity)
 
 

@@ -10,6 +10,12 @@ from . import kernels as K
 from .base import Controller, _positive
 
 
+#: scaling of the defaults with the robot (see SlidingModeGains.for_model)
+SIGMA_LIN_PER_M11 = 3.75  # (N m/s) per (kg m^2): 10 for the note's example (M11 = 8/3)
+KP_PER_B = 6000.0  # (N m/rad) per (kg m^2): 2000 for the example (b = 1/3), 77.5 rad/s
+KV_PER_B = 180.0  # (N m s/rad) per (kg m^2): 60 for the example, damping ratio 1.16
+
+
 @dataclass(frozen=True)
 class SlidingModeGains:
     """Gains of eqs. 19-28 (defaults chosen in docs/gains.md).
@@ -33,6 +39,18 @@ class SlidingModeGains:
     kp: float = 2000.0
     kv: float = 60.0
 
+    @classmethod
+    def for_model(cls, params, **overrides) -> "SlidingModeGains":
+        """Defaults scaled to the robot (docs/gains.md): lam and uhat are rates and an
+        acceleration and stay; sigma_lin has the units of sigma (an inertia times rad/s^3) and
+        scales with M11 at upright (sigma_lin = 3.75 M11); the servo keeps its bandwidth
+        77.5 rad/s and damping 1.16 on the link-2 inertia b (kp = 6000 b, kv = 180 b).
+        For the note's example these are exactly the class defaults."""
+        m11 = params.a + params.b + 2.0 * params.c
+        values = {"sigma_lin": SIGMA_LIN_PER_M11 * m11, "kp": KP_PER_B * params.b, "kv": KV_PER_B * params.b}
+        values.update(overrides)
+        return cls(**values)
+
     def __post_init__(self):
         _positive("lam", self.lam)
         _positive("uhat", self.uhat, allow_zero=True)
@@ -51,7 +69,7 @@ class SlidingModeTorque(Controller):
     stateful = False
 
     def __init__(self, params, gains: SlidingModeGains | None = None, gravity=None):
-        super().__init__(params, gains or SlidingModeGains(), gravity)
+        super().__init__(params, gains or SlidingModeGains.for_model(params), gravity)
 
     def _gain_vector(self):
         g = self.gains
