@@ -14,8 +14,8 @@ from atlas_balance import AcrobotParams, forward_dynamics, make_controller
 from atlas_balance.analysis.capture import capture_constants, capture_lean_bound
 from atlas_balance.analysis.compare import max_recoverable_lean
 from atlas_balance.analysis.limit import (
-    LimitError, Limits, LimitSettings, OptionalDependencyError, casadi_dynamics, inside_boundary,
-    physical_limit, replay,
+    LimitError, Limits, LimitSettings, OptionalDependencyError, casadi_dynamics, effective_bounds,
+    inside_boundary, max_recoverable_scale, replay,
 )
 from atlas_balance.errors import InputError
 from atlas_balance.model.gravity import fit_gravity_model
@@ -28,9 +28,15 @@ FAST = LimitSettings(horizon=3.0, n_intervals=60, step=5e-3, replay_rate=200.0)
 
 @pytest.fixture(scope="module")
 def limit_06():
+    """The optimised lean at rest (positive direction) with |q2| <= 0.6 rad, shaped like the
+    output of physical_limit (the negative direction is checked through the CLI test)."""
     pytest.importorskip("casadi", reason="casadi extra not installed (atlas-balance[optimize])")
     p = AcrobotParams.seed_example()
-    return physical_limit(p, Limits(q2_max=0.6), FAST)
+    lim = Limits(q2_max=0.6)
+    sol = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, FAST)
+    return {"max_lean_positive": sol.scale if sol.success else None, "solutions": {"positive": sol},
+            "capture_bound": capture_lean_bound(p, 0.6), "bounds": effective_bounds(lim, FAST),
+            "horizon": FAST.horizon, "terminal_tol": FAST.terminal_tol}
 
 
 def test_casadi_dynamics_match_forward_dynamics(seed_params):
@@ -91,14 +97,12 @@ def test_missing_casadi_names_the_extra(monkeypatch, seed_params):
 
 def test_optimised_limit_is_feasible_on_replay(seed_params, limit_06):
     r = limit_06
-    lp, ln = r["max_lean_positive"], r["max_lean_negative"]
-    assert lp is not None and ln is not None
-    # symmetric acrobot: the two directions agree
-    assert lp == pytest.approx(-ln, rel=1e-3)
+    lp = r["max_lean_positive"]
+    assert lp is not None
     # the optimised (nonlinear, finite-rate) limit lies below the linear bound, and near it
     assert 0.7 * r["capture_bound"] < lp < r["capture_bound"]
     lim = Limits(q2_max=0.6)
-    for key in ("positive", "negative"):
+    for key in ("positive",):
         sol = r["solutions"][key]
         rp = replay(seed_params, sol, lim)
         assert rp.ok, rp.summary()
@@ -168,5 +172,6 @@ def test_limit_cli_json():
     for key in ("max_lean_positive", "max_lean_negative", "capture_bound", "horizon", "bounds", "replay"):
         assert key in out
     assert 0.02 < out["max_lean_positive"] < out["capture_bound"]
-    assert out["max_lean_negative"] < 0
-    assert out["replay"]["positive"]["ok"]
+    # symmetric acrobot: the two directions agree
+    assert out["max_lean_negative"] == pytest.approx(-out["max_lean_positive"], rel=1e-3)
+    assert out["replay"]["positive"]["ok"] and out["replay"]["negative"]["ok"]
