@@ -186,5 +186,6 @@ def _limit_boundary(params, result, args):
         limits = Limits(**lim)
     except TypeError as exc:
         raise UsageError(f"--limit-overlay: {exc}") from None
+    box = tuple((float(v.min()), float(v.max())) for v in result.values)  # rays end at the plot edge
     return limit_boundary_on_slice(params, axes=tuple(result.axes), fixed=result.fixed, limits=limits,
-                                   n_rays=args.limit_rays)
+                                   n_rays=args.limit_rays, box=box, refine=4)

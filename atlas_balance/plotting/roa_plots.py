@@ -98,8 +98,8 @@ def plot_roa(result, path, params, q2_limit: float | None = None, title: str | N
     fx = ", ".join(f"{k}={v:g}" for k, v in result.fixed.items())
     ax.set_title(title or f"Region of attraction: success {100 * result.success_fraction:.1f}%"
                  + (f" ({fx})" if fx else ""))
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=3, fontsize=7,
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=7,
               framealpha=0.85)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")  # keep the legend below the axes in the file
     plt.close(fig)

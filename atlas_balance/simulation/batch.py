@@ -36,7 +36,7 @@ from . import kernels as SK
 from .kernels import STATUS_NAMES
 from .simulate import SimulationError, SimulationOptions, _check_duration
 
-DEFAULT_CHUNK = 4096
+DEFAULT_CHUNK = 1024
 _STATUS_ARRAY = np.array(STATUS_NAMES)
 
 
@@ -208,7 +208,7 @@ def simulate_batch(
     run i equals ``simulate(..., x0[i], ..., options with seed=seed + i)``.
     ``workers``: 1 = this process; N > 1 = N local processes.  ``dask_scheduler``: address of
     an existing Dask scheduler to map the chunks on.  ``chunk_size``: states per chunk
-    (default 4096, smaller when that would leave workers idle).  ``progress``: see
+    (default 1024, smaller when that would leave workers idle).  ``progress``: see
     :func:`_progress_callback`.  No trajectories are kept unless asked: ``keep`` = run indices
     whose recorded :class:`SimulationResult` (from :func:`simulate`, the same kernel) goes into
     ``result.trajectories``.
