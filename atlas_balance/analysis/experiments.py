@@ -6,7 +6,6 @@ Each returns plain results (SimulationResult and numbers); plotting lives in
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,7 +46,6 @@ def oscillation_experiment(params: AcrobotParams, coriolis: bool = True,
                            gains: OscillationGains | None = None) -> OscillationExperiment:
     """Figs 6 (coriolis=False) and 7 (coriolis=True): square-wave waist torque, q1 vs q2."""
     controller = Oscillation(params, gains)
-    g = controller.gains
     res = simulate(params, controller, OSCILLATION_X0, OSCILLATION_DURATION,
                    SimulationOptions(tau_max=OSCILLATION_TAU_MAX, coriolis=coriolis))
     q1, q2 = res.q[:, 0], res.q[:, 1]

@@ -77,11 +77,15 @@ def add_params_arg(p: argparse.ArgumentParser) -> None:
                    help="acrobot parameters: the note's example or a TOML/JSON file")
 
 
-def add_limit_args(p: argparse.ArgumentParser) -> None:
+def add_limit_args(p: argparse.ArgumentParser, rate: bool = True) -> None:
+    """--tau-max, --q2-limit and (with rate) --q2d-limit, each >= 0, default none (inf)."""
     p.add_argument("--tau-max", type=nonneg_float_or_inf, default=math.inf, metavar="NM",
                    help="waist torque limit [N m] (default: none)")
     p.add_argument("--q2-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD",
                    help="waist joint limit [rad] (default: none)")
+    if rate:
+        p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
+                       help="waist velocity limit [rad/s] (default: none)")
 
 
 def add_rate_args(p: argparse.ArgumentParser) -> None:

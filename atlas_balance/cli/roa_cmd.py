@@ -17,7 +17,7 @@ from ..errors import InputError
 from ..simulation import SimulationOptions
 from .common import (
     UsageError, add_limit_args, add_params_arg, add_rate_args, atomic_path, finite_float,
-    nonneg_float_or_inf, params_from_args, positive_int, print_json,
+    params_from_args, positive_int, print_json,
 )
 from .simulate_cmd import SIM_CONTROLLERS, add_gain_args, gains_from_args
 
@@ -42,8 +42,6 @@ def register(sub) -> None:
     p.add_argument("--duration", type=str, default="3", metavar="S", help="seconds per run (default 3)")
     add_rate_args(p)
     add_limit_args(p)
-    p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
-                   help="waist velocity limit [rad/s] (default: none)")
     p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",
                    help="|q1| at which the robot counts as fallen [rad] (default pi/2)")
     p.add_argument("--workers", type=positive_int, default=1, metavar="N",

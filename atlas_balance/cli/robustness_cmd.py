@@ -9,7 +9,7 @@ import math
 
 from .common import UsageError, add_limit_args, add_params_arg, atomic_path, atomic_write, json_clean, params_from_args
 from .simulate_cmd import add_gain_args, gains_from_args
-from .tune_cmd import LineProgress, _float_arg, _int_arg, add_q2d_limit_arg, check_limits, limit_options
+from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, limit_options
 
 ROBUST_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr", "switching")
 
@@ -19,7 +19,6 @@ def register(sub) -> None:
     add_params_arg(p)
     p.add_argument("--controller", default="sliding-pd", metavar="|".join(ROBUST_CONTROLLERS))
     add_limit_args(p)
-    add_q2d_limit_arg(p)
     p.add_argument("--lean", type=_float_arg, default=0.03, metavar="RAD",
                    help="test leans at rest +-RAD (default 0.03)")
     p.add_argument("--samples", type=_int_arg, default=8, metavar="N",

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from ..controllers import CONTROLLERS, make_controller
+from ..controllers import make_controller
 from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
@@ -63,8 +63,6 @@ def register(sub) -> None:
     p.add_argument("--duration", type=str, default="5", metavar="S")
     add_rate_args(p)
     add_limit_args(p)
-    p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
-                   help="waist velocity limit [rad/s] (default: none)")
     p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",
                    help="|q1| at which the robot counts as fallen [rad] (default pi/2)")
     p.add_argument("--integrator", choices=("rk4", "scipy"), default="rk4",

@@ -9,7 +9,7 @@ import sys
 import time
 
 from .common import (
-    UsageError, add_limit_args, add_params_arg, atomic_write, json_clean, nonneg_float_or_inf,
+    UsageError, add_limit_args, add_params_arg, atomic_write, json_clean,
     params_from_args,
 )
 
@@ -70,11 +70,6 @@ def _grid_arg(text: str):
     return vals * 2 if len(vals) == 1 else vals
 
 
-def add_q2d_limit_arg(p) -> None:
-    p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
-                   help="waist velocity limit [rad/s] (default: none)")
-
-
 def check_limits(args) -> None:
     """Limits must be > 0 (inf allowed): a zero limit ends every run at once."""
     for flag, name in (("--tau-max", "tau_max"), ("--q2-limit", "q2_limit"), ("--q2d-limit", "q2d_limit")):
@@ -94,7 +89,6 @@ def register(sub) -> None:
     add_params_arg(p)
     p.add_argument("--controller", default="sliding-pd", metavar="|".join(TUNE_CONTROLLERS))
     add_limit_args(p)
-    add_q2d_limit_arg(p)
     p.add_argument("--budget", type=_int_arg, default=40, metavar="N", help="candidates to evaluate (default 40)")
     p.add_argument("--seed", type=_int_arg, default=0, metavar="S", help="search seed (default 0)")
     p.add_argument("--method", default="random-local", metavar="random|random-local|de",

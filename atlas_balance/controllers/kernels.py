@@ -127,7 +127,7 @@ def _lqr_torque(gains, off, q1, q2, qd1, qd2):
 def switching_step(cm, gains, cs, q1, q2, qd1, qd2, out):
     """Fig 8 state machine. gains: q2a, q2b, wn, zeta, tol_q, tol_qd, K(4) of the catch LQR.
     cs: 0 phase, 1 fall sign, 2 target, 3 sign of qd1 on entering freeze-2."""
-    q2a, q2b, wn, zeta, tol_q, tol_qd = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
+    q2b, wn, zeta, tol_q, tol_qd = gains[1], gains[2], gains[3], gains[4], gains[5]  # q2a: used at reset
     m11, m12, b4, a43 = _transformed(cm, q1, q2, qd1, qd2, out)
     phase = int(cs[0])
     sgn = cs[1]
