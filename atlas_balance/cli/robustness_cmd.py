@@ -9,7 +9,7 @@ import math
 
 from .common import UsageError, add_limit_args, add_params_arg, atomic_path, atomic_write, json_clean, params_from_args
 from .simulate_cmd import add_gain_args, gains_from_args
-from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, limit_options
+from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
 
 ROBUST_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr", "switching")
 
@@ -76,12 +76,7 @@ def run(args) -> int:
         raise UsageError(f"--mc-samples {args.mc_samples!r} must be >= 0")
     if not (math.isfinite(args.mc_scale) and 0 <= args.mc_scale <= 1):
         raise UsageError(f"--mc-scale {args.mc_scale!r} must be in [0, 1]")
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed!r} must be >= 0")
-    if args.workers < 1:
-        raise UsageError(f"--workers {args.workers!r} must be >= 1")
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        raise UsageError(f"--duration {args.duration!r} must be a finite number > 0")
+    check_run_args(args)
     for flag, v in (("--settle-angle-tol", args.settle_angle_tol), ("--settle-rate-tol", args.settle_rate_tol)):
         if not (math.isfinite(v) and v > 0):
             raise UsageError(f"{flag} {v!r} must be a finite number > 0")

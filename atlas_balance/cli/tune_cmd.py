@@ -78,6 +78,16 @@ def check_limits(args) -> None:
             raise UsageError(f"{flag} {v!r} must be > 0 (or inf for no limit)")
 
 
+def check_run_args(args) -> None:
+    """--seed >= 0, --workers >= 1, --duration finite > 0 (shared by tune and robustness)."""
+    if args.seed < 0:
+        raise UsageError(f"--seed {args.seed!r} must be >= 0")
+    if args.workers < 1:
+        raise UsageError(f"--workers {args.workers!r} must be >= 1")
+    if not (math.isfinite(args.duration) and args.duration > 0):
+        raise UsageError(f"--duration {args.duration!r} must be a finite number > 0")
+
+
 def limit_options(args):
     from ..simulation import SimulationOptions
 
@@ -117,12 +127,7 @@ def run(args) -> int:
     check_limits(args)
     if args.budget < 1:
         raise UsageError(f"--budget {args.budget!r} must be >= 1")
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed!r} must be >= 0")
-    if args.workers < 1:
-        raise UsageError(f"--workers {args.workers!r} must be >= 1")
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        raise UsageError(f"--duration {args.duration!r} must be a finite number > 0")
+    check_run_args(args)
     if args.q1_span is not None and not (math.isfinite(args.q1_span) and 0 < args.q1_span < math.pi / 2):
         raise UsageError(f"--q1-span {args.q1_span!r} must be in (0, pi/2)")
     if args.q1d_span is not None and not (math.isfinite(args.q1d_span) and args.q1d_span >= 0):
