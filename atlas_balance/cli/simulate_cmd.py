@@ -59,8 +59,8 @@ def register(sub) -> None:
     p.add_argument("--controller", default="sliding-pd", metavar="|".join(SIM_CONTROLLERS))
     for name, help_ in (("q1", "initial lean [rad]"), ("q2", "initial waist angle [rad]"),
                         ("q1d", "initial lean rate [rad/s]"), ("q2d", "initial waist rate [rad/s]")):
-        p.add_argument(f"--{name}", type=str, default="0", help=help_)
-    p.add_argument("--duration", type=str, default="5", metavar="S")
+        p.add_argument(f"--{name}", type=finite_float, default=0.0, help=help_)
+    p.add_argument("--duration", type=finite_float, default=5.0, metavar="S")
     add_rate_args(p)
     add_limit_args(p)
     p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",
@@ -73,24 +73,14 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _number(name, text):
-    try:
-        v = float(text)
-    except ValueError:
-        raise UsageError(f"--{name} {text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise UsageError(f"--{name} {text!r} is not finite")
-    return v
-
-
 def run(args) -> int:
     params = params_from_args(args)
     if args.controller not in SIM_CONTROLLERS:
         raise UsageError(f"unknown controller {args.controller!r} (choose from {', '.join(SIM_CONTROLLERS)})")
-    x0 = [_number(n, getattr(args, n)) for n in ("q1", "q2", "q1d", "q2d")]
+    x0 = [getattr(args, n) for n in ("q1", "q2", "q1d", "q2d")]
     if abs(x0[0]) >= math.pi / 2:
         raise UsageError(f"--q1 {x0[0]!r} must satisfy |q1| < pi/2")
-    duration = _number("duration", args.duration)
+    duration = args.duration
     if duration <= 0:
         raise UsageError(f"--duration {args.duration!r} must be > 0")
     if args.control_rate <= 0:
