@@ -25,6 +25,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .trig import sincos
+
 N_PLANT = 10
 
 
@@ -47,58 +49,85 @@ def servo_torque(plant, cmd, q2, qd2):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def accel(plant, q1, q2, qd1, qd2, tau2):
-    """(qdd1, qdd2) = M^-1 (tau - c - g), with waist friction subtracted from tau2."""
-    a = plant[0]
-    b = plant[1]
-    c = plant[2]
-    d = plant[3]
-    e = plant[4]
-    c2 = math.cos(q2)
-    s2 = math.sin(q2)
+def accel_terms(a, b, c, d, e, viscous, coulomb, coulomb_eps, coriolis, q1, q2, qd1, qd2, tau2, friction):
+    """(qdd1, qdd2) = M^-1 (tau - c - g) on scalars, waist friction subtracted from tau2.
+
+    ``friction`` must be a compile-time constant: False drops the Coulomb term (and its tanh,
+    which would stop the lane loop of the batch simulator from vectorising); True includes it
+    when ``coulomb`` is non-zero. sin(q1 + q2) comes from the angle sum, so a stage costs two
+    :func:`~atlas_balance.model.trig.sincos` calls.
+    """
+    s1, c1 = sincos(q1)
+    s2, c2 = sincos(q2)
     m11 = a + b + 2.0 * c * c2
     m12 = b + c * c2
     det = m11 * b - m12 * m12
-    s12 = e * math.sin(q1 + q2)
-    cor = plant[9]
-    tau = tau2 - plant[6] * qd2
-    if plant[7] != 0.0:
-        tau -= plant[7] * math.tanh(qd2 / plant[8])
-    r1 = cor * c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2) - (d * math.sin(q1) + s12)
-    r2 = tau - cor * c * s2 * qd1 * qd1 - s12
+    s12 = e * (s1 * c2 + c1 * s2)  # e sin(q1 + q2)
+    tau = tau2 - viscous * qd2
+    if friction:
+        if coulomb != 0.0:
+            tau -= coulomb * math.tanh(qd2 / coulomb_eps)
+    r1 = coriolis * c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2) - (d * s1 + s12)
+    r2 = tau - coriolis * c * s2 * qd1 * qd1 - s12
     return (b * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _deriv(plant, cmd, q1, q2, qd1, qd2):
-    tau = servo_torque(plant, cmd, q2, qd2)
-    a1, a2 = accel(plant, q1, q2, qd1, qd2, tau)
+def accel(plant, q1, q2, qd1, qd2, tau2):
+    """(qdd1, qdd2) = M^-1 (tau - c - g), with waist friction subtracted from tau2."""
+    return accel_terms(plant[0], plant[1], plant[2], plant[3], plant[4], plant[6], plant[7], plant[8], plant[9],
+                       q1, q2, qd1, qd2, tau2, True)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _deriv(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis,
+           tau_ff, q2_ref, q2d_ref, kp, kv, q1, q2, qd1, qd2, friction):
+    tau = tau_ff + kp * (q2_ref - q2) + kv * (q2d_ref - qd2)  # servo_torque, on scalars
+    if tau > tau_max:
+        tau = tau_max
+    elif tau < -tau_max:
+        tau = -tau_max
+    a1, a2 = accel_terms(a, b, c, d, e, viscous, coulomb, coulomb_eps, coriolis, q1, q2, qd1, qd2, tau, friction)
     return a1, a2, tau
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def rk4_scalar(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis,
+               tau_ff, q2_ref, q2d_ref, kp, kv, q1, q2, w1, w2, dt, friction):
+    """One classical RK4 step of (q1, q2, w1, w2) on scalars (plant constants and servo command
+    unpacked, ``friction`` as in :func:`accel_terms`). Returns the new state and the torque at
+    the start of the step. The single loop (:func:`rk4_step`) and the lane loop of the batch
+    simulator both call this, so they agree bit for bit."""
+    k1a, k1b, tau0 = _deriv(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis,
+                            tau_ff, q2_ref, q2d_ref, kp, kv, q1, q2, w1, w2, friction)
+    h = 0.5 * dt
+    k2a, k2b, _ = _deriv(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis,
+                         tau_ff, q2_ref, q2d_ref, kp, kv,
+                         q1 + h * w1, q2 + h * w2, w1 + h * k1a, w2 + h * k1b, friction)
+    k3a, k3b, _ = _deriv(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis,
+                         tau_ff, q2_ref, q2d_ref, kp, kv,
+                         q1 + h * (w1 + h * k1a), q2 + h * (w2 + h * k1b), w1 + h * k2a, w2 + h * k2b, friction)
+    k4a, k4b, _ = _deriv(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis,
+                         tau_ff, q2_ref, q2d_ref, kp, kv,
+                         q1 + dt * (w1 + h * k2a), q2 + dt * (w2 + h * k2b), w1 + dt * k3a, w2 + dt * k3b, friction)
+    # positions: q + dt*(v1 + 2 v2 + 2 v3 + v4)/6 with v_i the stage velocities
+    v2a, v2b = w1 + h * k1a, w2 + h * k1b
+    v3a, v3b = w1 + h * k2a, w2 + h * k2b
+    v4a, v4b = w1 + dt * k3a, w2 + dt * k3b
+    return (q1 + dt * (w1 + 2.0 * v2a + 2.0 * v3a + v4a) / 6.0,
+            q2 + dt * (w2 + 2.0 * v2b + 2.0 * v3b + v4b) / 6.0,
+            w1 + dt * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0,
+            w2 + dt * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0,
+            tau0)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def rk4_step(plant, cmd, s, dt):
     """One classical RK4 step of the state s = (q1, q2, qd1, qd2) in place; returns the torque
     at the start of the step."""
-    q1, q2, w1, w2 = s[0], s[1], s[2], s[3]
-    k1a, k1b, tau0 = _deriv(plant, cmd, q1, q2, w1, w2)
-    h = 0.5 * dt
-    k2a, k2b, _ = _deriv(plant, cmd, q1 + h * w1, q2 + h * w2, w1 + h * k1a, w2 + h * k1b)
-    k3a, k3b, _ = _deriv(
-        plant, cmd, q1 + h * (w1 + h * k1a), q2 + h * (w2 + h * k1b), w1 + h * k2a, w2 + h * k2b
-    )
-    k4a, k4b, _ = _deriv(
-        plant, cmd, q1 + dt * (w1 + h * k2a), q2 + dt * (w2 + h * k2b), w1 + dt * k3a, w2 + dt * k3b
-    )
-    # positions: q + dt*(v1 + 2 v2 + 2 v3 + v4)/6 with v_i the stage velocities
-    v1a, v1b = w1, w2
-    v2a, v2b = w1 + h * k1a, w2 + h * k1b
-    v3a, v3b = w1 + h * k2a, w2 + h * k2b
-    v4a, v4b = w1 + dt * k3a, w2 + dt * k3b
-    s[0] = q1 + dt * (v1a + 2.0 * v2a + 2.0 * v3a + v4a) / 6.0
-    s[1] = q2 + dt * (v1b + 2.0 * v2b + 2.0 * v3b + v4b) / 6.0
-    s[2] = w1 + dt * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0
-    s[3] = w2 + dt * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0
+    s[0], s[1], s[2], s[3], tau0 = rk4_scalar(
+        plant[0], plant[1], plant[2], plant[3], plant[4], plant[5], plant[6], plant[7], plant[8], plant[9],
+        cmd[0], cmd[1], cmd[2], cmd[3], cmd[4], s[0], s[1], s[2], s[3], dt, True)
     return tau0
 
 

@@ -19,12 +19,15 @@ import numpy as np
 from numba import njit, prange
 
 from ..controllers.kernels import N_CSTATE, N_OUT, control_reset, control_step
-from ..model.kernels import advance, servo_torque
+from ..model.kernels import advance, rk4_scalar, servo_torque
 
 N_SO = 10
 N_SENSOR = 3
 N_RES = 8
+N_ACC = 8
 MAX_DELAY = 63
+LANES = 16  # states stepped together by run_lanes (the width LLVM vectorises over)
+BLOCK = 256  # states per parallel task of run_batch
 
 STATUS_UNSETTLED = 0
 STATUS_BALANCED = 1
@@ -32,6 +35,70 @@ STATUS_FELL = 2
 STATUS_JOINT_LIMIT = 3
 STATUS_DIVERGED = 4
 STATUS_NAMES = ("unsettled", "balanced", "fell", "joint_limit", "diverged")
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _start(acc, t0, q2):
+    """Reset a run's accumulators acc (float64[N_ACC]): status, last time outside the settle
+    band, max|q2|, max|tau2|, |sigma(0)|, reach time, time and index of the last control tick."""
+    acc[0] = -1.0
+    acc[1] = t0
+    acc[2] = abs(q2)
+    acc[3] = 0.0
+    acc[4] = math.nan
+    acc[5] = math.nan
+    acc[6] = t0
+    acc[7] = 0.0
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _observe(acc, so, t, q1, q2, w1, w2):
+    """Checks on the true state at the control tick at time t; returns the status (-1: running)."""
+    status = -1
+    if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(w1) and math.isfinite(w2)):
+        status = STATUS_DIVERGED
+    elif abs(q1) >= so[3]:
+        status = STATUS_FELL
+    elif abs(q2) > so[4] or abs(w2) > so[5]:
+        status = STATUS_JOINT_LIMIT
+    if abs(q2) > acc[2] and math.isfinite(q2):
+        acc[2] = abs(q2)
+    tol_q = so[6]
+    tol_w = so[7]
+    if not (abs(q1) <= tol_q and abs(q2) <= tol_q and abs(w1) <= tol_w and abs(w2) <= tol_w):
+        acc[1] = t
+    acc[0] = status
+    acc[6] = t
+    return status
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _after_control(acc, k, t, sigma, reach_frac):
+    """Reaching time: the first tick with |sigma| <= reach_frac |sigma(0)|."""
+    if k == 0:
+        acc[4] = abs(sigma)
+    if math.isnan(acc[5]) and math.isfinite(sigma) and abs(sigma) <= reach_frac * acc[4]:
+        acc[5] = t
+    acc[7] = k
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _finish(acc, t0, hold, res):
+    """res <- status, control steps done, settle_time, max|q2|, max|tau2|, reach_time, t_end."""
+    status = int(acc[0])
+    t = acc[6]
+    if status < 0:
+        if t - acc[1] >= hold and (t - t0) >= hold:
+            status = STATUS_BALANCED
+        else:
+            status = STATUS_UNSETTLED
+    res[0] = status
+    res[1] = acc[7]
+    res[2] = (acc[1] - t0) if status == STATUS_BALANCED else math.nan
+    res[3] = acc[2]
+    res[4] = acc[3]
+    res[5] = (acc[5] - t0) if math.isfinite(acc[5]) else math.nan
+    res[6] = t - t0
 
 
 @njit(cache=True, error_model="numpy")
@@ -43,11 +110,6 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
     dt = so[0]
     pdt = so[1]
     n_sub = int(so[2])
-    fall = so[3]
-    q2lim = so[4]
-    q2dlim = so[5]
-    tol_q = so[6]
-    tol_w = so[7]
     hold = so[8]
     reach_frac = so[9]
     noisy = sensor[0] > 0.0 or sensor[1] > 0.0
@@ -62,27 +124,11 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
         for j in range(4):
             buf[k, j] = s[j]
     m = np.zeros(4)
-    status = -1
-    last_out = t0
-    max_q2 = abs(s[1])
-    max_tau = 0.0
-    sigma0 = math.nan
-    reach = math.nan
-    t = t0
-    done = 0
+    acc = np.zeros(N_ACC)
+    _start(acc, t0, s[1])
     for k in range(n_steps + 1):
         t = t0 + k * dt
-        # ---- checks on the true state ----
-        if not (math.isfinite(s[0]) and math.isfinite(s[1]) and math.isfinite(s[2]) and math.isfinite(s[3])):
-            status = 4
-        elif abs(s[0]) >= fall:
-            status = 2
-        elif abs(s[1]) > q2lim or abs(s[3]) > q2dlim:
-            status = 3
-        if abs(s[1]) > max_q2 and math.isfinite(s[1]):
-            max_q2 = abs(s[1])
-        if not (abs(s[0]) <= tol_q and abs(s[1]) <= tol_q and abs(s[2]) <= tol_w and abs(s[3]) <= tol_w):
-            last_out = t
+        status = _observe(acc, so, t, s[0], s[1], s[2], s[3])
         # ---- measurement: delay then noise ----
         if delay == 0:
             for j in range(4):
@@ -107,11 +153,7 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
             control_step(kind, cm, gains, cs, t, dt, m[0], m[1], m[2], m[3], out)
         for j in range(5):
             cmd[j] = out[j]
-        sig = out[5]
-        if k == 0:
-            sigma0 = abs(sig)
-        if math.isnan(reach) and math.isfinite(sig) and abs(sig) <= reach_frac * sigma0:
-            reach = t
+        _after_control(acc, k, t, out[5], reach_frac)
         if record:
             rec_t[k] = t
             for j in range(4):
@@ -119,41 +161,140 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
             rec_tau[k] = servo_torque(plant, cmd, s[1], s[3])
             for j in range(N_OUT):
                 rec_out[k, j] = out[j]
-        done = k
         if status >= 0 or k == n_steps:
             break
         # ---- physics over one control period ----
         tm = advance(plant, cmd, s, pdt, n_sub)
-        if tm > max_tau:
-            max_tau = tm
-    if status < 0:
-        if t - last_out >= hold and (t - t0) >= hold:
-            status = 1
-        else:
-            status = 0
-    res[0] = status
-    res[1] = done
-    res[2] = (last_out - t0) if status == 1 else math.nan
-    res[3] = max_q2
-    res[4] = max_tau
-    res[5] = (reach - t0) if math.isfinite(reach) else math.nan
-    res[6] = t - t0
+        if tm > acc[3]:
+            acc[3] = tm
+    _finish(acc, t0, hold, res)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def lanes_apply(sensor, plant):
+    """Whether :func:`run_lanes` can stand in for :func:`run_one` (it has no sensor noise,
+    delay or Coulomb friction)."""
+    return sensor[0] == 0.0 and sensor[1] == 0.0 and sensor[2] == 0.0 and plant[7] == 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results):
+    """:func:`run_one` (from t0 = 0, no recording) over every row of x0, LANES states at a time.
+
+    The control ticks and checks run lane by lane in scalar code, exactly as in run_one; the
+    physics of a control period then steps all lanes together in one loop that LLVM vectorises
+    (:func:`~atlas_balance.model.kernels.rk4_scalar` is branch-free once the Coulomb term is
+    compiled out). A lane whose run ends takes the next initial state at once, so lanes stay
+    busy while runs end at different times. The arithmetic per state is run_one's, so the
+    results are bit-identical. Only for runs without sensor noise, delay or Coulomb friction
+    (:func:`lanes_apply`); run_batch falls back to run_one otherwise.
+    """
+    dt = so[0]
+    pdt = so[1]
+    n_sub = int(so[2])
+    hold = so[8]
+    reach_frac = so[9]
+    a, b, c, d, e = plant[0], plant[1], plant[2], plant[3], plant[4]
+    tau_max, viscous, coriolis = plant[5], plant[6], plant[9]
+    n = x0.shape[0]
+    q1 = np.zeros(LANES)
+    q2 = np.zeros(LANES)
+    w1 = np.zeros(LANES)
+    w2 = np.zeros(LANES)
+    tau_ff = np.zeros(LANES)
+    q2_ref = np.zeros(LANES)
+    q2d_ref = np.zeros(LANES)
+    kp = np.zeros(LANES)
+    kv = np.zeros(LANES)
+    tmax = np.zeros(LANES)
+    cs = np.zeros((LANES, N_CSTATE))
+    out = np.zeros((LANES, N_OUT))
+    acc = np.zeros((LANES, N_ACC))
+    run = np.full(LANES, -1, dtype=np.int64)  # the row of x0 in each lane, -1: idle
+    kk = np.zeros(LANES, dtype=np.int64)
+    res = np.zeros(N_RES)
+    nxt = 0
+    while True:
+        # ---- control ticks, lane by lane ----
+        busy = 0
+        for ln in range(LANES):
+            while True:
+                if run[ln] < 0:
+                    if nxt >= n:
+                        break
+                    q1[ln], q2[ln], w1[ln], w2[ln] = x0[nxt, 0], x0[nxt, 1], x0[nxt, 2], x0[nxt, 3]
+                    run[ln] = nxt
+                    nxt += 1
+                    kk[ln] = 0
+                    _start(acc[ln], 0.0, q2[ln])
+                    for j in range(N_OUT):
+                        out[ln, j] = 0.0
+                k = kk[ln]
+                t = k * dt
+                status = _observe(acc[ln], so, t, q1[ln], q2[ln], w1[ln], w2[ln])
+                if k == 0:
+                    control_reset(kind, cm, gains, cs[ln], 0.0, q1[ln], q2[ln], w1[ln], w2[ln])
+                if status < 0:
+                    control_step(kind, cm, gains, cs[ln], t, dt, q1[ln], q2[ln], w1[ln], w2[ln], out[ln])
+                tau_ff[ln], q2_ref[ln], q2d_ref[ln], kp[ln], kv[ln] = (
+                    out[ln, 0], out[ln, 1], out[ln, 2], out[ln, 3], out[ln, 4])
+                _after_control(acc[ln], k, t, out[ln, 5], reach_frac)
+                if status >= 0 or k == n_steps:
+                    _finish(acc[ln], 0.0, hold, res)
+                    i = run[ln]
+                    final[i, 0], final[i, 1], final[i, 2], final[i, 3] = q1[ln], q2[ln], w1[ln], w2[ln]
+                    for j in range(N_RES):
+                        results[i, j] = res[j]
+                    run[ln] = -1
+                    q1[ln] = q2[ln] = w1[ln] = w2[ln] = 0.0  # an idle lane integrates rest
+                    tau_ff[ln] = q2_ref[ln] = q2d_ref[ln] = kp[ln] = kv[ln] = 0.0
+                    continue
+                kk[ln] = k + 1
+                busy += 1
+                break
+        if busy == 0:
+            break
+        # ---- physics over one control period, all lanes at once ----
+        for ln in range(LANES):
+            tmax[ln] = 0.0
+        for _ in range(n_sub):
+            for ln in range(LANES):
+                n1, n2, n3, n4, tau = rk4_scalar(a, b, c, d, e, tau_max, viscous, 0.0, 1.0, coriolis,
+                                                 tau_ff[ln], q2_ref[ln], q2d_ref[ln], kp[ln], kv[ln],
+                                                 q1[ln], q2[ln], w1[ln], w2[ln], pdt, False)
+                q1[ln] = n1
+                q2[ln] = n2
+                w1[ln] = n3
+                w2[ln] = n4
+                at = abs(tau)
+                tmax[ln] = at if at > tmax[ln] else tmax[ln]
+        for ln in range(LANES):
+            if tmax[ln] > acc[ln, 3]:
+                acc[ln, 3] = tmax[ln]
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
-    """run_one over every row of x0 (no recording), in parallel threads."""
+    """run_one over every row of x0 (no recording), in parallel threads: blocks of BLOCK states
+    through :func:`run_lanes` when it applies, else state by state."""
     n = x0.shape[0]
+    if lanes_apply(sensor, plant):
+        n_blocks = (n + BLOCK - 1) // BLOCK
+        for ib in prange(n_blocks):
+            lo = ib * BLOCK
+            hi = min(n, lo + BLOCK)
+            run_lanes(kind, cm, gains, plant, so, x0[lo:hi], n_steps, final[lo:hi], results[lo:hi])
+        return
     dummy_t = np.zeros(1)
     dummy_x = np.zeros((1, 4))
     dummy_o = np.zeros((1, N_OUT))
     for i in prange(n):
         s = x0[i].copy()
-        r = np.zeros(8)
+        r = np.zeros(N_RES)
         run_one(kind, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t, dummy_o, seed + i, r)
         for j in range(4):
             final[i, j] = s[j]
-        for j in range(8):
+        for j in range(N_RES):
             results[i, j] = r[j]
 
 
@@ -161,17 +302,20 @@ def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, resu
 def run_batch_serial(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
     """run_batch on the calling thread only (no numba thread pool): for worker processes and
     Dask worker threads, where a parallel kernel must not be launched concurrently."""
+    if lanes_apply(sensor, plant):
+        run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results)
+        return
     n = x0.shape[0]
     dummy_t = np.zeros(1)
     dummy_x = np.zeros((1, 4))
     dummy_o = np.zeros((1, N_OUT))
     s = np.zeros(4)
-    r = np.zeros(8)
+    r = np.zeros(N_RES)
     for i in range(n):
         for j in range(4):
             s[j] = x0[i, j]
         run_one(kind, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t, dummy_o, seed + i, r)
         for j in range(4):
             final[i, j] = s[j]
-        for j in range(8):
+        for j in range(N_RES):
             results[i, j] = r[j]

@@ -1,0 +1,107 @@
+"""The lane kernel of the batch simulator (simulation.kernels.run_lanes) equals run_one bit for
+bit, with lanes refilled as runs end at different times, and run_batch takes it only where it
+applies."""
+
+from __future__ import annotations
+
+import re
+
+import numba
+import numpy as np
+import pytest
+
+from atlas_balance import SimulationOptions, make_controller
+from atlas_balance.controllers import CONTROLLERS
+from atlas_balance.model import kernels as MK
+from atlas_balance.simulation import kernels as SK
+
+
+def _looped_run_one(ctrl, plant, so, sensor, x0, n_steps, seed=0):
+    final = np.empty_like(x0)
+    res = np.zeros((len(x0), SK.N_RES))
+    dummy_t, dummy_x, dummy_o = np.zeros(1), np.zeros((1, 4)), np.zeros((1, SK.N_OUT))
+    for i in range(len(x0)):
+        s = x0[i].copy()
+        SK.run_one(ctrl.kind, ctrl.model_vector, ctrl.gain_vector, plant, so, sensor, s, 0.0, n_steps, False,
+                   dummy_t, dummy_x, dummy_t, dummy_o, seed + i, res[i])
+        final[i] = s
+    return final, res
+
+
+def _states(n, seed=7):
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, 4))
+    x[:, 0] = rng.uniform(-0.08, 0.08, n)
+    x[:, 1] = rng.uniform(-0.2, 0.2, n)
+    x[:, 2] = rng.uniform(-0.4, 0.4, n)
+    x[:, 3] = rng.uniform(-1.0, 1.0, n)
+    x[0] = 0.0  # at rest upright from the start
+    x[1] = (0.5, 0.0, 0.0, 0.0)  # fallen at once: ends at the first tick
+    return x
+
+
+def _same(a, b):
+    return bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
+
+
+@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+def test_lanes_bit_identical_to_run_one(seed_params, name):
+    """41 states (not a multiple of the lane count, so the last lanes idle) whose runs end at
+    different ticks (so lanes are refilled mid-run): every number equal, not just close."""
+    ctrl = make_controller(name, seed_params)
+    opts = SimulationOptions(control_rate=500.0, tau_max=80.0, q2_limit=1.2, fall_bound=0.45, settle_hold=0.1)
+    plant, so, sensor = opts.plant(seed_params), opts.option_vector(), opts.sensor_vector()
+    n_steps = 500
+    x0 = _states(41)
+    ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, n_steps)
+    final, res = np.empty_like(x0), np.zeros((41, SK.N_RES))
+    SK.run_lanes(ctrl.kind, ctrl.model_vector, ctrl.gain_vector, plant, so, x0, n_steps, final, res)
+    assert _same(final, ref_final) and _same(res, ref_res)
+    steps = ref_res[:, 1]
+    assert len(np.unique(steps)) > 2, "runs should end at different ticks for the refill to be exercised"
+
+
+def test_run_batch_paths(seed_params):
+    """run_batch (threads, blocks of lanes) and run_batch_serial give run_one's answers on the
+    lane path and on the fallback (noise, delay, Coulomb friction)."""
+    ctrl = make_controller("sliding-pd", seed_params)
+    x0 = _states(300)
+    for opts in (SimulationOptions(), SimulationOptions(coulomb=0.5, viscous=0.3),
+                 SimulationOptions(delay=0.003), SimulationOptions(angle_noise=1e-4, seed=3)):
+        plant, so, sensor = opts.plant(seed_params), opts.option_vector(), opts.sensor_vector()
+        uses_lanes = SK.lanes_apply(sensor, plant)
+        assert uses_lanes == (opts.coulomb == 0 and opts.delay == 0 and opts.angle_noise == 0)
+        ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, 300, seed=4)
+        for kernel in (SK.run_batch, SK.run_batch_serial):
+            final, res = np.empty_like(x0), np.zeros((300, SK.N_RES))
+            kernel(ctrl.kind, ctrl.model_vector, ctrl.gain_vector, plant, so, sensor, x0, 300, 4, final, res)
+            assert _same(final, ref_final) and _same(res, ref_res), (kernel.__name__, opts)
+
+
+def test_rk4_without_friction_term_equals_general_step(seed_params):
+    """friction=False (the lane loop) only drops the Coulomb term: with coulomb = 0 it is the
+    general step exactly."""
+    plant = MK.plant_vector(seed_params, tau_max=100.0, viscous=0.4)
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        x = rng.uniform(-1, 1, 4)
+        cmd = rng.uniform(-50, 50, 5)
+        s = x.copy()
+        tau = MK.rk4_step(plant, cmd, s, 2.5e-4)
+        got = MK.rk4_scalar(*plant, *cmd, *x, 2.5e-4, False)
+        assert got == (*s, tau)
+
+
+def test_lane_loop_is_vectorised(seed_params):
+    """The reason run_lanes exists: its physics loop compiles to SIMD arithmetic on doubles.
+    (A libm call or a branch left in rk4_scalar would silently make it scalar again.)"""
+    ctrl = make_controller("sliding-pd", seed_params)
+    opts = SimulationOptions()
+    x0 = _states(4)
+    final, res = np.empty_like(x0), np.zeros((4, SK.N_RES))
+    args = (ctrl.kind, ctrl.model_vector, ctrl.gain_vector, opts.plant(seed_params), opts.option_vector(), x0, 10,
+            final, res)
+    fresh = numba.njit(SK.run_lanes.py_func, error_model="numpy")  # cached code cannot be inspected
+    fresh(*args)
+    ir = "\n".join(fresh.inspect_llvm().values())
+    assert re.search(r"fdiv[^\n]*<\d+ x double>", ir), "no vector division of doubles in run_lanes"
