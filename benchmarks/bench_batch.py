@@ -16,7 +16,8 @@ count.
 
 ``--memory`` also runs, in a fresh subprocess, a 10^6-state sweep of 3 s at 1 kHz (a
 1000 x 1000 grid of q1 x q1_dot) in chunks and reports its peak resident memory
-(``resource.getrusage(RUSAGE_SELF).ru_maxrss``, plus child processes when ``--workers`` > 1).
+(``resource.getrusage(RUSAGE_SELF).ru_maxrss``; with ``--workers`` > 1 also the largest worker's,
+and self + workers x largest worker as a bound on the total).
 """
 
 from __future__ import annotations
@@ -135,6 +136,7 @@ _MEMORY_CHILD = r"""
 import resource, sys, time, json
 import numpy as np
 from atlas_balance import AcrobotParams, SimulationOptions, make_controller, simulate_batch
+from atlas_balance.simulation.batch import shutdown_pools
 if __name__ == "__main__":
     workers, a, b = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
     p = AcrobotParams.seed_example()
@@ -146,6 +148,7 @@ if __name__ == "__main__":
     t = time.perf_counter()
     r = simulate_batch(p, c, x0, 3.0, SimulationOptions(control_rate=1000.0), workers=workers)
     el = time.perf_counter() - t
+    shutdown_pools()  # reap the worker processes, so RUSAGE_CHILDREN covers them
     self_kib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     child_kib = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss
     print(json.dumps({"n_runs": r.n_runs, "duration": 3.0, "elapsed": el, "workers": workers,
@@ -153,7 +156,8 @@ if __name__ == "__main__":
                       "state_steps": r.state_steps,
                       "state_steps_per_second": r.state_steps_per_second,
                       "success_fraction": float(r.success.mean()),
-                      "peak_rss_self_MiB": self_kib / 1024, "peak_rss_largest_child_MiB": child_kib / 1024}))
+                      "peak_rss_self_MiB": self_kib / 1024, "peak_rss_largest_child_MiB": child_kib / 1024,
+                      "peak_rss_bound_MiB": (self_kib + (workers if workers > 1 else 0) * child_kib) / 1024}))
 """
 
 
@@ -233,7 +237,8 @@ def main(argv=None) -> int:
             print(f"memory sweep failed: {mm['error']}")
         else:
             print(f"1e6 states x 3 s sweep: {mm['elapsed']:.1f} s, {mm['state_steps']:.3e} state-steps, "
-                  f"peak RSS {mm['peak_rss_self_MiB']:.0f} MiB (largest worker {mm['peak_rss_largest_child_MiB']:.0f} MiB)")
+                  f"peak RSS {mm['peak_rss_self_MiB']:.0f} MiB (largest worker {mm['peak_rss_largest_child_MiB']:.0f} MiB; "
+                  f"bound on the total {mm['peak_rss_bound_MiB']:.0f} MiB, target 1024)")
     return 0
 
 

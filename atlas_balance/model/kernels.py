@@ -69,7 +69,8 @@ def accel_terms(a, b, c, d, e, viscous, coulomb, coulomb_eps, coriolis, q1, q2, 
             tau -= coulomb * math.tanh(qd2 / coulomb_eps)
     r1 = coriolis * c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2) - (d * s1 + s12)
     r2 = tau - coriolis * c * s2 * qd1 * qd1 - s12
-    return (b * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det
+    inv_det = 1.0 / det  # one division per stage: a vector division is the slowest operation here
+    return (b * r1 - m12 * r2) * inv_det, (m11 * r2 - m12 * r1) * inv_det
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -110,14 +111,15 @@ def rk4_scalar(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis,
     k4a, k4b, _ = _deriv(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis,
                          tau_ff, q2_ref, q2d_ref, kp, kv,
                          q1 + dt * (w1 + h * k2a), q2 + dt * (w2 + h * k2b), w1 + dt * k3a, w2 + dt * k3b, friction)
-    # positions: q + dt*(v1 + 2 v2 + 2 v3 + v4)/6 with v_i the stage velocities
+    # positions: q + dt/6 (v1 + 2 v2 + 2 v3 + v4) with v_i the stage velocities
     v2a, v2b = w1 + h * k1a, w2 + h * k1b
     v3a, v3b = w1 + h * k2a, w2 + h * k2b
     v4a, v4b = w1 + dt * k3a, w2 + dt * k3b
-    return (q1 + dt * (w1 + 2.0 * v2a + 2.0 * v3a + v4a) / 6.0,
-            q2 + dt * (w2 + 2.0 * v2b + 2.0 * v3b + v4b) / 6.0,
-            w1 + dt * (k1a + 2.0 * k2a + 2.0 * k3a + k4a) / 6.0,
-            w2 + dt * (k1b + 2.0 * k2b + 2.0 * k3b + k4b) / 6.0,
+    dt6 = dt / 6.0
+    return (q1 + dt6 * (w1 + 2.0 * v2a + 2.0 * v3a + v4a),
+            q2 + dt6 * (w2 + 2.0 * v2b + 2.0 * v3b + v4b),
+            w1 + dt6 * (k1a + 2.0 * k2a + 2.0 * k3a + k4a),
+            w2 + dt6 * (k1b + 2.0 * k2b + 2.0 * k3b + k4b),
             tau0)
 
 

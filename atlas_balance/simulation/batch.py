@@ -153,7 +153,7 @@ def run_chunk(task: tuple) -> tuple:
         import numba
 
         _set_threads(threads)
-        with numba.parallel_chunksize(8):  # dynamic-ish scheduling: runs end at different times
+        with numba.parallel_chunksize(1):  # dynamic-ish scheduling: runs end at different times
             SK.run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed + start, final, results)
     return start, final, results
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -38,21 +39,23 @@ STATUS_NAMES = ("unsettled", "balanced", "fell", "joint_limit", "diverged")
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _start(acc, t0, q2):
-    """Reset a run's accumulators acc (float64[N_ACC]): status, last time outside the settle
-    band, max|q2|, max|tau2|, |sigma(0)|, reach time, time and index of the last control tick."""
-    acc[0] = -1.0
-    acc[1] = t0
-    acc[2] = abs(q2)
-    acc[3] = 0.0
-    acc[4] = math.nan
-    acc[5] = math.nan
-    acc[6] = t0
-    acc[7] = 0.0
+def _start(acc, i, t0, q2):
+    """Reset the accumulators acc[i] (float64[:, N_ACC], a row per run in progress): status,
+    last time outside the settle band, max|q2|, max|tau2|, |sigma(0)|, reach time, time and
+    index of the last control tick. (Rows of one 2-D array rather than row views: a view costs
+    reference-count updates per use; indexing rows made a lane's tick about a third cheaper.)"""
+    acc[i, 0] = -1.0
+    acc[i, 1] = t0
+    acc[i, 2] = abs(q2)
+    acc[i, 3] = 0.0
+    acc[i, 4] = math.nan
+    acc[i, 5] = math.nan
+    acc[i, 6] = t0
+    acc[i, 7] = 0.0
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _observe(acc, so, t, q1, q2, w1, w2):
+def _observe(acc, i, so, t, q1, q2, w1, w2):
     """Checks on the true state at the control tick at time t; returns the status (-1: running)."""
     status = -1
     if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(w1) and math.isfinite(w2)):
@@ -61,44 +64,40 @@ def _observe(acc, so, t, q1, q2, w1, w2):
         status = STATUS_FELL
     elif abs(q2) > so[4] or abs(w2) > so[5]:
         status = STATUS_JOINT_LIMIT
-    if abs(q2) > acc[2] and math.isfinite(q2):
-        acc[2] = abs(q2)
+    if abs(q2) > acc[i, 2] and math.isfinite(q2):
+        acc[i, 2] = abs(q2)
     tol_q = so[6]
     tol_w = so[7]
     if not (abs(q1) <= tol_q and abs(q2) <= tol_q and abs(w1) <= tol_w and abs(w2) <= tol_w):
-        acc[1] = t
-    acc[0] = status
-    acc[6] = t
+        acc[i, 1] = t
+    acc[i, 0] = status
+    acc[i, 6] = t
     return status
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _after_control(acc, k, t, sigma, reach_frac):
+def _after_control(acc, i, k, t, sigma, reach_frac):
     """Reaching time: the first tick with |sigma| <= reach_frac |sigma(0)|."""
     if k == 0:
-        acc[4] = abs(sigma)
-    if math.isnan(acc[5]) and math.isfinite(sigma) and abs(sigma) <= reach_frac * acc[4]:
-        acc[5] = t
-    acc[7] = k
+        acc[i, 4] = abs(sigma)
+    if math.isnan(acc[i, 5]) and math.isfinite(sigma) and abs(sigma) <= reach_frac * acc[i, 4]:
+        acc[i, 5] = t
+    acc[i, 7] = k
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _finish(acc, t0, hold, res):
-    """res <- status, control steps done, settle_time, max|q2|, max|tau2|, reach_time, t_end."""
-    status = int(acc[0])
-    t = acc[6]
+def _finish(acc, i, t0, hold):
+    """(status, control steps done, settle_time, max|q2|, max|tau2|, reach_time, t_end) of run i."""
+    status = int(acc[i, 0])
+    t = acc[i, 6]
     if status < 0:
-        if t - acc[1] >= hold and (t - t0) >= hold:
+        if t - acc[i, 1] >= hold and (t - t0) >= hold:
             status = STATUS_BALANCED
         else:
             status = STATUS_UNSETTLED
-    res[0] = status
-    res[1] = acc[7]
-    res[2] = (acc[1] - t0) if status == STATUS_BALANCED else math.nan
-    res[3] = acc[2]
-    res[4] = acc[3]
-    res[5] = (acc[5] - t0) if math.isfinite(acc[5]) else math.nan
-    res[6] = t - t0
+    settle = (acc[i, 1] - t0) if status == STATUS_BALANCED else math.nan
+    reach = (acc[i, 5] - t0) if math.isfinite(acc[i, 5]) else math.nan
+    return float(status), acc[i, 7], settle, acc[i, 2], acc[i, 3], reach, t - t0
 
 
 @njit(cache=True, error_model="numpy")
@@ -124,11 +123,11 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
         for j in range(4):
             buf[k, j] = s[j]
     m = np.zeros(4)
-    acc = np.zeros(N_ACC)
-    _start(acc, t0, s[1])
+    acc = np.zeros((1, N_ACC))
+    _start(acc, 0, t0, s[1])
     for k in range(n_steps + 1):
         t = t0 + k * dt
-        status = _observe(acc, so, t, s[0], s[1], s[2], s[3])
+        status = _observe(acc, 0, so, t, s[0], s[1], s[2], s[3])
         # ---- measurement: delay then noise ----
         if delay == 0:
             for j in range(4):
@@ -153,7 +152,7 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
             control_step(kind, cm, gains, cs, t, dt, m[0], m[1], m[2], m[3], out)
         for j in range(5):
             cmd[j] = out[j]
-        _after_control(acc, k, t, out[5], reach_frac)
+        _after_control(acc, 0, k, t, out[5], reach_frac)
         if record:
             rec_t[k] = t
             for j in range(4):
@@ -165,9 +164,9 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
             break
         # ---- physics over one control period ----
         tm = advance(plant, cmd, s, pdt, n_sub)
-        if tm > acc[3]:
-            acc[3] = tm
-    _finish(acc, t0, hold, res)
+        if tm > acc[0, 3]:
+            acc[0, 3] = tm
+    res[0], res[1], res[2], res[3], res[4], res[5], res[6] = _finish(acc, 0, t0, hold)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -207,12 +206,13 @@ def run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results):
     kp = np.zeros(LANES)
     kv = np.zeros(LANES)
     tmax = np.zeros(LANES)
-    cs = np.zeros((LANES, N_CSTATE))
-    out = np.zeros((LANES, N_OUT))
+    cs = np.zeros((LANES, N_CSTATE))  # controller state of each lane, copied to and from cs1
+    cs1 = np.zeros(N_CSTATE)
+    out = np.zeros(N_OUT)  # every entry is rewritten by each control_step
+    sigma = np.zeros(LANES)  # the last sigma of each lane (run_one's out[5] when no step is taken)
     acc = np.zeros((LANES, N_ACC))
     run = np.full(LANES, -1, dtype=np.int64)  # the row of x0 in each lane, -1: idle
     kk = np.zeros(LANES, dtype=np.int64)
-    res = np.zeros(N_RES)
     nxt = 0
     while True:
         # ---- control ticks, lane by lane ----
@@ -226,25 +226,30 @@ def run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results):
                     run[ln] = nxt
                     nxt += 1
                     kk[ln] = 0
-                    _start(acc[ln], 0.0, q2[ln])
-                    for j in range(N_OUT):
-                        out[ln, j] = 0.0
+                    _start(acc, ln, 0.0, q2[ln])
+                    sigma[ln] = 0.0  # run_one's out starts at zero
                 k = kk[ln]
                 t = k * dt
-                status = _observe(acc[ln], so, t, q1[ln], q2[ln], w1[ln], w2[ln])
+                status = _observe(acc, ln, so, t, q1[ln], q2[ln], w1[ln], w2[ln])
                 if k == 0:
-                    control_reset(kind, cm, gains, cs[ln], 0.0, q1[ln], q2[ln], w1[ln], w2[ln])
+                    control_reset(kind, cm, gains, cs1, 0.0, q1[ln], q2[ln], w1[ln], w2[ln])
+                else:
+                    for j in range(N_CSTATE):
+                        cs1[j] = cs[ln, j]
                 if status < 0:
-                    control_step(kind, cm, gains, cs[ln], t, dt, q1[ln], q2[ln], w1[ln], w2[ln], out[ln])
-                tau_ff[ln], q2_ref[ln], q2d_ref[ln], kp[ln], kv[ln] = (
-                    out[ln, 0], out[ln, 1], out[ln, 2], out[ln, 3], out[ln, 4])
-                _after_control(acc[ln], k, t, out[ln, 5], reach_frac)
+                    control_step(kind, cm, gains, cs1, t, dt, q1[ln], q2[ln], w1[ln], w2[ln], out)
+                    tau_ff[ln], q2_ref[ln], q2d_ref[ln], kp[ln], kv[ln] = out[0], out[1], out[2], out[3], out[4]
+                    sigma[ln] = out[5]
+                for j in range(N_CSTATE):
+                    cs[ln, j] = cs1[j]
+                _after_control(acc, ln, k, t, sigma[ln], reach_frac)
                 if status >= 0 or k == n_steps:
-                    _finish(acc[ln], 0.0, hold, res)
                     i = run[ln]
                     final[i, 0], final[i, 1], final[i, 2], final[i, 3] = q1[ln], q2[ln], w1[ln], w2[ln]
-                    for j in range(N_RES):
-                        results[i, j] = res[j]
+                    r = _finish(acc, ln, 0.0, hold)
+                    for j in range(7):
+                        results[i, j] = r[j]
+                    results[i, 7] = 0.0
                     run[ln] = -1
                     q1[ln] = q2[ln] = w1[ln] = w2[ln] = 0.0  # an idle lane integrates rest
                     tau_ff[ln] = q2_ref[ln] = q2d_ref[ln] = kp[ln] = kv[ln] = 0.0
@@ -275,14 +280,17 @@ def run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results):
 
 @njit(cache=True, parallel=True, error_model="numpy")
 def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
-    """run_one over every row of x0 (no recording), in parallel threads: blocks of BLOCK states
-    through :func:`run_lanes` when it applies, else state by state."""
+    """run_one over every row of x0 (no recording), in parallel threads: blocks of states
+    through :func:`run_lanes` when it applies, else state by state (call it with
+    ``numba.parallel_chunksize(1)``: runs end at different times)."""
     n = x0.shape[0]
     if lanes_apply(sensor, plant):
-        n_blocks = (n + BLOCK - 1) // BLOCK
+        # blocks of up to BLOCK states, at least about four per thread
+        block = max(LANES, min(BLOCK, -(-n // (4 * numba.get_num_threads()))))
+        n_blocks = (n + block - 1) // block
         for ib in prange(n_blocks):
-            lo = ib * BLOCK
-            hi = min(n, lo + BLOCK)
+            lo = ib * block
+            hi = min(n, lo + block)
             run_lanes(kind, cm, gains, plant, so, x0[lo:hi], n_steps, final[lo:hi], results[lo:hi])
         return
     dummy_t = np.zeros(1)
