@@ -116,9 +116,14 @@ def test_cli_writes_report(tmp_path):
     out = tmp_path / "tune.json"
     p = _cli("tune", "--params", "seed-example", "--controller", "sliding-pd", "--q2-limit", "0.6",
              "--budget", "3", "--seed", "4", "--grid", "3x1", "--duration", "3", "--no-lean-scan",
-             "--out", str(out), "--quiet", cwd=tmp_path)
+             "--out", str(out), "--plot", "tune.png", "--quiet", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
+    assert (tmp_path / "tune.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     rep = json.loads(out.read_text())
+    # the maps behind the figure are the scores: their means are the success fractions
+    for key in ("default", "best"):
+        assert np.mean(rep["maps"][f"{key}_success"]) == pytest.approx(rep[key]["success_fraction"])
+    assert np.shape(rep["maps"]["best_success"]) == (3, 1) and len(rep["maps"]["q1"]) == 3
     assert rep["seed"] == 4 and rep["budget"] == 3 and len(rep["candidates"]) == 3
     assert rep["limits"]["q2_limit"] == 0.6 and rep["limits"]["tau_max"] is None  # inf -> null
     assert rep["test_grid"]["shape"] == [3, 1]
@@ -134,6 +139,7 @@ def test_cli_writes_report(tmp_path):
     (["--controller", "switching"], "switching"),
     (["--grid", "3x0"], "3x0"),
     (["--params", "nofile.toml"], "nofile.toml"),
+    (["--plot", "tune.jpg"], "tune.jpg"),
 ])
 def test_cli_bad_input_exits_2(tmp_path, args, needle):
     p = _cli("tune", "--budget", "1", "--grid", "2x1", "--duration", "1", "--no-lean-scan", *args, cwd=tmp_path)

@@ -240,6 +240,7 @@ def tune(
     states = np.atleast_2d(np.asarray(states, dtype=float))
     t_start = time.perf_counter()
     candidates: list[dict] = []
+    success: dict[int, np.ndarray] = {}  # per candidate: which test states it recovered
     best = {"i": None}
 
     def score(u, phase, vals=None):
@@ -249,7 +250,7 @@ def tune(
             vals = [r.value(x) for r, x in zip(space, u)]
         gains = gains_from_vector(controller_name, space, vals)
         ev = evaluate(params, controller_name, gains, states, duration, options, workers)
-        ev.pop("success")
+        success[len(candidates)] = ev.pop("success")
         cand = {"index": len(candidates), "phase": phase, "gains": gains,
                 "unit_vector": [float(x) for x in u], **ev}
         candidates.append(cand)
@@ -293,8 +294,10 @@ def tune(
     if d is None:
         g0 = gains_from_vector(controller_name, space, v0)
         d_ev = evaluate(params, controller_name, g0, states, duration, options, workers)
-        d_ev.pop("success")
+        d_success = d_ev.pop("success")
         d = {"gains": g0, **d_ev}
+    else:
+        d_success = success[0]
     report = {
         "controller": controller_name,
         "params": params.to_dict(),
@@ -316,6 +319,15 @@ def tune(
         "candidates": [{k: v for k, v in c.items() if k != "unit_vector"} for c in candidates],
         "elapsed_s": None,
     }
+    if box is not None:  # the default's and the best's recovered states, as maps on the grid
+        n1, n2 = _grid_shape(grid)
+        report["maps"] = {
+            "q1": np.unique(states[:, 0]).tolist() if n1 > 1 else [box[0]],
+            "q1d": np.unique(states[:, 2]).tolist() if n2 > 1 else [0.0],
+            "default_success": d_success.reshape(n1, n2).tolist(),
+            "best_success": success[b["index"]].reshape(n1, n2).tolist(),
+            "omega": capture_constants(params)["omega"],  # of the capture band |q1 + q1_dot/omega| < bound
+        }
     if lean_scan:
         hi = box[0] if box else float(np.max(np.abs(states[:, 0])))
         report["lean_at_rest"] = {

@@ -9,7 +9,7 @@ import sys
 import time
 
 from .common import (
-    UsageError, add_limit_args, add_params_arg, atomic_write, json_clean,
+    UsageError, add_limit_args, add_params_arg, atomic_path, atomic_write, json_clean,
     params_from_args,
 )
 
@@ -113,6 +113,7 @@ def register(sub) -> None:
     p.add_argument("--workers", type=_int_arg, default=1, metavar="N", help="batch worker processes (default 1)")
     p.add_argument("--no-lean-scan", action="store_true", help="skip the lean-at-rest scan of default and best")
     p.add_argument("--out", metavar="FILE.json", help="write the full report (every candidate) here")
+    p.add_argument("--plot", metavar="FILE.png", help="write the search history and the default/best maps here")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
@@ -134,6 +135,8 @@ def run(args) -> int:
         raise UsageError(f"--q1d-span {args.q1d_span!r} must be a finite number >= 0")
     if args.out and not args.out.lower().endswith(".json"):
         raise UsageError(f"--out {args.out!r} must end in .json")
+    if args.plot and not args.plot.lower().endswith(".png"):
+        raise UsageError(f"--plot {args.plot!r} must end in .png")
     params = params_from_args(args)
     options = limit_options(args)
     progress = LineProgress("tune", quiet=args.quiet)
@@ -145,6 +148,11 @@ def run(args) -> int:
     if args.out:
         with atomic_write(args.out, "w") as fh:
             json.dump(json_clean(report), fh, indent=2)
+    if args.plot:
+        from ..plotting.tune_plots import plot_tuning
+
+        with atomic_path(args.plot) as tmp:
+            plot_tuning(report, tmp)
     d, b = report["default"], report["best"]
     print(f"controller      {report['controller']}  ({report['method']}, seed {report['seed']}, "
           f"{len(report['candidates'])} candidates)")
@@ -162,6 +170,8 @@ def run(args) -> int:
     print("simulate with   " + _flags(report["controller"], b["gains"]))
     if args.out:
         print(f"saved           {args.out}")
+    if args.plot:
+        print(f"plot            {args.plot}")
     return 0
 
 

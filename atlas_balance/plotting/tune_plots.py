@@ -1,0 +1,57 @@
+"""Gain search figure: the score of every candidate in the order evaluated, with the best so
+far, and the test grid's recovered states under the default and the best gains."""
+
+from __future__ import annotations
+
+PHASE_COLOURS = {"default": "black", "global": "tab:blue", "local": "tab:orange", "de": "tab:purple"}
+
+
+def plot_tuning(report: dict, path) -> None:
+    """Write the figure of an :func:`atlas_balance.analysis.tune.tune` report."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    cands = report["candidates"]
+    maps = report.get("maps")
+    ncol = 3 if maps else 1
+    fig, axes = plt.subplots(1, ncol, figsize=(4.6 * ncol, 3.8), squeeze=False)
+    ax = axes[0, 0]
+    idx = np.array([c["index"] for c in cands])
+    frac = np.array([c["success_fraction"] for c in cands])
+    for phase in dict.fromkeys(c["phase"] for c in cands):
+        sel = np.array([c["phase"] == phase for c in cands])
+        ax.scatter(idx[sel], frac[sel], s=16, color=PHASE_COLOURS.get(phase, "tab:gray"), label=phase, zorder=3)
+    ax.step(idx, np.maximum.accumulate(frac), where="post", color="tab:green", label="best so far")
+    ax.axhline(report["default"]["success_fraction"], color="black", ls="--", lw=0.8, label="default gains")
+    ax.set_xlabel("candidate (order evaluated)")
+    ax.set_ylabel("fraction of test states balanced")
+    ax.set_title(f"{report['controller']}: {report['method']} search, seed {report['seed']}")
+    ax.legend(fontsize=7, loc="lower right")
+    ax.grid(alpha=0.3)
+    if maps:
+        q1 = np.asarray(maps["q1"])
+        q1d = np.asarray(maps["q1d"])
+        bound = report.get("capture_bound")
+        for ax, key, label in ((axes[0, 1], "default_success", "default"), (axes[0, 2], "best_success", "best")):
+            ok = np.asarray(maps[key], dtype=float)
+            ax.pcolormesh(q1, q1d, ok.T, cmap=matplotlib.colors.ListedColormap(["0.85", "tab:green"]),
+                          vmin=0, vmax=1, shading="nearest")
+            if bound and len(q1d) > 1:
+                # the linear capture band |q1 + q1_dot / omega| < bound passes through the grid's corners
+                omega = maps["omega"]
+                for sgn in (1.0, -1.0):
+                    ax.plot(q1, omega * (sgn * bound - q1), color="tab:red", lw=1.0)
+                ax.set_ylim(q1d.min(), q1d.max())
+            frac_k = report[label]["success_fraction"]
+            ax.set_title(f"{label} gains: {frac_k:.1%} balanced")
+            ax.set_xlabel("q1 [rad]")
+            ax.set_ylabel("q1_dot [rad/s]")
+        if bound:
+            axes[0, 2].plot([], [], color="tab:red", lw=1.0, label="linear capture bound")
+            axes[0, 2].legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
