@@ -1,6 +1,6 @@
 """The lane kernel of the batch simulator (simulation.kernels.run_lanes) equals run_one bit for
-bit, with lanes refilled as runs end at different times, and run_batch takes it only where it
-applies."""
+bit, with lanes refilled as runs end at different times and with measurement delay, and
+run_batch takes it only where it applies."""
 
 from __future__ import annotations
 
@@ -44,18 +44,20 @@ def _same(a, b):
     return bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
 
 
+@pytest.mark.parametrize("delay", [0.0, 0.006], ids=["no-delay", "delay"])
 @pytest.mark.parametrize("name", sorted(CONTROLLERS))
-def test_lanes_bit_identical_to_run_one(seed_params, name):
+def test_lanes_bit_identical_to_run_one(seed_params, name, delay):
     """41 states (not a multiple of the lane count, so the last lanes idle) whose runs end at
     different ticks (so lanes are refilled mid-run): every number equal, not just close."""
     ctrl = make_controller(name, seed_params)
-    opts = SimulationOptions(control_rate=500.0, tau_max=80.0, q2_limit=1.2, fall_bound=0.45, settle_hold=0.1)
+    opts = SimulationOptions(control_rate=500.0, tau_max=80.0, q2_limit=1.2, fall_bound=0.45, settle_hold=0.1,
+                             delay=delay)
     plant, so, sensor = opts.plant(seed_params), opts.option_vector(), opts.sensor_vector()
     n_steps = 500
     x0 = _states(41)
     ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, n_steps)
     final, res = np.empty_like(x0), np.zeros((41, SK.N_RES))
-    SK.run_lanes(ctrl.kind, ctrl.model_vector, ctrl.gain_vector, plant, so, x0, n_steps, final, res)
+    SK.run_lanes(ctrl.kind, ctrl.model_vector, ctrl.gain_vector, plant, so, sensor, x0, n_steps, final, res)
     assert _same(final, ref_final) and _same(res, ref_res)
     steps = ref_res[:, 1]
     assert len(np.unique(steps)) > 2, "runs should end at different ticks for the refill to be exercised"
@@ -63,14 +65,14 @@ def test_lanes_bit_identical_to_run_one(seed_params, name):
 
 def test_run_batch_paths(seed_params):
     """run_batch (threads, blocks of lanes) and run_batch_serial give run_one's answers on the
-    lane path and on the fallback (noise, delay, Coulomb friction)."""
+    lane path (also with delay) and on the fallback (noise, Coulomb friction)."""
     ctrl = make_controller("sliding-pd", seed_params)
     x0 = _states(300)
     for opts in (SimulationOptions(), SimulationOptions(coulomb=0.5, viscous=0.3),
                  SimulationOptions(delay=0.003), SimulationOptions(angle_noise=1e-4, seed=3)):
         plant, so, sensor = opts.plant(seed_params), opts.option_vector(), opts.sensor_vector()
         uses_lanes = SK.lanes_apply(sensor, plant)
-        assert uses_lanes == (opts.coulomb == 0 and opts.delay == 0 and opts.angle_noise == 0)
+        assert uses_lanes == (opts.coulomb == 0 and opts.angle_noise == 0)
         ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, 300, seed=4)
         for kernel in (SK.run_batch, SK.run_batch_serial):
             final, res = np.empty_like(x0), np.zeros((300, SK.N_RES))
@@ -99,8 +101,8 @@ def test_lane_loop_is_vectorised(seed_params):
     opts = SimulationOptions()
     x0 = _states(4)
     final, res = np.empty_like(x0), np.zeros((4, SK.N_RES))
-    args = (ctrl.kind, ctrl.model_vector, ctrl.gain_vector, opts.plant(seed_params), opts.option_vector(), x0, 10,
-            final, res)
+    args = (ctrl.kind, ctrl.model_vector, ctrl.gain_vector, opts.plant(seed_params), opts.option_vector(),
+            opts.sensor_vector(), x0, 10, final, res)
     fresh = numba.njit(SK.run_lanes.py_func, error_model="numpy")  # cached code cannot be inspected
     fresh(*args)
     ir = "\n".join(fresh.inspect_llvm().values())

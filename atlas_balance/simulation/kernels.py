@@ -100,6 +100,30 @@ def _finish(acc, i, t0, hold):
     return float(status), acc[i, 7], settle, acc[i, 2], acc[i, 3], reach, t - t0
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def _fill_delay(buf, i, q1, q2, w1, w2):
+    """Fill run i's measurement ring buffer buf[i] (float64[:, MAX_DELAY + 1, 4]) with the initial
+    state: before the first delay periods the sensor reports where the run started."""
+    for k in range(MAX_DELAY + 1):
+        buf[i, k, 0] = q1
+        buf[i, k, 1] = q2
+        buf[i, k, 2] = w1
+        buf[i, k, 3] = w2
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _delayed(buf, i, k, delay, q1, q2, w1, w2):
+    """Store the true state of tick k in run i's ring buffer; return the state of tick k - delay
+    (of tick 0 while k < delay)."""
+    slot = k % (MAX_DELAY + 1)
+    buf[i, slot, 0] = q1
+    buf[i, slot, 1] = q2
+    buf[i, slot, 2] = w1
+    buf[i, slot, 3] = w2
+    src = ((k - delay) if k >= delay else 0) % (MAX_DELAY + 1)
+    return buf[i, src, 0], buf[i, src, 1], buf[i, src, 2], buf[i, src, 3]
+
+
 @njit(cache=True, error_model="numpy")
 def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, rec_x, rec_tau, rec_out, seed, res):
     """Run one closed-loop simulation from state s (modified in place to the final state).
@@ -118,10 +142,8 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
     cs = np.zeros(N_CSTATE)
     out = np.zeros(N_OUT)
     cmd = np.zeros(5)
-    buf = np.zeros((MAX_DELAY + 1, 4))
-    for k in range(MAX_DELAY + 1):
-        for j in range(4):
-            buf[k, j] = s[j]
+    buf = np.zeros((1, MAX_DELAY + 1, 4))
+    _fill_delay(buf, 0, s[0], s[1], s[2], s[3])
     m = np.zeros(4)
     acc = np.zeros((1, N_ACC))
     _start(acc, 0, t0, s[1])
@@ -133,13 +155,7 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
             for j in range(4):
                 m[j] = s[j]
         else:
-            slot = k % (MAX_DELAY + 1)
-            for j in range(4):
-                buf[slot, j] = s[j]
-            src = (k - delay) if k >= delay else 0
-            src = src % (MAX_DELAY + 1)
-            for j in range(4):
-                m[j] = buf[src, j]
+            m[0], m[1], m[2], m[3] = _delayed(buf, 0, k, delay, s[0], s[1], s[2], s[3])
         if noisy:
             m[0] += sensor[0] * np.random.standard_normal()
             m[1] += sensor[0] * np.random.standard_normal()
@@ -171,13 +187,13 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
 
 @njit(cache=True, error_model="numpy", inline="always")
 def lanes_apply(sensor, plant):
-    """Whether :func:`run_lanes` can stand in for :func:`run_one` (it has no sensor noise,
-    delay or Coulomb friction)."""
-    return sensor[0] == 0.0 and sensor[1] == 0.0 and sensor[2] == 0.0 and plant[7] == 0.0
+    """Whether :func:`run_lanes` can stand in for :func:`run_one`: not with sensor noise (run_one
+    draws it from one random stream per run) or Coulomb friction (its tanh is a libm call)."""
+    return sensor[0] == 0.0 and sensor[1] == 0.0 and plant[7] == 0.0
 
 
 @njit(cache=True, error_model="numpy")
-def run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results):
+def run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results):
     """:func:`run_one` (from t0 = 0, no recording) over every row of x0, LANES states at a time.
 
     The control ticks and checks run lane by lane in scalar code, exactly as in run_one; the
@@ -185,8 +201,8 @@ def run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results):
     (:func:`~atlas_balance.model.kernels.rk4_scalar` is branch-free once the Coulomb term is
     compiled out). A lane whose run ends takes the next initial state at once, so lanes stay
     busy while runs end at different times. The arithmetic per state is run_one's, so the
-    results are bit-identical. Only for runs without sensor noise, delay or Coulomb friction
-    (:func:`lanes_apply`); run_batch falls back to run_one otherwise.
+    results are bit-identical. Measurement delay is supported; sensor noise and Coulomb friction
+    are not (:func:`lanes_apply`), and run_batch falls back to run_one for them.
     """
     dt = so[0]
     pdt = so[1]
@@ -195,6 +211,8 @@ def run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results):
     reach_frac = so[9]
     a, b, c, d, e = plant[0], plant[1], plant[2], plant[3], plant[4]
     tau_max, viscous, coriolis = plant[5], plant[6], plant[9]
+    delay = int(sensor[2])
+    buf = np.zeros((LANES, MAX_DELAY + 1 if delay > 0 else 1, 4))
     n = x0.shape[0]
     q1 = np.zeros(LANES)
     q2 = np.zeros(LANES)
@@ -226,18 +244,24 @@ def run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results):
                     run[ln] = nxt
                     nxt += 1
                     kk[ln] = 0
+                    if delay > 0:
+                        _fill_delay(buf, ln, q1[ln], q2[ln], w1[ln], w2[ln])
                     _start(acc, ln, 0.0, q2[ln])
                     sigma[ln] = 0.0  # run_one's out starts at zero
                 k = kk[ln]
                 t = k * dt
                 status = _observe(acc, ln, so, t, q1[ln], q2[ln], w1[ln], w2[ln])
+                if delay == 0:
+                    m0, m1, m2, m3 = q1[ln], q2[ln], w1[ln], w2[ln]
+                else:
+                    m0, m1, m2, m3 = _delayed(buf, ln, k, delay, q1[ln], q2[ln], w1[ln], w2[ln])
                 if k == 0:
-                    control_reset(kind, cm, gains, cs1, 0.0, q1[ln], q2[ln], w1[ln], w2[ln])
+                    control_reset(kind, cm, gains, cs1, 0.0, m0, m1, m2, m3)
                 else:
                     for j in range(N_CSTATE):
                         cs1[j] = cs[ln, j]
                 if status < 0:
-                    control_step(kind, cm, gains, cs1, t, dt, q1[ln], q2[ln], w1[ln], w2[ln], out)
+                    control_step(kind, cm, gains, cs1, t, dt, m0, m1, m2, m3, out)
                     tau_ff[ln], q2_ref[ln], q2d_ref[ln], kp[ln], kv[ln] = out[0], out[1], out[2], out[3], out[4]
                     sigma[ln] = out[5]
                 for j in range(N_CSTATE):
@@ -291,7 +315,7 @@ def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, resu
         for ib in prange(n_blocks):
             lo = ib * block
             hi = min(n, lo + block)
-            run_lanes(kind, cm, gains, plant, so, x0[lo:hi], n_steps, final[lo:hi], results[lo:hi])
+            run_lanes(kind, cm, gains, plant, so, sensor, x0[lo:hi], n_steps, final[lo:hi], results[lo:hi])
         return
     dummy_t = np.zeros(1)
     dummy_x = np.zeros((1, 4))
@@ -311,7 +335,7 @@ def run_batch_serial(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, fina
     """run_batch on the calling thread only (no numba thread pool): for worker processes and
     Dask worker threads, where a parallel kernel must not be launched concurrently."""
     if lanes_apply(sensor, plant):
-        run_lanes(kind, cm, gains, plant, so, x0, n_steps, final, results)
+        run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results)
         return
     n = x0.shape[0]
     dummy_t = np.zeros(1)
