@@ -27,7 +27,9 @@ N_SENSOR = 3
 N_RES = 8
 N_ACC = 8
 MAX_DELAY = 63
-LANES = 16  # states stepped together by run_lanes (the width LLVM vectorises over)
+LANES = 16  # states stepped together by run_lanes. A compile-time trip count that LLVM vectorises:
+# with 8 it unrolled the loop fully instead and the kernel ran 3x slower (tests/test_lanes.py
+# checks that the physics loop compiles to vector arithmetic); 32 is no faster than 16.
 BLOCK = 256  # states per parallel task of run_batch
 
 STATUS_UNSETTLED = 0
