@@ -107,3 +107,31 @@ def test_lane_loop_is_vectorised(seed_params):
     fresh(*args)
     ir = "\n".join(fresh.inspect_llvm().values())
     assert re.search(r"fdiv[^\n]*<\d+ x double>", ir), "no vector division of doubles in run_lanes"
+
+
+_CACHE_CHILD = r"""
+import warnings
+import numpy as np
+from numba.core.errors import NumbaWarning
+warnings.simplefilter("error", NumbaWarning)
+from atlas_balance import AcrobotParams, SimulationOptions, make_controller
+from atlas_balance.simulation import kernels as SK
+p = AcrobotParams.seed_example()
+c = make_controller("sliding-pd", p)
+o = SimulationOptions()
+x0 = np.zeros((40, 4)); x0[:, 0] = np.linspace(-0.02, 0.02, 40)
+for kernel in (SK.run_batch, SK.run_batch_serial):
+    final, res = np.empty_like(x0), np.zeros((40, SK.N_RES))
+    kernel(c.kind, c.model_vector, c.gain_vector, o.plant(p), o.option_vector(), o.sensor_vector(), x0, 20, 0,
+           final, res)
+"""
+
+
+def test_batch_kernels_are_cacheable():
+    """numba must be able to cache the batch kernels (a kernel that reads a dynamic global, such
+    as numba.get_num_threads(), silently recompiles in every process and worker)."""
+    import subprocess
+    import sys
+
+    p = subprocess.run([sys.executable, "-c", _CACHE_CHILD], capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]

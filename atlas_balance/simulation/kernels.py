@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 from numba import njit, prange
 
@@ -311,8 +310,9 @@ def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, resu
     ``numba.parallel_chunksize(1)``: runs end at different times)."""
     n = x0.shape[0]
     if lanes_apply(sensor, plant):
-        # blocks of up to BLOCK states, at least about four per thread
-        block = max(LANES, min(BLOCK, -(-n // (4 * numba.get_num_threads()))))
+        # blocks of up to BLOCK states, at least 32 of them when n allows (work for 8 threads;
+        # asking numba for the thread count here would make the function uncacheable)
+        block = max(LANES, min(BLOCK, -(-n // 32)))
         n_blocks = (n + block - 1) // block
         for ib in prange(n_blocks):
             lo = ib * block
