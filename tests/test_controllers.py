@@ -12,12 +12,10 @@ import pytest
 from atlas_balance import computed_torque, fit_gravity_model, forward_dynamics, make_controller
 from atlas_balance.controllers import (
     CONTROLLERS,
-    LQR,
     Command,
     GainError,
     LQRGains,
     SlidingModeGains,
-    SlidingModePD,
     SlidingModeTorque,
     SwitchingGains,
     UnknownControllerError,

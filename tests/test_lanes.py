@@ -80,9 +80,8 @@ def test_run_batch_paths(seed_params):
             assert _same(final, ref_final) and _same(res, ref_res), (kernel.__name__, opts)
 
 
-def test_rk4_without_friction_term_equals_general_step(seed_params):
-    """friction=False (the lane loop) only drops the Coulomb term: with coulomb = 0 it is the
-    general step exactly."""
+def test_rk4_on_scalars_equals_general_step(seed_params):
+    """The lane loop's call (scalars, literal coulomb = 0) is the general step exactly."""
     plant = MK.plant_vector(seed_params, tau_max=100.0, viscous=0.4)
     rng = np.random.default_rng(5)
     for _ in range(50):
@@ -90,7 +89,7 @@ def test_rk4_without_friction_term_equals_general_step(seed_params):
         cmd = rng.uniform(-50, 50, 5)
         s = x.copy()
         tau = MK.rk4_step(plant, cmd, s, 2.5e-4)
-        got = MK.rk4_scalar(*plant, *cmd, *x, 2.5e-4, False)
+        got = MK.rk4_scalar(*plant, *cmd, *x, 2.5e-4)
         assert got == (*s, tau)
 
 

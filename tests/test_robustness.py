@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from atlas_balance import AcrobotParams, SimulationOptions, make_controller, simulate
+from atlas_balance import SimulationOptions, make_controller, simulate
 from atlas_balance.analysis.robustness import (
     PARAM_NAMES, RobustnessError, factor_names, first_below, make_test_states, robustness_study,
     run_states,

@@ -279,7 +279,7 @@ def _builder(params: AcrobotParams, settings: LimitSettings):
     if key in _BUILD_CACHE:
         return _BUILD_CACHE[key]
     ca = _casadi()
-    n, ns = settings.n_intervals, settings.substeps
+    n = settings.n_intervals
     F = _interval_function(params, settings)
     Fm = F.map(n, "serial")
     s = ca.MX.sym("s")

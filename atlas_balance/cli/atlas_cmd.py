@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from ..identification import STANCES
-from .common import UsageError, atomic_path, print_json
+from .common import UsageError, atomic_path, check_suffix, print_json
 
 ATLAS_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr", "none")
 
@@ -85,10 +85,8 @@ def run(args) -> int:
         raise UsageError(f"--push {args.push!r} must satisfy |push| <= 1e4 N s")
     if not math.isfinite(args.lift) or abs(args.lift) > 1.0:
         raise UsageError(f"--lift {args.lift!r} must be a finite angle within +-1 rad")
-    if args.out and not args.out.lower().endswith(".npz"):
-        raise UsageError(f"--out {args.out!r} must end in .npz")
-    if args.video and not args.video.lower().endswith((".gif", ".mp4", ".png")):
-        raise UsageError(f"--video {args.video!r} must end in .gif, .mp4 or .png")
+    check_suffix("--out", args.out or None, ".npz")
+    check_suffix("--video", args.video or None, ".gif", ".mp4", ".png")
     import os
 
     if args.video:

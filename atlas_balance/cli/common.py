@@ -55,6 +55,14 @@ def nonneg_float_or_inf(text: str) -> float:
     return v
 
 
+def check_suffix(flag: str, path: str | None, *suffixes: str) -> None:
+    """UsageError unless the output ``path`` (if given) ends in one of ``suffixes`` (any case):
+    checked before any work, so a wrong name never costs a run."""
+    if path is not None and not path.lower().endswith(suffixes):
+        names = suffixes[0] if len(suffixes) == 1 else ", ".join(suffixes[:-1]) + " or " + suffixes[-1]
+        raise UsageError(f"{flag} {path!r} must end in {names}")
+
+
 def positive_float(text: str) -> float:
     v = finite_float(text)
     if v <= 0:
@@ -114,6 +122,12 @@ def json_clean(obj):
 
 def print_json(obj) -> None:
     print(json.dumps(json_clean(obj), indent=2))
+
+
+def save_json(path: str | Path, obj) -> None:
+    """Write ``obj`` as strict JSON (see :func:`json_clean`) to ``path``, atomically."""
+    with atomic_write(path, "w") as fh:
+        json.dump(json_clean(obj), fh, indent=2)
 
 
 @contextmanager

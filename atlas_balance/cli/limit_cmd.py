@@ -115,8 +115,8 @@ def run(args) -> int:
         return 0
 
     res = physical_limit(params, limits, settings)
-    sols = res.pop("solutions")
-    out = {k: v for k, v in res.items()}
+    res.pop("solutions")  # the optimal trajectories: not part of the printed or JSON result
+    out = dict(res)
     out["settings"] = settings.to_dict()
     if args.json:
         print_json(out)

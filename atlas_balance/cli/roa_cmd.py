@@ -16,7 +16,7 @@ from ..controllers import make_controller
 from ..errors import InputError
 from ..simulation import SimulationOptions
 from .common import (
-    UsageError, add_limit_args, add_params_arg, add_rate_args, atomic_path, finite_float,
+    UsageError, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_suffix, finite_float,
     params_from_args, positive_int, print_json,
 )
 from .simulate_cmd import SIM_CONTROLLERS, add_gain_args, gains_from_args
@@ -97,10 +97,8 @@ def run(args) -> int:
     if args.controller not in SIM_CONTROLLERS:
         raise UsageError(f"unknown controller {args.controller!r} (choose from {', '.join(SIM_CONTROLLERS)})")
     duration = _duration(args.duration)
-    if args.out and not args.out.lower().endswith(".npz"):
-        raise UsageError(f"--out {args.out!r} must end in .npz")
-    if args.plot and not args.plot.lower().endswith(".png"):
-        raise UsageError(f"--plot {args.plot!r} must end in .png")
+    check_suffix("--out", args.out or None, ".npz")
+    check_suffix("--plot", args.plot or None, ".png")
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed!r} must be >= 0")
     if args.fall_bound <= 0 or args.fall_bound > math.pi / 2:

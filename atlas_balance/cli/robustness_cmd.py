@@ -4,10 +4,11 @@ docs/robustness.md). Numbers to JSON (--out), curves to PNG (--plot)."""
 
 from __future__ import annotations
 
-import json
 import math
 
-from .common import UsageError, add_limit_args, add_params_arg, atomic_path, atomic_write, json_clean, params_from_args
+from .common import (
+    UsageError, add_limit_args, add_params_arg, atomic_path, check_suffix, params_from_args, save_json,
+)
 from .simulate_cmd import add_gain_args, gains_from_args
 from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
 
@@ -80,10 +81,8 @@ def run(args) -> int:
     for flag, v in (("--settle-angle-tol", args.settle_angle_tol), ("--settle-rate-tol", args.settle_rate_tol)):
         if not (math.isfinite(v) and v > 0):
             raise UsageError(f"{flag} {v!r} must be a finite number > 0")
-    if args.out and not args.out.lower().endswith(".json"):
-        raise UsageError(f"--out {args.out!r} must end in .json")
-    if args.plot and not args.plot.lower().endswith(".png"):
-        raise UsageError(f"--plot {args.plot!r} must end in .png")
+    check_suffix("--out", args.out or None, ".json")
+    check_suffix("--plot", args.plot or None, ".png")
     params = params_from_args(args)
     gains = gains_from_args(args.controller, args)
     factors = [f.strip() for f in args.factors.split(",") if f.strip()] if args.factors else None
@@ -101,8 +100,7 @@ def run(args) -> int:
     )
     report["test_states_spec"] = {"lean": args.lean, "samples": args.samples, "seed": args.seed}
     if args.out:
-        with atomic_write(args.out, "w") as fh:
-            json.dump(json_clean(report), fh, indent=2)
+        save_json(args.out, report)
     if args.plot:
         from ..plotting.robustness_plots import plot_robustness
 

@@ -8,7 +8,7 @@ from ..controllers import make_controller
 from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
-    UsageError, add_limit_args, add_params_arg, add_rate_args, finite_float, params_from_args,
+    UsageError, add_limit_args, add_params_arg, add_rate_args, check_suffix, finite_float, params_from_args,
     print_json, nonneg_float_or_inf,
 )
 
@@ -85,8 +85,7 @@ def run(args) -> int:
         raise UsageError(f"--duration {args.duration!r} must be > 0")
     if args.control_rate <= 0:
         raise UsageError(f"--control-rate {args.control_rate!r} must be > 0")
-    if args.out and not args.out.lower().endswith((".csv", ".npz")):
-        raise UsageError(f"--out {args.out!r} must end in .csv or .npz")
+    check_suffix("--out", args.out or None, ".csv", ".npz")
     controller = make_controller(args.controller, params, **gains_from_args(args.controller, args))
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, integrator=args.integrator,

@@ -3,14 +3,12 @@ torque / waist-angle / waist-rate limits (analysis.tune, docs/tuning.md)."""
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
 
 from .common import (
-    UsageError, add_limit_args, add_params_arg, atomic_path, atomic_write, json_clean,
-    params_from_args,
+    UsageError, add_limit_args, add_params_arg, atomic_path, check_suffix, params_from_args, save_json,
 )
 
 TUNE_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr")
@@ -133,10 +131,8 @@ def run(args) -> int:
         raise UsageError(f"--q1-span {args.q1_span!r} must be in (0, pi/2)")
     if args.q1d_span is not None and not (math.isfinite(args.q1d_span) and args.q1d_span >= 0):
         raise UsageError(f"--q1d-span {args.q1d_span!r} must be a finite number >= 0")
-    if args.out and not args.out.lower().endswith(".json"):
-        raise UsageError(f"--out {args.out!r} must end in .json")
-    if args.plot and not args.plot.lower().endswith(".png"):
-        raise UsageError(f"--plot {args.plot!r} must end in .png")
+    check_suffix("--out", args.out or None, ".json")
+    check_suffix("--plot", args.plot or None, ".png")
     params = params_from_args(args)
     options = limit_options(args)
     progress = LineProgress("tune", quiet=args.quiet)
@@ -146,8 +142,7 @@ def run(args) -> int:
         method=args.method, workers=args.workers, lean_scan=not args.no_lean_scan, progress=progress,
     )
     if args.out:
-        with atomic_write(args.out, "w") as fh:
-            json.dump(json_clean(report), fh, indent=2)
+        save_json(args.out, report)
     if args.plot:
         from ..plotting.tune_plots import plot_tuning
 

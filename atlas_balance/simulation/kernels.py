@@ -199,8 +199,8 @@ def run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results):
 
     The control ticks and checks run lane by lane in scalar code, exactly as in run_one; the
     physics of a control period then steps all lanes together in one loop that LLVM vectorises
-    (:func:`~atlas_balance.model.kernels.rk4_scalar` is branch-free once the Coulomb term is
-    compiled out). A lane whose run ends takes the next initial state at once, so lanes stay
+    (:func:`~atlas_balance.model.kernels.rk4_scalar` is branch-free once the literal coulomb = 0
+    compiles its term out). A lane whose run ends takes the next initial state at once, so lanes stay
     busy while runs end at different times. The arithmetic per state is run_one's, so the
     results are bit-identical. Measurement delay is supported; sensor noise and Coulomb friction
     are not (:func:`lanes_apply`), and run_batch falls back to run_one for them.
@@ -291,7 +291,7 @@ def run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results):
             for ln in range(LANES):
                 n1, n2, n3, n4, tau = rk4_scalar(a, b, c, d, e, tau_max, viscous, 0.0, 1.0, coriolis,
                                                  tau_ff[ln], q2_ref[ln], q2d_ref[ln], kp[ln], kv[ln],
-                                                 q1[ln], q2[ln], w1[ln], w2[ln], pdt, False)
+                                                 q1[ln], q2[ln], w1[ln], w2[ln], pdt)
                 q1[ln] = n1
                 q2[ln] = n2
                 w1[ln] = n3
