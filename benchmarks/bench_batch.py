@@ -135,7 +135,7 @@ _MEMORY_CHILD = r"""
 import resource, sys, time, json
 import numpy as np
 from atlas_balance import AcrobotParams, SimulationOptions, make_controller, simulate_batch
-from atlas_balance.simulation.batch import shutdown_pools
+from atlas_balance.simulation.executors import shutdown_pools
 if __name__ == "__main__":
     workers, a, b = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
     p = AcrobotParams.seed_example()

@@ -3,10 +3,10 @@
 For each controller it measures, after warm-up (JIT compilation excluded):
 
 * ``controller(t, q, qd)``: the Python-level call returning a ``Command`` (what a Python
-  control loop, e.g. the MuJoCo Atlas loop, pays);
-* ``control_step(...)`` called from Python: the raw compiled kernel plus numba's dispatch;
-* ``control_step`` inside a compiled loop: the arithmetic alone (what the compiled simulators
-  pay), as a mean per call.
+  control loop, e.g. the MuJoCo Atlas loop or the Python simulation loop, pays);
+* the raw compiled law (its C entry point) called from Python through ctypes;
+* ``kernel_step`` inside a compiled loop: the law through its function pointer, as the compiled
+  simulators call it, as a mean per call.
 
 States are taken from a recorded closed-loop run so the branches are realistic. Prints a table
 of median and p99 in microseconds, the ratio to the 10 us target and the share of a 1 kHz
@@ -26,19 +26,21 @@ from numba import njit
 from atlas_balance import AcrobotParams, make_controller, simulate
 from atlas_balance.controllers import kernels as CK
 
-CONTROLLERS = ("none", "lqr", "sliding-torque", "sliding-pd", "switching")
+from atlas_balance.controllers import names
+
+CONTROLLERS = names()
 TARGET_US = 10.0
 PERIOD_US = 1000.0  # 1 kHz
 
 
 @njit(cache=True)
-def _loop(kind, cm, gains, cs, states, dt, reps, out):
+def _loop(step, cm, gains, cs, states, dt, reps, out):
     acc = 0.0
     n = states.shape[0]
     for r in range(reps):
         for i in range(n):
-            CK.control_step(kind, cm, gains, cs, i * dt, dt, states[i, 0], states[i, 1], states[i, 2], states[i, 3], out)
-            acc += out[0] + out[1]
+            CK.kernel_step(step, cm, gains, cs, i * dt, dt, states[i, 0], states[i, 1], states[i, 2], states[i, 3], out)
+            acc += out[CK.OUT_TAU_FF] + out[CK.OUT_Q2_REF]
     return acc
 
 
@@ -64,26 +66,28 @@ def bench_one(name, params, states, calls):
         t0 = clock()
         c(i * dt, q, qd)
         py[i] = clock() - t0
-    # raw kernel called from Python
-    kind, cm, gv, cs, out = c.kind, c.model_vector, c.gain_vector, c.cstate, c.out
+    # the raw compiled law called from Python (its C entry point, through ctypes)
+    _, c_step, _, (pcm, pgv, pcs, pout) = c._bound()
     rows = [tuple(float(v) for v in s) for s in states]
-    step = CK.control_step
     for i in range(200):
         r = rows[i % n]
-        step(kind, cm, gv, cs, i * dt, dt, r[0], r[1], r[2], r[3], out)
+        c_step(pcm, pgv, pcs, i * dt, dt, r[0], r[1], r[2], r[3], pout)
     raw = np.empty(calls, dtype=np.int64)
     for i in range(calls):
         r = rows[i % n]
         t = i * dt
         t0 = clock()
-        step(kind, cm, gv, cs, t, dt, r[0], r[1], r[2], r[3], out)
+        c_step(pcm, pgv, pcs, t, dt, r[0], r[1], r[2], r[3], pout)
         raw[i] = clock() - t0
     # inside a compiled loop (mean per call)
+    law, cm, gv = c.kernel
+    step = law.functions[0]
+    cs, out = c.cstate, c.out
     st = np.ascontiguousarray(states, dtype=np.float64)
-    _loop(kind, cm, gv, cs, st, dt, 1, out)
+    _loop(step, cm, gv, cs, st, dt, 1, out)
     reps = max(1, calls // n)
     t0 = clock()
-    _loop(kind, cm, gv, cs, st, dt, reps, out)
+    _loop(step, cm, gv, cs, st, dt, reps, out)
     inner = (clock() - t0) / 1e3 / (reps * n)
     return _stats(py), _stats(raw), inner
 
@@ -98,7 +102,7 @@ def main(argv=None):
     print(f"controller call latency, {args.calls} calls each after warm-up; target {TARGET_US:g} us, "
           f"1 kHz period {PERIOD_US:g} us")
     head = (f"{'controller':<15} | {'controller(t,q,qd) med/p99 us':>30} {'x target':>8} {'%1kHz':>6} | "
-            f"{'control_step med/p99 us':>24} {'x target':>8} | {'in compiled loop us':>19}")
+            f"{'raw law med/p99 us':>24} {'x target':>8} | {'in compiled loop us':>19}")
     print(head)
     print("-" * len(head))
     for name in CONTROLLERS:

@@ -19,6 +19,7 @@ import numpy as np
 
 from atlas_balance import AcrobotParams, SimulationOptions, make_controller, simulate
 from atlas_balance.simulation import kernels as SK
+from atlas_balance.simulation.status import R_T_END
 
 CONTROLLERS = ("none", "lqr", "sliding-torque", "sliding-pd", "switching")
 TARGET_X = 200.0
@@ -44,8 +45,8 @@ def time_batch(params, name, options, n, repeats):
     rng = np.random.default_rng(0)
     x0 = np.column_stack([rng.uniform(-0.06, 0.06, n), rng.uniform(-0.1, 0.1, n), np.zeros(n), np.zeros(n)])
     n_steps = int(round(DURATION * options.control_rate))
-    args = (c.kind, c.model_vector, c.gain_vector, options.plant(params), options.option_vector(),
-            options.sensor_vector())
+    law, cm, gains = c.kernel
+    args = (*law.functions, cm, gains, options.plant(params), options.option_vector(), options.sensor_vector())
     final = np.zeros((n, 4))
     res = np.zeros((n, SK.N_RES))
     SK.run_batch(*args, x0.copy(), n_steps, 0, final, res)  # warm-up / compile
@@ -54,7 +55,7 @@ def time_batch(params, name, options, n, repeats):
         t0 = time.perf_counter()
         SK.run_batch(*args, x0.copy(), n_steps, 0, final, res)
         walls.append(time.perf_counter() - t0)
-    sim_time = float(np.sum(res[:, 6]))  # simulated seconds actually covered, all runs
+    sim_time = float(np.sum(res[:, R_T_END]))  # simulated seconds actually covered, all runs
     return float(np.median(walls)), sim_time
 
 

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 
 from atlas_balance import SimulationOptions, make_controller, simulate, simulate_batch
-from atlas_balance.controllers import CONTROLLERS
+from atlas_balance.controllers import names
 from atlas_balance.errors import InputError
 from atlas_balance.progress import ProgressBar
 from atlas_balance.simulation import BatchResult, STATUS_NAMES
-from atlas_balance.simulation.batch import DaskUnavailable, connect_dask
+from atlas_balance.simulation.executors import DaskUnavailable, connect_dask
 
 
 def _states(n=10, seed=3, scale=0.3):
@@ -47,7 +47,7 @@ FREE = SimulationOptions(control_rate=500.0, settle_hold=0.2)  # no limits: fall
 
 
 @pytest.mark.parametrize("opts", [OPTIONS, FREE], ids=["limits", "no-limits"])
-@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@pytest.mark.parametrize("name", names(balance=None))
 def test_batch_equals_loop_of_simulate(seed_params, name, opts):
     ctrl = make_controller(name, seed_params)
     x0 = _states(7)

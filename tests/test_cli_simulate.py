@@ -140,8 +140,17 @@ def test_failing_write_leaves_no_file(workdir):
 def test_human_readable_output(workdir):
     proc = run_cli("--controller", "sliding-torque", "--q1", "0.05", "--duration", "0.2", cwd=workdir)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.startswith("status")
+    lines = proc.stdout.splitlines()
+    assert lines[0].split() == ["controller", "sliding-torque"] and lines[1].startswith("status")
     assert "final_state" in proc.stdout and proc.stderr == ""
+
+
+def test_a_diverged_run_is_printed_not_a_traceback(workdir):
+    """From (q1, q1_dot) = (-0.1, -0.5) sliding-pd diverges; the text output prints the
+    non-finite final state instead of failing to format it."""
+    proc = run_cli("--q1", "-0.1", "--q1d", "-0.5", cwd=workdir)
+    assert proc.returncode == 0, proc.stderr
+    assert "Traceback" not in proc.stderr and "final_state" in proc.stdout
 
 
 def test_non_utf8_params_file_exits_2(workdir):

@@ -11,8 +11,10 @@ import pytest
 
 from atlas_balance import computed_torque, fit_gravity_model, forward_dynamics, make_controller
 from atlas_balance.controllers import (
-    CONTROLLERS,
     Command,
+    JointCommand,
+    names,
+    specs,
     GainError,
     LQRGains,
     SlidingModeGains,
@@ -25,11 +27,27 @@ from atlas_balance.controllers import (
 from atlas_balance.errors import InputError
 from atlas_balance.model.state_space import transformed_state
 
-NAMES = ["none", "lqr", "sliding-torque", "sliding-pd", "switching", "oscillation"]
+NAMES = list(names(balance=None))
 
 
-def test_registry_names():
-    assert set(NAMES) == set(CONTROLLERS)
+@pytest.mark.parametrize("spec", specs(), ids=lambda s: s.name)
+def test_registry_entry_is_consistent(seed_params, spec):
+    """Each registered controller builds from its entry; its gains dataclass documents every
+    user gain (unit and help, which the command line turns into flags); its kernel's gain
+    layout names module index constants G_<NAME> equal to their position."""
+    import importlib
+
+    c = spec.make(seed_params)
+    assert type(c) is spec.cls
+    for f in spec.gain_fields():
+        assert f.metadata.get("unit") and f.metadata.get("help"), f"{spec.name}: gain {f.name} lacks unit/help"
+    mod = importlib.import_module(spec.cls.__module__)
+    for i, n in enumerate(spec.gain_layout):
+        const = getattr(mod, "G_" + n.upper(), None)
+        if const is not None:
+            assert const == i, f"{spec.name}: G_{n.upper()} = {const}, layout position {i}"
+    named = c.kernel_gains() if spec.compiled else {}
+    assert list(c.gain_vector[: len(spec.gain_layout)]) == [named[n] for n in spec.gain_layout]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -37,8 +55,8 @@ def test_one_interface(seed_params, name):
     c = make_controller(name, seed_params)
     c.reset(0.0, [0.05, 0.0], [0.0, 0.0], 1e-3)
     cmd = c(0.0, np.array([0.05, 0.0]), np.array([0.0, 0.0]))
-    assert isinstance(cmd, Command) and len(cmd) == 5
-    assert all(math.isfinite(v) for v in cmd)
+    assert isinstance(cmd, Command) and cmd.ankle == JointCommand()
+    assert all(math.isfinite(v) for v in cmd.waist)
     assert set(c.internals) == {"sigma", "D", "h", "g", "g_dot", "u", "phase", "b4"}
     d = c.describe()
     assert d["controller"] == name and d["model_params"] == seed_params.to_dict()
@@ -48,7 +66,7 @@ def test_one_interface(seed_params, name):
 def test_passive_commands_nothing(seed_params):
     c = make_controller("none", seed_params)
     c.reset(0.0, [0.3, 0.2], [1.0, -1.0], 1e-3)
-    assert tuple(c(0.0, [0.3, 0.2], [1.0, -1.0])) == (0.0, 0.0, 0.0, 0.0, 0.0)
+    assert tuple(c(0.0, [0.3, 0.2], [1.0, -1.0]).waist) == (0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def test_command_torque_law_and_saturation():

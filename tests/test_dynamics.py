@@ -24,7 +24,7 @@ from atlas_balance import (
     total_energy,
 )
 from atlas_balance.model import dynamics as dyn
-from atlas_balance.model.kernels import plant_vector, rk4_step
+from atlas_balance.model.kernels import command_vector, plant_vector, rk4_step
 
 RNG_SEED = 20240611
 
@@ -199,7 +199,7 @@ def test_dh_dt_is_minus_g1_along_a_closed_loop_simulation(seed_params):
 
 def _rk4_energy_drift(params, x0, T, dt):
     plant = plant_vector(params)
-    cmd = np.zeros(5)
+    cmd = command_vector()
     s = np.array(x0, dtype=float)
     e0 = total_energy(params, s[:2], s[2:])
     for _ in range(int(round(T / dt))):

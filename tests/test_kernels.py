@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 import pytest
 
-from atlas_balance import AcrobotParams, computed_torque, fit_gravity_model, forward_dynamics
+from atlas_balance import AcrobotParams, computed_torque, fit_gravity_model, forward_dynamics, make_controller
 from atlas_balance.controllers import kernels as CK
+from atlas_balance.controllers import sliding_mode as SM
 from atlas_balance.controllers.base import controller_model
 from atlas_balance.model import kernels as MK
 from atlas_balance.model.state_space import input_gain, transformed_state
@@ -49,7 +49,7 @@ def test_accel_without_coriolis_and_with_friction(seed_params):
 
 def test_servo_torque_law_and_saturation(seed_params):
     plant = MK.plant_vector(seed_params, tau_max=10.0)
-    cmd = np.array([1.0, 0.2, -0.1, 50.0, 3.0])
+    cmd = MK.command_vector(1.0, 0.2, -0.1, 50.0, 3.0)
     tau = 1.0 + 50.0 * (0.2 - 0.1) + 3.0 * (-0.1 - 0.5)
     assert MK.servo_torque(plant, cmd, 0.1, 0.5) == pytest.approx(tau)
     assert MK.servo_torque(plant, cmd, -5.0, 0.0) == 10.0
@@ -78,7 +78,7 @@ def test_rk4_step_matches_a_textbook_rk4(params):
     plant = MK.plant_vector(params, tau_max=25.0)
     for _ in range(50):
         s = np.concatenate([rng.uniform(-1, 1, 2), rng.uniform(-3, 3, 2)])
-        cmd = np.array([rng.uniform(-10, 10), rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(0, 300), rng.uniform(0, 30)])
+        cmd = MK.command_vector(rng.uniform(-10, 10), rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(0, 300), rng.uniform(0, 30))
         ref = _rk4_reference(params, cmd, 25.0, s.copy(), 2.5e-4)
         got = s.copy()
         tau0 = MK.rk4_step(plant, cmd, got, 2.5e-4)
@@ -88,7 +88,7 @@ def test_rk4_step_matches_a_textbook_rk4(params):
 
 def test_advance_is_n_rk4_steps(seed_params):
     plant = MK.plant_vector(seed_params)
-    cmd = np.array([2.0, 0.1, 0.0, 100.0, 5.0])
+    cmd = MK.command_vector(2.0, 0.1, 0.0, 100.0, 5.0)
     s0 = np.array([0.05, 0.0, 0.1, -0.2])
     a = s0.copy()
     MK.advance(plant, cmd, a, 1e-4, 7)
@@ -112,20 +112,20 @@ def test_sliding_kernel_internals_match_the_state_space_module(seed_params):
     grav = fit_gravity_model(seed_params).model
     cm, _ = controller_model(seed_params, grav)
     lam, uhat, slin = 4.0, 100.0, 10.0
-    gains = np.array([lam, uhat, slin, 0.0, math.inf, math.inf, 2000.0, 60.0])
+    gains = make_controller("sliding-torque", seed_params, lam=lam, uhat=uhat, sigma_lin=slin).gain_vector
     rng = np.random.default_rng(5)
     out = np.zeros(CK.N_OUT)
     for _ in range(100):
         q = np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.6, 0.6)])
         qd = rng.uniform(-1, 1, 2)
-        u = CK.sliding_mode_u(cm, gains, *q, *qd, out)
+        u = SM.sliding_mode_u(cm, gains, *q, *qd, out)
         x = transformed_state(seed_params, grav, q, qd)
-        np.testing.assert_allclose(out[6:10], x, rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(out[[CK.OUT_D, CK.OUT_H, CK.OUT_G, CK.OUT_G_DOT]], x, rtol=1e-12, atol=1e-12)
         sigma = np.dot([lam**3, 3 * lam**2, 3 * lam, 1.0], x)  # eq. 20
-        assert out[5] == pytest.approx(sigma, rel=1e-12, abs=1e-12)
+        assert out[CK.OUT_SIGMA] == pytest.approx(sigma, rel=1e-12, abs=1e-12)
         a43, b4 = input_gain(seed_params, grav, q[1])
-        assert out[12] == pytest.approx(b4, rel=1e-12)
-        assert out[10] == u
+        assert out[CK.OUT_B4] == pytest.approx(b4, rel=1e-12)
+        assert out[CK.OUT_U] == u
         # eq. 26 written out from the note
         c = seed_params.c
         m11 = seed_params.a + seed_params.b + 2 * c * np.cos(q[1])
@@ -138,24 +138,24 @@ def test_sliding_kernel_internals_match_the_state_space_module(seed_params):
         assert u == pytest.approx(want, rel=1e-10, abs=1e-9)
 
 
-def test_control_step_sliding_torque_outputs_computed_torque(seed_params):
-    cm, _ = controller_model(seed_params)
-    gains = np.array([4.0, 100.0, 10.0, 0.0, math.inf, math.inf, 2000.0, 60.0])
+def test_sliding_torque_step_outputs_computed_torque(seed_params):
+    ctrl = make_controller("sliding-torque", seed_params)
+    law, cm, gains = ctrl.kernel
     cs = np.zeros(CK.N_CSTATE)
     out = np.zeros(CK.N_OUT)
     q, qd = np.array([0.05, 0.1]), np.array([0.2, -0.3])
-    CK.control_step(CK.KIND_SLIDING_TORQUE, cm, gains, cs, 0.0, 1e-3, *q, *qd, out)
-    assert out[0] == pytest.approx(computed_torque(seed_params, q, qd, out[10]), rel=1e-12)
-    np.testing.assert_array_equal(out[1:5], 0.0)  # no PD set-point for the torque law
+    CK.kernel_step(law.functions[0], cm, gains, cs, 0.0, 1e-3, *q, *qd, out)
+    assert out[CK.OUT_TAU_FF] == pytest.approx(computed_torque(seed_params, q, qd, out[CK.OUT_U]), rel=1e-12)
+    np.testing.assert_array_equal(out[CK.OUT_Q2_REF:MK.N_CMD], 0.0)  # no PD set-point, no ankle command
     # and that torque, applied to the true plant, produces q2_ddot = u
-    assert forward_dynamics(seed_params, q, qd, out[0])[1] == pytest.approx(out[10], rel=1e-10)
+    assert forward_dynamics(seed_params, q, qd, out[CK.OUT_TAU_FF])[1] == pytest.approx(out[CK.OUT_U], rel=1e-10)
 
 
 def test_sliding_u_max_saturates(seed_params):
     cm, _ = controller_model(seed_params)
-    gains = np.array([4.0, 100.0, 10.0, 0.0, 3.0, math.inf, 2000.0, 60.0])
+    gains = make_controller("sliding-torque", seed_params, u_max=3.0).gain_vector
     out = np.zeros(CK.N_OUT)
-    u = CK.sliding_mode_u(cm, gains, 0.1, 0.0, 0.0, 0.0, out)
+    u = SM.sliding_mode_u(cm, gains, 0.1, 0.0, 0.0, 0.0, out)
     assert abs(u) == 3.0
 
 
@@ -164,7 +164,7 @@ def test_waist_friction_only_dissipates_energy(seed_params):
     from atlas_balance import total_energy
 
     plant = MK.plant_vector(seed_params, viscous=0.5, coulomb=0.3, coulomb_eps=0.01)
-    cmd = np.zeros(5)
+    cmd = MK.command_vector()
     s = np.array([2.5, -1.0, 1.0, -2.0])
     E = [total_energy(seed_params, s[:2], s[2:])]
     for _ in range(2000):

@@ -11,9 +11,15 @@ import numpy as np
 import pytest
 
 from atlas_balance import SimulationOptions, make_controller
-from atlas_balance.controllers import CONTROLLERS
+from atlas_balance.controllers import names
 from atlas_balance.model import kernels as MK
 from atlas_balance.simulation import kernels as SK
+
+
+def _kernel(ctrl):
+    """(step, reset, cm, gains): the compiled law's arguments of the loops."""
+    law, cm, gains = ctrl.kernel
+    return (*law.functions, cm, gains)
 
 
 def _looped_run_one(ctrl, plant, so, sensor, x0, n_steps, seed=0):
@@ -22,7 +28,7 @@ def _looped_run_one(ctrl, plant, so, sensor, x0, n_steps, seed=0):
     dummy_t, dummy_x, dummy_o = np.zeros(1), np.zeros((1, 4)), np.zeros((1, SK.N_OUT))
     for i in range(len(x0)):
         s = x0[i].copy()
-        SK.run_one(ctrl.kind, ctrl.model_vector, ctrl.gain_vector, plant, so, sensor, s, 0.0, n_steps, False,
+        SK.run_one(*_kernel(ctrl), plant, so, sensor, s, 0.0, n_steps, False,
                    dummy_t, dummy_x, dummy_t, dummy_o, seed + i, res[i])
         final[i] = s
     return final, res
@@ -45,7 +51,7 @@ def _same(a, b):
 
 
 @pytest.mark.parametrize("delay", [0.0, 0.006], ids=["no-delay", "delay"])
-@pytest.mark.parametrize("name", sorted(CONTROLLERS))
+@pytest.mark.parametrize("name", names(balance=None, compiled=True))
 def test_lanes_bit_identical_to_run_one(seed_params, name, delay):
     """41 states (not a multiple of the lane count, so the last lanes idle) whose runs end at
     different ticks (so lanes are refilled mid-run): every number equal, not just close."""
@@ -57,7 +63,7 @@ def test_lanes_bit_identical_to_run_one(seed_params, name, delay):
     x0 = _states(41)
     ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, n_steps)
     final, res = np.empty_like(x0), np.zeros((41, SK.N_RES))
-    SK.run_lanes(ctrl.kind, ctrl.model_vector, ctrl.gain_vector, plant, so, sensor, x0, n_steps, final, res)
+    SK.run_lanes(*_kernel(ctrl), plant, so, sensor, x0, n_steps, final, res)
     assert _same(final, ref_final) and _same(res, ref_res)
     steps = ref_res[:, 1]
     assert len(np.unique(steps)) > 2, "runs should end at different ticks for the refill to be exercised"
@@ -76,7 +82,7 @@ def test_run_batch_paths(seed_params):
         ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, 300, seed=4)
         for kernel in (SK.run_batch, SK.run_batch_serial):
             final, res = np.empty_like(x0), np.zeros((300, SK.N_RES))
-            kernel(ctrl.kind, ctrl.model_vector, ctrl.gain_vector, plant, so, sensor, x0, 300, 4, final, res)
+            kernel(*_kernel(ctrl), plant, so, sensor, x0, 300, 4, final, res)
             assert _same(final, ref_final) and _same(res, ref_res), (kernel.__name__, opts)
 
 
@@ -86,7 +92,7 @@ def test_rk4_on_scalars_equals_general_step(seed_params):
     rng = np.random.default_rng(5)
     for _ in range(50):
         x = rng.uniform(-1, 1, 4)
-        cmd = rng.uniform(-50, 50, 5)
+        cmd = MK.command_vector(*rng.uniform(-50, 50, 5))
         s = x.copy()
         tau = MK.rk4_step(plant, cmd, s, 2.5e-4)
         got = MK.rk4_scalar(*plant, *cmd, *x, 2.5e-4)
@@ -100,7 +106,7 @@ def test_lane_loop_is_vectorised(seed_params):
     opts = SimulationOptions()
     x0 = _states(4)
     final, res = np.empty_like(x0), np.zeros((4, SK.N_RES))
-    args = (ctrl.kind, ctrl.model_vector, ctrl.gain_vector, opts.plant(seed_params), opts.option_vector(),
+    args = (*_kernel(ctrl), opts.plant(seed_params), opts.option_vector(),
             opts.sensor_vector(), x0, 10, final, res)
     fresh = numba.njit(SK.run_lanes.py_func, error_model="numpy")  # cached code cannot be inspected
     fresh(*args)
@@ -119,10 +125,10 @@ p = AcrobotParams.seed_example()
 c = make_controller("sliding-pd", p)
 o = SimulationOptions()
 x0 = np.zeros((40, 4)); x0[:, 0] = np.linspace(-0.02, 0.02, 40)
+law, cm, gains = c.kernel
 for kernel in (SK.run_batch, SK.run_batch_serial):
     final, res = np.empty_like(x0), np.zeros((40, SK.N_RES))
-    kernel(c.kind, c.model_vector, c.gain_vector, o.plant(p), o.option_vector(), o.sensor_vector(), x0, 20, 0,
-           final, res)
+    kernel(*law.functions, cm, gains, o.plant(p), o.option_vector(), o.sensor_vector(), x0, 20, 0, final, res)
 """
 
 

@@ -119,7 +119,7 @@ def test_positive_angles_lean_toward_positive_y(mujoco, seed_params):
 
 def test_trajectory_matches_mujoco_rollout(mujoco, seed_params):
     """A passive 0.5 s swing integrated by MuJoCo's RK4 and by ours stays together."""
-    from atlas_balance.model.kernels import plant_vector, rk4_step
+    from atlas_balance.model.kernels import command_vector, plant_vector, rk4_step
 
     m, d = _model(mujoco, seed_params)
     x0 = np.array([0.3, -0.4, 0.5, 1.0])
@@ -127,7 +127,7 @@ def test_trajectory_matches_mujoco_rollout(mujoco, seed_params):
     d.qvel[:] = x0[2:]
     s = x0.copy()
     plant = plant_vector(seed_params)
-    cmd = np.zeros(5)
+    cmd = command_vector()
     for _ in range(500):
         mujoco.mj_step(m, d)
         rk4_step(plant, cmd, s, m.opt.timestep)

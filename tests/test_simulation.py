@@ -10,6 +10,7 @@ import pytest
 
 from atlas_balance import SimulationOptions, make_controller, simulate
 from atlas_balance.simulation import STATUS_NAMES, SimulationError
+from atlas_balance.simulation.status import R_MAX_Q2, R_MAX_TAU, R_STATUS
 from atlas_balance.simulation import kernels as SK
 
 X0 = [0.05, 0.0, 0.0, 0.0]
@@ -182,9 +183,17 @@ def test_option_overrides_go_through_validation(seed_params):
         simulate(seed_params, make_controller("none", seed_params), X0, 1.0, SimulationOptions(), tau_max=-1.0)
 
 
-def test_scipy_reference_rejects_noise(seed_params):
-    with pytest.raises(SimulationError, match="noise"):
-        simulate(seed_params, make_controller("none", seed_params), X0, 0.1, integrator="scipy", angle_noise=1e-3)
+def test_scipy_reference_runs_the_same_tick_with_noise_and_delay(seed_params):
+    """The adaptive reference is the Python loop with another integrator: the same measurement
+    (same noise stream, same delay) and status rule, so it tracks the RK4 run to the RK4 error."""
+    c = make_controller("sliding-pd", seed_params)
+    kw = dict(angle_noise=1e-4, rate_noise=1e-3, delay=0.002, seed=5, tau_max=80.0)
+    x0 = [0.02, 0.0, 0.0, 0.0]
+    a = simulate(seed_params, c, x0, 1.0, **kw)
+    b = simulate(seed_params, c, x0, 1.0, integrator="scipy", **kw)
+    assert a.status == b.status and a.t.shape == b.t.shape
+    np.testing.assert_allclose(b.q, a.q, atol=1e-6)
+    assert np.abs(b.q - a.q).max() > 0  # a different integrator, not the same code path
 
 
 def test_noise_is_reproducible_by_seed(seed_params):
@@ -212,11 +221,12 @@ def test_batch_kernel_matches_single_runs(seed_params):
     n_steps = 1500
     final = np.zeros((4, 4))
     res = np.zeros((4, SK.N_RES))
-    SK.run_batch(c.kind, c.model_vector, c.gain_vector, o.plant(seed_params), o.option_vector(),
+    law, cm, gains = c.kernel
+    SK.run_batch(*law.functions, cm, gains, o.plant(seed_params), o.option_vector(),
                  o.sensor_vector(), x0.copy(), n_steps, 0, final, res)
     for i in range(4):
         r = simulate(seed_params, c, x0[i], n_steps * o.control_dt, o)
-        assert STATUS_NAMES[int(res[i, 0])] == r.status
+        assert STATUS_NAMES[int(res[i, R_STATUS])] == r.status
         np.testing.assert_allclose(final[i], r.final_state, rtol=0, atol=1e-12)
-        assert res[i, 3] == pytest.approx(r.max_abs_q2, rel=1e-12)
-        assert res[i, 4] == pytest.approx(r.max_abs_tau2, rel=1e-12)
+        assert res[i, R_MAX_Q2] == pytest.approx(r.max_abs_q2, rel=1e-12, nan_ok=True)
+        assert res[i, R_MAX_TAU] == pytest.approx(r.max_abs_tau2, rel=1e-12, nan_ok=True)

@@ -30,7 +30,6 @@ from ..errors import InputError
 from ..model.params import AcrobotParams
 from ..simulation import SimulationOptions, simulate
 
-COMPARE_CONTROLLERS = ("none", "lqr", "sliding-torque", "sliding-pd", "switching")
 
 STANDARD_SLICE = {"axes": ("q1", "q1d"), "q1": (-0.1, 0.1), "q1d": (-0.5, 0.5), "n": 41}
 
@@ -39,32 +38,13 @@ class CompareError(InputError):
     """A comparison setting that cannot be used."""
 
 
-def _batch_fn():
-    try:
-        from ..simulation.batch import simulate_batch
-    except ImportError:  # the batch module is optional in older checkouts
-        return None
-    return simulate_batch
-
-
 def run_states(params, controller, X, duration, options):
-    """(success (N,), settle_time (N,), max_abs_q2 (N,)) of runs from the rows of X; uses
-    :func:`simulate_batch` when present, else a loop of :func:`simulate`."""
-    X = np.atleast_2d(np.asarray(X, dtype=float))
-    fn = _batch_fn()
-    if fn is not None:
-        r = fn(params, controller, X, duration, options)
-        return (np.asarray(r.success, dtype=bool), np.asarray(r.settle_time, dtype=float),
-                np.asarray(r.max_abs_q2, dtype=float))
-    ok = np.zeros(len(X), dtype=bool)
-    st = np.full(len(X), np.nan)
-    mq = np.full(len(X), np.nan)
-    for i, x in enumerate(X):
-        r = simulate(params, controller, x, duration, options)
-        ok[i] = r.status == "balanced"
-        st[i] = r.settle_time
-        mq[i] = r.max_abs_q2
-    return ok, st, mq
+    """(success (N,), settle_time (N,), max_abs_q2 (N,)) of runs from the rows of X."""
+    from ..simulation.batch import simulate_batch
+
+    r = simulate_batch(params, controller, np.atleast_2d(np.asarray(X, dtype=float)), duration, options)
+    return (np.asarray(r.success, dtype=bool), np.asarray(r.settle_time, dtype=float),
+            np.asarray(r.max_abs_q2, dtype=float))
 
 
 def max_recoverable_lean(params, controller, sign, options, duration=8.0, q1_max=1.5,
@@ -153,7 +133,7 @@ class ComparisonResult:
 def compare_controllers(
     params: AcrobotParams,
     limits=None,
-    controllers=COMPARE_CONTROLLERS,
+    controllers=None,
     reference_lean: float = 0.02,
     duration: float = 8.0,
     slice_spec=None,
@@ -222,7 +202,9 @@ def compare_controllers(
     rows = []
     roa = {}
     polygon_mask = mask.copy()
-    for name in controllers:
+    from ..controllers import names
+
+    for name in (names() if controllers is None else controllers):
         ctrl = make_controller(name, params)
         lp, gp = max_recoverable_lean(params, ctrl, 1.0, opts, duration, details=True)
         ln, gn = max_recoverable_lean(params, ctrl, -1.0, opts, duration, details=True)

@@ -76,7 +76,7 @@ def switching_run(params: AcrobotParams, gains: SwitchingGains | None = None, x0
 
 def phase_states(result: SimulationResult) -> list[dict]:
     """State at the entry of each switching phase (the squares of Fig 8)."""
-    from ..controllers.kernels import PHASE_NAMES
+    from ..controllers.switching import PHASE_NAMES
 
     out = []
     phase = result.internals["phase"]

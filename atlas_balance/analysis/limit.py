@@ -528,7 +528,7 @@ def replay(
     Upright is unstable, so an open-loop replay drifts from the NLP's nodes as exp(omega t)
     times the integration mismatch; over the default 3 s horizon that stays far below ``tol``.
     """
-    from ..model.kernels import advance
+    from ..model.kernels import advance, command_vector
     from ..simulation import SimulationOptions
 
     limits = limits or Limits()
@@ -545,7 +545,7 @@ def replay(
     xs = np.zeros((m + 1, 4))
     s = np.array(solution.x0, dtype=float)
     xs[0] = s
-    cmd = np.zeros(5)
+    cmd = command_vector()
     max_tau = 0.0
     k = 0
     for i in range(n):

@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..simulation.batch import BatchResult, simulate_batch
-from ..simulation.kernels import STATUS_NAMES
+from ..simulation.status import STATUS_NAMES
 
 AXES = ("q1", "q2", "q1d", "q2d")
 UNITS = {"q1": "rad", "q2": "rad", "q1d": "rad/s", "q2d": "rad/s"}

@@ -31,13 +31,13 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
-from ..controllers import make_controller
+from ..controllers import get as get_controller, make_controller
 from ..errors import InputError
 from ..model.params import AcrobotParams
-from ..simulation.simulate import SimulationOptions, simulate
+from ..simulation.batch import simulate_batch
+from ..simulation.simulate import SimulationOptions
 
 PARAM_NAMES = ("m1", "m2", "L1", "Lc1", "Lc2", "Ic1", "Ic2")
-SERVO_CONTROLLERS = ("sliding-pd",)
 
 #: Default sweep levels per factor family (documented in docs/robustness.md).
 DEFAULT_LEVELS = {
@@ -69,7 +69,7 @@ def factor_names(controller_name: str) -> list[str]:
     """All factor names applicable to a controller, in report order."""
     names = [f"param:{p}" for p in PARAM_NAMES]
     names += ["angle_noise", "rate_noise", "delay", "coulomb", "viscous"]
-    if controller_name in SERVO_CONTROLLERS:
+    if get_controller(controller_name).servo:
         names.append("servo_bandwidth")
     names.append("torque_limit")
     return names
@@ -82,55 +82,31 @@ def _family(name: str) -> str:
 # --------------------------------------------------------------------------------------------
 # running many states
 # --------------------------------------------------------------------------------------------
-def _batch_fn():
-    try:
-        from ..simulation.batch import simulate_batch  # noqa: F401
-    except ImportError:
-        return None
-    return simulate_batch
-
-
 def run_states(params: AcrobotParams, controller, states, duration: float,
                options: SimulationOptions | None = None, plant_params: AcrobotParams | None = None,
                workers: int = 1) -> dict:
     """Simulate every row of ``states`` (N, 4); dict of arrays status, success, settle_time,
     max_abs_q2, max_abs_tau2.
 
-    Uses ``simulation.batch.simulate_batch`` when present, else loops :func:`simulate` with
-    run i seeded ``options.seed + i`` (the batch kernel's convention).
+    Through :func:`simulate_batch`: run i is seeded ``options.seed + i``.
     """
     options = options or SimulationOptions()
     X = np.atleast_2d(np.asarray(states, dtype=float))
-    fn = _batch_fn()
-    if fn is not None:
-        r = fn(params, controller, X, duration, options, plant_params, workers=workers)
-        return {
-            "status": np.asarray(r.status).astype(str), "success": np.asarray(r.success, bool),
-            "settle_time": np.asarray(r.settle_time, float),
-            "max_abs_q2": np.asarray(r.max_abs_q2, float),
-            "max_abs_tau2": np.asarray(r.max_abs_tau2, float),
-        }
-    n = X.shape[0]
-    out = {"status": np.empty(n, dtype=object), "success": np.zeros(n, bool),
-           "settle_time": np.full(n, np.nan), "max_abs_q2": np.zeros(n), "max_abs_tau2": np.zeros(n)}
-    noisy = options.angle_noise > 0 or options.rate_noise > 0
-    for i in range(n):
-        opt_i = replace(options, seed=options.seed + i) if noisy else options
-        r = simulate(params, controller, X[i], duration, opt_i, plant_params=plant_params)
-        out["status"][i] = r.status
-        out["success"][i] = r.status == "balanced"
-        out["settle_time"][i] = r.settle_time
-        out["max_abs_q2"][i] = r.max_abs_q2
-        out["max_abs_tau2"][i] = r.max_abs_tau2
-    out["status"] = out["status"].astype(str)
-    return out
+    r = simulate_batch(params, controller, X, duration, options, plant_params, workers=workers)
+    return {
+        "status": np.asarray(r.status).astype(str), "success": np.asarray(r.success, bool),
+        "upright": np.asarray(r.upright, bool),
+        "settle_time": np.asarray(r.settle_time, float),
+        "max_abs_q2": np.asarray(r.max_abs_q2, float),
+        "max_abs_tau2": np.asarray(r.max_abs_tau2, float),
+    }
 
 
 def summarize_runs(runs: dict) -> dict:
     """success_rate (status balanced), upright_rate (balanced or unsettled: neither fell, hit a
     joint limit nor diverged), median/mean settle time of the successes, status counts."""
     succ = np.asarray(runs["success"], bool)
-    upright = np.isin(np.asarray(runs["status"]).astype(str), ("balanced", "unsettled"))
+    upright = np.asarray(runs["upright"], bool)
     st = np.asarray(runs["settle_time"], float)[succ]
     counts: dict[str, int] = {}
     for s in runs["status"]:
@@ -204,7 +180,7 @@ class _Evaluator:
     def controller_for(self, ratio: float):
         if ratio == 1.0:
             return self.controller
-        if self.name not in SERVO_CONTROLLERS:
+        if not get_controller(self.name).servo:
             raise RobustnessError(f"controller {self.name!r} has no servo gains to vary (servo_bandwidth)")
         gains = {**self.gains, **self.servo_gains(ratio)}
         return make_controller(self.name, self.params, gravity=self.gravity, **gains)

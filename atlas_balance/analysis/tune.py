@@ -28,11 +28,10 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 
 import numpy as np
 
-from ..controllers import make_controller
+from ..controllers import GainRange, make_controller, tune_space
 from ..errors import InputError
 from ..model.params import AcrobotParams
 from ..simulation.simulate import SimulationOptions
@@ -40,59 +39,15 @@ from .capture import capture_constants, capture_lean_bound
 from .robustness import run_states
 
 METHODS = ("random", "random-local", "de")
-TUNABLE_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr")
 
 
 class TuneError(InputError):
     """A tuning setting that cannot be used (names the value)."""
 
 
-@dataclass(frozen=True)
-class GainRange:
-    """Search interval of one gain; ``log`` searches log10 uniformly."""
-
-    name: str
-    low: float
-    high: float
-    log: bool = True
-    unit: str = ""
-
-    def __post_init__(self):
-        if not (math.isfinite(self.low) and math.isfinite(self.high) and self.low < self.high):
-            raise TuneError(f"search range of {self.name} [{self.low!r}, {self.high!r}] must be finite with low < high")
-        if self.log and self.low <= 0:
-            raise TuneError(f"search range of {self.name} low={self.low!r} must be > 0 (log scale)")
-
-    def value(self, u: float) -> float:
-        u = min(max(float(u), 0.0), 1.0)
-        if self.log:
-            return float(10 ** (math.log10(self.low) + u * (math.log10(self.high) - math.log10(self.low))))
-        return float(self.low + u * (self.high - self.low))
-
-    def unit_of(self, v: float) -> float:
-        if self.log:
-            return (math.log10(v) - math.log10(self.low)) / (math.log10(self.high) - math.log10(self.low))
-        return (v - self.low) / (self.high - self.low)
-
-
-_SLIDING = (
-    GainRange("lam", 0.5, 20.0, unit="1/s"),
-    GainRange("uhat", 1.0, 1000.0, unit="rad/s^2"),
-    GainRange("sigma_lin", 0.1, 200.0, unit="sigma units"),
-)
-DEFAULT_SPACES = {
-    "sliding-pd": _SLIDING + (GainRange("kp", 100.0, 20000.0, unit="N m/rad"),
-                              GainRange("kv", 2.0, 300.0, unit="N m s/rad")),
-    "sliding-torque": _SLIDING,
-    "lqr": (GainRange("Q_q1", 1e-2, 1e4), GainRange("Q_q2", 1e-2, 1e4), GainRange("Q_q1d", 1e-2, 1e4),
-            GainRange("Q_q2d", 1e-2, 1e4), GainRange("R", 1e-3, 1e2)),
-}
-
-
 def default_space(controller_name: str) -> tuple[GainRange, ...]:
-    if controller_name not in DEFAULT_SPACES:
-        raise TuneError(f"controller {controller_name!r} cannot be tuned (choose from {', '.join(TUNABLE_CONTROLLERS)})")
-    return DEFAULT_SPACES[controller_name]
+    """The controller's registered tuning space (controllers.registry)."""
+    return tune_space(controller_name)
 
 
 def gains_from_vector(controller_name: str, space, values) -> dict:
@@ -111,10 +66,10 @@ def gains_from_vector(controller_name: str, space, values) -> dict:
     return named
 
 
-def default_values(controller_name: str, space) -> list[float]:
-    """The controller's default gains as a vector of the space (not clipped: the default
-    candidate is the true default even when it lies outside the search box)."""
-    ctrl = make_controller(controller_name, AcrobotParams.seed_example())
+def default_values(controller_name: str, space, params: AcrobotParams) -> list[float]:
+    """The controller's default gains for the robot as a vector of the space (not clipped: the
+    default candidate is the true default even when it lies outside the search box)."""
+    ctrl = make_controller(controller_name, params)
     g = ctrl.gains
     vals = []
     for r in space:
@@ -222,8 +177,7 @@ def tune(
 ) -> dict:
     """Search the gains of ``controller_name`` for the largest recoverable region; a JSON-ready
     report with every candidate. ``progress(done, total, text)`` is called per candidate."""
-    if controller_name not in TUNABLE_CONTROLLERS:
-        raise TuneError(f"controller {controller_name!r} cannot be tuned (choose from {', '.join(TUNABLE_CONTROLLERS)})")
+    tune_space(controller_name)  # a tunable controller, or an error naming the tunable ones
     if method not in METHODS:
         raise TuneError(f"search method {method!r} is unknown (choose from {', '.join(METHODS)})")
     if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
@@ -262,7 +216,7 @@ def tune(
                      f"candidate {cand['index']}: {ev['success_fraction']:.3f}  best {b['success_fraction']:.3f}")
         return ev["objective"]
 
-    v0 = default_values(controller_name, space)
+    v0 = default_values(controller_name, space, params)
     u0 = np.clip([r.unit_of(v) for r, v in zip(space, v0)], 0.0, 1.0)
     rng = np.random.default_rng(seed)
     dim = len(space)

@@ -1,7 +1,6 @@
 """MuJoCo Atlas: single-support model from the user's URDF and the whole-robot balance loop.
 MuJoCo is imported only inside the functions that need it (the ``mujoco`` extra)."""
 
-from .gains import atlas_gains, effective_waist_inertia
 from .model import AtlasModel, MujocoMissingError, build_model, import_mujoco, place
 from .sim import (
     STATUSES, AtlasBalance, AtlasResult, AtlasSimError, acrobot_prediction, push_initial_velocity,
@@ -9,7 +8,7 @@ from .sim import (
 )
 
 __all__ = [
-    "atlas_gains", "effective_waist_inertia", "AtlasModel", "MujocoMissingError", "build_model",
+    "AtlasModel", "MujocoMissingError", "build_model",
     "import_mujoco", "place", "STATUSES", "AtlasBalance", "AtlasResult", "AtlasSimError",
     "acrobot_prediction", "push_initial_velocity", "recovery_limits",
 ]

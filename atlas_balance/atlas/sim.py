@@ -24,15 +24,18 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controllers import make_controller
+from ..controllers import check_controller, get as get_controller
+from ..controllers.base import describe_controller
 from ..errors import InputError
 from ..identification.reduce import WAIST_JOINT, Identification, identify
-from .gains import atlas_gains
+from ..simulation import status as ST
 from .model import AtlasModel, build_model, import_mujoco, place, talus_reference
 
-STATUSES = ("balanced", "unsettled", "fell", "joint_limit", "foot_tipped")
+STATUSES = ST.STATUS_NAMES
 FALL_BOUND = 0.3  # rad of q1
 FOOT_TIP_BOUND = 0.05  # rad of stance-foot roll
+PELVIS_DROP = 0.3  # m: the pelvis this far below its start counts as fallen
+JOINT_MARGIN = 1e-3  # rad: back_bkx this close to its range counts as at the limit
 PUSH_DURATION = 0.05  # s
 
 
@@ -73,6 +76,14 @@ class AtlasResult:
     extra: dict = field(default_factory=dict)
 
     @property
+    def upright(self) -> bool:
+        return ST.upright(self.status)
+
+    @property
+    def settled(self) -> bool:
+        return ST.settled(self.status)
+
+    @property
     def real_time_factor(self) -> float:
         return self.sim_time / self.wall_time if self.wall_time > 0 else math.inf
 
@@ -84,6 +95,8 @@ class AtlasResult:
         return {
             "status": self.status,
             "message": self.message,
+            "upright": self.upright,
+            "settled": self.settled,
             "controller": self.controller,
             "gains": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.gains.items()},
             "lean": self.lean,
@@ -147,18 +160,40 @@ class AtlasBalance:
         q2d = -float(data.qvel[ids["waist_dof"]])
         return theta - self.theta0, q2, thd, q2d
 
-    def controller(self, name: str, **gains):
-        g = {**atlas_gains(name, self.params, self.am.waist_effort), **gains}
-        return make_controller(name, self.params, **g), g
+    def controller(self, controller, **gains):
+        """(controller object, its gains) for a registered name (default gains of the identified
+        robot, ``params.robot = "atlas"``, overridden by ``gains``) or a controller object."""
+        if not isinstance(controller, str):
+            if gains:
+                raise AtlasSimError("gains are given with a controller name, not with a controller object")
+            check_controller(controller)
+            return controller, dict(describe_controller(controller).get("gains", {}))
+        spec = get_controller(controller)
+        g = {**spec.default_gains(self.params), **gains}
+        return spec.make(self.params, **gains), g
 
-    def run(self, controller: str = "sliding-pd", lean: float = 0.0, push: float = 0.0,
+    def options_vector(self, angle_tol: float, waist_tol: float, rate_tol: float, settle_hold: float):
+        """The status rule's parameters for this robot (simulation.status): fall bound, the
+        waist range in acrobot coordinates (q2 = posture - back_bkx) less a margin, the settle
+        band (the waist may rest off its posture within ``waist_tol``)."""
+        lo, hi = self.am.waist_range
+        dt = self.control_dt
+        return ST.option_vector(dt, self.am.model.opt.timestep, self.n_sub, FALL_BOUND,
+                                self.waist_post - hi + JOINT_MARGIN, self.waist_post - lo - JOINT_MARGIN, math.inf,
+                                angle_tol, waist_tol, rate_tol, settle_hold, 0.05)
+
+    def run(self, controller="sliding-pd", lean: float = 0.0, push: float = 0.0,
             duration: float = 5.0, gains: dict | None = None, settle: float = 0.3,
             gravity_ff: bool = True, settle_hold: float = 0.5, angle_tol: float = 0.01,
             rate_tol: float = 0.05, waist_tol: float = 0.05, record_frames: int = 0) -> AtlasResult:
-        """One run. ``balanced``: for the last ``settle_hold`` s, |q1| <= angle_tol, |q2| <=
-        waist_tol (the waist may come to rest a little off its posture, on the equilibrium line
-        g = 0: the 3D robot's small model errors move the rest pose there) and both rates <=
-        rate_tol. Otherwise ``unsettled`` unless a failure ended the run first."""
+        """One run of ``controller`` (a registered name or any controller object). The status
+        is the package's one rule (simulation.status) with this robot's parameters: fall bound
+        FALL_BOUND on q1, the URDF waist range, the settle band |q1| <= angle_tol,
+        |q2| <= waist_tol (the waist may come to rest a little off its posture, on the
+        equilibrium line g = 0: the 3D robot's small model errors move the rest pose there),
+        rates <= rate_tol for ``settle_hold`` s; and the 3D plant's faults: ``fell`` when the
+        pelvis drops PELVIS_DROP or the lifted foot touches the ground, ``foot_tipped`` when the
+        stance foot rolls FOOT_TIP_BOUND onto its edge."""
         mujoco = import_mujoco()
         for nm, v in (("lean", lean), ("push", push), ("duration", duration), ("settle", settle)):
             if not math.isfinite(v):
@@ -169,6 +204,7 @@ class AtlasBalance:
             raise AtlasSimError(f"duration={duration!r} must be > 0")
         am, m, ids = self.am, self.am.model, self.am.ids
         ctrl, g = self.controller(controller, **(gains or {}))
+        name = controller if isinstance(controller, str) else describe_controller(ctrl)["controller"]
         d = am.new_data()
         ankle0 = self.ankle_post + self.theta0 + lean
         place(am, d, ankle0, self.waist_post)
@@ -193,19 +229,16 @@ class AtlasBalance:
         frame_every = max(1, (n + 1) // record_frames) if record_frames else 0
         mujoco.mj_step1(m, d)
         q = self.measure(d)
+        rule = ST.StatusTracker(self.options_vector(angle_tol, waist_tol, rate_tol, settle_hold), 0.0, q[1])
         ctrl.reset(0.0, q[:2], q[2:], self.control_dt)
         lo, hi = am.waist_range
         push_force = push / PUSH_DURATION
         # "none" is zero control: no waist torque at all, not even the feed-forward
-        ff = self.waist_gravity if (gravity_ff and controller != "none") else 0.0
-        status, message = None, ""
-        last_out = 0.0
-        ed = self.ident.foot_y
+        ff = self.waist_gravity if (gravity_ff and name != "none") else 0.0
+        status, message = -1, ""
         root_z0 = float(d.xpos[ids["root"], 2])
         swing = set(ids["swing_geoms"])
-        # hot loop: local names, plain floats, the compiled control kernel called directly
-        from ..controllers.kernels import control_step
-
+        # hot loop: local names, plain floats
         xmat, cvel, qpos, qvel = d.xmat, d.cvel, d.qpos, d.qvel
         scom, xanchor, xpos = d.subtree_com, d.xanchor, d.xpos
         act_force, qfrc_passive, ctrl_arr, biasprm = d.actuator_force, d.qfrc_passive, d.ctrl, m.actuator_biasprm
@@ -213,10 +246,10 @@ class AtlasBalance:
         wq, wd, aq, ad, aj = ids["waist_qpos"], ids["waist_dof"], ids["ankle_qpos"], ids["ankle_dof"], ids["ankle_jnt"]
         Rr = self.R_ref.tolist()
         th0, wpost, dt = self.theta0, self.waist_post, self.control_dt
-        kind, cmv, gvec, cst, outv = ctrl.kind, ctrl.model_vector, ctrl.gain_vector, ctrl.cstate, ctrl.out
         n_extra = self.n_sub - 1
         swing_list = list(swing)
-        atan2, isfinite = math.atan2, math.isfinite
+        atan2 = math.atan2
+        observe, after_control = rule.observe, rule.after_control
         mj_step, mj_step1, mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
         pushing = push_force != 0.0
         t0 = time.perf_counter()
@@ -238,22 +271,23 @@ class AtlasBalance:
             com_y = float(scom[root, 1]) - float(xanchor[aj, 1])
             if frame_every and k % frame_every == 0:
                 frames.append((t, xpos.copy(), qpos.copy()))
-            if not (abs(q1) <= angle_tol and abs(q2) <= waist_tol and abs(q1d) <= rate_tol and abs(q2d) <= rate_tol):
-                last_out = t
-            # status checks on the current state
-            if not isfinite(q1 + q2 + q1d + q2d):
-                status, message = "fell", "the state became non-finite"
-            elif abs(q1) >= FALL_BOUND or float(xpos[root, 2]) < root_z0 - 0.3:
-                status, message = "fell", f"|q1| reached {FALL_BOUND} rad"
-            elif bkx >= hi - 1e-3 or bkx <= lo + 1e-3:
-                status, message = "joint_limit", "back_bkx reached its position limit"
+            # the plant's own faults, then the one status rule
+            fault, why = ST.NO_FAULT, ""
+            if float(xpos[root, 2]) < root_z0 - PELVIS_DROP:
+                fault, why = ST.STATUS_FELL, f"the pelvis dropped {PELVIS_DROP} m"
             elif abs(foot_roll) >= FOOT_TIP_BOUND:
-                status, message = "foot_tipped", f"the stance foot rolled {foot_roll:+.3f} rad (tipping on its edge)"
-            elif k % 10 == 0 and d.ncon:
-                if np.isin(d.contact.geom[: d.ncon], swing_list).any():
-                    status, message = "fell", "the lifted foot touched the ground"
-            control_step(kind, cmv, gvec, cst, t, dt, q1, q2, q1d, q2d, outv)
-            tau_ff, q2r, q2dr, kp, kv = outv[:5].tolist()
+                fault, why = ST.STATUS_FOOT_TIPPED, f"the stance foot rolled {foot_roll:+.3f} rad (tipping on its edge)"
+            elif k % 10 == 0 and d.ncon and np.isin(d.contact.geom[: d.ncon], swing_list).any():
+                fault, why = ST.STATUS_FELL, "the lifted foot touched the ground"
+            status = observe(t, q1, q2, q1d, q2d, fault)
+            if status >= 0:
+                message = why if status == fault else {
+                    ST.STATUS_FELL: f"|q1| reached {FALL_BOUND} rad",
+                    ST.STATUS_JOINT_LIMIT: "back_bkx reached its position limit",
+                }.get(status, ST.MESSAGES[STATUSES[status]])
+            cmd = ctrl(t, (q1, q2), (q1d, q2d))
+            tau_ff, q2r, q2dr, kp, kv = cmd[0], cmd[1], cmd[2], cmd[3], cmd[4]
+            after_control(k, t, math.nan)  # (the 3D run reports no reaching time)
             biasprm[wa, 1] = -kp
             biasprm[wa, 2] = -kv
             ctrl_arr[wa] = -(tau_ff + ff) + kp * (wpost - q2r) - kv * q2dr
@@ -262,7 +296,7 @@ class AtlasBalance:
             mj_step2(m, d)
             rec[k] = (t, q1, q2, q1d, q2d, bkx, float(qpos[aq]), float(act_force[wa]),
                       float(act_force[aa]) + float(qfrc_passive[ad]), com_y, foot_roll, 0.0)
-            if status is not None or k == n:
+            if status >= 0 or k == n:
                 break
             for _ in range(n_extra):
                 mj_step(m, d)
@@ -273,29 +307,26 @@ class AtlasBalance:
         wall = time.perf_counter() - t0
         r = rec[: k + 1]
         t_end = float(r[-1, 0])
-        settle_time = math.nan
-        if status is None:
-            if t_end - last_out >= settle_hold:
-                status, message = "balanced", "upright and at rest within the settle band"
-                settle_time = last_out
-            else:
-                status, message = "unsettled", "did not settle within the duration"
+        res = rule.finish()
+        status_name = STATUSES[int(res[ST.R_STATUS])]
+        if status < 0:
+            message = ST.MESSAGES[status_name]
         # reset the shared model's waist servo
         m.actuator_biasprm[wa, :] = 0.0
-        res = AtlasResult(
+        out = AtlasResult(
             t=r[:, 0], q=r[:, 1:3], qd=r[:, 3:5], back_bkx=r[:, 5], ankle=r[:, 6], back_torque=r[:, 7],
-            ankle_torque=r[:, 8], com_y=r[:, 9], foot_roll=r[:, 10], status=status, message=message,
-            controller=controller, gains=g, lean=float(lean), push=float(push),
-            foot_edges=tuple(ed), waist_limits=(lo, hi), wall_time=wall, sim_time=t_end,
-            settle_time=settle_time,
+            ankle_torque=r[:, 8], com_y=r[:, 9], foot_roll=r[:, 10], status=status_name, message=message,
+            controller=name, gains=g, lean=float(lean), push=float(push),
+            foot_edges=tuple(self.ident.foot_y), waist_limits=(lo, hi), wall_time=wall, sim_time=t_end,
+            settle_time=float(res[ST.R_SETTLE]),
         )
-        res.extra["ankle_torque_nonzero_substeps"] = int(np.nansum(r[:, 11]))
-        res.extra["cpu_real_time_factor"] = t_end / cpu if cpu > 0 else math.inf
-        res.extra["posture_offset"] = self.theta0
-        res.extra["waist_gravity_ff"] = ff
+        out.extra["ankle_torque_nonzero_substeps"] = int(np.nansum(r[:, 11]))
+        out.extra["cpu_real_time_factor"] = t_end / cpu if cpu > 0 else math.inf
+        out.extra["posture_offset"] = self.theta0
+        out.extra["waist_gravity_ff"] = ff
         if frames:
-            res.extra["frames"] = frames
-        return res
+            out.extra["frames"] = frames
+        return out
 
 
 def push_initial_velocity(ab: AtlasBalance, push: float) -> tuple[float, float]:

@@ -6,9 +6,9 @@ from __future__ import annotations
 import importlib
 import sys
 
-from .common import USER_ERRORS, ArgumentParser, fail
+from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values
 
-# subcommand modules, in the order shown by --help; a module missing from a checkout is skipped
+# subcommand modules, in the order shown by --help
 SUBCOMMANDS = ("demo", "simulate", "reproduce", "figures", "roa", "limit", "compare", "tune",
                "robustness", "identify", "atlas")
 
@@ -20,19 +20,13 @@ def build_parser() -> ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=ArgumentParser)
     for name in SUBCOMMANDS:
-        try:
-            mod = importlib.import_module(f"{__name__}.{name}_cmd")
-        except ModuleNotFoundError as exc:
-            if exc.name == f"{__name__}.{name}_cmd":
-                continue
-            raise
-        mod.register(sub)
+        importlib.import_module(f"{__name__}.{name}_cmd").register(sub)
     return parser
 
 
 def main(argv=None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2

@@ -4,16 +4,16 @@ from __future__ import annotations
 
 import math
 
+from ..controllers import get as get_controller, names
 from ..identification import STANCES
-from .common import UsageError, atomic_path, check_suffix, print_json
-
-ATLAS_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr", "none")
+from .common import (
+    UsageError, add_controller_args, atomic_path, check_suffix, controller_from_args, gains_from_args, print_json,
+)
 
 
 def register(sub) -> None:
     p = sub.add_parser("atlas", help="3D single-support balance of the URDF robot (MuJoCo)")
     p.add_argument("--urdf", required=True, metavar="PATH", help="robot description (URDF)")
-    p.add_argument("--controller", default="sliding-pd", metavar="|".join(ATLAS_CONTROLLERS))
     g = p.add_mutually_exclusive_group()
     g.add_argument("--lean", type=str, default=None, metavar="RAD",
                    help="initial lean from the balanced pose [rad] (+ = to the robot's left)")
@@ -31,6 +31,7 @@ def register(sub) -> None:
                    help="animation of the run (MuJoCo offscreen rendering when OpenGL/EGL works, "
                         "else a stick figure)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    add_controller_args(p, names())
     p.set_defaults(func=run)
 
 
@@ -70,8 +71,9 @@ def _video(ab, frames, path: str) -> str:
 
 
 def run(args) -> int:
-    if args.controller not in ATLAS_CONTROLLERS:
-        raise UsageError(f"unknown controller {args.controller!r} (choose from {', '.join(ATLAS_CONTROLLERS)})")
+    if ":" not in args.controller:
+        get_controller(args.controller, names())
+    gains = gains_from_args(args.controller, args)
     if args.stance not in STANCES:
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
     lean = _number("lean", args.lean) if args.lean is not None else 0.0
@@ -98,16 +100,17 @@ def run(args) -> int:
     import_mujoco()
     robot = load_urdf(args.urdf)
     ab = AtlasBalance(robot=robot, stance=args.stance, posture=args.posture, lift=args.lift)
-    res = ab.run(args.controller, lean=lean, push=push, duration=duration,
+    ctrl = controller_from_args(args, ab.params, names())[1] if ":" in args.controller else args.controller
+    res = ab.run(ctrl, lean=lean, push=push, duration=duration, gains=gains,
                  record_frames=60 if args.video else 0)
     summary = res.summary()
     frames = summary.pop("frames", None)
-    summary["acrobot_prediction"] = acrobot_prediction(ab, args.controller, lean, push, duration)
+    summary["acrobot_prediction"] = acrobot_prediction(ab, ctrl, lean, push, duration, gains=gains)
     summary["identified_params"] = ab.params.to_dict()
     if args.limits:
         summary["limits"] = {
-            "lean": recovery_limits(ab, args.controller, "lean", duration),
-            "push": recovery_limits(ab, args.controller, "push", duration),
+            "lean": recovery_limits(ab, ctrl, "lean", duration, gains=gains),
+            "push": recovery_limits(ab, ctrl, "push", duration, gains=gains),
         }
     if args.out:
         with atomic_path(args.out) as tmp:

@@ -191,3 +191,133 @@ def _public_mode(tmp) -> None:
 def fail(message: str) -> int:
     print(f"atlas-balance: error: {message}", file=sys.stderr)
     return 2
+
+
+# ---------------------------------------------------------------- controllers from the registry
+
+
+def _number(text: str) -> float:
+    """A float; inf is accepted (limits), anything else is checked by the gains dataclass."""
+    try:
+        return float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+
+
+def _numbers(length):
+    def parse(text: str) -> tuple:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} must be {length} comma-separated numbers") from None
+        if len(vals) != length:
+            raise argparse.ArgumentTypeError(f"{text!r} must be {length} comma-separated numbers, got {len(vals)}")
+        return vals
+
+    return parse
+
+
+def gain_flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def add_controller_args(p: argparse.ArgumentParser, choices: tuple[str, ...], default: str | None = "sliding-pd",
+                        flag: str = "--controller") -> None:
+    """--controller (a registered name among ``choices`` or an import path module:factory) and a
+    flag for every gain of those controllers, generated from their gains dataclasses."""
+    from ..controllers import get
+
+    if flag:
+        p.add_argument(flag, default=default, metavar="NAME",
+                       help=f"controller: {', '.join(choices)}, or module:Factory for your own "
+                            f"(called with the params; docs/extending.md) (default: {default})")
+    g = p.add_argument_group("gains (flags of every controller; defaults scale with the robot: docs/gains.md)")
+    seen: dict[str, list[str]] = {}
+    fields_by_name = {}
+    for name in choices:
+        for f in get(name).gain_fields():
+            seen.setdefault(f.name, []).append(name)
+            fields_by_name[f.name] = f
+    for gname, f in fields_by_name.items():
+        meta, owners = f.metadata, seen[gname]
+        text = f"{meta.get('help', gname)} [{meta.get('unit', '-')}] ({', '.join(owners)})"
+        flags = [gain_flag(gname)] + ([meta["flag"]] if meta.get("flag") else [])
+        if isinstance(f.default, bool):
+            g.add_argument(*flags, dest=gname, action="store_true", default=None, help=text)
+        elif "length" in meta:
+            g.add_argument(*flags, dest=gname, type=_numbers(meta["length"]), metavar="A,B,...", help=text)
+        else:
+            g.add_argument(*flags, dest=gname, type=_number, metavar="X", help=text)
+    p.set_defaults(_gain_names=tuple(fields_by_name))
+
+
+def gains_from_args(name: str, args) -> dict:
+    """The gain flags given on the command line, checked against the controller's gains."""
+    from ..controllers import get
+
+    given = {k: getattr(args, k) for k in getattr(args, "_gain_names", ()) if getattr(args, k, None) is not None}
+    if ":" in name:
+        if given:
+            raise UsageError(f"gain flags ({', '.join(gain_flag(k) for k in given)}) apply to registered "
+                             f"controllers, not to {name!r}")
+        return {}
+    own = {f.name for f in get(name).gain_fields()}
+    foreign = [k for k in given if k not in own]
+    if foreign:
+        raise UsageError(f"controller {name!r} takes no gain(s) {', '.join(gain_flag(k) for k in foreign)}")
+    return given
+
+
+def load_factory(path: str):
+    """The object named by ``module:attr`` (a controller class or factory)."""
+    import importlib
+
+    module, _, attr = path.partition(":")
+    if not module or not attr:
+        raise UsageError(f"--controller {path!r}: an import path must look like package.module:Factory")
+    try:
+        mod = importlib.import_module(module)
+    except ImportError as exc:
+        raise UsageError(f"--controller {path!r}: cannot import {module!r} ({exc})") from None
+    obj = getattr(mod, attr, None)
+    if obj is None:
+        raise UsageError(f"--controller {path!r}: module {module!r} has no {attr!r}")
+    return obj
+
+
+def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "controller"):
+    """(name, controller object) from --controller and the gain flags."""
+    from ..controllers import check_controller, get
+
+    name = getattr(args, attr)
+    if ":" in name:
+        gains_from_args(name, args)
+        factory = load_factory(name)
+        try:
+            ctrl = factory(params)
+        except TypeError as exc:
+            raise UsageError(f"--controller {name!r}: calling it with the params failed ({exc})") from None
+        check_controller(ctrl)
+        return name, ctrl
+    spec = get(name, choices)
+    return name, spec.make(params, **gains_from_args(name, args))
+
+
+_NEGATIVE_VALUE = None
+
+
+def join_negative_values(argv: list[str]) -> list[str]:
+    """``--q2d -inf`` and ``--Q -1,1,1,1``: argparse reads a value that starts with '-' and is not
+    a plain number as an option; join such a value to its flag (``--Q=-1,1,1,1``)."""
+    import re
+
+    global _NEGATIVE_VALUE
+    if _NEGATIVE_VALUE is None:
+        _NEGATIVE_VALUE = re.compile(r"^-(inf(inity)?|nan|\d|\.\d)[\w.,+\-]*$", re.IGNORECASE)
+    out: list[str] = []
+    for tok in argv:
+        if out and _NEGATIVE_VALUE.match(tok) and out[-1].startswith("--") and "=" not in out[-1]:
+            out[-1] = f"{out[-1]}={tok}"
+        else:
+            out.append(tok)
+    return out

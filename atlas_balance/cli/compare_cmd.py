@@ -9,7 +9,9 @@ from .limit_cmd import _settings, add_physical_limit_args, limits_from_args
 
 
 def register(sub) -> None:
-    from ..analysis.compare import COMPARE_CONTROLLERS
+    from ..controllers import names as registered
+
+    COMPARE_CONTROLLERS = registered()
 
     p = sub.add_parser("compare", help="controllers vs the physical limit: leans, ROA areas, settle times")
     add_params_arg(p)
@@ -59,8 +61,8 @@ def _progress(msg):
 
 
 def run(args) -> int:
-    from ..analysis.compare import COMPARE_CONTROLLERS, STANDARD_SLICE, compare_controllers, format_table
-    from ..controllers import CONTROLLERS
+    from ..analysis.compare import STANDARD_SLICE, compare_controllers, format_table
+    from ..controllers import get, names as registered
 
     params = params_from_args(args)
     limits = limits_from_args(args)
@@ -68,8 +70,7 @@ def run(args) -> int:
     if not names:
         raise UsageError("--controllers must name at least one controller")
     for n in names:
-        if n not in CONTROLLERS or n == "oscillation":
-            raise UsageError(f"--controllers: unknown controller {n!r} (choose from {', '.join(COMPARE_CONTROLLERS)})")
+        get(n, registered())
     ref = _num("--reference-lean", args.reference_lean)
     if not (0 < abs(ref) < math.pi / 2):
         raise UsageError(f"--reference-lean {args.reference_lean!r} must be non-zero with |q1| < pi/2")

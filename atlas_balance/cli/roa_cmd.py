@@ -12,14 +12,13 @@ import math
 import re
 import sys
 
-from ..controllers import make_controller
+from ..controllers import names
 from ..errors import InputError
 from ..simulation import SimulationOptions
 from .common import (
-    UsageError, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_suffix, finite_float,
-    params_from_args, positive_int, print_json,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_suffix, finite_float,
+    controller_from_args, params_from_args, positive_int, print_json,
 )
-from .simulate_cmd import SIM_CONTROLLERS, add_gain_args, gains_from_args
 
 _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?[^\s/:]+(?::\d{1,5})?$")
 
@@ -27,7 +26,6 @@ _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?[^\s/:]+(?::\d{1,5})
 def register(sub) -> None:
     p = sub.add_parser("roa", help="region of attraction: sweep a 2-D slice or random states")
     add_params_arg(p)
-    p.add_argument("--controller", default="sliding-pd", metavar="|".join(SIM_CONTROLLERS))
     what = p.add_mutually_exclusive_group()
     what.add_argument("--grid", metavar='"A=LOW:HIGH:N,B=LOW:HIGH:N"',
                       help='two swept axes of (q1, q2, q1d, q2d), e.g. "q1=-0.1:0.1:81,q1d=-0.5:0.5:81" '
@@ -61,7 +59,7 @@ def register(sub) -> None:
                    help="rays of --limit-overlay (default 8, at least 3)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    add_gain_args(p)
+    add_controller_args(p, names())
     p.set_defaults(func=run)
 
 
@@ -80,7 +78,7 @@ def _dask_client(address: str, timeout: float):
         raise UsageError(f"--dask-scheduler {address!r} is not an address like tcp://HOST:PORT")
     if not timeout > 0:
         raise UsageError(f"--dask-timeout {timeout!r} must be > 0")
-    from ..simulation.batch import connect_dask
+    from ..simulation.executors import connect_dask
 
     try:
         return connect_dask(address.strip(), timeout=timeout)
@@ -94,8 +92,6 @@ def run(args) -> int:
     from ..analysis import roa as R
 
     params = params_from_args(args)
-    if args.controller not in SIM_CONTROLLERS:
-        raise UsageError(f"unknown controller {args.controller!r} (choose from {', '.join(SIM_CONTROLLERS)})")
     duration = _duration(args.duration)
     check_suffix("--out", args.out or None, ".npz")
     check_suffix("--plot", args.plot or None, ".png")
@@ -110,7 +106,7 @@ def run(args) -> int:
         axes = R.parse_grid(args.grid or "q1=-0.1:0.1:41,q1d=-0.5:0.5:41")
     else:
         box = R.parse_box(args.box or "q1=-0.1:0.1,q1d=-0.5:0.5")
-    controller = make_controller(args.controller, params, **gains_from_args(args.controller, args))
+    _, controller = controller_from_args(args, params, names())
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, tau_max=args.tau_max,
         q2_limit=args.q2_limit, q2d_limit=args.q2d_limit, fall_bound=args.fall_bound, seed=args.seed,

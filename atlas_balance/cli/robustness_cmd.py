@@ -6,19 +6,17 @@ from __future__ import annotations
 
 import math
 
+from ..controllers import get as get_controller, names
 from .common import (
-    UsageError, add_limit_args, add_params_arg, atomic_path, check_suffix, params_from_args, save_json,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_suffix, gains_from_args,
+    params_from_args, save_json,
 )
-from .simulate_cmd import add_gain_args, gains_from_args
 from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
-
-ROBUST_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr", "switching")
 
 
 def register(sub) -> None:
     p = sub.add_parser("robustness", help="success rate vs model error, noise, delay, friction, servo, torque limit")
     add_params_arg(p)
-    p.add_argument("--controller", default="sliding-pd", metavar="|".join(ROBUST_CONTROLLERS))
     add_limit_args(p)
     p.add_argument("--lean", type=_float_arg, default=0.03, metavar="RAD",
                    help="test leans at rest +-RAD (default 0.03)")
@@ -43,7 +41,7 @@ def register(sub) -> None:
     p.add_argument("--out", metavar="FILE.json", help="write the numbers here")
     p.add_argument("--plot", metavar="FILE.png", help="write the curves here")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
-    add_gain_args(p)
+    add_controller_args(p, names())
     p.set_defaults(func=run)
 
 
@@ -66,8 +64,7 @@ def _parse_levels(items) -> dict:
 def run(args) -> int:
     from ..analysis.robustness import make_test_states, robustness_study
 
-    if args.controller not in ROBUST_CONTROLLERS:
-        raise UsageError(f"--controller {args.controller!r} is not supported (choose from {', '.join(ROBUST_CONTROLLERS)})")
+    get_controller(args.controller, names())
     check_limits(args)
     if not (math.isfinite(args.lean) and 0 < args.lean < math.pi / 2):
         raise UsageError(f"--lean {args.lean!r} must be in (0, pi/2) rad")

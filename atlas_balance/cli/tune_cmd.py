@@ -7,11 +7,11 @@ import math
 import sys
 import time
 
+from ..controllers import names, tune_space
 from .common import (
     UsageError, add_limit_args, add_params_arg, atomic_path, check_suffix, params_from_args, save_json,
 )
 
-TUNE_CONTROLLERS = ("sliding-pd", "sliding-torque", "lqr")
 
 
 class LineProgress:
@@ -95,7 +95,8 @@ def limit_options(args):
 def register(sub) -> None:
     p = sub.add_parser("tune", help="search gains for the largest recoverable region under limits")
     add_params_arg(p)
-    p.add_argument("--controller", default="sliding-pd", metavar="|".join(TUNE_CONTROLLERS))
+    p.add_argument("--controller", default="sliding-pd", metavar="NAME",
+                   help=f"controller whose gains to search: {', '.join(names(tunable=True))} (default sliding-pd)")
     add_limit_args(p)
     p.add_argument("--budget", type=_int_arg, default=40, metavar="N", help="candidates to evaluate (default 40)")
     p.add_argument("--seed", type=_int_arg, default=0, metavar="S", help="search seed (default 0)")
@@ -119,8 +120,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..analysis.tune import METHODS, tune
 
-    if args.controller not in TUNE_CONTROLLERS:
-        raise UsageError(f"--controller {args.controller!r} cannot be tuned (choose from {', '.join(TUNE_CONTROLLERS)})")
+    tune_space(args.controller)
     if args.method not in METHODS:
         raise UsageError(f"--method {args.method!r} is unknown (choose from {', '.join(METHODS)})")
     check_limits(args)

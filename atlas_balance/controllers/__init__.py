@@ -1,48 +1,57 @@
-"""Controllers, all with one call signature ``controller(t, q, qd) -> Command``."""
+"""Controllers, all with one call signature ``controller(t, q, qd) -> Command``, and the
+registry that lists them (:mod:`.registry`). The built-in controllers register here, once each."""
 
-from ..errors import InputError
-from .base import Command, Controller, GainError, Passive
+from .base import (
+    Command, Controller, ControllerInterfaceError, GainError, JointCommand, KernelController, Passive,
+    check_controller, compiled_kernel,
+)
 from .lqr import LQR, LQRGains, linearize_upright, lqr_gain
+from .lqr import atlas_defaults as _lqr_atlas
 from .open_loop import Oscillation, OscillationGains
+from .registry import (
+    ControllerSpec, GainRange, UnknownControllerError, default_gains, get, make_controller, names, register,
+    spec_of, specs, tune_space,
+)
 from .sliding_mode import SlidingModeGains, SlidingModePD, SlidingModeTorque
+from .sliding_mode import atlas_defaults as _sm_atlas
+from .sliding_mode import model_defaults as _sm_model
 from .switching import Switching, SwitchingGains
 
-CONTROLLERS = {
-    "none": (Passive, None),
-    "lqr": (LQR, LQRGains),
-    "switching": (Switching, SwitchingGains),
-    "sliding-torque": (SlidingModeTorque, SlidingModeGains),
-    "sliding-pd": (SlidingModePD, SlidingModeGains),
-    "oscillation": (Oscillation, OscillationGains),
-}
+_SLIDING_SPACE = (
+    GainRange("lam", 0.5, 20.0, unit="1/s"),
+    GainRange("uhat", 1.0, 1000.0, unit="rad/s^2"),
+    GainRange("sigma_lin", 0.1, 200.0, unit="sigma units"),
+)
 
-
-class UnknownControllerError(InputError):
-    pass
-
-
-def make_controller(name: str, params, gravity=None, **gains) -> Controller:
-    """Build a controller by its command-line name with optional gain overrides."""
-    if name not in CONTROLLERS:
-        raise UnknownControllerError(
-            f"unknown controller {name!r} (choose from {', '.join(CONTROLLERS)})"
-        )
-    cls, gains_cls = CONTROLLERS[name]
-    if gains_cls is None:
-        if gains:
-            raise GainError(f"controller {name!r} takes no gains, got {', '.join(gains)}")
-        return cls(params, None, gravity)
-    unknown = set(gains) - set(gains_cls.__dataclass_fields__)
-    if unknown:
-        raise GainError(f"controller {name!r} has no gain(s) {', '.join(sorted(unknown))}")
-    if hasattr(gains_cls, "for_model"):  # defaults scaled to the robot
-        return cls(params, gains_cls.for_model(params, **gains), gravity)
-    return cls(params, gains_cls(**gains), gravity)
-
+register(ControllerSpec(
+    "none", Passive, None, "no control: zero waist torque"))
+register(ControllerSpec(
+    "lqr", LQR, LQRGains, "torque LQR on the upright linearisation",
+    tune_space=(GainRange("Q_q1", 1e-2, 1e4), GainRange("Q_q2", 1e-2, 1e4), GainRange("Q_q1d", 1e-2, 1e4),
+                GainRange("Q_q2d", 1e-2, 1e4), GainRange("R", 1e-3, 1e2)),
+    defaults={"atlas": _lqr_atlas}))
+register(ControllerSpec(
+    "sliding-torque", SlidingModeTorque, SlidingModeGains,
+    "the note's sliding-mode law (eqs. 19-26) as waist torque by computed torque (eq. 8)",
+    has_sigma=True, tune_space=_SLIDING_SPACE,
+    defaults={"acrobot": _sm_model, "atlas": lambda p: _sm_atlas(p, servo=False)}))
+register(ControllerSpec(
+    "sliding-pd", SlidingModePD, SlidingModeGains,
+    "the note's sliding-mode law through the joint PD position/velocity interface (eqs. 27-28)",
+    servo=True, has_sigma=True,
+    tune_space=_SLIDING_SPACE + (GainRange("kp", 100.0, 20000.0, unit="N m/rad"),
+                                 GainRange("kv", 2.0, 300.0, unit="N m s/rad")),
+    defaults={"acrobot": _sm_model, "atlas": _sm_atlas}))
+register(ControllerSpec(
+    "switching", Switching, SwitchingGains, "the note's switching strategy of Fig 8 (lean, freeze, reverse, ...)"))
+register(ControllerSpec(
+    "oscillation", Oscillation, OscillationGains,
+    "open-loop square-wave waist torque of Figs 6-7 (an experiment, not a balance controller)", balance=False))
 
 __all__ = [
-    "Command", "Controller", "GainError", "Passive", "LQR", "LQRGains", "Oscillation",
-    "OscillationGains", "SlidingModeGains", "SlidingModePD", "SlidingModeTorque", "Switching",
-    "SwitchingGains", "CONTROLLERS", "make_controller", "linearize_upright", "lqr_gain",
-    "UnknownControllerError",
+    "Command", "JointCommand", "Controller", "KernelController", "ControllerInterfaceError", "GainError", "Passive",
+    "LQR", "LQRGains", "Oscillation", "OscillationGains", "SlidingModeGains", "SlidingModePD", "SlidingModeTorque",
+    "Switching", "SwitchingGains", "make_controller", "linearize_upright", "lqr_gain", "UnknownControllerError",
+    "ControllerSpec", "GainRange", "register", "specs", "names", "get", "default_gains", "spec_of", "tune_space",
+    "check_controller", "compiled_kernel",
 ]

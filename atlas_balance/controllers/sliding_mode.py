@@ -6,8 +6,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from numba import njit
+
 from . import kernels as K
-from .base import Controller, _positive
+from .base import KernelController, _positive, gain, no_reset
 
 
 #: scaling of the defaults with the robot (see SlidingModeGains.for_model)
@@ -30,14 +32,14 @@ class SlidingModeGains:
     kv:        N m s/rad, PD servo damping (PD interface only).
     """
 
-    lam: float = 4.0
-    uhat: float = 100.0
-    sigma_lin: float = 10.0
-    use_sgn: bool = False
-    u_max: float = math.inf
-    v_max: float = math.inf
-    kp: float = 2000.0
-    kv: float = 60.0
+    lam: float = gain(4.0, "1/s", "pole lambda of the sliding surface (s + lambda)^3 D = 0 (eq. 22)")
+    uhat: float = gain(100.0, "rad/s^2", "switching gain u_hat on the commanded waist acceleration (eq. 24)")
+    sigma_lin: float = gain(10.0, "N m/s", "boundary-layer width sigma_lin of sat(sigma/sigma_lin) (eq. 26)")
+    use_sgn: bool = gain(False, "-", "use sgn() of eq. 24 instead of sat()", flag="--sgn")
+    u_max: float = gain(math.inf, "rad/s^2", "saturation of the commanded acceleration")
+    v_max: float = gain(math.inf, "rad/s", "saturation of the commanded velocity (PD interface)")
+    kp: float = gain(2000.0, "N m/rad", "PD servo stiffness (PD interface)")
+    kv: float = gain(60.0, "N m s/rad", "PD servo damping (PD interface)")
 
     @classmethod
     def for_model(cls, params, **overrides) -> "SlidingModeGains":
@@ -46,10 +48,7 @@ class SlidingModeGains:
         scales with M11 at upright (sigma_lin = 3.75 M11); the servo keeps its bandwidth
         77.5 rad/s and damping 1.16 on the link-2 inertia b (kp = 6000 b, kv = 180 b).
         For the note's example these are exactly the class defaults."""
-        m11 = params.a + params.b + 2.0 * params.c
-        values = {"sigma_lin": SIGMA_LIN_PER_M11 * m11, "kp": KP_PER_B * params.b, "kv": KV_PER_B * params.b}
-        values.update(overrides)
-        return cls(**values)
+        return cls(**{**model_defaults(params), **overrides})
 
     def __post_init__(self):
         _positive("lam", self.lam)
@@ -61,19 +60,130 @@ class SlidingModeGains:
         _positive("kv", self.kv, allow_zero=True)
 
 
-class SlidingModeTorque(Controller):
+#: servo bandwidth of the identified whole robot (docs/gains.md, "Atlas")
+ATLAS_SERVO_BANDWIDTH = 35.0  # rad/s
+ATLAS_SIGMA_LIN_PER_M11 = 10.0
+
+
+def effective_waist_inertia(p) -> float:
+    """b_eff = det M(0) / M11(0): the waist inertia felt with the ankle free [kg m^2]."""
+    m11 = p.a + p.b + 2 * p.c
+    m12 = p.b + p.c
+    return (m11 * p.b - m12 * m12) / m11
+
+
+def model_defaults(params, servo: bool = True) -> dict:
+    """The defaults of a rigid two-link model (the note's example and any acrobot given by its
+    mass properties): lam = 4 1/s and u_hat = 100 rad/s^2 stay (a rate and an acceleration);
+    sigma_lin has the units of sigma (an inertia times rad/s^3) and scales with M11 at upright,
+    sigma_lin = 3.75 M11; the servo keeps bandwidth 77.5 rad/s and damping 1.16 on the link-2
+    inertia b (kp = 6000 b, kv = 180 b). For the note's example: the class defaults."""
+    m11 = params.a + params.b + 2.0 * params.c
+    g = {"lam": 4.0, "uhat": 100.0, "sigma_lin": SIGMA_LIN_PER_M11 * m11}
+    if servo:
+        g.update(kp=KP_PER_B * params.b, kv=KV_PER_B * params.b)
+    return g
+
+
+def atlas_defaults(params, servo: bool = True) -> dict:
+    """The defaults of a model identified from a whole robot (``robot = "atlas"``, written by
+    ``identify``; docs/gains.md, "Atlas"): sigma_lin = 10 M11, a smaller slope u_hat/sigma_lin
+    that the 3D robot's fast unmodelled waist dynamics (flexing servos, foot contact) tolerate,
+    and a critically damped servo of bandwidth 35 rad/s on b_eff (kp = b_eff w^2,
+    kv = 2 b_eff w). On the Atlas v5 acrobot with its URDF limits sliding-pd recovers
+    0.0162 rad with these and 0.0122 rad with :func:`model_defaults`."""
+    m11 = params.a + params.b + 2.0 * params.c
+    g = {"lam": 4.0, "uhat": 100.0, "sigma_lin": ATLAS_SIGMA_LIN_PER_M11 * m11}
+    if servo:
+        be = effective_waist_inertia(params)
+        g.update(kp=be * ATLAS_SERVO_BANDWIDTH**2, kv=2.0 * be * ATLAS_SERVO_BANDWIDTH)
+    return g
+
+
+# gains vector layout (SlidingModeTorque.gain_layout)
+GAIN_LAYOUT = ("lam", "uhat", "sigma_lin", "use_sgn", "u_max", "v_max", "kp", "kv")
+G_LAM, G_UHAT, G_SIGMA_LIN, G_USE_SGN, G_U_MAX, G_V_MAX, G_KP, G_KV = range(8)
+# controller state of the PD version: the integrated set-points of eqs. 27-28
+CS_Q2_CMD, CS_Q2D_CMD = 0, 1
+
+
+@njit(cache=True, error_model="numpy")
+def sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out):
+    """Eqs. 19-26: u = u_nom - u_hat sat(sigma / sigma_lin) sign(b4). Returns u."""
+    lam, uhat, slin = gains[G_LAM], gains[G_UHAT], gains[G_SIGMA_LIN]
+    use_sgn, umax = gains[G_USE_SGN], gains[G_U_MAX]
+    m11, m12, b4, a43 = K.transformed_state(cm, q1, q2, qd1, qd2, out)
+    c = cm[K.CM_C]
+    Kg1 = cm[K.CM_KG1]
+    s2 = math.sin(q2)
+    D, h, g, gd = out[K.OUT_D], out[K.OUT_H], out[K.OUT_G], out[K.OUT_G_DOT]
+    lam2 = lam * lam
+    lam3 = lam2 * lam
+    sigma = lam3 * D + 3.0 * lam2 * h + 3.0 * lam * g + gd  # eq. 20
+    d1 = -c * s2 * (2.0 * q1 + q2) * qd2  # eq. 11/13
+    c1 = -c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2)
+    d4 = -(Kg1 / m11) * c1  # eq. 16
+    unom = -(lam3 * (h + d1) + (a43 + 3.0 * lam2) * g + 3.0 * lam * gd + d4) / b4  # eq. 24
+    z = sigma / slin
+    if use_sgn > 0.5:
+        sat = 1.0 if z > 0.0 else (-1.0 if z < 0.0 else 0.0)
+    else:
+        sat = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
+    sb = 1.0 if b4 > 0.0 else -1.0
+    u = unom - uhat * sat * sb  # eq. 26 with the listing's sign(Svec*B)
+    if u > umax:
+        u = umax
+    elif u < -umax:
+        u = -umax
+    out[K.OUT_SIGMA] = sigma
+    out[K.OUT_U] = u
+    return u
+
+
+@K.law(K.STEP_SIG)
+def sliding_torque_step(cm_p, gains_p, cs_p, t, dt, q1, q2, qd1, qd2, out_p):
+    cm, gains, _ = K.arrays(cm_p, gains_p, cs_p)
+    out = K.out_array(out_p)
+    u = sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out)
+    out[K.OUT_TAU_FF] = K.computed_torque(cm, q1, q2, qd1, qd2, u)  # eq. 8
+
+
+@K.law(K.STEP_SIG)
+def sliding_pd_step(cm_p, gains_p, cs_p, t, dt, q1, q2, qd1, qd2, out_p):
+    cm, gains, cs = K.arrays(cm_p, gains_p, cs_p)
+    out = K.out_array(out_p)
+    u = sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out)
+    vmax = gains[G_V_MAX]
+    qdc = cs[CS_Q2D_CMD] + u * dt  # eq. 27
+    if qdc > vmax:
+        qdc = vmax
+    elif qdc < -vmax:
+        qdc = -vmax
+    cs[CS_Q2D_CMD] = qdc
+    cs[CS_Q2_CMD] = cs[CS_Q2_CMD] + qdc * dt  # eq. 28
+    out[K.OUT_Q2_REF] = cs[CS_Q2_CMD]
+    out[K.OUT_Q2D_REF] = cs[CS_Q2D_CMD]
+    out[K.OUT_KP] = gains[G_KP]
+    out[K.OUT_KV] = gains[G_KV]
+
+
+@K.law(K.RESET_SIG)
+def sliding_pd_reset(cm_p, gains_p, cs_p, t0, q1, q2, qd1, qd2):
+    _, _, cs = K.arrays(cm_p, gains_p, cs_p)
+    cs[CS_Q2_CMD] = q2  # q0 of eq. 28
+    cs[CS_Q2D_CMD] = qd2  # q0_dot of eq. 27
+
+
+class SlidingModeTorque(KernelController):
     """Eq. 26 converted to waist torque by computed torque (eq. 8). Stateless."""
 
     name = "sliding-torque"
-    kind = K.KIND_SLIDING_TORQUE
+    law = K.KernelLaw.of(sliding_torque_step, no_reset)
+    gain_layout = GAIN_LAYOUT
     stateful = False
 
     def __init__(self, params, gains: SlidingModeGains | None = None, gravity=None):
         super().__init__(params, gains or SlidingModeGains.for_model(params), gravity)
-
-    def _gain_vector(self):
-        g = self.gains
-        return [g.lam, g.uhat, g.sigma_lin, 1.0 if g.use_sgn else 0.0, g.u_max, g.v_max, g.kp, g.kv]
 
 
 class SlidingModePD(SlidingModeTorque):
@@ -81,5 +191,5 @@ class SlidingModePD(SlidingModeTorque):
     servo. Stateful: the set-point integrator starts from the measured q2, q2_dot at reset."""
 
     name = "sliding-pd"
-    kind = K.KIND_SLIDING_PD
+    law = K.KernelLaw.of(sliding_pd_step, sliding_pd_reset)
     stateful = True

@@ -359,7 +359,7 @@ def reduce_planar(pr: PlanarRobot, g: float = GRAVITY) -> tuple[AcrobotParams, d
     alpha1 = ang(r1)
     alpha2 = ang(r2)
     params = AcrobotParams(m1=m1, m2=m2, L1=L1, Lc1=float(np.hypot(*r1)), Lc2=float(np.hypot(*r2)),
-                           Ic1=I1, Ic2=I2, g=g)
+                           Ic1=I1, Ic2=I2, g=g, robot="atlas")
     neglected = {
         "roll_axes_angle": pr.axis_angle,
         "link1_line_from_vertical": beta1,

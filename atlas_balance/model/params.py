@@ -26,7 +26,13 @@ _FIELD_DOCS = {
     "Ic1": ("kg m^2", "moment of inertia of link 1 about its centre of mass (roll axis)"),
     "Ic2": ("kg m^2", "moment of inertia of link 2 about its centre of mass (roll axis)"),
     "g": ("m/s^2", "gravitational acceleration"),
+    "robot": ("-", "kind of robot, which picks the default-gain rule: acrobot | atlas (docs/gains.md)"),
 }
+
+#: kinds of robot: "acrobot", a rigid two-link model given by its mass properties (the note's
+#: example); "atlas", a model identified from a whole multibody robot (written by ``identify``).
+#: The kind chooses the controllers' default-gain rule (controllers.registry, docs/gains.md).
+ROBOT_KINDS = ("acrobot", "atlas")
 
 
 @dataclass(frozen=True)
@@ -42,6 +48,7 @@ class AcrobotParams:
         Ic1: kg m^2, inertia of link 1 about its own centre of mass.
         Ic2: kg m^2, inertia of link 2 about its own centre of mass.
         g:   m/s^2, gravity (default 9.81).
+        robot: the kind of robot (``ROBOT_KINDS``), which picks the default-gain rule.
 
     The note's constants a…e (eqs. 1-3) are derived properties, never stored.
     Validation happens here, at construction: masses > 0, L1 > 0, inertias >= 0,
@@ -56,9 +63,14 @@ class AcrobotParams:
     Ic1: float
     Ic2: float
     g: float = 9.81
+    robot: str = "acrobot"
 
     def __post_init__(self) -> None:
+        if self.robot not in ROBOT_KINDS:
+            raise ParameterError(f"parameter robot={self.robot!r} must be one of {', '.join(ROBOT_KINDS)}")
         for f in fields(self):
+            if f.name == "robot":
+                continue
             value = getattr(self, f.name)
             try:
                 value = float(value)
@@ -129,11 +141,15 @@ class AcrobotParams:
         missing = [k for k in required if k not in data]
         if missing:
             raise ParameterError(f"{source}: missing parameter(s) {', '.join(missing)}")
-        allowed = set(required) | {"g"}
+        allowed = set(required) | {"g", "robot"}
         unknown = sorted(k for k in data if k not in allowed)
         if unknown:
             raise ParameterError(f"{source}: unknown parameter(s) {', '.join(unknown)}")
         for k, v in data.items():
+            if k == "robot":
+                if not isinstance(v, str):
+                    raise ParameterError(f"{source}: parameter robot={v!r} must be one of {', '.join(ROBOT_KINDS)}")
+                continue
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ParameterError(f"{source}: parameter {k}={v!r} is not a number")
         return cls(**{k: data[k] for k in data})
@@ -176,14 +192,16 @@ class AcrobotParams:
         lines = ["# atlas-balance acrobot parameters (SI units; see docs/conventions.md)", "[acrobot]"]
         for f in fields(self):
             unit, meaning = _FIELD_DOCS[f.name]
-            lines.append(f"{f.name} = {getattr(self, f.name)!r}  # {unit}: {meaning}")
+            value = getattr(self, f.name)
+            text = f'"{value}"' if isinstance(value, str) else repr(value)
+            lines.append(f"{f.name} = {text}  # {unit}: {meaning}")
         return "\n".join(lines) + "\n"
 
     def scaled(self, **factors: float) -> "AcrobotParams":
         """A copy with chosen fields multiplied by factors, e.g. ``scaled(m2=1.3)``."""
         values = self.to_dict()
         for k, f in factors.items():
-            if k not in values:
+            if k not in values or k == "robot":
                 raise ParameterError(f"unknown parameter {k!r}")
             values[k] = values[k] * f
         return AcrobotParams(**values)

@@ -15,7 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..analysis import experiments as ex  # noqa: E402
-from ..controllers.kernels import PHASE_NAMES  # noqa: E402
+from ..controllers.switching import PHASE_NAMES  # noqa: E402
 from ..model.dynamics import displacement  # noqa: E402
 from ..model.gravity import equilibrium_q1, fit_gravity_model, gravity_load_grid  # noqa: E402
 

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from ..simulation.kernels import STATUS_NAMES
+from ..simulation.status import STATUS_NAMES
 
 STATUS_COLOURS = {
     "balanced": "#2ca02c",
@@ -15,6 +15,7 @@ STATUS_COLOURS = {
     "fell": "#d62728",
     "joint_limit": "#9467bd",
     "diverged": "#7f7f7f",
+    "foot_tipped": "#8c564b",
 }
 LABELS = {"q1": "q1 [rad]", "q2": "q2 [rad]", "q1d": "q1_dot [rad/s]", "q2d": "q2_dot [rad/s]"}
 AXES = ("q1", "q2", "q1d", "q2d")

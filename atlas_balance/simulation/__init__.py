@@ -1,7 +1,7 @@
 """Simulation: one entry point, :func:`simulate`, and its batch form."""
 
 from .simulate import SimulationError, SimulationOptions, SimulationResult, simulate
-from .kernels import STATUS_NAMES
+from .status import STATUS_NAMES
 from .batch import BatchResult, simulate_batch
 
 __all__ = ["simulate", "SimulationOptions", "SimulationResult", "SimulationError", "STATUS_NAMES",

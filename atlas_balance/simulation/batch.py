@@ -1,9 +1,10 @@
-"""Batch simulation: many initial states through the one compiled closed loop.
+"""Batch simulation: many initial states through the loops :func:`simulate` uses.
 
-:func:`simulate_batch` runs ``simulation.kernels.run_one`` (the same loop :func:`simulate`
-uses, so the same control rate, physics step, limits and statuses) for every row of
-``x0`` without recording trajectories, and returns per-run status, final state and summary
-metrics in a :class:`BatchResult`.
+:func:`simulate_batch` runs every row of ``x0`` without recording trajectories — a compiled
+controller in ``simulation.kernels`` (run_lanes/run_one), any other controller object in the
+Python loop (``simulation.loop``), so the same control rate, physics step, limits and statuses
+as :func:`simulate` — and returns per-run status, final state and summary metrics in a
+:class:`BatchResult`.
 
 Execution (results are bit-identical whichever way a batch runs; each run is independent and
 run ``i`` draws its sensor noise from seed ``seed + i``):
@@ -13,6 +14,10 @@ run ``i`` draws its sensor noise from seed ``seed + i``):
   each running numba with one thread over its chunks;
 * ``dask_scheduler="tcp://host:port"``: chunks are mapped on an existing Dask cluster
   (optional extra ``atlas-balance[dask]``).
+
+(executors: :mod:`.executors`). A compiled controller travels to workers as the import paths of
+its law and its model and gains vectors; any other controller object is pickled, and one that
+cannot be pickled is refused before any work with a message saying so.
 
 Work is done in chunks of ``chunk_size`` states, so memory stays bounded: per run only the
 final state and eight summary numbers are kept (about 150 bytes with the status strings).
@@ -30,10 +35,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controllers.base import Controller
+from ..controllers.base import check_controller, compiled_kernel
+from ..controllers.kernels import KernelLaw
 from ..model.params import AcrobotParams
 from . import kernels as SK
-from .kernels import STATUS_NAMES
+from . import status as ST
+from .executors import run_dask, run_local, run_processes
+from .loop import run_python
+from .status import STATUS_NAMES
 from .simulate import SimulationError, SimulationOptions, _check_duration
 
 DEFAULT_CHUNK = 1024
@@ -47,7 +56,8 @@ class BatchResult:
     status: str names from STATUS_NAMES; status_code: int8 index into STATUS_NAMES;
     final_state (N, 4) (q1, q2, q1_dot, q2_dot) at the end of each run [rad, rad/s];
     settle_time, reach_time [s] (NaN where undefined); max_abs_q2 [rad]; max_abs_tau2 [N m];
-    success: status == "balanced".  state_steps: physics steps integrated over all runs;
+    success: status == "balanced" (= ``settled``); ``upright``: the run stayed upright within its
+    limits (balanced or unsettled).  state_steps: physics steps integrated over all runs;
     control_steps: control periods over all runs; elapsed: wall time [s].
     """
 
@@ -70,6 +80,14 @@ class BatchResult:
     backend: str = "local"
     options: dict = field(default_factory=dict)
     trajectories: dict = field(default_factory=dict)  # run index -> SimulationResult (``keep``)
+
+    @property
+    def upright(self) -> np.ndarray:
+        return ST.upright(self.status)
+
+    @property
+    def settled(self) -> np.ndarray:
+        return self.success
 
     @property
     def control_steps_per_second(self) -> float:
@@ -138,24 +156,68 @@ def _set_threads(n: int) -> None:
         numba.set_num_threads(n)
 
 
-def run_chunk(task: tuple) -> tuple:
-    """Run one chunk: task = (start, kind, cm, gains, plant, so, sensor, x0, n_steps, seed,
-    threads). Returns (start, final (n, 4), results (n, N_RES)). Top-level and picklable, so
-    local processes and Dask workers run exactly this."""
-    start, kind, cm, gains, plant, so, sensor, x0, n_steps, seed, threads = task
-    n = x0.shape[0]
+@dataclass(frozen=True)
+class ChunkTask:
+    """One chunk of a batch: rows ``x0`` starting at run index ``start``. ``controller`` is a
+    :class:`KernelLaw` (compiled: then ``cm`` and ``gains`` are its vectors) or a controller
+    object (Python loop). Picklable, so local processes and Dask workers run exactly this."""
+
+    start: int
+    controller: object
+    cm: np.ndarray | None
+    gains: np.ndarray | None
+    plant: np.ndarray
+    so: np.ndarray
+    sensor: np.ndarray
+    x0: np.ndarray
+    n_steps: int
+    seed: int
+    threads: int = 1
+
+
+def run_chunk(task: ChunkTask) -> tuple:
+    """Run one chunk; returns (start, final (n, 4), results (n, N_RES))."""
+    n = task.x0.shape[0]
     final = np.empty((n, 4))
-    results = np.empty((n, SK.N_RES))
-    x0 = np.ascontiguousarray(x0, dtype=np.float64)
-    if threads <= 1:
-        SK.run_batch_serial(kind, cm, gains, plant, so, sensor, x0, n_steps, seed + start, final, results)
+    results = np.empty((n, ST.N_RES))
+    x0 = np.ascontiguousarray(task.x0, dtype=np.float64)
+    seed = task.seed + task.start
+    if not isinstance(task.controller, KernelLaw):
+        _run_python_chunk(task.controller, task, x0, seed, final, results)
+        return task.start, final, results
+    step, reset = task.controller.functions
+    args = (step, reset, task.cm, task.gains, task.plant, task.so, task.sensor, x0, task.n_steps, seed, final, results)
+    if task.threads <= 1:
+        SK.run_batch_serial(*args)
     else:
         import numba
 
-        _set_threads(threads)
+        _set_threads(task.threads)
         with numba.parallel_chunksize(1):  # dynamic-ish scheduling: runs end at different times
-            SK.run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed + start, final, results)
-    return start, final, results
+            SK.run_batch(*args)
+    return task.start, final, results
+
+
+def _run_python_chunk(controller, task, x0, seed, final, results) -> None:
+    dummy_t, dummy_x, dummy_o = np.zeros(1), np.zeros((1, 4)), np.zeros((1, 1))
+    for i in range(x0.shape[0]):
+        s = x0[i].copy()
+        run_python(controller, task.plant, task.so, task.sensor, s, 0.0, task.n_steps, False, dummy_t, dummy_x,
+                   dummy_t, dummy_o, seed + i, results[i])
+        final[i] = s
+        results[i, ST.R_SPARE] = 0.0
+
+
+def _check_picklable(controller, where: str) -> None:
+    import pickle
+
+    try:
+        pickle.dumps(controller)
+    except Exception as exc:  # pickle raises several types (PicklingError, TypeError, AttributeError)
+        raise SimulationError(
+            f"controller {controller!r} cannot be sent to {where}: it cannot be pickled ({type(exc).__name__}: "
+            f"{exc}); define its class at module level with picklable attributes, or run with workers=1"
+        ) from None
 
 
 def _worker_init() -> None:
@@ -187,7 +249,7 @@ def _progress_callback(progress, total):
 
 def simulate_batch(
     params: AcrobotParams,
-    controller: Controller,
+    controller,
     x0,
     duration: float,
     options: SimulationOptions | None = None,
@@ -201,7 +263,8 @@ def simulate_batch(
     keep=None,
 ) -> BatchResult:
     """Simulate every initial state of ``x0`` (shape (N, 4): q1, q2, q1_dot, q2_dot) for
-    ``duration`` seconds, with the semantics of :func:`simulate` (same options, same kernel).
+    ``duration`` seconds, with the semantics of :func:`simulate` (same options, same loops):
+    ``controller`` is any object with the controller interface.
 
     ``plant_params`` is the plant when it differs from the controller's model (default
     ``params``).  ``seed`` (default ``options.seed``): run i uses noise seed ``seed + i``, so
@@ -219,6 +282,7 @@ def simulate_batch(
         raise SimulationError(f"options={options!r} must be a SimulationOptions")
     if options.integrator != "rk4":
         raise SimulationError(f"integrator={options.integrator!r}: simulate_batch runs the compiled rk4 loop only")
+    check_controller(controller)
     x = _check_states(x0)
     duration = _check_duration(duration)
     workers = _check_int("workers", workers, 1)
@@ -246,19 +310,25 @@ def simulate_batch(
                 raise SimulationError(f"keep index {i} is outside 0..{n - 1}")
         keep_idx = [i % n for i in keep_idx]
     plant_p = plant_params or params
-    common = (
-        int(controller.kind), np.ascontiguousarray(controller.model_vector, dtype=np.float64),
-        np.ascontiguousarray(controller.gain_vector, dtype=np.float64),
-        options.plant(plant_p), options.option_vector(), options.sensor_vector(),
-    )
+    kernel = compiled_kernel(controller)
+    if kernel is not None:
+        law, cm, gains = kernel
+        who, cm, gains = law, np.ascontiguousarray(cm, dtype=np.float64), np.ascontiguousarray(gains, dtype=np.float64)
+    else:
+        who, cm, gains = controller, None, None
+        if dask_scheduler:
+            _check_picklable(controller, "Dask workers")
+        elif workers > 1:
+            _check_picklable(controller, f"{workers} worker processes")
+    plant, so, sensor = options.plant(plant_p), options.option_vector(), options.sensor_vector()
     starts = list(range(0, n, chunk))
 
     def tasks(threads):
         for s in starts:
-            yield (s, *common, x[s:s + chunk], n_steps, seed, threads)
+            yield ChunkTask(s, who, cm, gains, plant, so, sensor, x[s:s + chunk], n_steps, seed, threads)
 
     final = np.empty((n, 4))
-    res = np.empty((n, SK.N_RES))
+    res = np.empty((n, ST.N_RES))
     update, close = _progress_callback(progress, n)
     done = 0
 
@@ -276,13 +346,12 @@ def simulate_batch(
     try:
         if dask_scheduler:
             backend = "dask"
-            _run_dask(dask_scheduler, tasks(1), collect)
+            run_dask(run_chunk, dask_scheduler, tasks(1), collect)
         elif workers > 1 and len(starts) > 1:
             backend = "processes"
-            _run_processes(workers, tasks(1), collect)
+            run_processes(run_chunk, workers, tasks(1), collect, initializer=_worker_init)
         else:
-            for task in tasks(1):
-                collect(run_chunk(task))
+            run_local(run_chunk, tasks(1), collect)
     finally:
         if close is not None:
             close()
@@ -311,7 +380,7 @@ def _assemble(final, res, options, duration, elapsed, workers, backend) -> Batch
         reach_time=res[:, 5].copy(),
         max_abs_q2=res[:, 3].copy(),
         max_abs_tau2=res[:, 4].copy(),
-        success=code == SK.STATUS_BALANCED,
+        success=code == ST.STATUS_BALANCED,
         n_runs=int(final.shape[0]),
         state_steps=state_steps,
         elapsed=elapsed,
@@ -324,121 +393,4 @@ def _assemble(final, res, options, duration, elapsed, workers, backend) -> Batch
         options=options.to_dict(),
     )
 
-
-_POOLS: dict = {}
-
-
-def _pool(workers):
-    """A process pool of ``workers`` spawned processes, kept for later batches (starting a
-    process and loading the compiled kernels costs about a second)."""
-    import atexit
-    import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor
-
-    ex = _POOLS.get(workers)
-    if ex is None:
-        ctx = mp.get_context("spawn")  # numba's thread pool is not fork-safe
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_worker_init)
-        if not _POOLS:
-            atexit.register(shutdown_pools)
-        _POOLS[workers] = ex
-    return ex
-
-
-def shutdown_pools() -> None:
-    """Stop the local worker processes kept by :func:`simulate_batch`."""
-    while _POOLS:
-        _, ex = _POOLS.popitem()
-        ex.shutdown(wait=True, cancel_futures=True)
-
-
-def _run_processes(workers, tasks, collect) -> None:
-    from concurrent.futures import as_completed
-    from concurrent.futures.process import BrokenProcessPool
-
-    ex = _pool(workers)
-    futures = [ex.submit(run_chunk, t) for t in tasks]
-    try:
-        for fut in as_completed(futures):
-            collect(fut.result())
-    except BrokenProcessPool:
-        _POOLS.pop(workers, None)
-        raise SimulationError(
-            f"a local worker process died (workers={workers}); run with workers=1 to see why"
-        ) from None
-    except BaseException:
-        for f in futures:
-            f.cancel()
-        raise
-
-
-class DaskUnavailable(SimulationError):
-    """The Dask extra is missing or the scheduler cannot be reached."""
-
-
-def _probe(address: str, timeout: float) -> None:
-    """Fail fast on a TCP address nothing listens on (refused, unroutable, unknown host)."""
-    import socket
-
-    scheme, sep, rest = address.partition("://")
-    if not sep:
-        scheme, rest = "tcp", address
-    if scheme not in ("tcp", "tls"):
-        return
-    host, _, port = rest.rpartition(":")
-    if not host or not port.isdigit():
-        raise DaskUnavailable(f"dask scheduler address {address!r} must look like tcp://HOST:PORT")
-    host = host.strip("[]")
-    try:
-        with socket.create_connection((host, int(port)), timeout=timeout):
-            pass
-    except OSError as exc:
-        why = exc.strerror or type(exc).__name__
-        raise DaskUnavailable(f"cannot reach the Dask scheduler at {address!r} within {timeout:g} s ({why})") from None
-
-
-def connect_dask(address: str, timeout: float = 5.0):
-    """A ``distributed.Client`` for ``address`` or a :class:`DaskUnavailable` naming why."""
-    try:
-        import distributed
-    except ImportError:
-        raise DaskUnavailable("--dask-scheduler needs the Dask extra: pip install 'atlas-balance[dask]'") from None
-    if not isinstance(address, str) or not address.strip():
-        raise DaskUnavailable(f"dask scheduler address {address!r} is empty")
-    address = address.strip()
-    _probe(address, timeout)
-    made = []
-
-    class _Client(distributed.Client):
-        def __init__(self, *a, **k):
-            made.append(self)
-            super().__init__(*a, **k)
-
-    try:
-        return _Client(address, timeout=f"{timeout}s", set_as_default=False)
-    except Exception as exc:
-        for c in made:  # a half-built client would try (and fail, noisily) to close at exit
-            try:
-                c.status = "closed"
-            except Exception:
-                pass
-        raise DaskUnavailable(
-            f"cannot connect to a Dask scheduler at {address!r} within {timeout:g} s ({type(exc).__name__})"
-        ) from None
-
-
-def _run_dask(address, tasks, collect) -> None:
-    own = not hasattr(address, "submit")
-    client = connect_dask(address) if own else address
-    try:
-        futures = client.map(run_chunk, list(tasks), pure=False)
-        try:
-            for fut in futures:  # in order; the cluster runs them concurrently meanwhile
-                collect(fut.result())
-        except BaseException:
-            client.cancel(futures)
-            raise
-    finally:
-        if own:
-            client.close()
 

@@ -1,104 +1,43 @@
-"""The compiled closed loop: controller at the control rate (zero-order hold) over RK4 physics
-with its own smaller step. :func:`run_one` is the only loop; :func:`simulate` records with it
-and :func:`simulate_batch` runs it over many initial states without recording.
+"""The compiled closed loops: controller at the control rate (zero-order hold) over RK4 physics
+with its own smaller step. :func:`run_one` runs one recorded or unrecorded run; :func:`run_lanes`
+runs many, the physics of 16 at a time in one vectorised loop, bit-identical to run_one.
+Any compiled controller law (a ``step``/``reset`` pair of C-callables, see
+:mod:`atlas_balance.controllers.kernels`) is an argument: one compiled loop runs them all.
 
-Options vector ``so`` (float64[N_SO]):
-    0 control_dt [s]  1 physics_dt [s]  2 n_sub (physics steps per control period)
-    3 fall_bound [rad] on |q1|  4 q2_limit [rad]  5 q2d_limit [rad/s]
-    6 settle angle tolerance [rad]  7 settle rate tolerance [rad/s]  8 settle hold [s]
-    9 reach fraction (|sigma| <= frac |sigma(0)|)
-Sensor vector ``sensor`` (float64[N_SENSOR]):
-    0 angle noise std [rad]  1 rate noise std [rad/s]  2 delay [control periods, integer]
+The tick (the same in run_one, run_lanes and the Python loop of :mod:`.loop`): status of the
+true state (:mod:`.status`), measurement (delay, then noise), controller (reset at tick 0, then
+a step while the run goes on), command held over the control period.
+
+Options vector ``so``: :mod:`.status`. Sensor vector ``sensor`` (float64[N_SENSOR]):
+``SE_ANGLE_NOISE`` [rad std], ``SE_RATE_NOISE`` [rad/s std], ``SE_DELAY`` [control periods].
+Result rows ``res``: :mod:`.status` (``R_*``).
 """
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 from numba import njit, prange
 
-from ..controllers.kernels import N_CSTATE, N_OUT, control_reset, control_step
-from ..model.kernels import advance, rk4_scalar, servo_torque
+from ..controllers.kernels import N_CSTATE, N_OUT, OUT_SIGMA, kernel_reset, kernel_step
+from ..model.kernels import (
+    CMD_WAIST, N_CMD, P_A, P_B, P_C, P_CORIOLIS, P_COULOMB, P_D, P_E, P_TAU_MAX, P_VISCOUS, P_ANKLE_TAU_MAX,
+    S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF, advance, rk4_scalar, servo_torque,
+)
+from .status import (
+    NO_FAULT, N_ACC, N_RES, SO_CONTROL_DT, SO_N_SUB, SO_PHYSICS_DT, SO_REACH_FRACTION, SO_SETTLE_HOLD,
+    after_control, finish, note_torque, observe, start,
+)
 
-N_SO = 10
+SE_ANGLE_NOISE, SE_RATE_NOISE, SE_DELAY = 0, 1, 2
 N_SENSOR = 3
-N_RES = 8
-N_ACC = 8
 MAX_DELAY = 63
 LANES = 16  # states stepped together by run_lanes. A compile-time trip count that LLVM vectorises:
 # with 8 it unrolled the loop fully instead and the kernel ran 3x slower (tests/test_lanes.py
 # checks that the physics loop compiles to vector arithmetic); 32 is no faster than 16.
 BLOCK = 256  # states per parallel task of run_batch
 
-STATUS_UNSETTLED = 0
-STATUS_BALANCED = 1
-STATUS_FELL = 2
-STATUS_JOINT_LIMIT = 3
-STATUS_DIVERGED = 4
-STATUS_NAMES = ("unsettled", "balanced", "fell", "joint_limit", "diverged")
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _start(acc, i, t0, q2):
-    """Reset the accumulators acc[i] (float64[:, N_ACC], a row per run in progress): status,
-    last time outside the settle band, max|q2|, max|tau2|, |sigma(0)|, reach time, time and
-    index of the last control tick. (Rows of one 2-D array rather than row views: a view costs
-    reference-count updates per use; indexing rows made a lane's tick about a third cheaper.)"""
-    acc[i, 0] = -1.0
-    acc[i, 1] = t0
-    acc[i, 2] = abs(q2)
-    acc[i, 3] = 0.0
-    acc[i, 4] = math.nan
-    acc[i, 5] = math.nan
-    acc[i, 6] = t0
-    acc[i, 7] = 0.0
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _observe(acc, i, so, t, q1, q2, w1, w2):
-    """Checks on the true state at the control tick at time t; returns the status (-1: running)."""
-    status = -1
-    if not (math.isfinite(q1) and math.isfinite(q2) and math.isfinite(w1) and math.isfinite(w2)):
-        status = STATUS_DIVERGED
-    elif abs(q1) >= so[3]:
-        status = STATUS_FELL
-    elif abs(q2) > so[4] or abs(w2) > so[5]:
-        status = STATUS_JOINT_LIMIT
-    if abs(q2) > acc[i, 2] and math.isfinite(q2):
-        acc[i, 2] = abs(q2)
-    tol_q = so[6]
-    tol_w = so[7]
-    if not (abs(q1) <= tol_q and abs(q2) <= tol_q and abs(w1) <= tol_w and abs(w2) <= tol_w):
-        acc[i, 1] = t
-    acc[i, 0] = status
-    acc[i, 6] = t
-    return status
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _after_control(acc, i, k, t, sigma, reach_frac):
-    """Reaching time: the first tick with |sigma| <= reach_frac |sigma(0)|."""
-    if k == 0:
-        acc[i, 4] = abs(sigma)
-    if math.isnan(acc[i, 5]) and math.isfinite(sigma) and abs(sigma) <= reach_frac * acc[i, 4]:
-        acc[i, 5] = t
-    acc[i, 7] = k
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _finish(acc, i, t0, hold):
-    """(status, control steps done, settle_time, max|q2|, max|tau2|, reach_time, t_end) of run i."""
-    status = int(acc[i, 0])
-    t = acc[i, 6]
-    if status < 0:
-        if t - acc[i, 1] >= hold and (t - t0) >= hold:
-            status = STATUS_BALANCED
-        else:
-            status = STATUS_UNSETTLED
-    settle = (acc[i, 1] - t0) if status == STATUS_BALANCED else math.nan
-    reach = (acc[i, 5] - t0) if math.isfinite(acc[i, 5]) else math.nan
-    return float(status), acc[i, 7], settle, acc[i, 2], acc[i, 3], reach, t - t0
+__all__ = ["run_one", "run_lanes", "run_batch", "run_batch_serial", "measure", "lanes_apply", "N_RES", "N_SENSOR"]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -125,51 +64,52 @@ def _delayed(buf, i, k, delay, q1, q2, w1, w2):
     return buf[i, src, 0], buf[i, src, 1], buf[i, src, 2], buf[i, src, 3]
 
 
-@njit(cache=True, error_model="numpy")
-def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, rec_x, rec_tau, rec_out, seed, res):
-    """Run one closed-loop simulation from state s (modified in place to the final state).
+@njit(cache=True, error_model="numpy", inline="always")
+def measure(buf, i, k, delay, noisy, sensor, q1, q2, w1, w2):
+    """The measured state at tick k: the true state delayed by ``delay`` periods, plus noise."""
+    if delay == 0:
+        m0, m1, m2, m3 = q1, q2, w1, w2
+    else:
+        m0, m1, m2, m3 = _delayed(buf, i, k, delay, q1, q2, w1, w2)
+    if noisy:
+        m0 += sensor[SE_ANGLE_NOISE] * np.random.standard_normal()
+        m1 += sensor[SE_ANGLE_NOISE] * np.random.standard_normal()
+        m2 += sensor[SE_RATE_NOISE] * np.random.standard_normal()
+        m3 += sensor[SE_RATE_NOISE] * np.random.standard_normal()
+    return m0, m1, m2, m3
 
-    res <- status, control steps done, settle_time, max|q2|, max|tau2|, reach_time, t_end.
-    """
-    dt = so[0]
-    pdt = so[1]
-    n_sub = int(so[2])
-    hold = so[8]
-    reach_frac = so[9]
-    noisy = sensor[0] > 0.0 or sensor[1] > 0.0
-    delay = int(sensor[2])
+
+@njit(cache=True, error_model="numpy")
+def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, rec_x, rec_tau, rec_out, seed, res):
+    """Run one closed-loop simulation of the compiled law (step, reset) from state s (modified in
+    place to the final state). res <- the result row (status.R_*)."""
+    dt = so[SO_CONTROL_DT]
+    pdt = so[SO_PHYSICS_DT]
+    n_sub = int(so[SO_N_SUB])
+    hold = so[SO_SETTLE_HOLD]
+    reach_frac = so[SO_REACH_FRACTION]
+    noisy = sensor[SE_ANGLE_NOISE] > 0.0 or sensor[SE_RATE_NOISE] > 0.0
+    delay = int(sensor[SE_DELAY])
     if noisy:
         np.random.seed(seed)
     cs = np.zeros(N_CSTATE)
     out = np.zeros(N_OUT)
-    cmd = np.zeros(5)
+    cmd = np.zeros(N_CMD)
     buf = np.zeros((1, MAX_DELAY + 1, 4))
     _fill_delay(buf, 0, s[0], s[1], s[2], s[3])
-    m = np.zeros(4)
     acc = np.zeros((1, N_ACC))
-    _start(acc, 0, t0, s[1])
+    start(acc, 0, t0, s[1])
     for k in range(n_steps + 1):
         t = t0 + k * dt
-        status = _observe(acc, 0, so, t, s[0], s[1], s[2], s[3])
-        # ---- measurement: delay then noise ----
-        if delay == 0:
-            for j in range(4):
-                m[j] = s[j]
-        else:
-            m[0], m[1], m[2], m[3] = _delayed(buf, 0, k, delay, s[0], s[1], s[2], s[3])
-        if noisy:
-            m[0] += sensor[0] * np.random.standard_normal()
-            m[1] += sensor[0] * np.random.standard_normal()
-            m[2] += sensor[1] * np.random.standard_normal()
-            m[3] += sensor[1] * np.random.standard_normal()
-        # ---- controller ----
+        status = observe(acc, 0, so, t, s[0], s[1], s[2], s[3], NO_FAULT)
+        m0, m1, m2, m3 = measure(buf, 0, k, delay, noisy, sensor, s[0], s[1], s[2], s[3])
         if k == 0:
-            control_reset(kind, cm, gains, cs, t0, m[0], m[1], m[2], m[3])
+            kernel_reset(reset, cm, gains, cs, t0, m0, m1, m2, m3)
         if status < 0 or record:
-            control_step(kind, cm, gains, cs, t, dt, m[0], m[1], m[2], m[3], out)
-        for j in range(5):
+            kernel_step(step, cm, gains, cs, t, dt, m0, m1, m2, m3, out)
+        for j in range(N_CMD):
             cmd[j] = out[j]
-        _after_control(acc, 0, k, t, out[5], reach_frac)
+        after_control(acc, 0, k, t, out[OUT_SIGMA], reach_frac)
         if record:
             rec_t[k] = t
             for j in range(4):
@@ -180,39 +120,42 @@ def run_one(kind, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, r
         if status >= 0 or k == n_steps:
             break
         # ---- physics over one control period ----
-        tm = advance(plant, cmd, s, pdt, n_sub)
-        if tm > acc[0, 3]:
-            acc[0, 3] = tm
-    res[0], res[1], res[2], res[3], res[4], res[5], res[6] = _finish(acc, 0, t0, hold)
+        note_torque(acc, 0, advance(plant, cmd, s, pdt, n_sub))
+    r = finish(acc, 0, t0, hold)
+    for j in range(7):
+        res[j] = r[j]
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def lanes_apply(sensor, plant):
     """Whether :func:`run_lanes` can stand in for :func:`run_one`: not with sensor noise (run_one
-    draws it from one random stream per run) or Coulomb friction (its tanh is a libm call)."""
-    return sensor[0] == 0.0 and sensor[1] == 0.0 and plant[7] == 0.0
+    draws it from one random stream per run), Coulomb friction (its tanh is a libm call) or an
+    actuated ankle (the lane loop compiles the passive ankle only)."""
+    return (sensor[SE_ANGLE_NOISE] == 0.0 and sensor[SE_RATE_NOISE] == 0.0 and plant[P_COULOMB] == 0.0
+            and plant[P_ANKLE_TAU_MAX] == 0.0)
 
 
 @njit(cache=True, error_model="numpy")
-def run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results):
+def run_lanes(step, reset, cm, gains, plant, so, sensor, x0, n_steps, final, results):
     """:func:`run_one` (from t0 = 0, no recording) over every row of x0, LANES states at a time.
 
     The control ticks and checks run lane by lane in scalar code, exactly as in run_one; the
     physics of a control period then steps all lanes together in one loop that LLVM vectorises
     (:func:`~atlas_balance.model.kernels.rk4_scalar` is branch-free once the literal coulomb = 0
-    compiles its term out). A lane whose run ends takes the next initial state at once, so lanes stay
-    busy while runs end at different times. The arithmetic per state is run_one's, so the
-    results are bit-identical. Measurement delay is supported; sensor noise and Coulomb friction
-    are not (:func:`lanes_apply`), and run_batch falls back to run_one for them.
+    and ankle limit 0 compile their terms out). A lane whose run ends takes the next initial
+    state at once, so lanes stay busy while runs end at different times. The arithmetic per
+    state is run_one's, so the results are bit-identical. Measurement delay is supported; sensor
+    noise, Coulomb friction and an actuated ankle are not (:func:`lanes_apply`), and run_batch
+    falls back to run_one for them.
     """
-    dt = so[0]
-    pdt = so[1]
-    n_sub = int(so[2])
-    hold = so[8]
-    reach_frac = so[9]
-    a, b, c, d, e = plant[0], plant[1], plant[2], plant[3], plant[4]
-    tau_max, viscous, coriolis = plant[5], plant[6], plant[9]
-    delay = int(sensor[2])
+    dt = so[SO_CONTROL_DT]
+    pdt = so[SO_PHYSICS_DT]
+    n_sub = int(so[SO_N_SUB])
+    hold = so[SO_SETTLE_HOLD]
+    reach_frac = so[SO_REACH_FRACTION]
+    a, b, c, d, e = plant[P_A], plant[P_B], plant[P_C], plant[P_D], plant[P_E]
+    tau_max, viscous, coriolis = plant[P_TAU_MAX], plant[P_VISCOUS], plant[P_CORIOLIS]
+    delay = int(sensor[SE_DELAY])
     buf = np.zeros((LANES, MAX_DELAY + 1 if delay > 0 else 1, 4))
     n = x0.shape[0]
     q1 = np.zeros(LANES)
@@ -227,11 +170,12 @@ def run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results):
     tmax = np.zeros(LANES)
     cs = np.zeros((LANES, N_CSTATE))  # controller state of each lane, copied to and from cs1
     cs1 = np.zeros(N_CSTATE)
-    out = np.zeros(N_OUT)  # every entry is rewritten by each control_step
-    sigma = np.zeros(LANES)  # the last sigma of each lane (run_one's out[5] when no step is taken)
+    out = np.zeros(N_OUT)  # every entry is rewritten by each kernel_step
+    sigma = np.zeros(LANES)  # the last sigma of each lane (run_one's out[OUT_SIGMA] when no step is taken)
     acc = np.zeros((LANES, N_ACC))
     run = np.full(LANES, -1, dtype=np.int64)  # the row of x0 in each lane, -1: idle
     kk = np.zeros(LANES, dtype=np.int64)
+    w = CMD_WAIST
     nxt = 0
     while True:
         # ---- control ticks, lane by lane ----
@@ -247,31 +191,29 @@ def run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results):
                     kk[ln] = 0
                     if delay > 0:
                         _fill_delay(buf, ln, q1[ln], q2[ln], w1[ln], w2[ln])
-                    _start(acc, ln, 0.0, q2[ln])
+                    start(acc, ln, 0.0, q2[ln])
                     sigma[ln] = 0.0  # run_one's out starts at zero
                 k = kk[ln]
                 t = k * dt
-                status = _observe(acc, ln, so, t, q1[ln], q2[ln], w1[ln], w2[ln])
-                if delay == 0:
-                    m0, m1, m2, m3 = q1[ln], q2[ln], w1[ln], w2[ln]
-                else:
-                    m0, m1, m2, m3 = _delayed(buf, ln, k, delay, q1[ln], q2[ln], w1[ln], w2[ln])
+                status = observe(acc, ln, so, t, q1[ln], q2[ln], w1[ln], w2[ln], NO_FAULT)
+                m0, m1, m2, m3 = measure(buf, ln, k, delay, False, sensor, q1[ln], q2[ln], w1[ln], w2[ln])
                 if k == 0:
-                    control_reset(kind, cm, gains, cs1, 0.0, m0, m1, m2, m3)
+                    kernel_reset(reset, cm, gains, cs1, 0.0, m0, m1, m2, m3)
                 else:
                     for j in range(N_CSTATE):
                         cs1[j] = cs[ln, j]
                 if status < 0:
-                    control_step(kind, cm, gains, cs1, t, dt, m0, m1, m2, m3, out)
-                    tau_ff[ln], q2_ref[ln], q2d_ref[ln], kp[ln], kv[ln] = out[0], out[1], out[2], out[3], out[4]
-                    sigma[ln] = out[5]
+                    kernel_step(step, cm, gains, cs1, t, dt, m0, m1, m2, m3, out)
+                    tau_ff[ln], q2_ref[ln], q2d_ref[ln] = out[w + S_TAU_FF], out[w + S_Q_REF], out[w + S_QD_REF]
+                    kp[ln], kv[ln] = out[w + S_KP], out[w + S_KV]
+                    sigma[ln] = out[OUT_SIGMA]
                 for j in range(N_CSTATE):
                     cs[ln, j] = cs1[j]
-                _after_control(acc, ln, k, t, sigma[ln], reach_frac)
+                after_control(acc, ln, k, t, sigma[ln], reach_frac)
                 if status >= 0 or k == n_steps:
                     i = run[ln]
                     final[i, 0], final[i, 1], final[i, 2], final[i, 3] = q1[ln], q2[ln], w1[ln], w2[ln]
-                    r = _finish(acc, ln, 0.0, hold)
+                    r = finish(acc, ln, 0.0, hold)
                     for j in range(7):
                         results[i, j] = r[j]
                     results[i, 7] = 0.0
@@ -289,22 +231,22 @@ def run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results):
             tmax[ln] = 0.0
         for _ in range(n_sub):
             for ln in range(LANES):
-                n1, n2, n3, n4, tau = rk4_scalar(a, b, c, d, e, tau_max, viscous, 0.0, 1.0, coriolis,
+                n1, n2, n3, n4, tau = rk4_scalar(a, b, c, d, e, tau_max, viscous, 0.0, 1.0, coriolis, 0.0,
                                                  tau_ff[ln], q2_ref[ln], q2d_ref[ln], kp[ln], kv[ln],
+                                                 0.0, 0.0, 0.0, 0.0, 0.0,
                                                  q1[ln], q2[ln], w1[ln], w2[ln], pdt)
                 q1[ln] = n1
                 q2[ln] = n2
                 w1[ln] = n3
                 w2[ln] = n4
                 at = abs(tau)
-                tmax[ln] = at if at > tmax[ln] else tmax[ln]
+                tmax[ln] = at if (at > tmax[ln] or at != at) else tmax[ln]
         for ln in range(LANES):
-            if tmax[ln] > acc[ln, 3]:
-                acc[ln, 3] = tmax[ln]
+            note_torque(acc, ln, tmax[ln])
 
 
 @njit(cache=True, parallel=True, error_model="numpy")
-def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
+def run_batch(step, reset, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
     """run_one over every row of x0 (no recording), in parallel threads: blocks of states
     through :func:`run_lanes` when it applies, else state by state (call it with
     ``numba.parallel_chunksize(1)``: runs end at different times)."""
@@ -317,7 +259,7 @@ def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, resu
         for ib in prange(n_blocks):
             lo = ib * block
             hi = min(n, lo + block)
-            run_lanes(kind, cm, gains, plant, so, sensor, x0[lo:hi], n_steps, final[lo:hi], results[lo:hi])
+            run_lanes(step, reset, cm, gains, plant, so, sensor, x0[lo:hi], n_steps, final[lo:hi], results[lo:hi])
         return
     dummy_t = np.zeros(1)
     dummy_x = np.zeros((1, 4))
@@ -325,7 +267,8 @@ def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, resu
     for i in prange(n):
         s = x0[i].copy()
         r = np.zeros(N_RES)
-        run_one(kind, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t, dummy_o, seed + i, r)
+        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t,
+                dummy_o, seed + i, r)
         for j in range(4):
             final[i, j] = s[j]
         for j in range(N_RES):
@@ -333,11 +276,11 @@ def run_batch(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, resu
 
 
 @njit(cache=True, error_model="numpy")
-def run_batch_serial(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
+def run_batch_serial(step, reset, cm, gains, plant, so, sensor, x0, n_steps, seed, final, results):
     """run_batch on the calling thread only (no numba thread pool): for worker processes and
     Dask worker threads, where a parallel kernel must not be launched concurrently."""
     if lanes_apply(sensor, plant):
-        run_lanes(kind, cm, gains, plant, so, sensor, x0, n_steps, final, results)
+        run_lanes(step, reset, cm, gains, plant, so, sensor, x0, n_steps, final, results)
         return
     n = x0.shape[0]
     dummy_t = np.zeros(1)
@@ -348,7 +291,8 @@ def run_batch_serial(kind, cm, gains, plant, so, sensor, x0, n_steps, seed, fina
     for i in range(n):
         for j in range(4):
             s[j] = x0[i, j]
-        run_one(kind, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t, dummy_o, seed + i, r)
+        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t,
+                dummy_o, seed + i, r)
         for j in range(4):
             final[i, j] = s[j]
         for j in range(N_RES):

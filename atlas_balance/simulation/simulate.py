@@ -9,13 +9,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controllers.base import Controller
+from ..controllers.base import check_controller, compiled_kernel, describe_controller
+from ..controllers.kernels import INTERNAL_NAMES, N_OUT, OUT_SIGMA
 from ..errors import InputError
-from ..controllers.kernels import INTERNAL_NAMES, N_OUT, control_reset, control_step
-from ..model.kernels import accel, plant_vector, servo_torque
+from ..model.kernels import CMD_ANKLE, CMD_WAIST, SERVO_FIELDS, SERVO_SIZE, plant_vector
 from ..model.params import AcrobotParams
 from . import kernels as SK
-from .kernels import STATUS_NAMES
+from . import status as ST
+from .loop import rk4_physics, run_python, scipy_physics
+from .status import MESSAGES, STATUS_NAMES
 
 
 class SimulationError(InputError):
@@ -39,6 +41,8 @@ class SimulationOptions:
     viscous, coulomb: waist friction (N m s/rad, N m); coriolis: include Coriolis terms.
     angle_noise, rate_noise: rad, rad/s std of measurement noise; delay: s of measurement delay.
     seed: noise seed.
+    ankle_tau_max: N m, stance-ankle torque limit; 0 (default): the note's passive ankle, whatever
+                  the controller's ankle command.
     """
 
     control_rate: float = 1000.0
@@ -59,6 +63,7 @@ class SimulationOptions:
     rate_noise: float = 0.0
     delay: float = 0.0
     seed: int = 0
+    ankle_tau_max: float = 0.0
 
     def __post_init__(self):
         def bad(name, why):
@@ -77,7 +82,7 @@ class SimulationOptions:
                 bad("physics_dt", f"must divide the control period {1.0 / self.control_rate!r} s")
         if self.integrator not in ("rk4", "scipy"):
             bad("integrator", "must be 'rk4' or 'scipy'")
-        for name in ("tau_max", "q2_limit", "q2d_limit"):
+        for name in ("tau_max", "q2_limit", "q2d_limit", "ankle_tau_max"):
             v = getattr(self, name)
             if math.isnan(v) or v < 0:
                 bad(name, "must be >= 0")
@@ -109,25 +114,22 @@ class SimulationOptions:
         return self.control_dt / self.n_sub
 
     def option_vector(self) -> np.ndarray:
-        return np.array(
-            [
-                self.control_dt, self.step, self.n_sub, self.fall_bound, self.q2_limit,
-                self.q2d_limit, self.settle_angle_tol, self.settle_rate_tol, self.settle_hold,
-                self.reach_fraction,
-            ],
-            dtype=np.float64,
-        )
+        """The status rule's and loop's options (:mod:`.status` layout)."""
+        return ST.option_vector(
+            self.control_dt, self.step, self.n_sub, self.fall_bound, -self.q2_limit, self.q2_limit,
+            self.q2d_limit, self.settle_angle_tol, self.settle_angle_tol, self.settle_rate_tol, self.settle_hold,
+            self.reach_fraction)
 
     def sensor_vector(self) -> np.ndarray:
-        return np.array(
-            [self.angle_noise, self.rate_noise, float(round(self.delay * self.control_rate))],
-            dtype=np.float64,
-        )
+        v = np.zeros(SK.N_SENSOR)
+        v[SK.SE_ANGLE_NOISE], v[SK.SE_RATE_NOISE] = self.angle_noise, self.rate_noise
+        v[SK.SE_DELAY] = float(round(self.delay * self.control_rate))
+        return v
 
     def plant(self, params: AcrobotParams) -> np.ndarray:
         return plant_vector(
             params, tau_max=self.tau_max, viscous=self.viscous, coulomb=self.coulomb,
-            coriolis=self.coriolis,
+            coriolis=self.coriolis, ankle_tau_max=self.ankle_tau_max,
         )
 
     def to_dict(self) -> dict:
@@ -143,6 +145,8 @@ class SimulationResult:
     t (n,), q (n, 2), qd (n, 2), tau2 (n,) [N m, the servo torque at each control instant],
     internals: sigma, D, h, g, g_dot, u, phase, b4 (each (n,)), setpoints: tau_ff, q2_ref,
     q2d_ref, kp, kv (each (n,)). status in STATUS_NAMES; times in s (NaN where undefined).
+    ``upright``: the run stayed upright within its limits; ``settled``: it came to rest upright
+    (simulation.status).
     """
 
     t: np.ndarray
@@ -167,6 +171,14 @@ class SimulationResult:
     def final_state(self) -> np.ndarray:
         return np.concatenate([self.q[-1], self.qd[-1]])
 
+    @property
+    def upright(self) -> bool:
+        return ST.upright(self.status)
+
+    @property
+    def settled(self) -> bool:
+        return ST.settled(self.status)
+
     def summary(self) -> dict:
         def num(v):
             v = float(v)
@@ -176,8 +188,10 @@ class SimulationResult:
         return {
             "status": self.status,
             "message": self.message,
+            "upright": self.upright,
+            "settled": self.settled,
             "settle_time": num(self.settle_time),
-            "reach_time": num(self.reach_time) if ctrl.get("controller", "").startswith("sliding") else None,
+            "reach_time": num(self.reach_time) if ctrl.get("has_sigma") else None,
             "max_abs_q2": num(self.max_abs_q2),
             "max_abs_tau2": num(self.max_abs_tau2),
             "final_state": [num(v) for v in self.final_state],
@@ -188,15 +202,6 @@ class SimulationResult:
             "gravity_model": ctrl.get("gravity_model"),
             "options": {k: (num(v) if isinstance(v, float) else v) for k, v in self.options.items()},
         }
-
-
-_MESSAGES = {
-    "balanced": "upright and at rest within the settle band",
-    "fell": "|q1| reached the fall bound",
-    "joint_limit": "the waist reached its position or velocity limit",
-    "diverged": "the state became non-finite",
-    "unsettled": "did not settle upright within the duration",
-}
 
 
 def _check_state(x0) -> np.ndarray:
@@ -224,7 +229,7 @@ def _check_duration(duration) -> float:
 
 def simulate(
     params: AcrobotParams,
-    controller: Controller,
+    controller,
     x0,
     duration: float,
     options: SimulationOptions | None = None,
@@ -233,14 +238,18 @@ def simulate(
 ) -> SimulationResult:
     """Simulate the acrobot under ``controller`` from x0 = (q1, q2, q1_dot, q2_dot).
 
-    ``params`` describe the plant; the controller carries its own model (which may differ, e.g.
-    in robustness studies; ``plant_params`` overrides the plant if given).  Options are a
+    ``controller`` is any object with the controller interface (controllers.base): a compiled
+    controller runs in the compiled loop (:func:`.kernels.run_one`), any other object in the
+    Python loop (:func:`.loop.run_python`) with the same tick and status rule. ``params``
+    describe the plant; the controller carries its own model (which may differ, e.g. in
+    robustness studies; ``plant_params`` overrides the plant if given). Options are a
     :class:`SimulationOptions` or keyword overrides of its fields.
     """
     if options is None:
         options = SimulationOptions(**option_overrides)
     elif option_overrides:
         options = SimulationOptions(**{**options.__dict__, **option_overrides})
+    check_controller(controller)
     x = _check_state(x0)
     duration = _check_duration(duration)
     plant_p = plant_params or params
@@ -252,81 +261,36 @@ def simulate(
     rec_x = np.zeros((n, 4))
     rec_tau = np.zeros(n)
     rec_out = np.zeros((n, N_OUT))
-    res = np.zeros(SK.N_RES)
+    res = np.zeros(ST.N_RES)
     s = x.copy()
-    if options.integrator == "rk4":
-        SK.run_one(
-            controller.kind, controller.model_vector, controller.gain_vector, options.plant(plant_p),
-            options.option_vector(), options.sensor_vector(), s, 0.0, n_steps, True, rec_t, rec_x,
-            rec_tau, rec_out, int(options.seed), res,
-        )
+    args = (options.plant(plant_p), options.option_vector(), options.sensor_vector(), s, 0.0, n_steps, True,
+            rec_t, rec_x, rec_tau, rec_out, int(options.seed), res)
+    kernel = compiled_kernel(controller)
+    if kernel is not None and options.integrator == "rk4":
+        law, cm, gains = kernel
+        SK.run_one(*law.functions, cm, gains, *args)
     else:
-        _run_reference(controller, options, plant_p, s, n_steps, rec_t, rec_x, rec_tau, rec_out, res)
-    m = int(res[1]) + 1
-    status = STATUS_NAMES[int(res[0])]
+        run_python(controller, *args, physics=rk4_physics if options.integrator == "rk4" else scipy_physics)
+    m = int(res[ST.R_STEPS]) + 1
+    status = STATUS_NAMES[int(res[ST.R_STATUS])]
     out = rec_out[:m]
-    internals = {name: out[:, 5 + i].copy() for i, name in enumerate(INTERNAL_NAMES)}
-    setpoints = {k: out[:, i].copy() for i, k in enumerate(("tau_ff", "q2_ref", "q2d_ref", "kp", "kv"))}
+    internals = {name: out[:, OUT_SIGMA + i].copy() for i, name in enumerate(INTERNAL_NAMES)}
+    setpoints = {k: out[:, CMD_WAIST + i].copy() for i, k in enumerate(("tau_ff", "q2_ref", "q2d_ref", "kp", "kv"))}
+    if np.any(out[:, CMD_ANKLE:CMD_ANKLE + SERVO_SIZE]):  # an ankle command: recorded beside the waist's
+        setpoints.update({f"ankle_{k}": out[:, CMD_ANKLE + i].copy() for i, k in enumerate(SERVO_FIELDS)})
     return SimulationResult(
         t=rec_t[:m].copy(), q=rec_x[:m, :2].copy(), qd=rec_x[:m, 2:].copy(), tau2=rec_tau[:m].copy(),
-        internals=internals, setpoints=setpoints, status=status, settle_time=float(res[2]),
-        reach_time=float(res[5]), max_abs_q2=float(res[3]), max_abs_tau2=float(res[4]),
-        params=plant_p, controller=controller.describe(), options=options.to_dict(),
-        plant_params=plant_params, message=_MESSAGES[status],
+        internals=internals, setpoints=setpoints, status=status, settle_time=float(res[ST.R_SETTLE]),
+        reach_time=float(res[ST.R_REACH]), max_abs_q2=float(res[ST.R_MAX_Q2]), max_abs_tau2=float(res[ST.R_MAX_TAU]),
+        params=plant_p, controller=_describe(controller), options=options.to_dict(),
+        plant_params=plant_params, message=MESSAGES[status],
     )
 
 
-def _run_reference(controller, options, plant_params, s, n_steps, rec_t, rec_x, rec_tau, rec_out, res):
-    """The adaptive reference: the same loop with scipy's DOP853 over each control period.
+def _describe(controller) -> dict:
+    from ..controllers.registry import spec_of
 
-    No noise or delay (it checks integration accuracy only)."""
-    from scipy.integrate import solve_ivp
-
-    if options.angle_noise or options.rate_noise or options.delay:
-        raise SimulationError("integrator='scipy' does not model sensor noise or delay")
-    plant = options.plant(plant_params)
-    dt = options.control_dt
-    cm, gv = controller.model_vector, controller.gain_vector
-    cs = np.zeros_like(controller.cstate)
-    out = np.zeros(N_OUT)
-    cmd = np.zeros(5)
-    control_reset(controller.kind, cm, gv, cs, 0.0, s[0], s[1], s[2], s[3])
-    last_out, max_q2, max_tau, reach, status = 0.0, abs(s[1]), 0.0, math.nan, -1
-    tol_q, tol_w = options.settle_angle_tol, options.settle_rate_tol
-    sigma0 = math.nan
-    t = 0.0
-    k = 0
-    for k in range(n_steps + 1):
-        t = k * dt
-        if not np.all(np.isfinite(s)):
-            status = 4
-        elif abs(s[0]) >= options.fall_bound:
-            status = 2
-        elif abs(s[1]) > options.q2_limit or abs(s[3]) > options.q2d_limit:
-            status = 3
-        max_q2 = max(max_q2, abs(s[1]))
-        if not (abs(s[0]) <= tol_q and abs(s[1]) <= tol_q and abs(s[2]) <= tol_w and abs(s[3]) <= tol_w):
-            last_out = t
-        control_step(controller.kind, cm, gv, cs, t, dt, s[0], s[1], s[2], s[3], out)
-        cmd[:] = out[:5]
-        if k == 0:
-            sigma0 = abs(out[5])
-        if math.isnan(reach) and math.isfinite(out[5]) and abs(out[5]) <= options.reach_fraction * sigma0:
-            reach = t
-        rec_t[k], rec_x[k], rec_out[k] = t, s, out
-        rec_tau[k] = servo_torque(plant, cmd, s[1], s[3])
-        if status >= 0 or k == n_steps:
-            break
-
-        def rhs(_t, y):
-            tau = servo_torque(plant, cmd, y[1], y[3])
-            a1, a2 = accel(plant, y[0], y[1], y[2], y[3], tau)
-            return [y[2], y[3], a1, a2]
-
-        sol = solve_ivp(rhs, (t, t + dt), s, method="DOP853", rtol=1e-10, atol=1e-12)
-        s[:] = sol.y[:, -1]
-        max_tau = max(max_tau, abs(rec_tau[k]))
-    if status < 0:
-        status = 1 if (t - last_out >= options.settle_hold and t >= options.settle_hold) else 0
-    res[:7] = [status, k, last_out if status == 1 else math.nan, max_q2, max_tau,
-               reach if math.isfinite(reach) else math.nan, t]
+    d = describe_controller(controller)
+    spec = spec_of(controller)
+    d["has_sigma"] = bool(spec.has_sigma) if spec is not None else "sigma" in (getattr(controller, "internals", None) or {})
+    return d
