@@ -1,0 +1,342 @@
+"""The physical-limit NLP (docs/physical-limit.md): limits and settings, the casadi model of
+the dynamics, the multiple-shooting problem, its cache and one IPOPT solve.
+
+Decision vector, constraints and objective are described at :func:`_builder`; the search for
+the largest lean is in :mod:`.search`, the replay in :mod:`.replay`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ...errors import InputError
+from ...model.params import AcrobotParams
+
+
+class LimitError(InputError):
+    """A limit, setting or state the physical-limit problem cannot use."""
+
+
+class OptionalDependencyError(InputError):
+    """An optional extra (casadi for trajectory optimisation) is not installed."""
+
+
+def _casadi():
+    try:
+        import casadi  # noqa: F401
+    except ImportError:
+        raise OptionalDependencyError(
+            "trajectory optimisation needs casadi: pip install 'atlas-balance[optimize]'"
+        ) from None
+    return casadi
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Admissible motion: waist torque [N m], waist angle [rad], waist rate [rad/s] (inf: none),
+    and the fall bound on |q1| [rad]."""
+
+    tau_max: float = math.inf
+    q2_max: float = math.inf
+    q2d_max: float = math.inf
+    q1_max: float = math.pi / 2
+
+    def __post_init__(self):
+        for name in ("tau_max", "q2_max", "q2d_max", "q1_max"):
+            v = getattr(self, name)
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                raise LimitError(f"limit {name}={v!r} is not a number") from None
+            if math.isnan(v) or v <= 0:
+                raise LimitError(f"limit {name}={v!r} must be > 0")
+            object.__setattr__(self, name, v)
+        if self.q1_max > math.pi / 2:
+            raise LimitError(f"limit q1_max={self.q1_max!r} must be <= pi/2 (the robot would be lying down)")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class LimitSettings:
+    """Discretisation and solver settings of the physical-limit problem.
+
+    horizon:      s, T of the terminal condition x(T) = 0.
+    n_intervals:  number of zero-order-hold torque intervals (interval T/n must be a whole
+                  number of replay control periods).
+    step:         s, the classical RK4 step inside the NLP *and* in the replay (the replay runs
+                  the simulator's kernel at control rate ``replay_rate`` with physics step
+                  ``step``), so that the replay integrates exactly the NLP's equations.
+    tau_cap:      N m, torque bound used when tau_max is inf (stated in the results).
+    q2_cap:       rad, waist bound used when q2_max is inf (|q2| < pi: the trunk cannot pass
+                  through the leg).
+    q2d_cap:      rad/s, waist-rate bound used when q2d_max is inf.
+    q1d_cap:      rad/s, a box on |q1_dot| (numerical only; never active in practice).
+    terminal_tol: max-norm tolerance on x(T) (0: equality).
+    ipopt_tol:    IPOPT convergence tolerance; max_iter: IPOPT iteration limit.
+    effort_weight: weight of the mean squared normalised torque added to the objective
+                  (regularisation; small enough not to move the optimum measurably).
+    replay_rate:  Hz, control rate of the replay (500 Hz with one 2 ms RK4 step per period: the
+                  simulator's kernel run at the NLP's step).
+    """
+
+    horizon: float = 3.0
+    n_intervals: int = 300
+    step: float = 2e-3
+    tau_cap: float = 2000.0
+    q2_cap: float = 3.0
+    q2d_cap: float = 100.0
+    q1d_cap: float = 50.0
+    terminal_tol: float = 0.0
+    ipopt_tol: float = 1e-9
+    max_iter: int = 3000
+    effort_weight: float = 1e-7
+    replay_rate: float = 500.0
+
+    def __post_init__(self):
+        for name in ("horizon", "step", "tau_cap", "q2_cap", "q2d_cap", "q1d_cap", "ipopt_tol",
+                     "replay_rate"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v > 0):
+                raise LimitError(f"setting {name}={getattr(self, name)!r} must be a finite number > 0")
+        for name in ("n_intervals", "max_iter"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, np.integer)) and v >= 1):
+                raise LimitError(f"setting {name}={v!r} must be a whole number >= 1")
+        for name in ("terminal_tol", "effort_weight"):
+            v = float(getattr(self, name))
+            if not (math.isfinite(v) and v >= 0):
+                raise LimitError(f"setting {name}={getattr(self, name)!r} must be a finite number >= 0")
+        ratio = self.interval * self.replay_rate
+        if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+            raise LimitError(
+                f"interval horizon/n_intervals = {self.interval!r} s must be a whole number of replay "
+                f"periods 1/{self.replay_rate!r} s"
+            )
+        r2 = 1.0 / self.replay_rate / self.step
+        if abs(r2 - round(r2)) > 1e-6 or round(r2) < 1:
+            raise LimitError(f"step={self.step!r} s must divide the replay period 1/{self.replay_rate!r} s")
+
+    @property
+    def interval(self) -> float:
+        return self.horizon / self.n_intervals
+
+    @property
+    def substeps(self) -> int:
+        """RK4 steps per torque interval."""
+        return int(round(self.interval / self.step))
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d["interval"] = self.interval
+        d["substeps"] = self.substeps
+        return d
+
+
+def effective_bounds(limits: Limits, settings: LimitSettings) -> dict:
+    """The bounds actually imposed: the limits, with the stated caps where a limit is inf."""
+    return {
+        "tau_max": min(limits.tau_max, settings.tau_cap),
+        "q2_max": min(limits.q2_max, settings.q2_cap),
+        "q2d_max": min(limits.q2d_max, settings.q2d_cap),
+        "q1_max": limits.q1_max,
+        "q1d_max": settings.q1d_cap,
+    }
+
+
+# --- dynamics for casadi ------------------------------------------------------------------
+
+
+def casadi_dynamics(params: AcrobotParams):
+    """casadi Function f(x, tau2) -> x_dot for x = (q1, q2, q1_dot, q2_dot): eqs. 1-3 with the
+    errata-1 gravity sign, G1 = d sin q1 + e sin(q1 + q2), G2 = e sin(q1 + q2)."""
+    ca = _casadi()
+    a, b, c, d, e = params.constants
+    x = ca.SX.sym("x", 4)
+    tau = ca.SX.sym("tau")
+    q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
+    c2, s2 = ca.cos(q2), ca.sin(q2)
+    m11 = a + b + 2 * c * c2
+    m12 = b + c * c2
+    det = m11 * b - m12 * m12
+    s12 = e * ca.sin(q1 + q2)
+    r1 = c * s2 * (2 * w1 * w2 + w2 * w2) - (d * ca.sin(q1) + s12)
+    r2 = tau - c * s2 * w1 * w1 - s12
+    xdot = ca.vertcat(w1, w2, (b * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det)
+    return ca.Function("f", [x, tau], [xdot], ["x", "tau2"], ["xdot"])
+
+
+def _interval_function(params: AcrobotParams, settings: LimitSettings):
+    """F(x, tau) -> (x_next, X_sub (4, substeps)) : one held-torque interval, RK4 sub-steps."""
+    ca = _casadi()
+    f = casadi_dynamics(params)
+    x = ca.SX.sym("x", 4)
+    tau = ca.SX.sym("tau")
+    h = settings.interval / settings.substeps
+    xs = x
+    subs = []
+    for _ in range(settings.substeps):
+        k1 = f(xs, tau)
+        k2 = f(xs + 0.5 * h * k1, tau)
+        k3 = f(xs + 0.5 * h * k2, tau)
+        k4 = f(xs + h * k3, tau)
+        xs = xs + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        subs.append(xs)
+    return ca.Function("F", [x, tau], [xs, ca.horzcat(*subs)])
+
+
+# --- the optimisation -------------------------------------------------------------------------
+
+
+@dataclass
+class LimitSolution:
+    """One solve of the physical-limit NLP.
+
+    scale: the s of x0 = base + s * direction (1 for a feasibility solve); x0 (4,);
+    t (n+1,) node times [s], x (n+1, 4) node states, tau (n,) held torques [N m];
+    success: IPOPT converged; return_status: IPOPT's word; iterations; bounds: imposed bounds;
+    settings: horizon and tolerances; terminal_error: max |x(T)| of the NLP solution.
+    """
+
+    scale: float
+    x0: np.ndarray
+    t: np.ndarray
+    x: np.ndarray
+    tau: np.ndarray
+    success: bool
+    return_status: str
+    iterations: int
+    bounds: dict
+    settings: dict
+    terminal_error: float
+    solve_seconds: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    def summary(self) -> dict:
+        return {
+            "scale": self.scale,
+            "x0": self.x0.tolist(),
+            "success": self.success,
+            "return_status": self.return_status,
+            "iterations": self.iterations,
+            "bounds": self.bounds,
+            "terminal_error": self.terminal_error,
+            "max_abs_tau2": float(np.max(np.abs(self.tau))) if self.tau.size else 0.0,
+            "max_abs_q2": float(np.max(np.abs(self.x[:, 1]))),
+            "max_abs_q2d": float(np.max(np.abs(self.x[:, 3]))),
+            "solve_seconds": self.solve_seconds,
+        }
+
+
+_PRINT_TIME = False
+_EXTRA_IPOPT: dict = {}
+_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+def _check_vec(name, v) -> np.ndarray:
+    a = np.asarray(v, dtype=float).reshape(-1)
+    if a.shape != (4,):
+        raise LimitError(f"{name}={v!r} must have 4 entries (q1, q2, q1_dot, q2_dot)")
+    if not np.all(np.isfinite(a)):
+        raise LimitError(f"{name}={v!r} must be finite")
+    return a
+
+
+_BUILD_CACHE: dict = {}
+
+
+def _builder(params: AcrobotParams, settings: LimitSettings):
+    """The NLP solver for (params, settings), built once and cached (limits, states and the
+    objective's kind are solve-time inputs).
+
+    Decision vector w = (s, X (4 x n+1, column-major), V (n)), tau_k = tau_scale V_k.
+    Parameters p = (base (4), direction (4), w_max, tau_scale).
+    Constraints g = (X_0 - base - s direction, X_{k+1} - F(X_k, tau_k), X_n, q2 and q2_dot at
+    every RK4 sub-step).
+    """
+    key = (params.constants, tuple(sorted(settings.to_dict().items())))
+    if key in _BUILD_CACHE:
+        return _BUILD_CACHE[key]
+    ca = _casadi()
+    n = settings.n_intervals
+    F = _interval_function(params, settings)
+    Fm = F.map(n, "serial")
+    s = ca.MX.sym("s")
+    X = ca.MX.sym("X", 4, n + 1)
+    V = ca.MX.sym("V", 1, n)
+    P = ca.MX.sym("p", 10)
+    base, direc, wmax, tau_s = P[0:4], P[4:8], P[8], P[9]
+    Xn, Xsub = Fm(X[:, :n], tau_s * V)
+    g = ca.vertcat(
+        X[:, 0] - base - s * direc,
+        ca.vec(X[:, 1:] - Xn),
+        X[:, n],
+        ca.vec(Xsub[1, :]),
+        ca.vec(Xsub[3, :]),
+    )
+    w = ca.vertcat(s, ca.vec(X), ca.vec(V))
+    f = -wmax * s + settings.effort_weight * ca.sumsqr(V) / n
+    solver = ca.nlpsol(
+        "physical_limit", "ipopt", {"x": w, "p": P, "f": f, "g": g},
+        {"print_time": _PRINT_TIME, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
+         "ipopt.tol": settings.ipopt_tol, "ipopt.max_iter": settings.max_iter,
+         "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive", **_EXTRA_IPOPT},
+    )
+    _BUILD_CACHE.clear()  # keep one problem in memory
+    _BUILD_CACHE[key] = solver
+    return solver
+
+
+def _solve(params, base, direction, limits, settings, free_scale, s_max=None, guess=None):
+    """Solve the NLP. With free_scale, maximise s in [0, s_max]; else s = 1 (feasibility)."""
+    import time
+
+    base = _check_vec("base state", base)
+    direction = _check_vec("direction", direction)
+    bnd = effective_bounds(limits, settings)
+    n, ns = settings.n_intervals, settings.substeps
+    solver = _builder(params, settings)
+    tau_s = bnd["tau_max"]  # torque decision variables are normalised: tau = tau_s * v
+
+    # bounds on w
+    xb = np.array([bnd["q1_max"], bnd["q2_max"], bnd["q1d_max"], bnd["q2d_max"]])
+    lbx = np.concatenate([[0.0 if free_scale else 1.0], np.tile(-xb, n + 1), -np.ones(n)])
+    ubx = np.concatenate([[s_max if free_scale else 1.0], np.tile(xb, n + 1), np.ones(n)])
+    tt = settings.terminal_tol
+    nsub = n * ns
+    lbg = np.concatenate([np.zeros(4 + 4 * n), -tt * np.ones(4), -bnd["q2_max"] * np.ones(nsub),
+                          -bnd["q2d_max"] * np.ones(nsub)])
+    ubg = -lbg
+    ubg[: 4 + 4 * n] = 0.0
+    p = np.concatenate([base, direction, [1.0 if free_scale else 0.0, tau_s]])
+
+    # initial guess: the given solution, or a state decaying from x0 to rest with no torque
+    if guess is not None:
+        s0 = guess.scale if free_scale else 1.0
+        Xg, Vg = guess.x.T, guess.tau / tau_s
+    else:
+        s0 = 0.5 * s_max if free_scale else 1.0
+        Xg = np.outer(base + s0 * direction, np.linspace(1.0, 0.0, n + 1))
+        Vg = np.zeros(n)
+    w0 = np.concatenate([[s0], Xg.reshape(-1, order="F"), np.clip(Vg, -1, 1)])
+    w0 = np.clip(w0, lbx, ubx)
+    t0 = time.perf_counter()
+    sol = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+    elapsed = time.perf_counter() - t0
+    stats = solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    ok = bool(stats.get("success", False)) or status in _SUCCESS
+    wv = np.asarray(sol["x"]).reshape(-1)
+    sv = float(wv[0])
+    xv = wv[1 : 1 + 4 * (n + 1)].reshape(4, n + 1, order="F").T
+    tv = wv[1 + 4 * (n + 1) :] * tau_s
+    return LimitSolution(
+        scale=sv, x0=base + sv * direction, t=np.linspace(0.0, settings.horizon, n + 1), x=xv,
+        tau=tv, success=bool(ok), return_status=status, iterations=int(stats.get("iter_count", -1)),
+        bounds=bnd, settings=settings.to_dict(), terminal_error=float(np.max(np.abs(xv[-1]))),
+        solve_seconds=elapsed,
+    )

@@ -1,0 +1,154 @@
+"""The boundary of the physically recoverable set on a 2-D slice of the state space, along
+rays from the slice's origin, and the star polygon through it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ...model.params import AcrobotParams
+from .problem import LimitError, Limits, LimitSettings
+from .search import _capture_hint, _default_s_max, max_recoverable_scale
+
+STATE_NAMES = ("q1", "q2", "q1d", "q2d")
+
+
+def _slice_index(axis: str) -> int:
+    if axis not in STATE_NAMES:
+        raise LimitError(f"slice axis {axis!r} is not one of {', '.join(STATE_NAMES)}")
+    return STATE_NAMES.index(axis)
+
+
+def limit_boundary_on_slice(
+    params: AcrobotParams,
+    axes=("q1", "q1d"),
+    fixed: dict | None = None,
+    limits: Limits | None = None,
+    n_rays: int = 16,
+    settings: LimitSettings | None = None,
+    scales=None,
+    box=None,
+    progress=None,
+    refine: int = 0,
+    refine_ratio: float = 1.6,
+) -> dict:
+    """Boundary of the physically recoverable set on a 2-D slice, along ``n_rays`` rays from the
+    slice's origin (the fixed state with zeros on ``axes``).
+
+    Ray j has angle theta_j = 2 pi j / n_rays in the slice scaled by ``scales`` = (sa, sb)
+    (default: 0.1 rad for angles, 0.5 rad/s for rates), i.e. direction (sa cos, sb sin).
+    ``box`` = ((a_lo, a_hi), (b_lo, b_hi)) clips the rays to a region of interest (e.g. the
+    plotted slice): a ray that is still recoverable at the box edge ends there, flagged in
+    ``clipped``.  Returns {"axes", "fixed", "angles", "scales", "radius" (s of each ray, nan
+    where the solve failed), "points" (n_rays, 2) in slice units, "success", "clipped"}.
+    With ``refine`` > 0, up to that many extra rays are added, each halving the angle between
+    the two neighbouring rays whose radii differ most (ratio > ``refine_ratio``): thin regions
+    such as the capture strip of a limited waist are otherwise cut by the polygon's chords.
+    About one to three NLP solves per ray.
+    """
+    limits = limits or Limits()
+    settings = settings or LimitSettings()
+    if len(axes) != 2 or axes[0] == axes[1]:
+        raise LimitError(f"axes={axes!r} must name two different state variables")
+    ia, ib = _slice_index(axes[0]), _slice_index(axes[1])
+    if not (isinstance(n_rays, (int, np.integer)) and n_rays >= 3):
+        raise LimitError(f"n_rays={n_rays!r} must be a whole number >= 3")
+    fixed = dict(fixed or {})
+    base = np.zeros(4)
+    for k, v in fixed.items():
+        i = _slice_index(k)
+        if i in (ia, ib):
+            raise LimitError(f"fixed value {k!r} is a slice axis")
+        base[i] = float(v)
+    if scales is None:
+        scales = tuple(0.1 if STATE_NAMES[i] in ("q1", "q2") else 0.5 for i in (ia, ib))
+    if box is not None:
+        box = tuple((float(lo), float(hi)) for lo, hi in box)
+        if len(box) != 2 or any(not (lo < 0 < hi) for lo, hi in box):
+            raise LimitError(f"box={box!r} must be two (low, high) ranges around 0")
+    state = {"prev": None, "done": 0}
+    total = n_rays + refine
+
+    def ray(th):
+        d = np.zeros(4)
+        d[ia] = scales[0] * math.cos(th)
+        d[ib] = scales[1] * math.sin(th)
+        d[np.abs(d) < 1e-15] = 0.0
+        s_max = _default_s_max(base, d, limits)
+        if box is not None:
+            for i, (lo, hi) in zip((ia, ib), box):
+                if d[i] > 0:
+                    s_max = min(s_max, hi / d[i])
+                elif d[i] < 0:
+                    s_max = min(s_max, lo / d[i])
+        hint = min(_capture_hint(params, base, d, limits), s_max)
+        edge_first = (not math.isfinite(limits.q2_max)) or hint >= 0.7 * s_max
+        sol = max_recoverable_scale(params, d, limits, settings, base=base, s_max=s_max,
+                                    s_hint=min(hint, 0.5 * s_max), try_s_max=edge_first,
+                                    feasibility_max_iter=150, guess=state["prev"])
+        state["done"] += 1
+        if progress is not None:
+            progress(state["done"], total)
+        if not sol.success:
+            return (th, False, math.nan, False, (math.nan, math.nan))
+        state["prev"] = sol
+        clip = bool(sol.extra.get("at_s_max")) or sol.scale >= s_max * (1 - 1e-6)
+        return (th, True, sol.scale, clip, (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib]))
+
+    rays = [ray(th) for th in 2 * np.pi * np.arange(n_rays) / n_rays]
+    for _ in range(refine):
+        # split the widest radius contrast between neighbouring rays (the chord of the star
+        # polygon cuts the region there); failed rays count as radius 0
+        best, worst = None, refine_ratio
+        for j in range(len(rays)):
+            r1, r2 = rays[j], rays[(j + 1) % len(rays)]
+            gap = (r2[0] - r1[0]) % (2 * np.pi)
+            if gap < 2 * np.pi / (8 * n_rays):
+                continue
+            a1 = r1[2] if r1[1] else 0.0
+            a2 = r2[2] if r2[1] else 0.0
+            ratio = max(a1, a2) / max(min(a1, a2), 1e-12)
+            if ratio > worst:
+                best, worst = j, ratio
+        if best is None:
+            break
+        r1 = rays[best]
+        th = r1[0] + 0.5 * ((rays[(best + 1) % len(rays)][0] - r1[0]) % (2 * np.pi))
+        rays.insert(best + 1, ray(th % (2 * np.pi)))
+        rays.sort(key=lambda r: r[0])
+    theta = np.array([r[0] for r in rays])
+    ok = np.array([r[1] for r in rays], dtype=bool)
+    radius = np.array([r[2] for r in rays], dtype=float)
+    clipped = np.array([r[3] for r in rays], dtype=bool)
+    pts = np.array([r[4] for r in rays], dtype=float)
+    return {"axes": tuple(axes), "fixed": fixed, "angles": theta, "scales": tuple(scales),
+            "radius": radius, "points": pts, "success": ok, "clipped": clipped}
+
+
+def inside_boundary(boundary: dict, a, b) -> np.ndarray:
+    """Whether slice points (a, b) lie inside the star polygon through the boundary points of
+    :func:`limit_boundary_on_slice` (straight edges between neighbouring rays; a failed ray
+    counts as a vertex at the slice origin)."""
+    ia, ib = (_slice_index(x) for x in boundary["axes"])
+    base = np.zeros(4)
+    for k, v in boundary["fixed"].items():
+        base[_slice_index(k)] = v
+    pts = np.array(boundary["points"], dtype=float)
+    bad = ~np.all(np.isfinite(pts), axis=1)
+    pts[bad] = (base[ia], base[ib])
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    shape = np.broadcast_shapes(a.shape, b.shape)
+    x = np.broadcast_to(a, shape).ravel()
+    y = np.broadcast_to(b, shape).ravel()
+    inside = np.zeros(x.shape, dtype=bool)
+    n = len(pts)
+    for i in range(n):  # even-odd ray casting
+        x1, y1 = pts[i]
+        x2, y2 = pts[(i + 1) % n]
+        cond = (y1 > y) != (y2 > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xc = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+        inside ^= cond & (x < xc)
+    return inside.reshape(shape)
