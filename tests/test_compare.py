@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -18,7 +19,8 @@ from atlas_balance.analysis.compare import (
 from atlas_balance.analysis.limit import Limits
 from atlas_balance.simulation import SimulationOptions, simulate
 
-FAKE_PHYSICAL = {"max_lean_positive": 0.0373, "max_lean_negative": -0.0373, "bounds": {}, "horizon": 3.0}
+# what compare_controllers reads of a PhysicalLimit
+FAKE_PHYSICAL = SimpleNamespace(max_lean_positive=0.0373, max_lean_negative=-0.0373, bounds={}, horizon=3.0)
 
 
 def test_max_recoverable_lean_is_an_edge(seed_params):

@@ -14,8 +14,8 @@ from atlas_balance import AcrobotParams, forward_dynamics, make_controller
 from atlas_balance.analysis.capture import capture_constants, capture_lean_bound
 from atlas_balance.analysis.compare import max_recoverable_lean
 from atlas_balance.analysis.limit import (
-    LimitError, Limits, LimitSettings, OptionalDependencyError, casadi_dynamics, effective_bounds,
-    inside_boundary, max_recoverable_scale, replay,
+    LimitError, Limits, LimitSettings, OptionalDependencyError, SliceBoundary, casadi_dynamics,
+    effective_bounds, inside_boundary, max_recoverable_scale, replay,
 )
 from atlas_balance.errors import InputError
 from atlas_balance.model.gravity import fit_gravity_model
@@ -28,8 +28,8 @@ FAST = LimitSettings(horizon=3.0, n_intervals=60, step=5e-3, replay_rate=200.0)
 
 @pytest.fixture(scope="module")
 def limit_06():
-    """The optimised lean at rest (positive direction) with |q2| <= 0.6 rad, shaped like the
-    output of physical_limit (the negative direction is checked through the CLI test)."""
+    """The optimised lean at rest (positive direction) with |q2| <= 0.6 rad, with the fields of
+    physical_limit's answer as a dict (the negative direction is checked through the CLI test)."""
     pytest.importorskip("casadi", reason="casadi extra not installed (atlas-balance[optimize])")
     p = AcrobotParams.seed_example()
     lim = Limits(q2_max=0.6)
@@ -105,7 +105,7 @@ def test_optimised_limit_is_feasible_on_replay(seed_params, limit_06):
     for key in ("positive",):
         sol = r["solutions"][key]
         rp = replay(seed_params, sol, lim)
-        assert rp.ok, rp.summary()
+        assert rp.ok, rp.to_json()
         assert rp.final_error < 1e-3
         assert rp.max_abs_q2 <= 0.6 * (1 + 1e-3)
         assert rp.max_abs_q1 < math.pi / 2
@@ -131,9 +131,9 @@ def test_no_controller_beats_the_physical_limit(seed_params, limit_06):
 
 def test_inside_boundary_star_polygon():
     # a diamond of radius 1 in scaled units
-    b = {"axes": ("q1", "q1d"), "fixed": {}, "scales": (0.1, 0.5),
-         "angles": np.array([0, 0.5, 1, 1.5]) * np.pi,
-         "points": np.array([[0.1, 0], [0, 0.5], [-0.1, 0], [0, -0.5]]), "radius": np.ones(4)}
+    b = SliceBoundary(axes=("q1", "q1d"), fixed={}, scales=(0.1, 0.5), angles=np.array([0, 0.5, 1, 1.5]) * np.pi,
+                      points=np.array([[0.1, 0], [0, 0.5], [-0.1, 0], [0, -0.5]]), radius=np.ones(4),
+                      success=np.ones(4, dtype=bool), clipped=np.zeros(4, dtype=bool))
     assert inside_boundary(b, 0.0, 0.0)
     assert inside_boundary(b, 0.04, 0.2)
     assert not inside_boundary(b, 0.06, 0.3)

@@ -145,7 +145,7 @@ class ComparisonResult:
             "duration": self.duration,
             "physical": self.physical,
             "controllers": self.rows,
-            "boundary_points": None if b is None else np.asarray(b["points"]).tolist(),
+            "boundary_points": None if b is None else np.asarray(b.points).tolist(),
             "notes": self.notes,
         }
 
@@ -193,8 +193,8 @@ def compare_controllers(
     notes = []
     if physical is None:
         physical = physical_limit(params, limits, limit_settings)
-    say(f"physical limit: lean {physical['max_lean_positive']}, {physical['max_lean_negative']}")
-    lean_pos, lean_neg = physical["max_lean_positive"], physical["max_lean_negative"]
+    say(f"physical limit: lean {physical.max_lean_positive}, {physical.max_lean_negative}")
+    lean_pos, lean_neg = physical.max_lean_positive, physical.max_lean_negative
     s, A, B = slice_grid(slice_spec)
     X = _states_on_slice(s, A, B)
     cell = (s[s["axes"][0]][1] - s[s["axes"][0]][0]) / (s["n"] - 1) * (
@@ -207,7 +207,7 @@ def compare_controllers(
             progress=lambda j, n: say(f"boundary ray {j}/{n}"), refine=refine_rays,
         )
         mask = inside_boundary(boundary, A, B)
-        notes.append(f"physical area: grid points inside the star polygon of {len(boundary['angles'])} "
+        notes.append(f"physical area: grid points inside the star polygon of {len(boundary.angles)} "
                      f"optimised rays ({n_rays} uniform + adaptive refinement, clipped to the slice), "
                      f"united with the points some controller recovers (a run is itself an admissible "
                      f"torque history)")
@@ -259,8 +259,8 @@ def compare_controllers(
         "area": phys_count * cell,
         "area_points": phys_count,
         "area_method": physical_area,
-        "bounds": physical.get("bounds"),
-        "horizon": physical.get("horizon"),
+        "bounds": physical.bounds,
+        "horizon": physical.horizon,
     }
     physical_summary["area_points_polygon"] = int(polygon_mask.sum())
     for row in rows:

@@ -96,12 +96,12 @@ def run(args) -> int:
         if abs(x0[0]) >= math.pi / 2:
             raise UsageError(f"--x0 q1={x0[0]!r} must satisfy |q1| < pi/2")
         r = recoverable(params, x0, limits, settings)
-        out = {"x0": x0, "recoverable": r["recoverable"], "limits": limits.to_dict(),
+        out = {"x0": x0, "recoverable": r.recoverable, "limits": limits.to_dict(),
                "settings": settings.to_dict()}
-        if r["solution"] is not None:
-            out["solver"] = r["solution"].summary()
-            if r["recoverable"]:
-                out["replay"] = replay(params, r["solution"], limits).summary()
+        if r.solution is not None:
+            out["solver"] = r.solution.to_json()
+            if r.recoverable:
+                out["replay"] = replay(params, r.solution, limits).to_json()
         if any(v != 0 for v in x0):
             m = max_recoverable_scale(params, x0, limits, settings)
             out["max_scale"] = m.scale if m.success else None
@@ -115,16 +115,13 @@ def run(args) -> int:
         return 0
 
     res = physical_limit(params, limits, settings)
-    res.pop("solutions")  # the optimal trajectories: not part of the printed or JSON result
-    out = dict(res)
-    out["settings"] = settings.to_dict()
     if args.json:
-        print_json(out)
+        print_json(res.to_json())  # without the optimal trajectories
         return 0
-    b = res["bounds"]
-    print(f"max_lean_positive  {_fmt(res['max_lean_positive'])} rad   (trajectory optimisation)")
-    print(f"max_lean_negative  {_fmt(res['max_lean_negative'])} rad")
-    print(f"capture_bound      {_fmt(res['capture_bound'])} rad   (linear, |b4| q2_max / Kg1)")
+    b = res.bounds
+    print(f"max_lean_positive  {_fmt(res.max_lean_positive)} rad   (trajectory optimisation)")
+    print(f"max_lean_negative  {_fmt(res.max_lean_negative)} rad")
+    print(f"capture_bound      {_fmt(res.capture_bound)} rad   (linear, |b4| q2_max / Kg1)")
     print(f"limits             tau_max {_lim(limits.tau_max)} N m, q2 {_lim(limits.q2_max)} rad, "
           f"q2_dot {_lim(limits.q2d_max)} rad/s")
     print(f"imposed bounds     tau {b['tau_max']:g} N m, |q2| {b['q2_max']:g} rad, |q2_dot| {b['q2d_max']:g} rad/s,"
@@ -133,8 +130,8 @@ def run(args) -> int:
           f"{settings.interval * 1e3:g} ms, RK4 step {settings.step * 1e3:g} ms, x(T) = 0 "
           f"(tol {settings.terminal_tol:g}), IPOPT tol {settings.ipopt_tol:g}")
     for key in ("positive", "negative"):
-        s = res["solver"][key]
-        rp = res["replay"][key]
-        print(f"{key:<9} solver {s['return_status']} ({s['iterations']} it, {s['solve_seconds']:.1f} s); "
-              f"replay end error {rp['final_error']:.2e}, within limits {rp['within_limits']}")
+        s = res.solutions[key]
+        rp = res.replays[key]
+        print(f"{key:<9} solver {s.return_status} ({s.iterations} it, {s.solve_seconds:.1f} s); "
+              f"replay end error {rp.final_error:.2e}, within limits {rp.within_limits}")
     return 0

@@ -24,7 +24,7 @@ def plot_comparison(result, path, title: str | None = None) -> None:
     ax.contourf(A, B, result.physical_mask.astype(float), levels=[0.5, 1.5], colors=["0.88"])
     handles = [Patch(color="0.88", label=f"physically recoverable ({result.physical['area_method']})")]
     if result.boundary is not None:
-        pts = np.asarray(result.boundary["points"])
+        pts = np.asarray(result.boundary.points)
         good = np.all(np.isfinite(pts), axis=1)
         ax.plot(pts[good, 0], pts[good, 1], "k.", ms=6)
         handles.append(Line2D([], [], color="k", marker=".", ls="", label="optimised boundary rays"))

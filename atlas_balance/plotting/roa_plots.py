@@ -44,8 +44,10 @@ def _capture_overlay(ax, params, axes, fixed, q2_limit, xlim, ylim, n=201):
 
 
 def plot_roa(result, path, params, q2_limit: float | None = None, title: str | None = None,
-             limit_boundary: dict | None = None) -> None:
-    """Save the ROA map of a :class:`~atlas_balance.analysis.roa.RoaResult` to ``path``."""
+             limit_boundary=None) -> None:
+    """Save the ROA map of a :class:`~atlas_balance.analysis.roa.RoaResult` to ``path``, with the
+    optimal-control limit ``limit_boundary`` (a :class:`~atlas_balance.analysis.limit.SliceBoundary`)
+    if given."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -84,13 +86,13 @@ def plot_roa(result, path, params, q2_limit: float | None = None, title: str | N
     if limit_boundary is not None:
         from matplotlib.lines import Line2D
 
-        pts = np.asarray(limit_boundary["points"], dtype=float)
-        ok = np.asarray(limit_boundary["success"], dtype=bool)
+        pts = np.asarray(limit_boundary.points, dtype=float)
+        ok = np.asarray(limit_boundary.success, dtype=bool)
         if ok.any():
             p = pts[ok]
             p = np.vstack([p, p[:1]])
             ax.plot(p[:, 0], p[:, 1], "b-o", ms=3, lw=1.2)
-            handles.append(Line2D([], [], color="b", marker="o", label="optimal-control limit (analysis/limit.py)"))
+            handles.append(Line2D([], [], color="b", marker="o", label="optimal-control limit (analysis/limit)"))
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_xlabel(LABELS[a0])

@@ -23,9 +23,12 @@ Modules:
 
 * :mod:`.problem`: :class:`Limits`, :class:`LimitSettings`, :func:`effective_bounds`, the casadi
   dynamics, the multiple-shooting NLP and its cache, one solve (:class:`LimitSolution`).
-* :mod:`.search`: :func:`max_recoverable_scale`, :func:`recoverable`, :func:`physical_limit`.
+* :mod:`.search`: :func:`max_recoverable_scale`, :func:`recoverable` (:class:`Recoverability`),
+  :func:`physical_limit` (:class:`PhysicalLimit`).
 * :mod:`.replay`: :func:`replay` (:class:`ReplayResult`).
-* :mod:`.slice`: :func:`limit_boundary_on_slice`, :func:`inside_boundary`.
+* :mod:`.slice`: :func:`limit_boundary_on_slice` (:class:`SliceBoundary`), :func:`inside_boundary`.
+
+Results are frozen dataclasses; their ``to_json()`` gives the JSON-ready dict of the reports.
 """
 
 from .problem import (
@@ -33,11 +36,12 @@ from .problem import (
     effective_bounds,
 )
 from .replay import ReplayResult, replay
-from .search import max_recoverable_scale, physical_limit, recoverable
-from .slice import STATE_NAMES, inside_boundary, limit_boundary_on_slice
+from .search import PhysicalLimit, Recoverability, max_recoverable_scale, physical_limit, recoverable
+from .slice import STATE_NAMES, SliceBoundary, inside_boundary, limit_boundary_on_slice
 
 __all__ = [
-    "LimitError", "LimitSettings", "LimitSolution", "Limits", "OptionalDependencyError", "ReplayResult",
-    "STATE_NAMES", "casadi_dynamics", "effective_bounds", "inside_boundary", "limit_boundary_on_slice",
-    "max_recoverable_scale", "physical_limit", "recoverable", "replay",
+    "LimitError", "LimitSettings", "LimitSolution", "Limits", "OptionalDependencyError", "PhysicalLimit",
+    "Recoverability", "ReplayResult", "STATE_NAMES", "SliceBoundary", "casadi_dynamics", "effective_bounds",
+    "inside_boundary", "limit_boundary_on_slice", "max_recoverable_scale", "physical_limit", "recoverable",
+    "replay",
 ]

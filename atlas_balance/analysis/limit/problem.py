@@ -192,14 +192,17 @@ def _interval_function(params: AcrobotParams, settings: LimitSettings):
 # --- the optimisation -------------------------------------------------------------------------
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class LimitSolution:
     """One solve of the physical-limit NLP.
 
     scale: the s of x0 = base + s * direction (1 for a feasibility solve); x0 (4,);
     t (n+1,) node times [s], x (n+1, 4) node states, tau (n,) held torques [N m];
     success: IPOPT converged; return_status: IPOPT's word; iterations; bounds: imposed bounds;
-    settings: horizon and tolerances; terminal_error: max |x(T)| of the NLP solution.
+    settings: horizon and tolerances; terminal_error: max |x(T)| of the NLP solution;
+    solve_seconds: IPOPT's wall time; extra: how the search got there (``at_s_max``,
+    ``start_scale``, ``maximisation_status``). :meth:`to_json` is the ``solver`` entry of the
+    JSON reports (no trajectories).
     """
 
     scale: float
@@ -216,7 +219,7 @@ class LimitSolution:
     solve_seconds: float = 0.0
     extra: dict = field(default_factory=dict)
 
-    def summary(self) -> dict:
+    def to_json(self) -> dict:
         return {
             "scale": self.scale,
             "x0": self.x0.tolist(),

@@ -12,13 +12,14 @@ from ...model.params import AcrobotParams
 from .problem import Limits, LimitSolution
 
 
-@dataclass
+@dataclass(frozen=True, eq=False)
 class ReplayResult:
     """The held torques integrated by the package's plant kernels at the replay rate.
 
     t (m,), x (m, 4): states at the replay control instants; final_state; max_abs_q1/q2/q2d and
     max_abs_tau2 along the run; ok: ends within ``tol`` of upright (max-norm) with the limits
-    respected to within ``limit_tol`` (relative)."""
+    respected to within ``limit_tol`` (relative). :meth:`to_json` is the ``replay`` entry of the
+    JSON reports (no trajectories)."""
 
     t: np.ndarray
     x: np.ndarray
@@ -31,7 +32,7 @@ class ReplayResult:
     within_limits: bool
     ok: bool
 
-    def summary(self) -> dict:
+    def to_json(self) -> dict:
         return {
             "final_state": self.final_state.tolist(), "final_error": self.final_error,
             "max_abs_q1": self.max_abs_q1, "max_abs_q2": self.max_abs_q2,

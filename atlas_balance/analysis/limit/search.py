@@ -5,7 +5,7 @@ recoverable; the lean at rest in both directions next to the linear capture boun
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -87,10 +87,8 @@ def max_recoverable_scale(
     if try_s_max:
         edge = _solve(params, base, s_max * direction, limits, fsettings, False, guess=guess)
         if edge.success:
-            edge.scale = s_max
-            edge.x0 = base + s_max * direction
-            edge.extra["at_s_max"] = True
-            return edge
+            return replace(edge, scale=s_max, x0=base + s_max * direction,
+                           extra={**edge.extra, "at_s_max": True})
     for attempt in range(5):
         cand = _solve(params, base, s_try * direction, limits, fsettings, False,
                       guess=guess if attempt == 0 else None)
@@ -99,19 +97,29 @@ def max_recoverable_scale(
             break
         s_try /= 3.0
     if feas is None:
-        cand.scale, cand.success = 0.0, False
-        cand.return_status = "no feasible start: " + cand.return_status
-        return cand
-    feas.scale = s_try
+        return replace(cand, scale=0.0, success=False, return_status="no feasible start: " + cand.return_status)
+    feas = replace(feas, scale=s_try)
     best = _solve(params, base, direction, limits, settings, True, s_max, guess=feas)
-    best.extra["start_scale"] = s_try
+    best = replace(best, extra={**best.extra, "start_scale": s_try})
     if not best.success or best.scale < s_try:
         # keep the verified feasible start rather than a failed maximisation
-        feas.x0 = base + s_try * direction
-        feas.extra["maximisation_status"] = best.return_status
-        feas.success = False
-        return feas
+        return replace(feas, x0=base + s_try * direction, success=False,
+                       extra={**feas.extra, "maximisation_status": best.return_status})
     return best
+
+
+@dataclass(frozen=True)
+class Recoverability:
+    """Answer of :func:`recoverable`: recoverable; solution, the feasibility solve (None when
+    x0 is beyond the fall bound); margin, s_max - 1 (None unless asked for and found)."""
+
+    recoverable: bool
+    solution: LimitSolution | None
+    margin: float | None = None
+
+    def to_json(self) -> dict:
+        return {"recoverable": self.recoverable, "margin": self.margin,
+                "solver": None if self.solution is None else self.solution.to_json()}
 
 
 def recoverable(
@@ -120,21 +128,71 @@ def recoverable(
     limits: Limits | None = None,
     settings: LimitSettings | None = None,
     margin: bool = False,
-) -> dict:
-    """Is x0 physically recoverable? Returns {"recoverable": bool, "solution": LimitSolution,
-    "margin": s_max - 1 or None}, where (with margin=True) s_max is the largest scale of x0 that
-    is recoverable (> 0 inside the physical region, < 0 outside)."""
+) -> Recoverability:
+    """Is x0 physically recoverable? With margin=True, ``margin`` is s_max - 1, where s_max is
+    the largest scale of x0 that is recoverable (> 0 inside the physical region, < 0 outside)."""
     limits = limits or Limits()
     settings = settings or LimitSettings()
     x0 = _check_vec("initial state", x0)
     if abs(x0[0]) >= limits.q1_max:
-        return {"recoverable": False, "solution": None, "margin": None}
+        return Recoverability(False, None)
     sol = _solve(params, np.zeros(4), x0, limits, settings, False)
-    out = {"recoverable": bool(sol.success), "solution": sol, "margin": None}
+    m = None
     if margin and np.any(x0 != 0):
-        m = max_recoverable_scale(params, x0, limits, settings)
-        out["margin"] = (m.scale - 1.0) if m.success else None
-    return out
+        best = max_recoverable_scale(params, x0, limits, settings)
+        m = (best.scale - 1.0) if best.success else None
+    return Recoverability(bool(sol.success), sol, m)
+
+
+@dataclass(frozen=True, eq=False)
+class PhysicalLimit:
+    """Answer of :func:`physical_limit`.
+
+    max_lean_positive, max_lean_negative (<= 0) [rad] (None where the search failed);
+    capture_bound (fitted gravity model, as the controllers use), capture_bound_tangent
+    (tangent model at upright) [rad], capture_constants; limits, settings and the imposed bounds
+    (caps included); solutions {"positive", "negative"}: the :class:`LimitSolution` with its
+    torque history; replays: the :class:`ReplayResult` of each (None without verify).
+    :meth:`to_json` is the report of ``atlas-balance limit --json`` (no trajectories).
+    """
+
+    max_lean_positive: float | None
+    max_lean_negative: float | None
+    capture_bound: float
+    capture_bound_tangent: float
+    capture_constants: dict
+    limits: Limits
+    settings: LimitSettings
+    bounds: dict
+    solutions: dict
+    replays: dict | None = None
+
+    @property
+    def horizon(self) -> float:
+        return self.settings.horizon
+
+    def to_json(self) -> dict:
+        st = self.settings
+        out = {
+            "max_lean_positive": self.max_lean_positive,
+            "max_lean_negative": self.max_lean_negative,
+            "capture_bound": self.capture_bound,
+            "capture_bound_tangent": self.capture_bound_tangent,
+            "capture_constants": self.capture_constants,
+            "limits": self.limits.to_dict(),
+            "bounds": self.bounds,
+            "horizon": st.horizon,
+            "n_intervals": st.n_intervals,
+            "interval": st.interval,
+            "substeps": st.substeps,
+            "terminal_tol": st.terminal_tol,
+            "ipopt_tol": st.ipopt_tol,
+            "solver": {key: sol.to_json() for key, sol in self.solutions.items()},
+        }
+        if self.replays is not None:
+            out["replay"] = {key: rp.to_json() for key, rp in self.replays.items()}
+        out["settings"] = st.to_dict()
+        return out
 
 
 def physical_limit(
@@ -143,14 +201,11 @@ def physical_limit(
     settings: LimitSettings | None = None,
     gravity=None,
     verify: bool = True,
-) -> dict:
+) -> PhysicalLimit:
     """Largest lean at rest in each direction (q1 with q2 = q1_dot = q2_dot = 0) from which the
-    robot can be brought to rest upright, next to the linear capture bound |b4| q2_max / Kg1.
-
-    Returns a dict with max_lean_positive, max_lean_negative (<= 0), capture_bound [rad] (with
-    the fitted gravity model, as the controllers use; capture_bound_tangent with the tangent
-    model at upright), the
-    horizon and tolerances, the imposed bounds, solver status and (verify=True) the replay check.
+    robot can be brought to rest upright, next to the linear capture bound |b4| q2_max / Kg1
+    (with ``gravity``, default the fitted model; the tangent model's bound too), with the solver
+    status and (verify=True) the replay check of each direction.
     """
     from ..capture import capture_constants, capture_lean_bound
 
@@ -165,23 +220,10 @@ def physical_limit(
     cb = capture_lean_bound(params, limits.q2_max, gravity)
     cbt = capture_lean_bound(params, limits.q2_max, linearized_gravity_model(params))
     k = capture_constants(params, gravity)
-    res = {
-        "max_lean_positive": out["positive"].scale if out["positive"].success else None,
-        "max_lean_negative": -out["negative"].scale if out["negative"].success else None,
-        "capture_bound": cb,
-        "capture_bound_tangent": cbt,
-        "capture_constants": k,
-        "limits": limits.to_dict(),
-        "bounds": effective_bounds(limits, settings),
-        "horizon": settings.horizon,
-        "n_intervals": settings.n_intervals,
-        "interval": settings.interval,
-        "substeps": settings.substeps,
-        "terminal_tol": settings.terminal_tol,
-        "ipopt_tol": settings.ipopt_tol,
-        "solver": {key: out[key].summary() for key in out},
-        "solutions": out,
-    }
-    if verify:
-        res["replay"] = {key: replay(params, out[key], limits).summary() for key in out}
-    return res
+    return PhysicalLimit(
+        max_lean_positive=out["positive"].scale if out["positive"].success else None,
+        max_lean_negative=-out["negative"].scale if out["negative"].success else None,
+        capture_bound=cb, capture_bound_tangent=cbt, capture_constants=k, limits=limits,
+        settings=settings, bounds=effective_bounds(limits, settings), solutions=out,
+        replays={key: replay(params, out[key], limits) for key in out} if verify else None,
+    )

@@ -4,6 +4,7 @@ rays from the slice's origin, and the star polygon through it."""
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -20,6 +21,41 @@ def _slice_index(axis: str) -> int:
     return STATE_NAMES.index(axis)
 
 
+@dataclass(frozen=True, eq=False)
+class SliceBoundary:
+    """Answer of :func:`limit_boundary_on_slice`, one entry per ray sorted by angle.
+
+    axes: the two slice axes; fixed: the fixed state variables; angles [rad] in the scaled
+    slice; scales (sa, sb); radius: s of each ray (nan where the solve failed); points (m, 2):
+    the boundary points in slice units (nan where failed); success; clipped: the ray reached
+    the box edge still recoverable."""
+
+    axes: tuple
+    fixed: dict
+    angles: np.ndarray
+    scales: tuple
+    radius: np.ndarray
+    points: np.ndarray
+    success: np.ndarray
+    clipped: np.ndarray
+
+    def to_json(self) -> dict:
+        return {"axes": list(self.axes), "fixed": dict(self.fixed), "angles": self.angles.tolist(),
+                "scales": list(self.scales), "radius": self.radius.tolist(), "points": self.points.tolist(),
+                "success": self.success.tolist(), "clipped": self.clipped.tolist()}
+
+
+@dataclass(frozen=True)
+class _Ray:
+    """One boundary ray: angle theta, success, radius s, clipped, point (a, b) in slice units."""
+
+    theta: float
+    success: bool
+    radius: float
+    clipped: bool
+    point: tuple
+
+
 def limit_boundary_on_slice(
     params: AcrobotParams,
     axes=("q1", "q1d"),
@@ -32,7 +68,7 @@ def limit_boundary_on_slice(
     progress=None,
     refine: int = 0,
     refine_ratio: float = 1.6,
-) -> dict:
+) -> SliceBoundary:
     """Boundary of the physically recoverable set on a 2-D slice, along ``n_rays`` rays from the
     slice's origin (the fixed state with zeros on ``axes``).
 
@@ -40,8 +76,7 @@ def limit_boundary_on_slice(
     (default: 0.1 rad for angles, 0.5 rad/s for rates), i.e. direction (sa cos, sb sin).
     ``box`` = ((a_lo, a_hi), (b_lo, b_hi)) clips the rays to a region of interest (e.g. the
     plotted slice): a ray that is still recoverable at the box edge ends there, flagged in
-    ``clipped``.  Returns {"axes", "fixed", "angles", "scales", "radius" (s of each ray, nan
-    where the solve failed), "points" (n_rays, 2) in slice units, "success", "clipped"}.
+    ``clipped`` (see :class:`SliceBoundary`).
     With ``refine`` > 0, up to that many extra rays are added, each halving the angle between
     the two neighbouring rays whose radii differ most (ratio > ``refine_ratio``): thin regions
     such as the capture strip of a limited waist are otherwise cut by the polygon's chords.
@@ -91,10 +126,10 @@ def limit_boundary_on_slice(
         if progress is not None:
             progress(state["done"], total)
         if not sol.success:
-            return (th, False, math.nan, False, (math.nan, math.nan))
+            return _Ray(th, False, math.nan, False, (math.nan, math.nan))
         state["prev"] = sol
         clip = bool(sol.extra.get("at_s_max")) or sol.scale >= s_max * (1 - 1e-6)
-        return (th, True, sol.scale, clip, (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib]))
+        return _Ray(th, True, sol.scale, clip, (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib]))
 
     rays = [ray(th) for th in 2 * np.pi * np.arange(n_rays) / n_rays]
     for _ in range(refine):
@@ -103,38 +138,38 @@ def limit_boundary_on_slice(
         best, worst = None, refine_ratio
         for j in range(len(rays)):
             r1, r2 = rays[j], rays[(j + 1) % len(rays)]
-            gap = (r2[0] - r1[0]) % (2 * np.pi)
+            gap = (r2.theta - r1.theta) % (2 * np.pi)
             if gap < 2 * np.pi / (8 * n_rays):
                 continue
-            a1 = r1[2] if r1[1] else 0.0
-            a2 = r2[2] if r2[1] else 0.0
+            a1 = r1.radius if r1.success else 0.0
+            a2 = r2.radius if r2.success else 0.0
             ratio = max(a1, a2) / max(min(a1, a2), 1e-12)
             if ratio > worst:
                 best, worst = j, ratio
         if best is None:
             break
         r1 = rays[best]
-        th = r1[0] + 0.5 * ((rays[(best + 1) % len(rays)][0] - r1[0]) % (2 * np.pi))
+        th = r1.theta + 0.5 * ((rays[(best + 1) % len(rays)].theta - r1.theta) % (2 * np.pi))
         rays.insert(best + 1, ray(th % (2 * np.pi)))
-        rays.sort(key=lambda r: r[0])
-    theta = np.array([r[0] for r in rays])
-    ok = np.array([r[1] for r in rays], dtype=bool)
-    radius = np.array([r[2] for r in rays], dtype=float)
-    clipped = np.array([r[3] for r in rays], dtype=bool)
-    pts = np.array([r[4] for r in rays], dtype=float)
-    return {"axes": tuple(axes), "fixed": fixed, "angles": theta, "scales": tuple(scales),
-            "radius": radius, "points": pts, "success": ok, "clipped": clipped}
+        rays.sort(key=lambda r: r.theta)
+    return SliceBoundary(
+        axes=tuple(axes), fixed=fixed, angles=np.array([r.theta for r in rays]), scales=tuple(scales),
+        radius=np.array([r.radius for r in rays], dtype=float),
+        points=np.array([r.point for r in rays], dtype=float),
+        success=np.array([r.success for r in rays], dtype=bool),
+        clipped=np.array([r.clipped for r in rays], dtype=bool),
+    )
 
 
-def inside_boundary(boundary: dict, a, b) -> np.ndarray:
+def inside_boundary(boundary: SliceBoundary, a, b) -> np.ndarray:
     """Whether slice points (a, b) lie inside the star polygon through the boundary points of
     :func:`limit_boundary_on_slice` (straight edges between neighbouring rays; a failed ray
     counts as a vertex at the slice origin)."""
-    ia, ib = (_slice_index(x) for x in boundary["axes"])
+    ia, ib = (_slice_index(x) for x in boundary.axes)
     base = np.zeros(4)
-    for k, v in boundary["fixed"].items():
+    for k, v in boundary.fixed.items():
         base[_slice_index(k)] = v
-    pts = np.array(boundary["points"], dtype=float)
+    pts = np.array(boundary.points, dtype=float)
     bad = ~np.all(np.isfinite(pts), axis=1)
     pts[bad] = (base[ia], base[ib])
     a = np.asarray(a, dtype=float)
