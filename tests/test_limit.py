@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -127,6 +128,41 @@ def test_no_controller_beats_the_physical_limit(seed_params, limit_06):
         ctrl = make_controller(name, seed_params)
         lean = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0, n_bisect=10)
         assert lean <= best, name
+
+
+# a tiny problem (10 intervals of 0.1 s, RK4 step 20 ms): built in well under a second
+TINY = LimitSettings(horizon=1.0, n_intervals=10, step=0.02, replay_rate=50.0)
+
+
+def test_nlp_is_built_once_per_problem(seed_params):
+    """Solves with different iteration limits (a search's feasibility and maximisation solves)
+    and different limits share one symbolic problem and its derivatives, with one solver per
+    iteration limit; the shared solver gives the numbers of one built on its own; the cache
+    is bounded."""
+    pytest.importorskip("casadi")
+    from atlas_balance.analysis.limit import problem
+
+    problem._CACHE.clear()
+    b0 = dict(problem._BUILDS)
+    x0, lim = np.array([0.01, 0.0, 0.0, 0.0]), Limits(q2_max=0.6)
+    problem._solve(seed_params, np.zeros(4), x0, lim, replace(TINY, max_iter=300), False)
+    shared = problem._solve(seed_params, np.zeros(4), x0, lim, TINY, False)
+    sol = max_recoverable_scale(seed_params, (1.0, 0.0, 0.0, 0.0), Limits(q2_max=0.5, q2d_max=12.0), TINY)
+    assert sol.success and shared.success
+    assert problem._BUILDS["problems"] - b0["problems"] == 1
+    assert problem._BUILDS["solvers"] - b0["solvers"] == 2  # max_iter 300 and 3000
+    problem._CACHE.clear()
+    fresh = problem._solve(seed_params, np.zeros(4), x0, lim, TINY, False)
+    assert fresh.iterations == shared.iterations
+    np.testing.assert_array_equal(fresh.x, shared.x)
+    np.testing.assert_array_equal(fresh.tau, shared.tau)
+    for k in range(problem._MAX_PROBLEMS + 1):  # the effort weight is a constant of the problem
+        problem._builder(seed_params, replace(TINY, effort_weight=(k + 2) * 1e-7))
+    assert len(problem._CACHE) == problem._MAX_PROBLEMS
+    assert problem._problem_key(seed_params, TINY) not in problem._CACHE  # least recently used
+    for k in range(problem._MAX_SOLVERS + 1):
+        problem._builder(seed_params, replace(TINY, max_iter=100 + k))
+    assert len(problem._CACHE[problem._problem_key(seed_params, TINY)].solvers) == problem._MAX_SOLVERS
 
 
 def test_inside_boundary_star_polygon():

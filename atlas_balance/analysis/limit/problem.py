@@ -1,13 +1,15 @@
 """The physical-limit NLP (docs/physical-limit.md): limits and settings, the casadi model of
 the dynamics, the multiple-shooting problem, its cache and one IPOPT solve.
 
-Decision vector, constraints and objective are described at :func:`_builder`; the search for
-the largest lean is in :mod:`.search`, the replay in :mod:`.replay`.
+Decision vector, constraints and objective are described at :func:`_build_nlp`, the cache
+above :func:`_builder`; the search for the largest lean is in :mod:`.search`, the replay in
+:mod:`.replay`.
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -249,21 +251,60 @@ def _check_vec(name, v) -> np.ndarray:
     return a
 
 
-_BUILD_CACHE: dict = {}
+# --- the NLP and its cache --------------------------------------------------------------------
+#
+# Building a solver is the expensive part (5-7 s at the default 300 x 5 grid, against 0.5-4 s
+# for a solve): casadi's nlpsol generates the gradient, the constraint Jacobian and the Hessian
+# of the Lagrangian, symbolically, at creation, and its options (the IPOPT iteration limit among
+# them) are fixed then. A search alternates between iteration limits (feasibility solves stop
+# early, the maximisation does not), so the cache is two-level: per problem (what the symbolic
+# NLP depends on, see _problem_key) the NLP and the three derivative functions of its first
+# solver, and per IPOPT option set a solver built around those same functions (about 1 s: no
+# differentiation, the same numbers). Both levels are LRU-bounded: at the default grid a problem
+# with its first solver holds about 0.7 GB and each further solver about 0.1 GB, so
+# _MAX_PROBLEMS problems are kept, each with up to _MAX_SOLVERS solvers.
+
+_MAX_PROBLEMS = 2
+_MAX_SOLVERS = 4
+_CACHE: OrderedDict = OrderedDict()
+_BUILDS = {"problems": 0, "solvers": 0}  # how often each level was built (tests, profiling)
+# nlpsol options taking a derivative function, and the name of that function in a solver
+_DERIVATIVES = (("grad_f", "nlp_grad_f"), ("jac_g", "nlp_jac_g"), ("hess_lag", "nlp_hess_l"))
 
 
-def _builder(params: AcrobotParams, settings: LimitSettings):
-    """The NLP solver for (params, settings), built once and cached (limits, states and the
-    objective's kind are solve-time inputs).
+@dataclass(eq=False)
+class _Problem:
+    """One symbolic NLP: the nlpsol problem dict, the derivative functions of the first solver
+    built for it (shared by the others), and its solvers by IPOPT option set (LRU order)."""
+
+    nlp: dict
+    derivatives: dict = field(default_factory=dict)
+    solvers: OrderedDict = field(default_factory=OrderedDict)
+
+
+def _problem_key(params: AcrobotParams, settings: LimitSettings) -> tuple:
+    """What the symbolic NLP depends on: the model constants, the grid (n_intervals intervals of
+    horizon / n_intervals, substeps RK4 steps each), the effort weight, and the extra IPOPT
+    options (they may change which derivatives IPOPT needs). Bounds, caps, terminal tolerance,
+    states and the objective's kind are solve-time inputs; ipopt_tol and max_iter key the solver."""
+    return (params.constants, float(settings.horizon), int(settings.n_intervals), settings.substeps,
+            float(settings.effort_weight), repr(sorted(_EXTRA_IPOPT.items())))
+
+
+def _solver_options(settings: LimitSettings) -> dict:
+    return {"print_time": _PRINT_TIME, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
+            "ipopt.tol": settings.ipopt_tol, "ipopt.max_iter": settings.max_iter,
+            "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive", **_EXTRA_IPOPT}
+
+
+def _build_nlp(params: AcrobotParams, settings: LimitSettings) -> dict:
+    """The symbolic NLP for (params, settings), as nlpsol's problem dict.
 
     Decision vector w = (s, X (4 x n+1, column-major), V (n)), tau_k = tau_scale V_k.
     Parameters p = (base (4), direction (4), w_max, tau_scale).
     Constraints g = (X_0 - base - s direction, X_{k+1} - F(X_k, tau_k), X_n, q2 and q2_dot at
-    every RK4 sub-step).
+    every RK4 sub-step). Objective -w_max s + effort_weight mean(V^2).
     """
-    key = (params.constants, tuple(sorted(settings.to_dict().items())))
-    if key in _BUILD_CACHE:
-        return _BUILD_CACHE[key]
     ca = _casadi()
     n = settings.n_intervals
     F = _interval_function(params, settings)
@@ -283,14 +324,37 @@ def _builder(params: AcrobotParams, settings: LimitSettings):
     )
     w = ca.vertcat(s, ca.vec(X), ca.vec(V))
     f = -wmax * s + settings.effort_weight * ca.sumsqr(V) / n
-    solver = ca.nlpsol(
-        "physical_limit", "ipopt", {"x": w, "p": P, "f": f, "g": g},
-        {"print_time": _PRINT_TIME, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
-         "ipopt.tol": settings.ipopt_tol, "ipopt.max_iter": settings.max_iter,
-         "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive", **_EXTRA_IPOPT},
-    )
-    _BUILD_CACHE.clear()  # keep one problem in memory
-    _BUILD_CACHE[key] = solver
+    return {"x": w, "p": P, "f": f, "g": g}
+
+
+def _builder(params: AcrobotParams, settings: LimitSettings):
+    """The IPOPT solver of the NLP for (params, settings), from the cache (see above): the
+    symbolic problem and its derivatives are built once per problem, a solver once per IPOPT
+    option set."""
+    key = _problem_key(params, settings)
+    prob = _CACHE.get(key)
+    if prob is None:
+        prob = _CACHE[key] = _Problem(_build_nlp(params, settings))
+        _BUILDS["problems"] += 1
+        while len(_CACHE) > _MAX_PROBLEMS:
+            _CACHE.popitem(last=False)
+    _CACHE.move_to_end(key)
+    opts = _solver_options(settings)
+    okey = repr(sorted(opts.items()))
+    solver = prob.solvers.get(okey)
+    if solver is None:
+        ca = _casadi()
+        solver = ca.nlpsol("physical_limit", "ipopt", prob.nlp, {**opts, **prob.derivatives})
+        _BUILDS["solvers"] += 1
+        if not prob.derivatives:
+            try:
+                prob.derivatives = {opt: solver.get_function(name) for opt, name in _DERIVATIVES}
+            except RuntimeError:  # a casadi without these names: every solver differentiates
+                pass
+        prob.solvers[okey] = solver
+        while len(prob.solvers) > _MAX_SOLVERS:
+            prob.solvers.popitem(last=False)
+    prob.solvers.move_to_end(okey)
     return solver
 
 
