@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -14,8 +15,8 @@ from atlas_balance import AcrobotParams, forward_dynamics, make_controller
 from atlas_balance.analysis.capture import capture_constants, capture_lean_bound
 from atlas_balance.analysis.compare import max_recoverable_lean
 from atlas_balance.analysis.limit import (
-    LimitError, Limits, LimitSettings, OptionalDependencyError, casadi_dynamics, effective_bounds,
-    inside_boundary, max_recoverable_scale, replay,
+    LimitError, Limits, LimitSettings, OptionalDependencyError, SliceBoundary, casadi_dynamics,
+    effective_bounds, inside_boundary, max_recoverable_scale, replay,
 )
 from atlas_balance.errors import InputError
 from atlas_balance.model.gravity import fit_gravity_model
@@ -28,8 +29,8 @@ FAST = LimitSettings(horizon=3.0, n_intervals=60, step=5e-3, replay_rate=200.0)
 
 @pytest.fixture(scope="module")
 def limit_06():
-    """The optimised lean at rest (positive direction) with |q2| <= 0.6 rad, shaped like the
-    output of physical_limit (the negative direction is checked through the CLI test)."""
+    """The optimised lean at rest (positive direction) with |q2| <= 0.6 rad, with the fields of
+    physical_limit's answer as a dict (the negative direction is checked through the CLI test)."""
     pytest.importorskip("casadi", reason="casadi extra not installed (atlas-balance[optimize])")
     p = AcrobotParams.seed_example()
     lim = Limits(q2_max=0.6)
@@ -105,7 +106,7 @@ def test_optimised_limit_is_feasible_on_replay(seed_params, limit_06):
     for key in ("positive",):
         sol = r["solutions"][key]
         rp = replay(seed_params, sol, lim)
-        assert rp.ok, rp.summary()
+        assert rp.ok, rp.to_json()
         assert rp.final_error < 1e-3
         assert rp.max_abs_q2 <= 0.6 * (1 + 1e-3)
         assert rp.max_abs_q1 < math.pi / 2
@@ -129,11 +130,46 @@ def test_no_controller_beats_the_physical_limit(seed_params, limit_06):
         assert lean <= best, name
 
 
+# a tiny problem (10 intervals of 0.1 s, RK4 step 20 ms): built in well under a second
+TINY = LimitSettings(horizon=1.0, n_intervals=10, step=0.02, replay_rate=50.0)
+
+
+def test_nlp_is_built_once_per_problem(seed_params):
+    """Solves with different iteration limits (a search's feasibility and maximisation solves)
+    and different limits share one symbolic problem and its derivatives, with one solver per
+    iteration limit; the shared solver gives the numbers of one built on its own; the cache
+    is bounded."""
+    pytest.importorskip("casadi")
+    from atlas_balance.analysis.limit import problem
+
+    problem._CACHE.clear()
+    b0 = dict(problem._BUILDS)
+    x0, lim = np.array([0.01, 0.0, 0.0, 0.0]), Limits(q2_max=0.6)
+    problem._solve(seed_params, np.zeros(4), x0, lim, replace(TINY, max_iter=300), False)
+    shared = problem._solve(seed_params, np.zeros(4), x0, lim, TINY, False)
+    sol = max_recoverable_scale(seed_params, (1.0, 0.0, 0.0, 0.0), Limits(q2_max=0.5, q2d_max=12.0), TINY)
+    assert sol.success and shared.success
+    assert problem._BUILDS["problems"] - b0["problems"] == 1
+    assert problem._BUILDS["solvers"] - b0["solvers"] == 2  # max_iter 300 and 3000
+    problem._CACHE.clear()
+    fresh = problem._solve(seed_params, np.zeros(4), x0, lim, TINY, False)
+    assert fresh.iterations == shared.iterations
+    np.testing.assert_array_equal(fresh.x, shared.x)
+    np.testing.assert_array_equal(fresh.tau, shared.tau)
+    for k in range(problem._MAX_PROBLEMS + 1):  # the effort weight is a constant of the problem
+        problem._builder(seed_params, replace(TINY, effort_weight=(k + 2) * 1e-7))
+    assert len(problem._CACHE) == problem._MAX_PROBLEMS
+    assert problem._problem_key(seed_params, TINY) not in problem._CACHE  # least recently used
+    for k in range(problem._MAX_SOLVERS + 1):
+        problem._builder(seed_params, replace(TINY, max_iter=100 + k))
+    assert len(problem._CACHE[problem._problem_key(seed_params, TINY)].solvers) == problem._MAX_SOLVERS
+
+
 def test_inside_boundary_star_polygon():
     # a diamond of radius 1 in scaled units
-    b = {"axes": ("q1", "q1d"), "fixed": {}, "scales": (0.1, 0.5),
-         "angles": np.array([0, 0.5, 1, 1.5]) * np.pi,
-         "points": np.array([[0.1, 0], [0, 0.5], [-0.1, 0], [0, -0.5]]), "radius": np.ones(4)}
+    b = SliceBoundary(axes=("q1", "q1d"), fixed={}, scales=(0.1, 0.5), angles=np.array([0, 0.5, 1, 1.5]) * np.pi,
+                      points=np.array([[0.1, 0], [0, 0.5], [-0.1, 0], [0, -0.5]]), radius=np.ones(4),
+                      success=np.ones(4, dtype=bool), clipped=np.zeros(4, dtype=bool))
     assert inside_boundary(b, 0.0, 0.0)
     assert inside_boundary(b, 0.04, 0.2)
     assert not inside_boundary(b, 0.06, 0.3)
