@@ -29,7 +29,7 @@ def _plain(params, name, states, duration, options=None):
 
 
 def _js(obj):
-    from atlas_balance.cli.common import json_clean
+    from atlas_balance.output import json_clean
 
     return json.dumps(json_clean(obj), sort_keys=True)
 

@@ -3,7 +3,8 @@
 Every subcommand module defines ``register(subparsers)`` which adds its parser and sets
 ``func=run`` where ``run(args) -> int``.  Expected errors are raised as :class:`UsageError` (or
 any of ``USER_ERRORS``) and become one line on stderr with exit status 2, never a traceback.
-Output files are written atomically (:func:`atomic_write`): never half-written.
+Output files are written atomically, never half-written: :mod:`atlas_balance.output` (its
+helpers are imported here too, for the commands).
 """
 
 from __future__ import annotations
@@ -11,14 +12,21 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import sys
-import tempfile
-from contextlib import contextmanager
-from pathlib import Path
 
 from ..errors import InputError
 from ..model.params import AcrobotParams, load_params
+from ..output import (
+    OutputPathError, atomic_path, atomic_write, check_output_path, json_clean, save_json,
+)
+
+__all__ = [
+    "UsageError", "USER_ERRORS", "ArgumentParser", "finite_float", "nonneg_float_or_inf", "check_suffix",
+    "positive_float", "positive_int", "add_params_arg", "add_limit_args", "add_rate_args",
+    "params_from_args", "print_json", "fail",
+    # atlas_balance.output's, for the commands
+    "OutputPathError", "atomic_path", "atomic_write", "check_output_path", "json_clean", "save_json",
+]
 
 
 class UsageError(InputError):
@@ -107,85 +115,8 @@ def params_from_args(args) -> AcrobotParams:
     return load_params(args.params)
 
 
-def json_clean(obj):
-    """Replace non-finite floats by None so the output is strict JSON."""
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {str(k): json_clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [json_clean(v) for v in obj]
-    if hasattr(obj, "tolist"):
-        return json_clean(obj.tolist())
-    return obj
-
-
 def print_json(obj) -> None:
     print(json.dumps(json_clean(obj), indent=2))
-
-
-def save_json(path: str | Path, obj) -> None:
-    """Write ``obj`` as strict JSON (see :func:`json_clean`) to ``path``, atomically."""
-    with atomic_write(path, "w") as fh:
-        json.dump(json_clean(obj), fh, indent=2)
-
-
-@contextmanager
-def atomic_write(path: str | Path, mode: str = "wb"):
-    """Yield a temporary file next to ``path``; rename it into place only on success."""
-    path = Path(path)
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.exists():
-        raise UsageError(f"output folder {str(parent)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(dir=parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    _public_mode(tmp)
-    try:
-        with open(tmp, mode) as fh:
-            yield fh
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-
-
-def atomic_path(path: str | Path):
-    """Like :func:`atomic_write` but yields a temporary *path* (for savers that take a name)."""
-    return _AtomicPath(Path(path))
-
-
-class _AtomicPath:
-    def __init__(self, path: Path):
-        self.path = path
-
-    def __enter__(self):
-        parent = self.path.parent if str(self.path.parent) else Path(".")
-        if not parent.exists():
-            raise UsageError(f"output folder {str(parent)!r} does not exist")
-        fd, self.tmp = tempfile.mkstemp(dir=parent, prefix=f".{self.path.stem}.", suffix=self.path.suffix)
-        os.close(fd)
-        _public_mode(self.tmp)
-        return Path(self.tmp)
-
-    def __exit__(self, exc_type, exc, tb):
-        if exc_type is None:
-            os.replace(self.tmp, self.path)
-        else:
-            try:
-                os.unlink(self.tmp)
-            except OSError:
-                pass
-        return False
-
-
-def _public_mode(tmp) -> None:
-    """mkstemp creates 0600 files; give the output the permissions a plain open() would."""
-    mask = os.umask(0)
-    os.umask(mask)
-    os.chmod(tmp, 0o666 & ~mask)
 
 
 def fail(message: str) -> int:

@@ -18,6 +18,7 @@ from ..analysis import experiments as ex  # noqa: E402
 from ..controllers.kernels import PHASE_NAMES  # noqa: E402
 from ..model.dynamics import displacement  # noqa: E402
 from ..model.gravity import equilibrium_q1, fit_gravity_model, gravity_load_grid  # noqa: E402
+from ..output import atomic_path  # noqa: E402
 
 PHASE_COLOURS = ("tab:blue", "tab:green", "tab:purple", "tab:green", "tab:cyan", "k")
 
@@ -157,8 +158,6 @@ def note_figures(params) -> dict:
 
 def save_figures(figs: dict, outdir: str | Path, dpi: int = 110) -> list[Path]:
     """Write each figure atomically into outdir (created if needed)."""
-    from ..cli.common import atomic_path
-
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     written = []

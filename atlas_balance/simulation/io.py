@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from ..output import atomic_path, json_clean
 
 
 def _columns(result) -> dict:
@@ -26,8 +27,6 @@ def _header(result) -> dict:
 
 def save_result(result, path: str | Path) -> Path:
     """Write ``result`` to ``path`` (.csv or .npz), atomically (no half-written file)."""
-    from ..cli.common import atomic_path, json_clean
-
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".csv", ".npz"):
