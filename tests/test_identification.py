@@ -184,7 +184,7 @@ def test_computed_matches_measured_on_3d_simulation(atlas_urdf, mujoco):
     add a few N m); the fast-move slope within 8 % of -M12/M11 (the fit absorbs gravity drift
     with a quadratic in t, Coriolis terms remain)."""
     from atlas_balance.atlas import AtlasBalance
-    from atlas_balance.identification.experiments import compare, fast_moves, static_gravity_grid
+    from atlas_balance.atlas.experiments import compare, fast_moves, static_gravity_grid
 
     ab = AtlasBalance(atlas_urdf)
     assert float(np.sum(ab.am.model.body_mass)) == pytest.approx(174.308, abs=1e-3)

@@ -76,7 +76,7 @@ def run(args) -> int:
     out = ident.to_dict()
     if args.measure:
         from ..atlas.sim import AtlasBalance
-        from ..identification.experiments import compare, fast_moves, static_gravity_grid
+        from ..atlas.experiments import compare, fast_moves, static_gravity_grid
 
         ab = AtlasBalance(robot=robot, stance=args.stance, posture=args.posture, lift=args.lift)
         static = static_gravity_grid(ab)

@@ -1,5 +1,5 @@
-"""Reduce a multibody robot (URDF) to the seven acrobot parameters; measure them by experiment
-on the 3D simulation (:mod:`.experiments`, needs MuJoCo)."""
+"""Reduce a multibody robot (URDF) to the seven acrobot parameters. Measuring them by experiment
+on the 3D simulation (needs MuJoCo) is :mod:`atlas_balance.atlas.experiments`."""
 
 from .reduce import (
     FIT_Q1, FIT_Q2, POSTURE_PRESETS, STANCES, Bodies, Identification, IdentificationError,

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .reduce import FIT_Q1, FIT_Q2
+from ..identification.reduce import FIT_Q1, FIT_Q2
 
 
 def static_gravity_grid(ab, n1: int = 7, n2: int = 7, settle: float = 1.0,
@@ -35,7 +35,7 @@ def static_gravity_grid(ab, n1: int = 7, n2: int = 7, settle: float = 1.0,
     very same poses.
     """
     from ..model.dynamics import gravity_load
-    from ..atlas.model import import_mujoco, place, weld_foot
+    from .model import import_mujoco, place, weld_foot
 
     mujoco = import_mujoco()
     am, m, ids = ab.am, ab.am.model, ab.am.ids
