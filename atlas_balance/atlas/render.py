@@ -1,6 +1,9 @@
 """Offscreen rendering of a recorded 3D run with MuJoCo's renderer (needs an OpenGL context:
 EGL works headless on many machines; ``render_run`` raises :class:`RenderUnavailable`
-otherwise and the caller falls back to a stick-figure animation)."""
+otherwise and the caller falls back to the stick-figure animation of
+:mod:`atlas_balance.plotting.atlas_plots`). PNG strips and GIFs are written with pillow; an MP4
+is encoded by :func:`atlas_balance.plotting.atlas_plots.save_frames_video` (matplotlib and
+ffmpeg), imported inside :func:`render_run` only: this module never imports matplotlib."""
 
 from __future__ import annotations
 
@@ -57,18 +60,9 @@ def render_run(ab, qpos_frames, path, width: int = 320, height: int = 400, fps: 
 
         if shutil.which("ffmpeg") is None:
             raise RenderUnavailable("ffmpeg not found for MP4")
-        import matplotlib
+        from ..plotting.atlas_plots import save_frames_video  # matplotlib lives in plotting/
 
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-        from matplotlib import animation
-
-        fig = plt.figure(figsize=(width / 100, height / 100), dpi=100)
-        im = plt.imshow(images[0])
-        plt.axis("off")
-        anim = animation.FuncAnimation(fig, lambda i: im.set_data(images[i]), frames=len(images))
-        anim.save(str(path), writer=animation.FFMpegWriter(fps=fps))
-        plt.close(fig)
+        save_frames_video(images, path, fps)
         return f"MuJoCo-rendered video {path} (MP4, {len(images)} frames)"
     from PIL import Image
 

@@ -1,5 +1,7 @@
-"""Figures of the Atlas work: a 3D balance run, the identification experiments, and a
-stick-figure animation of a run (the machine has no OpenGL for MuJoCo's renderer)."""
+"""Figures of the Atlas work: a 3D balance run, the identification experiments, a
+stick-figure animation of a run (the fallback when there is no OpenGL for MuJoCo's renderer),
+and the MP4 encoding of MuJoCo-rendered frames (:func:`save_frames_video`, used by
+:func:`atlas_balance.atlas.render.render_run`)."""
 
 from __future__ import annotations
 
@@ -146,3 +148,19 @@ def stick_animation(frames, parents, path, foot_edges=None, fps: int = 20) -> st
     fig.savefig(path)
     plt.close(fig)
     return f"stick-figure strip {path} (PNG, {n} frames)"
+
+
+def save_frames_video(images, path, fps: int = 20) -> None:
+    """Encode rendered RGB frames (``images``: equal-size height x width x 3 arrays, as from
+    :func:`atlas_balance.atlas.render.render_run`) into an MP4 at ``path`` with ffmpeg; one
+    figure pixel per image pixel, no axes."""
+    plt = _plt()
+    from matplotlib import animation
+
+    height, width = images[0].shape[:2]
+    fig = plt.figure(figsize=(width / 100, height / 100), dpi=100)
+    im = plt.imshow(images[0])
+    plt.axis("off")
+    anim = animation.FuncAnimation(fig, lambda i: im.set_data(images[i]), frames=len(images))
+    anim.save(str(path), writer=animation.FFMpegWriter(fps=fps))
+    plt.close(fig)
