@@ -42,7 +42,7 @@ def _folder(path: Path) -> str:
 def test_the_scan_sees_imports():
     render = _imports(PACKAGE / "atlas" / "render.py")
     assert "atlas_balance.atlas.model" in render and "numpy" in render
-    assert "matplotlib" in " ".join(_imports(PACKAGE / "plotting" / "figures.py"))
+    assert "matplotlib.pyplot" in _imports(PACKAGE / "plotting" / "_mpl.py")  # inside a function
 
 
 @pytest.mark.parametrize("path", [p for p in MODULES if _folder(p) != "plotting"], ids=lambda p: str(p.relative_to(PACKAGE)))

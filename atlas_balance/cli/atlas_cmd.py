@@ -113,10 +113,11 @@ def run(args) -> int:
         with atomic_path(args.out) as tmp:
             res.save_npz(tmp)
     if args.plot:
+        from ..plotting import close_figure
         from ..plotting.atlas_plots import plot_atlas_run
 
         with atomic_path(args.plot) as tmp:
-            plot_atlas_run(res, tmp, summary["acrobot_prediction"])
+            close_figure(plot_atlas_run(res, tmp, summary["acrobot_prediction"]))
     if args.video:
         summary["video"] = _video(ab, frames, args.video)
     if args.json:

@@ -87,10 +87,11 @@ def run(args) -> int:
                               physical_area=args.physical_area, n_rays=rays, refine_rays=refine, limit_settings=settings,
                               progress=_progress if args.verbose else None)
     if plot is not None:
+        from ..plotting import close_figure
         from ..plotting.compare_plots import plot_comparison
 
         with atomic_path(plot) as tmp:
-            plot_comparison(res, tmp)
+            close_figure(plot_comparison(res, tmp))
     if args.json:
         out = res.summary()
         out["plot"] = plot

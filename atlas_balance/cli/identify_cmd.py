@@ -87,10 +87,11 @@ def run(args) -> int:
             "comparison": compare(ab.ident, static, moves),
         }
         if args.plot:
+            from ..plotting import close_figure
             from ..plotting.atlas_plots import plot_identification
 
             with atomic_path(args.plot) as tmp:
-                plot_identification(static, moves, tmp)
+                close_figure(plot_identification(static, moves, tmp))
     if args.out:
         with atomic_path(args.out) as tmp:
             tmp.write_text(params_file_text(ident, fmt))

@@ -146,10 +146,11 @@ def run(args) -> int:
         boundary = None
         if args.limit_overlay:
             boundary = _limit_boundary(params, result, args)
+        from ..plotting import close_figure
         from ..plotting.roa_plots import plot_roa
 
         with atomic_path(args.plot) as tmp:
-            plot_roa(result, tmp, params, q2_limit=args.q2_limit, limit_boundary=boundary)
+            close_figure(plot_roa(result, tmp, params, q2_limit=args.q2_limit, limit_boundary=boundary))
         summary["plot"] = args.plot
     if args.json:
         print_json(summary)

@@ -102,10 +102,11 @@ def run(args) -> int:
     if args.out:
         save_json(args.out, report)
     if args.plot:
+        from ..plotting import close_figure
         from ..plotting.robustness_plots import plot_robustness
 
         with atomic_path(args.plot) as tmp:
-            plot_robustness(report, tmp)
+            close_figure(plot_robustness(report, tmp))
     _print_summary(report)
     if args.out:
         print(f"saved   {args.out}")

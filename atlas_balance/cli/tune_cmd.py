@@ -144,10 +144,11 @@ def run(args) -> int:
     if args.out:
         save_json(args.out, report)
     if args.plot:
+        from ..plotting import close_figure
         from ..plotting.tune_plots import plot_tuning
 
         with atomic_path(args.plot) as tmp:
-            plot_tuning(report, tmp)
+            close_figure(plot_tuning(report, tmp))
     d, b = report["default"], report["best"]
     print(f"controller      {report['controller']}  ({report['method']}, seed {report['seed']}, "
           f"{len(report['candidates'])} candidates)")

@@ -9,20 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from . import _mpl
 
 
-def plot_atlas_run(result, path, prediction=None) -> None:
-    """Angles, torques and the COM against the foot edges of one 3D run."""
-    plt = _plt()
-    fig, ax = plt.subplots(3, 1, figsize=(8, 9), sharex=True)
+def plot_atlas_run(result, path=None, prediction=None, *, fig=None):
+    """Angles, torques and the COM against the foot edges of one 3D run (three panels); saved
+    to ``path`` if given. Returns the figure."""
+    own = fig is None
+    fig = _mpl.figure(fig, figsize=(8, 9))
+    ax = fig.subplots(3, 1, sharex=True)
     t = result.t
     ax[0].plot(t, result.q[:, 0], label="q1 (lean from balanced pose)")
     ax[0].plot(t, result.q[:, 1], label="q2 (waist)")
@@ -43,16 +38,20 @@ def plot_atlas_run(result, path, prediction=None) -> None:
     ax[2].set_ylabel("m (+ = left)")
     ax[2].set_xlabel("t [s]")
     ax[2].legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    if own:
+        fig.tight_layout()
+    if path is not None:
+        fig.savefig(path)
+    return fig
 
 
-def plot_identification(static: dict, moves: dict, path) -> None:
+def plot_identification(static: dict, moves: dict, path=None, *, fig=None):
     """Measured vs computed gravity loads with the equilibrium line (Figs 4-5), and q1 against
-    q2 for fast waist moves (Figs 6-7)."""
-    plt = _plt()
-    fig, ax = plt.subplots(1, 3, figsize=(14, 4.2))
+    q2 for fast waist moves (Figs 6-7): three panels; saved to ``path`` if given. Returns the
+    figure."""
+    own = fig is None
+    fig = _mpl.figure(fig, figsize=(14, 4.2))
+    ax = fig.subplots(1, 3)
     q1, q2 = np.array(static["q1"]), np.array(static["q2"])
     gm, gc = np.array(static["g_measured"]), np.array(static["g_computed"])
     sc = ax[0].scatter(q2, q1, c=gm, cmap="coolwarm")
@@ -75,16 +74,18 @@ def plot_identification(static: dict, moves: dict, path) -> None:
     ax[2].set_xlabel("q2 [rad]")
     ax[2].set_ylabel("q1 [rad]")
     ax[2].set_title(f"fast moves: slope {moves['slope']:.3f} (-M12/M11 {moves['expected']:.3f})")
-    fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    if own:
+        fig.tight_layout()
+    if path is not None:
+        fig.savefig(path)
+    return fig
 
 
 def stick_animation(frames, parents, path, foot_edges=None, fps: int = 20) -> str:
     """Front view (y, z) stick figure of recorded body positions. ``frames``: [(t, xpos)];
     ``parents``: body parent ids. Writes a GIF (pillow), an MP4 only if ffmpeg exists, else a
     PNG strip. Returns a sentence saying what was written."""
-    plt = _plt()
+    plt = _mpl.pyplot()
     import shutil
 
     from matplotlib import animation
@@ -154,7 +155,7 @@ def save_frames_video(images, path, fps: int = 20) -> None:
     """Encode rendered RGB frames (``images``: equal-size height x width x 3 arrays, as from
     :func:`atlas_balance.atlas.render.render_run`) into an MP4 at ``path`` with ffmpeg; one
     figure pixel per image pixel, no axes."""
-    plt = _plt()
+    plt = _mpl.pyplot()
     from matplotlib import animation
 
     height, width = images[0].shape[:2]

@@ -5,20 +5,22 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _mpl
+
 _COLOURS = {"none": "0.5", "lqr": "tab:blue", "sliding-torque": "tab:orange", "sliding-pd": "tab:green",
             "switching": "tab:red"}
 
 
-def plot_comparison(result, path, title: str | None = None) -> None:
-    """Save the comparison figure (PNG) to ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    from matplotlib.patches import Patch
+def plot_comparison(result, path=None, title: str | None = None, *, fig=None):
+    """The comparison figure of a :class:`~atlas_balance.analysis.compare.CompareResult`: the
+    ROAs on the standard slice over the physical limit, and the fractions of the limit each
+    controller reaches (two panels); saved (PNG) to ``path`` if given. Returns the figure."""
     from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
 
-    fig, (ax, bx) = plt.subplots(1, 2, figsize=(12, 5), gridspec_kw={"width_ratios": [1.2, 1]})
+    own = fig is None
+    fig = _mpl.figure(fig, figsize=(12, 5))
+    ax, bx = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.2, 1]})
     A, B = result.grid_a, result.grid_b
     a_name, b_name = result.slice["axes"]
     ax.contourf(A, B, result.physical_mask.astype(float), levels=[0.5, 1.5], colors=["0.88"])
@@ -60,6 +62,8 @@ def plot_comparison(result, path, title: str | None = None) -> None:
 
     fig.suptitle(title or (f"controllers vs physical limit: |q2| {fmt(lim['q2_max'], 'rad')}, "
                            f"|tau2| {fmt(lim['tau_max'], 'N m')}, |q2_dot| {fmt(lim['q2d_max'], 'rad/s')}"))
-    fig.tight_layout()
-    fig.savefig(path, dpi=110, format="png")
-    plt.close(fig)
+    if own:
+        fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110, format="png")
+    return fig

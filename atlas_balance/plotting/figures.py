@@ -1,39 +1,37 @@
 """The note's Figs 5-16, one PNG per figure, axes labelled with units.
 
-Each ``fig_*`` function takes data (params, results) and returns a matplotlib Figure;
-:func:`write_note_figures` runs the experiments and writes them all.
+Each ``fig_*`` function takes data (params, results) and returns a matplotlib Figure, drawn
+into ``ax`` (one axes) or ``fig`` (several panels) when given (see :mod:`atlas_balance.plotting`);
+:func:`note_figures` runs the experiments and makes them all, :func:`save_figures` writes them.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..analysis import experiments as ex  # noqa: E402
-from ..controllers.kernels import PHASE_NAMES  # noqa: E402
-from ..model.dynamics import displacement  # noqa: E402
-from ..model.gravity import equilibrium_q1, fit_gravity_model, gravity_load_grid  # noqa: E402
-from ..output import atomic_path  # noqa: E402
+from ..analysis import experiments as ex
+from ..controllers.kernels import PHASE_NAMES
+from ..model.dynamics import displacement
+from ..model.gravity import equilibrium_q1, fit_gravity_model, gravity_load_grid
+from ..output import atomic_path
+from . import _mpl, close_figure
 
 PHASE_COLOURS = ("tab:blue", "tab:green", "tab:purple", "tab:green", "tab:cyan", "k")
 
 
-def _new(title, figsize=(6.4, 4.4)):
-    fig, ax = plt.subplots(figsize=figsize, constrained_layout=True)
+def _new(title, ax=None, figsize=(6.4, 4.4)):
+    fig, ax = _mpl.axes(ax, figsize=figsize, constrained_layout=True)
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     return fig, ax
 
 
-def fig5_gravity_load(params, fit=None):
+def fig5_gravity_load(params, fit=None, *, ax=None):
     """Lines of constant g(1) every 1 N m (blue) and of the linear fit (red); g(1) = 0 in black."""
     fit = fit or fit_gravity_model(params)
-    fig, ax = _new("Fig 5: gravity load g(1) and its linear model")
+    fig, ax = _new("Fig 5: gravity load g(1) and its linear model", ax)
     Q1, Q2, G = gravity_load_grid(params, (-0.4, 0.4), (-1.5, 1.5))
     levels = np.arange(-8, 9, 1.0)
     ax.contour(Q2, Q1, G, levels=levels, colors="tab:blue", linewidths=0.8, negative_linestyles="solid")
@@ -49,9 +47,10 @@ def fig5_gravity_load(params, fit=None):
     return fig
 
 
-def fig_oscillation(params, exp: ex.OscillationExperiment, number: int):
+def fig_oscillation(params, exp: ex.OscillationExperiment, number: int, *, ax=None):
+    """q1 against q2 under the square-wave waist torque, with the fitted slope (Figs 6-7)."""
     label = "with" if number == 7 else "without"
-    fig, ax = _new(f"Fig {number}: q1 vs q2, square-wave waist torque ({label} Coriolis)")
+    fig, ax = _new(f"Fig {number}: q1 vs q2, square-wave waist torque ({label} Coriolis)", ax)
     r = exp.result
     ax.plot(r.q[:, 1], r.q[:, 0], lw=1.2, label="simulated")
     q2 = r.q[:, 1]
@@ -66,8 +65,9 @@ def fig_oscillation(params, exp: ex.OscillationExperiment, number: int):
     return fig
 
 
-def fig8_switching(params, result):
-    fig, ax = _new("Fig 8: switching strategy, lean - freeze - reverse - freeze - straighten")
+def fig8_switching(params, result, *, ax=None):
+    """The switching run in the (q2, q1) plane, coloured by phase, over g(1) contours."""
+    fig, ax = _new("Fig 8: switching strategy, lean - freeze - reverse - freeze - straighten", ax)
     Q1, Q2, G = gravity_load_grid(params, (-0.45, 0.45), (-1.4, 1.4))
     ax.contour(Q2, Q1, G, levels=[-2, -1, 1, 2], colors="tab:red", linewidths=0.6)
     q2 = np.linspace(-1.4, 1.4, 301)
@@ -85,8 +85,10 @@ def fig8_switching(params, result):
     return fig
 
 
-def fig_states(result, number: int, title: str):
-    fig, axs = plt.subplots(4, 1, figsize=(6.4, 6.4), sharex=True, constrained_layout=True)
+def fig_states(result, number: int, title: str, *, fig=None):
+    """D, h, g and g_dot against time, four panels sharing the time axis (Figs 9, 14)."""
+    fig = _mpl.figure(fig, figsize=(6.4, 6.4), constrained_layout=True)
+    axs = fig.subplots(4, 1, sharex=True)
     fig.suptitle(f"Fig {number}: {title}")
     labels = (("D", "D [kg m^2 rad]"), ("h", "h [kg m^2/s]"), ("g", "g = -g(1) [N m]"), ("g_dot", "g_dot [N m/s]"))
     for ax, (key, lab) in zip(axs, labels):
@@ -97,8 +99,9 @@ def fig_states(result, number: int, title: str):
     return fig
 
 
-def fig_angles(result, number: int, title: str):
-    fig, ax = _new(f"Fig {number}: {title}")
+def fig_angles(result, number: int, title: str, *, ax=None):
+    """q1, q2 (and the q2 command when the run used the PD interface) against time."""
+    fig, ax = _new(f"Fig {number}: {title}", ax)
     ax.plot(result.t, result.q[:, 0], label="q1 (lean)")
     ax.plot(result.t, result.q[:, 1], label="q2 (waist)")
     if np.any(result.setpoints["kp"] > 0):
@@ -109,24 +112,27 @@ def fig_angles(result, number: int, title: str):
     return fig
 
 
-def fig_accel(result, number: int, title: str):
-    fig, ax = _new(f"Fig {number}: {title}")
+def fig_accel(result, number: int, title: str, *, ax=None):
+    """The commanded waist acceleration u against time."""
+    fig, ax = _new(f"Fig {number}: {title}", ax)
     ax.plot(result.t, result.internals["u"])
     ax.set_xlabel("time [s]")
     ax.set_ylabel("commanded q2_ddot, u [rad/s^2]")
     return fig
 
 
-def fig_torque(result, number: int, title: str):
-    fig, ax = _new(f"Fig {number}: {title}")
+def fig_torque(result, number: int, title: str, *, ax=None):
+    """The waist torque tau2 against time."""
+    fig, ax = _new(f"Fig {number}: {title}", ax)
     ax.plot(result.t, result.tau2)
     ax.set_xlabel("time [s]")
     ax.set_ylabel("waist torque tau2 [N m]")
     return fig
 
 
-def fig_sigma(result, number: int, title: str):
-    fig, ax = _new(f"Fig {number}: {title}")
+def fig_sigma(result, number: int, title: str, *, ax=None):
+    """The sliding constraint sigma(x) against time, with the reach time."""
+    fig, ax = _new(f"Fig {number}: {title}", ax)
     ax.plot(result.t, result.internals["sigma"])
     if np.isfinite(result.reach_time):
         ax.axvline(result.reach_time, color="r", ls=":", label=f"reached at {result.reach_time:.2f} s")
@@ -157,7 +163,7 @@ def note_figures(params) -> dict:
 
 
 def save_figures(figs: dict, outdir: str | Path, dpi: int = 110) -> list[Path]:
-    """Write each figure atomically into outdir (created if needed)."""
+    """Write each figure atomically into outdir (created if needed), then close it."""
     outdir = Path(outdir)
     outdir.mkdir(parents=True, exist_ok=True)
     written = []
@@ -165,14 +171,15 @@ def save_figures(figs: dict, outdir: str | Path, dpi: int = 110) -> list[Path]:
         path = outdir / name
         with atomic_path(path) as tmp:
             fig.savefig(tmp, dpi=dpi, format="png")
-        plt.close(fig)
+        close_figure(fig)
         written.append(path)
     return written
 
 
-def run_figure(result, title: str | None = None):
-    """A four-panel overview of any run: angles, rates, torque, sigma."""
-    fig, axs = plt.subplots(2, 2, figsize=(9, 6), sharex=True, constrained_layout=True)
+def run_figure(result, title: str | None = None, *, fig=None):
+    """A four-panel overview of any run: angles, rates, torque, D and h."""
+    fig = _mpl.figure(fig, figsize=(9, 6), constrained_layout=True)
+    axs = fig.subplots(2, 2, sharex=True)
     fig.suptitle(title or f"{result.controller.get('controller')}: {result.status}")
     axs[0, 0].plot(result.t, result.q[:, 0], label="q1")
     axs[0, 0].plot(result.t, result.q[:, 1], label="q2")

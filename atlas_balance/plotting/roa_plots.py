@@ -8,6 +8,7 @@ import math
 import numpy as np
 
 from ..simulation.kernels import STATUS_NAMES
+from . import _mpl
 
 STATUS_COLOURS = {
     "balanced": "#2ca02c",
@@ -44,16 +45,15 @@ def _capture_overlay(ax, params, axes, fixed, q2_limit, xlim, ylim, n=201):
 
 
 def plot_roa(result, path, params, q2_limit: float | None = None, title: str | None = None,
-             limit_boundary: dict | None = None) -> None:
-    """Save the ROA map of a :class:`~atlas_balance.analysis.roa.RoaResult` to ``path``."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+             limit_boundary: dict | None = None, *, ax=None):
+    """The ROA map of a :class:`~atlas_balance.analysis.roa.RoaResult`: statuses coloured, the
+    linear capture bound and (``limit_boundary``) the optimal-control limit drawn over them, the
+    legend below the axes. Saved to ``path`` unless it is None. Returns the figure."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
-    fig, ax = plt.subplots(figsize=(7.0, 6.4))
+    own = ax is None
+    fig, ax = _mpl.axes(ax, figsize=(7.0, 6.4))
     cmap = ListedColormap([STATUS_COLOURS[s] for s in STATUS_NAMES])
     codes = result.batch.status_code
     if result.kind == "grid":
@@ -100,6 +100,8 @@ def plot_roa(result, path, params, q2_limit: float | None = None, title: str | N
                  + (f" ({fx})" if fx else ""))
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=7,
               framealpha=0.85)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120, bbox_inches="tight")  # keep the legend below the axes in the file
-    plt.close(fig)
+    if own:
+        fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120, bbox_inches="tight")  # keep the legend below the axes in the file
+    return fig

@@ -5,24 +5,25 @@ from __future__ import annotations
 
 import math
 
+from . import _mpl
+
 
 def _finite(v):
     return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
 
 
-def plot_robustness(report: dict, path) -> None:
-    """Write the figure of a :func:`atlas_balance.analysis.robustness.robustness_study` report."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def plot_robustness(report: dict, path=None, *, fig=None):
+    """The figure of a :func:`atlas_balance.analysis.robustness.robustness_study` report: one
+    panel per factor (success rate, median settle time on a twin axis) and the Monte Carlo
+    histogram; saved (PNG) to ``path`` if given. Returns the figure."""
     factors = report["factors"]
     mc = report.get("monte_carlo", {})
     n = len(factors) + (1 if mc.get("samples") else 0)
     ncol = 4 if n > 6 else max(1, min(n, 3))
     nrow = max(1, math.ceil(n / ncol))
-    fig, axes = plt.subplots(nrow, ncol, figsize=(3.6 * ncol, 2.8 * nrow), squeeze=False)
+    own = fig is None
+    fig = _mpl.figure(fig, figsize=(3.6 * ncol, 2.8 * nrow))
+    axes = fig.subplots(nrow, ncol, squeeze=False)
     flat = axes.ravel()
     for ax, (name, e) in zip(flat, factors.items()):
         levels = list(e["levels"])
@@ -78,6 +79,8 @@ def plot_robustness(report: dict, path) -> None:
     nom = report.get("nominal", {})
     fig.suptitle(f"robustness of {report.get('controller', '?')}: nominal success "
                  f"{nom.get('success_rate', float('nan')):.2f} on {nom.get('n', '?')} test states", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, format="png", dpi=110)
-    plt.close(fig)
+    if own:
+        fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, format="png", dpi=110)
+    return fig

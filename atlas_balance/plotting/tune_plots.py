@@ -3,21 +3,24 @@ far, and the test grid's recovered states under the default and the best gains."
 
 from __future__ import annotations
 
+from . import _mpl
+
 PHASE_COLOURS = {"default": "black", "global": "tab:blue", "local": "tab:orange", "de": "tab:purple"}
 
 
-def plot_tuning(report: dict, path) -> None:
-    """Write the figure of an :func:`atlas_balance.analysis.tune.tune` report."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+def plot_tuning(report: dict, path=None, *, fig=None):
+    """The figure of an :func:`atlas_balance.analysis.tune.tune` report: the candidates' scores
+    (one panel), with the default and best gains' maps of the test grid when the report has
+    them (three panels); saved to ``path`` if given. Returns the figure."""
     import numpy as np
+    from matplotlib.colors import ListedColormap
 
     cands = report["candidates"]
     maps = report.get("maps")
     ncol = 3 if maps else 1
-    fig, axes = plt.subplots(1, ncol, figsize=(4.6 * ncol, 3.8), squeeze=False)
+    own = fig is None
+    fig = _mpl.figure(fig, figsize=(4.6 * ncol, 3.8))
+    axes = fig.subplots(1, ncol, squeeze=False)
     ax = axes[0, 0]
     idx = np.array([c["index"] for c in cands])
     frac = np.array([c["success_fraction"] for c in cands])
@@ -37,7 +40,7 @@ def plot_tuning(report: dict, path) -> None:
         bound = report.get("capture_bound")
         for ax, key, label in ((axes[0, 1], "default_success", "default"), (axes[0, 2], "best_success", "best")):
             ok = np.asarray(maps[key], dtype=float)
-            ax.pcolormesh(q1, q1d, ok.T, cmap=matplotlib.colors.ListedColormap(["0.85", "tab:green"]),
+            ax.pcolormesh(q1, q1d, ok.T, cmap=ListedColormap(["0.85", "tab:green"]),
                           vmin=0, vmax=1, shading="nearest")
             if bound and len(q1d) > 1:
                 # the linear capture band |q1 + q1_dot / omega| < bound passes through the grid's corners
@@ -52,6 +55,8 @@ def plot_tuning(report: dict, path) -> None:
         if bound:
             axes[0, 2].plot([], [], color="tab:red", lw=1.0, label="linear capture bound")
             axes[0, 2].legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    if own:
+        fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
