@@ -5,9 +5,18 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
+from figcheck import assert_png_size, legend_texts, png_shape
 
 from atlas_balance.cli import main
+
+
+def _savefig_dpi():
+    import matplotlib
+
+    dpi = matplotlib.rcParams["savefig.dpi"]
+    return matplotlib.rcParams["figure.dpi"] if dpi == "figure" else dpi
 
 
 def _err(capsys):
@@ -105,7 +114,8 @@ def test_atlas_json(atlas_urdf, mujoco, tmp_path, capsys):
     assert d["max_abs_ankle_torque"] == 0.0
     assert d["max_abs_back_bkx"] < 0.5236
     assert d["status"] in ("balanced", "unsettled")
-    assert npz.stat().st_size > 0 and png.stat().st_size > 0
+    assert npz.stat().st_size > 0
+    assert_png_size(png, 8, 9, _savefig_dpi())  # decoded: plot_atlas_run's three panels
 
 
 def test_mujoco_missing_is_a_one_line_error(atlas_urdf, monkeypatch, capsys):
@@ -127,3 +137,87 @@ def test_atlas_video_png(atlas_urdf, mujoco, tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert png.stat().st_size > 1000
     assert str(png) in d["video"]
+    # decoded: 8 frames side by side, MuJoCo-rendered (320 x 400 each) or the stick-figure strip
+    size = {"MuJoCo-rendered": (400, 8 * 320), "stick-figure": (3 * _savefig_dpi(), 16 * _savefig_dpi())}
+    kind = "MuJoCo-rendered" if "MuJoCo-rendered strip" in d["video"] else "stick-figure"
+    h, w = png_shape(png)
+    assert abs(h - size[kind][0]) <= 1 and abs(w - size[kind][1]) <= 1, (d["video"], h, w)
+
+
+# --- the Atlas figures, from made-up runs (no MuJoCo needed) ---------------------------------
+def _atlas_run():
+    from types import SimpleNamespace
+
+    t = np.linspace(0.0, 2.0, 201)
+    return SimpleNamespace(t=t, q=np.stack([0.01 * np.cos(3 * t), 0.2 * np.sin(3 * t)], 1),
+                           waist_limits=(-0.5, 0.6), controller="lqr", lean=0.005, push=-2.0,
+                           status="balanced", back_torque=50 * np.sin(t), ankle_torque=0 * t,
+                           com_y=0.01 * np.cos(t), foot_edges=(-0.06, 0.07))
+
+
+def test_plot_atlas_run_figure(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from atlas_balance.plotting import close_figure
+    from atlas_balance.plotting.atlas_plots import plot_atlas_run
+
+    r = _atlas_run()
+    fig = plot_atlas_run(r, tmp_path / "a.png", {"status": "fell"})
+    angles, torques, com = fig.axes
+    assert angles.get_title() == "lqr: lean +0.0050 rad, push -2.0 N s -> balanced (acrobot: fell)"
+    q1, q2, hi, lo = angles.get_lines()
+    np.testing.assert_array_equal(q1.get_xdata(), r.t)
+    np.testing.assert_array_equal(q2.get_ydata(), r.q[:, 1])
+    assert list(hi.get_ydata()) == [0.6, 0.6] and list(lo.get_ydata()) == [-0.5, -0.5]
+    assert legend_texts(angles) == ["q1 (lean from balanced pose)", "q2 (waist)", "back_bkx limits (as q2)"]
+    np.testing.assert_array_equal(torques.get_lines()[0].get_ydata(), r.back_torque)
+    assert legend_texts(torques) == ["back_bkx torque", "stance ankle roll torque"]
+    assert [list(line.get_ydata()) for line in com.get_lines()[1:]] == [[-0.06, -0.06], [0.07, 0.07]]
+    assert com.get_xlabel() == "t [s]"
+    assert_png_size(tmp_path / "a.png", 8, 9, _savefig_dpi())
+    close_figure(fig)
+    fig = plot_atlas_run(r)  # no prediction, no file
+    assert fig.axes[0].get_title().endswith("-> balanced") and list(tmp_path.iterdir()) == [tmp_path / "a.png"]
+    close_figure(fig)
+    given = plt.figure()
+    assert plot_atlas_run(r, fig=given) is given and len(given.axes) == 3
+    plt.close(given)
+
+
+def _frames():
+    parents = [0, 0, 1, 2, 2]
+    frames = [(k * 0.05, np.array([[0, 0, 0], [0, 0.01 * k, 0.1], [0, 0.02 * k, 0.9], [0, 0.3, 1.2],
+                                   [0, -0.3, 1.2]], float)) for k in range(10)]
+    return frames, parents
+
+
+def test_stick_animation_strip_and_gif(tmp_path):
+    import matplotlib.pyplot as plt
+
+    from atlas_balance.plotting.atlas_plots import stick_animation
+
+    frames, parents = _frames()
+    before = set(plt.get_fignums())
+    note = stick_animation(frames, parents, tmp_path / "s.png")
+    assert note == f"stick-figure strip {tmp_path / 's.png'} (PNG, 8 frames)"
+    h, w = png_shape(tmp_path / "s.png")  # 8 panels of 2 x 3 in
+    assert abs(h - 3 * _savefig_dpi()) <= 1 and abs(w - 16 * _savefig_dpi()) <= 1
+    note = stick_animation(frames, parents, tmp_path / "s.gif", fps=10)
+    if note.startswith("stick-figure animation"):
+        from PIL import Image
+
+        with Image.open(tmp_path / "s.gif") as im:
+            assert im.n_frames == len(frames) and im.size == (400, 500)  # 4 x 5 in at 100 dpi
+    assert set(plt.get_fignums()) == before  # an animation writer closes what it drew
+
+
+def test_save_frames_video(tmp_path):
+    import shutil
+
+    if shutil.which("ffmpeg") is None:
+        pytest.skip("ffmpeg not installed")
+    from atlas_balance.plotting.atlas_plots import save_frames_video
+
+    images = [np.full((40, 32, 3), 20 * k, np.uint8) for k in range(5)]
+    save_frames_video(images, tmp_path / "v.mp4", fps=5)
+    assert (tmp_path / "v.mp4").stat().st_size > 0

@@ -6,7 +6,9 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+from figcheck import assert_png_size, close_all, legend_texts, no_new_pyplot_figures
 
 
 def run_cli(*args, cwd=None):
@@ -40,9 +42,138 @@ def test_figures_writes_figs_5_to_16(tmp_path):
     numbers = sorted(int(n[3:5]) for n in names)
     assert numbers == list(range(5, 17))
     for p in out.glob("*.png"):
-        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert p.stat().st_size > 10_000  # a real plot, not an empty canvas
+        # decoded: the figure's size at save_figures' 110 dpi (Figs 9 and 14 are 4 panels high)
+        assert_png_size(p, 6.4, 6.4 if p.name.startswith(("fig09", "fig14")) else 4.4, 110)
     assert not list(out.glob(".*"))  # no temporary files left behind
+
+
+# --- the figure functions themselves, checked on the figures they return ----------------------
+@pytest.fixture(scope="module")
+def note_runs():
+    from atlas_balance import AcrobotParams
+    from atlas_balance.analysis import experiments as ex
+
+    params = AcrobotParams.seed_example()
+    torque, pd = ex.sliding_mode_runs(params)
+    yield params, torque, pd
+    close_all()
+
+
+def test_fig5_draws_the_equilibria_and_the_fit(note_runs):
+    from atlas_balance import fit_gravity_model
+    from atlas_balance.model.gravity import equilibrium_q1
+    from atlas_balance.plotting.figures import fig5_gravity_load
+
+    params = note_runs[0]
+    fit = fit_gravity_model(params)
+    fig = fig5_gravity_load(params, fit)
+    (ax,) = fig.axes
+    assert ax.get_title() == "Fig 5: gravity load g(1) and its linear model"
+    assert ax.get_xlabel() == "q2, waist angle [rad]" and ax.get_ylabel() == "q1, lean angle [rad]"
+    eq = ax.get_lines()[0]
+    np.testing.assert_array_equal(eq.get_ydata(), equilibrium_q1(params, eq.get_xdata()))
+    k1, k2 = fit.g1_coefficients
+    assert legend_texts(ax) == ["g(1) = 0 (equilibria, Fig 2)", "g(1) = const, 1 N m steps",
+                                f"fit g(1) = {k1:.1f} q1 {k2:+.2f} q2"]
+    assert len(ax.collections) >= 2  # the two contour sets, measured and fitted
+
+
+def test_time_plots_show_the_run(note_runs):
+    from atlas_balance.plotting.figures import fig_accel, fig_angles, fig_sigma, fig_torque
+
+    _, torque, pd = note_runs
+    fig = fig_angles(pd, 15, "joint angles")
+    (ax,) = fig.axes
+    assert ax.get_title() == "Fig 15: joint angles"
+    q1, q2, cmd = ax.get_lines()
+    np.testing.assert_array_equal(q1.get_xdata(), pd.t)
+    np.testing.assert_array_equal(q1.get_ydata(), pd.q[:, 0])
+    np.testing.assert_array_equal(q2.get_ydata(), pd.q[:, 1])
+    np.testing.assert_array_equal(cmd.get_ydata(), pd.setpoints["q2_ref"])
+    assert legend_texts(ax) == ["q1 (lean)", "q2 (waist)", "q2 command (eq. 28)"]
+    # the torque law sends no position command: no command line
+    assert legend_texts(fig_angles(torque, 10, "t").axes[0]) == ["q1 (lean)", "q2 (waist)"]
+    np.testing.assert_array_equal(fig_torque(pd, 16, "x").axes[0].get_lines()[0].get_ydata(), pd.tau2)
+    np.testing.assert_array_equal(fig_accel(torque, 11, "x").axes[0].get_lines()[0].get_ydata(),
+                                  torque.internals["u"])
+    ax = fig_sigma(torque, 13, "sigma").axes[0]
+    sigma, reach = ax.get_lines()
+    np.testing.assert_array_equal(sigma.get_ydata(), torque.internals["sigma"])
+    assert list(reach.get_xdata()) == [torque.reach_time] * 2
+    assert legend_texts(ax) == [f"reached at {torque.reach_time:.2f} s"]
+
+
+def test_states_and_run_figure_panels(note_runs):
+    from atlas_balance import displacement
+    from atlas_balance.plotting.figures import fig_states, run_figure
+
+    params, torque, pd = note_runs
+    fig = fig_states(pd, 14, "states")
+    assert fig.get_suptitle() == "Fig 14: states" and len(fig.axes) == 4
+    for ax, key in zip(fig.axes, ("D", "h", "g", "g_dot")):
+        np.testing.assert_array_equal(ax.get_lines()[0].get_ydata(), pd.internals[key])
+    assert fig.axes[-1].get_xlabel() == "time [s]"
+    fig = run_figure(pd)
+    assert fig.get_suptitle() == f"sliding-pd: {pd.status}" and len(fig.axes) == 4
+    d_line = fig.axes[3].get_lines()[0]
+    np.testing.assert_array_equal(d_line.get_ydata(), displacement(params, pd.q))
+    assert legend_texts(fig.axes[1]) == ["q1_dot", "q2_dot"]
+    assert run_figure(pd, "my title").get_suptitle() == "my title"
+
+
+def test_switching_and_oscillation_figures(note_runs):
+    from atlas_balance.analysis import experiments as ex
+    from atlas_balance.controllers.kernels import PHASE_NAMES
+    from atlas_balance.plotting.figures import fig8_switching, fig_oscillation
+
+    params = note_runs[0]
+    run = ex.switching_run(params)
+    ax = fig8_switching(params, run).axes[0]
+    seen = [PHASE_NAMES[k] for k in range(len(PHASE_NAMES)) if np.any(run.internals["phase"] == k)]
+    assert legend_texts(ax) == ["g(1) = 0", *seen] and len(seen) >= 3
+    exp = ex.oscillation_experiment(params, coriolis=True)
+    ax = fig_oscillation(params, exp, 7).axes[0]
+    assert ax.get_title() == "Fig 7: q1 vs q2, square-wave waist torque (with Coriolis)"
+    np.testing.assert_array_equal(ax.get_lines()[0].get_xdata(), exp.result.q[:, 1])
+    assert legend_texts(ax)[1] == f"fitted slope dq1/dq2 = {exp.slope:.3f}"
+
+
+def test_figures_draw_into_a_given_ax_or_fig(note_runs):
+    """ax=: the function draws there and returns ax.figure, making no figure of its own;
+    fig=: the panels go into the given (sub)figure."""
+    import matplotlib
+    import matplotlib.pyplot as plt
+
+    from atlas_balance.plotting.figures import fig5_gravity_load, fig_states, fig_torque, run_figure
+
+    params, torque, pd = note_runs
+    outer, (a, b) = plt.subplots(1, 2)
+    backend = matplotlib.get_backend()
+    with no_new_pyplot_figures():
+        assert fig5_gravity_load(params, ax=a) is outer
+        assert fig_torque(pd, 16, "torque", ax=b) is outer
+    assert len(outer.axes) == 2 and a.get_title().startswith("Fig 5") and b.get_title() == "Fig 16: torque"
+    np.testing.assert_array_equal(b.get_lines()[0].get_ydata(), pd.tau2)
+    assert matplotlib.get_backend() == backend
+    left, right = plt.figure().subfigures(1, 2)
+    with no_new_pyplot_figures():
+        assert fig_states(pd, 9, "states", fig=left) is left
+        assert run_figure(torque, fig=right) is right
+    assert len(left.axes) == 4 and len(right.axes) == 4
+    assert right.get_suptitle() == f"sliding-torque: {torque.status}"
+
+
+def test_save_figures_writes_and_closes(note_runs, tmp_path):
+    import matplotlib.pyplot as plt
+
+    from atlas_balance.plotting.figures import fig_torque, save_figures
+
+    fig = fig_torque(note_runs[2], 16, "torque")
+    assert plt.fignum_exists(fig.number)  # returned open
+    (path,) = save_figures({"t.png": fig}, tmp_path / "sub")
+    assert not plt.fignum_exists(fig.number)
+    assert_png_size(path, 6.4, 4.4, 110)
 
 
 def test_figures_bad_params_exit_2(tmp_path):

@@ -9,6 +9,7 @@ import sys
 
 import numpy as np
 import pytest
+from figcheck import assert_png_size, legend_texts
 
 from atlas_balance import make_controller
 from atlas_balance.analysis.capture import capture_lean_bound
@@ -61,11 +62,25 @@ def test_compare_controllers_capture_area(seed_params, tmp_path):
     assert res.physical_mask[5, 5] and not res.physical_mask[0, 5]
     table = format_table(res)
     assert "sliding-torque" in table and "physical limit" in table
+    from atlas_balance.plotting import close_figure
     from atlas_balance.plotting.compare_plots import plot_comparison
 
     out = tmp_path / "c.png"
-    plot_comparison(res, out)
-    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    fig = plot_comparison(res, out)
+    ax, bx = fig.axes
+    assert ax.get_title() == "standard slice (q2 = q2_dot = 0)" and ax.get_xlabel() == "q1 [rad]"
+    assert legend_texts(ax) == ["physically recoverable (capture)", "none ROA", "sliding-torque ROA"]
+    assert [t.get_text() for t in bx.get_xticklabels()] == ["none", "sliding-torque"]
+    heights = [p.get_height() for p in bx.patches]  # bars grouped by measure, controllers in order
+    keys = ("lean_fraction_positive", "lean_fraction_negative", "area_fraction")
+    assert heights == pytest.approx([r[k] or 0.0 for k in keys for r in res.rows])
+    assert legend_texts(bx) == ["max lean +", "max lean -", "ROA area on slice"]
+    assert fig.get_suptitle() == "controllers vs physical limit: |q2| 0.6 rad, |tau2| none, |q2_dot| none"
+    assert_png_size(out, 12, 5, 110)
+    close_figure(fig)
+    fig = plot_comparison(res, title="mine")  # no path: nothing written
+    assert fig.get_suptitle() == "mine" and sorted(p.name for p in tmp_path.iterdir()) == ["c.png"]
+    close_figure(fig)
 
 
 def test_compare_rejects_bad_settings(seed_params):
@@ -111,5 +126,5 @@ def test_compare_cli_json_and_png(tmp_path):
     for row in out["controllers"]:
         assert row["max_lean_positive"] <= phys["max_lean_positive"]
         assert 0 <= row["lean_fraction_positive"] <= 1
-    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert_png_size(png, 12, 5, 110)  # the comparison figure, decoded
     assert not math.isnan(out["reference_lean"])

@@ -203,3 +203,39 @@ def test_computed_matches_measured_on_3d_simulation(atlas_urdf, mujoco):
     assert moves["slope"] < 0
     # the computed equilibrium line differs from the note's older drcsim line q2 = 4(-q1+0.125)
     assert static["equilibrium_line"]["slope"] == pytest.approx(5.4, abs=0.5)
+
+
+def test_plot_identification_figure(tmp_path):
+    """Made-up measurements (no MuJoCo): the static poses coloured by the measured load with
+    both equilibrium lines, measured against computed loads, and the fast moves' q1 vs q2."""
+    import matplotlib.pyplot as plt
+    from figcheck import assert_png_size, legend_texts
+
+    from atlas_balance.plotting import close_figure
+    from atlas_balance.plotting.atlas_plots import plot_identification
+
+    rng = np.random.default_rng(0)
+    q1, q2 = rng.uniform(-0.1, 0.1, 12), rng.uniform(-0.3, 0.3, 12)
+    static = {"q1": q1.tolist(), "q2": q2.tolist(), "g_measured": (900 * q1 + 200 * q2).tolist(),
+              "g_computed": (880 * q1 + 210 * q2).tolist(), "Kg1": 900.0, "Kg2": 200.0,
+              "computed_multibody": {"Kg1": 880.0, "Kg2": 210.0}}
+    t = np.linspace(0, 1, 50)
+    moves = {"q2": np.sin(t).tolist(), "q1": (-0.3 * np.sin(t)).tolist(), "slope": -0.3, "expected": -0.31}
+    fig = plot_identification(static, moves, tmp_path / "i.png")
+    poses, loads, fast, colorbar = fig.axes
+    assert colorbar.get_ylabel() == "measured g = -g(1) [N m]"
+    assert poses.get_title() == "static poses (Fig 4)"
+    np.testing.assert_array_equal(poses.collections[0].get_offsets(), np.stack([q2, q1], 1))
+    measured, computed = poses.get_lines()
+    np.testing.assert_allclose(measured.get_ydata(), -200 / 900 * measured.get_xdata())
+    np.testing.assert_allclose(computed.get_ydata(), -210 / 880 * computed.get_xdata())
+    assert legend_texts(poses) == ["equilibrium, measured fit", "equilibrium, computed"]
+    assert loads.get_title() == "Kg1 900 vs 880, Kg2 200 vs 210"
+    np.testing.assert_array_equal(loads.get_lines()[0].get_xdata(), static["g_computed"])
+    assert fast.get_title() == "fast moves: slope -0.300 (-M12/M11 -0.310)"
+    np.testing.assert_array_equal(fast.get_lines()[0].get_ydata(), moves["q1"])
+    assert_png_size(tmp_path / "i.png", 14, 4.2, plt.rcParams["figure.dpi"])
+    close_figure(fig)
+    given = plt.figure()
+    assert plot_identification(static, moves, fig=given) is given and len(given.axes) == 4
+    plt.close(given)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from figcheck import legend_texts, png_shape
 
 from atlas_balance import SimulationOptions, make_controller, simulate
 from atlas_balance.analysis.roa import (
@@ -118,6 +119,41 @@ def test_plots_grid_and_samples(seed_params, tmp_path):
     ctrl = make_controller("sliding-pd", seed_params)
     g = roa_grid(seed_params, ctrl, "q1=-0.1:0.1:5,q1d=-0.5:0.5:5", 0.5, FAST)
     s = roa_samples(seed_params, ctrl, "q1=-0.1:0.1", 15, 0.5, FAST, seed=1)  # one box axis
-    for r, q2max, name in ((g, 0.6, "g.png"), (g, None, "g0.png"), (s, 0.5, "s.png")):
-        plot_roa(r, tmp_path / name, seed_params, q2_limit=q2max)
-        assert (tmp_path / name).read_bytes()[:4] == b"\x89PNG"
+    from atlas_balance.plotting import close_figure
+    from atlas_balance.simulation.kernels import STATUS_NAMES
+
+    present = [n for n in STATUS_NAMES if np.any(g.batch.status_code == STATUS_NAMES.index(n))]
+    fig = plot_roa(g, tmp_path / "g.png", seed_params, q2_limit=0.6)
+    (ax,) = fig.axes
+    (mesh,) = ax.collections[:1]
+    # the map is the status codes, q1 along x and q1_dot along y
+    np.testing.assert_array_equal(np.asarray(mesh.get_array()).reshape(5, 5), g.batch.status_code.reshape(5, 5).T)
+    assert ax.get_xlabel() == "q1 [rad]" and ax.get_ylabel() == "q1_dot [rad/s]"
+    assert ax.get_xlim() == (-0.1, 0.1) and ax.get_ylim() == (-0.5, 0.5)
+    assert ax.get_title() == f"Region of attraction: success {100 * g.success_fraction:.1f}%"
+    labels = legend_texts(ax)
+    assert labels[:-1] == present and "q2 limit 0.6 rad" in labels[-1]
+    close_figure(fig)
+    assert png_shape(tmp_path / "g.png")  # decodes (bbox_inches="tight": the size follows the legend)
+    # no --q2-limit: the bound uses the note's waist range and says so
+    fig = plot_roa(g, None, seed_params, title="custom")
+    assert "note's waist range +/-0.6 rad" in legend_texts(fig.axes[0])[-1]
+    assert fig.axes[0].get_title() == "custom" and not (tmp_path / "None").exists()
+    close_figure(fig)
+    # samples: one dot per state at its (q1, q1_dot); q1_dot was not sampled: the second axis
+    fig = plot_roa(s, tmp_path / "s.png", seed_params, q2_limit=0.5)
+    dots = fig.axes[0].collections[0]
+    np.testing.assert_array_equal(dots.get_offsets(), s.states[:, [0, 2]])
+    np.testing.assert_array_equal(dots.get_array(), s.batch.status_code)
+    close_figure(fig)
+    # drawn into a given axes, with the optimal-control limit over it
+    import matplotlib.pyplot as plt
+
+    outer, (a, b) = plt.subplots(1, 2)
+    lb = {"points": [[0.05, 0.0], [0.0, 0.3], [-0.05, 0.0], [0.0, -0.3]], "success": [True, True, True, False]}
+    assert plot_roa(g, None, seed_params, q2_limit=0.6, limit_boundary=lb, ax=b) is outer
+    assert len(outer.axes) == 2 and not a.has_data()
+    ring = b.get_lines()[-1]
+    np.testing.assert_array_equal(ring.get_xydata(), [[0.05, 0.0], [0.0, 0.3], [-0.05, 0.0], [0.05, 0.0]])
+    assert legend_texts(b)[-1] == "optimal-control limit (analysis/limit.py)"
+    plt.close(outer)

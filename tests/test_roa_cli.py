@@ -11,6 +11,7 @@ from atlas_balance.cli import main
 
 import numpy as np
 import pytest
+from figcheck import png_shape
 
 GRID = "q1=-0.1:0.1:5,q1d=-0.5:0.5:4"
 FAST = ["--duration", "1.5", "--control-rate", "250", "--quiet"]
@@ -46,7 +47,9 @@ def test_grid_outputs(tmp_path):
         np.testing.assert_allclose(d["q1d"], np.linspace(-0.5, 0.5, 4))
         assert d["status"].shape == (5, 4) and d["status"].dtype.kind == "U"
         assert np.mean(d["status"] == "balanced") == pytest.approx(s["success_fraction"])
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # decoded: the 7.0 x 6.4 in figure at 120 dpi, trimmed or widened by bbox_inches="tight"
+    h, w = png_shape(png)
+    assert abs(w - 7.0 * 120) < 0.15 * 840 and abs(h - 6.4 * 120) < 0.15 * 768, (w, h)
     assert not [f for f in tmp_path.iterdir() if f.name.startswith(".")]  # no temp files left
 
 

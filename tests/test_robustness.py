@@ -10,6 +10,7 @@ import sys
 
 import numpy as np
 import pytest
+from figcheck import assert_png_size, legend_texts
 
 from atlas_balance import SimulationOptions, make_controller, simulate
 from atlas_balance.analysis.robustness import (
@@ -161,7 +162,8 @@ def test_cli_writes_json_and_png(tmp_path):
     assert rep["factors"]["delay"]["delay_periods"] == [0, 20]
     assert len(rep["factors"]["delay"]["success_rate"]) == 2
     assert rep["nominal"]["statuses"] == ["balanced", "balanced"]
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # decoded: two factors and the Monte Carlo panel, 3 columns of 3.6 x 2.8 in at 110 dpi
+    assert_png_size(png, 3 * 3.6, 2.8, 110)
     assert p.stderr == ""  # --quiet and not a terminal: no progress
 
 
@@ -179,3 +181,52 @@ def test_cli_bad_input_exits_2(tmp_path, args, needle):
     assert "Traceback" not in p.stderr
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], p.stderr
+
+
+def _report():
+    """A small robustness report as robustness_study writes it (after JSON: inf -> None)."""
+    return {
+        "controller": "sliding-pd",
+        "nominal": {"success_rate": 1.0, "n": 4},
+        "factors": {
+            "delay": {"levels": [0.0, 0.01, 0.02], "unit": "s", "success_rate": [1.0, 0.75, 0.25],
+                      "median_settle_time": [2.0, 2.5, None]},
+            "param:m2": {"levels": [1.1, 0.9, 1.0], "unit": "x nominal", "success_rate": [0.5, 0.75, 1.0],
+                         "median_settle_time": [3.0, 2.5, 2.0], "upright_rate": [0.75, 1.0, 1.0]},
+            "torque_limit": {"levels": [5.0, None], "peak_fraction": [0.5, None], "unit": "N m",
+                             "success_rate": [0.5, 1.0], "median_settle_time": [3.0, 2.0]},
+        },
+        "monte_carlo": {"samples": 3, "scale": 1.0, "success_rate": 0.75, "sample_success_rate": [0.5, 0.75, 1.0]},
+    }
+
+
+def test_plot_robustness_figure():
+    """One panel per factor with its success rate against the level (sorted; delay in ms;
+    torque limit as a fraction, the base at the right), the Monte Carlo histogram, the rest hidden."""
+    import matplotlib.pyplot as plt
+
+    from atlas_balance.plotting import close_figure
+    from atlas_balance.plotting.robustness_plots import plot_robustness
+
+    fig = plot_robustness(_report())
+    assert fig.get_suptitle() == "robustness of sliding-pd: nominal success 1.00 on 4 test states"
+    panels = [ax for ax in fig.axes if ax.get_visible() and ax.get_ylabel() != "median settle [s]"]
+    assert [ax.get_title() for ax in panels] == [
+        "delay", "param:m2", "torque_limit", "Monte Carlo (3 samples, scale 1): success 0.75"]
+    delay, m2, torque, mc = panels
+    ok = delay.get_lines()[0]
+    assert list(ok.get_xdata()) == [0.0, 10.0, 20.0] and list(ok.get_ydata()) == [1.0, 0.75, 0.25]
+    assert delay.get_xlabel() == "delay [ms]"
+    assert list(m2.get_lines()[0].get_xdata()) == [0.9, 1.0, 1.1]  # sorted by level
+    assert list(m2.get_lines()[0].get_ydata()) == [0.75, 1.0, 0.5]
+    assert list(m2.get_lines()[1].get_ydata()) == [1.0, 1.0, 0.75]  # upright rate
+    assert list(torque.get_lines()[0].get_xdata()) == [0.5, 0.5 * 1.25]
+    assert legend_texts(delay) == ["success"]
+    assert sum(p.get_height() for p in mc.patches) == 3  # one count per sample
+    assert len([ax for ax in fig.axes if not ax.get_visible()]) == 2  # 4 panels on a 2 x 3 grid
+    assert tuple(fig.get_size_inches()) == pytest.approx((3 * 3.6, 2 * 2.8))
+    close_figure(fig)
+    given = plt.figure()
+    assert plot_robustness(_report(), fig=given) is given
+    assert len([ax for ax in given.axes if ax.get_title() == "delay"]) == 1
+    plt.close(given)

@@ -11,6 +11,7 @@ import sys
 
 import numpy as np
 import pytest
+from figcheck import assert_png_size, legend_texts
 
 from atlas_balance import SimulationOptions, make_controller, simulate
 from atlas_balance.analysis.tune import (
@@ -118,7 +119,7 @@ def test_cli_writes_report(tmp_path):
              "--budget", "3", "--seed", "4", "--grid", "3x1", "--duration", "3", "--no-lean-scan",
              "--out", str(out), "--plot", "tune.png", "--quiet", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    assert (tmp_path / "tune.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert_png_size(tmp_path / "tune.png", 3 * 4.6, 3.8, 110)  # decoded: scores and both maps
     rep = json.loads(out.read_text())
     # the maps behind the figure are the scores: their means are the success fractions
     for key in ("default", "best"):
@@ -173,3 +174,49 @@ def test_line_progress_only_on_a_terminal():
         prog(2, 2, "b")
     assert tty.text.count("\n") == 2 and "tune: 2/2" in tty.text and tty.text.endswith("b\n")
     assert pipe.text == "" and quiet.text == ""
+
+
+def _tune_report(maps=True):
+    """A small tune() report: four candidates and, with ``maps``, a 3 x 2 test grid."""
+    cands = [{"index": i, "phase": ph, "success_fraction": f}
+             for i, (ph, f) in enumerate([("default", 0.25), ("global", 0.5), ("global", 0.375), ("local", 0.625)])]
+    rep = {"controller": "sliding-pd", "method": "random-local", "seed": 7, "candidates": cands,
+           "default": {"success_fraction": 0.25}, "best": {"success_fraction": 0.625}}
+    if maps:
+        rep["maps"] = {"q1": [-0.02, 0.0, 0.02], "q1d": [-0.1, 0.1], "omega": 2.7,
+                       "default_success": [[0, 1], [1, 1], [0, 0]], "best_success": [[1, 1], [1, 1], [0, 1]]}
+        rep["capture_bound"] = 0.04
+    return rep
+
+
+def test_plot_tuning_figure():
+    """The scores in the order evaluated with the best so far and the default's level; the maps
+    of the test grid (success 1, else 0) under the default and the best gains, with the
+    capture band."""
+    import matplotlib.pyplot as plt
+
+    from atlas_balance.plotting import close_figure
+    from atlas_balance.plotting.tune_plots import plot_tuning
+
+    fig = plot_tuning(_tune_report())
+    scores, default, best = fig.axes
+    assert scores.get_title() == "sliding-pd: random-local search, seed 7"
+    assert legend_texts(scores) == ["default", "global", "local", "best so far", "default gains"]
+    dots = np.vstack([c.get_offsets() for c in scores.collections])
+    assert sorted(map(tuple, dots)) == [(0, 0.25), (1, 0.5), (2, 0.375), (3, 0.625)]
+    step, level = scores.get_lines()
+    assert list(step.get_ydata()) == [0.25, 0.5, 0.5, 0.625] and list(level.get_ydata()) == [0.25, 0.25]
+    assert default.get_title() == "default gains: 25.0% balanced"
+    assert best.get_title() == "best gains: 62.5% balanced"
+    np.testing.assert_array_equal(np.asarray(default.collections[0].get_array()).reshape(2, 3),
+                                  np.array(_tune_report()["maps"]["default_success"], float).T)
+    band = best.get_lines()[0]  # q1_dot = omega (bound - q1)
+    np.testing.assert_allclose(band.get_ydata(), 2.7 * (0.04 - np.array([-0.02, 0.0, 0.02])))
+    assert legend_texts(best) == ["linear capture bound"]
+    close_figure(fig)
+    fig = plot_tuning(_tune_report(maps=False))  # no maps: the scores alone
+    assert len(fig.axes) == 1
+    close_figure(fig)
+    given = plt.figure()
+    assert plot_tuning(_tune_report(), fig=given) is given and len(given.axes) == 3
+    plt.close(given)
