@@ -124,7 +124,7 @@ def test_states_and_run_figure_panels(note_runs):
 
 def test_switching_and_oscillation_figures(note_runs):
     from atlas_balance.analysis import experiments as ex
-    from atlas_balance.controllers.kernels import PHASE_NAMES
+    from atlas_balance.controllers.switching import PHASE_NAMES
     from atlas_balance.plotting.figures import fig8_switching, fig_oscillation
 
     params = note_runs[0]

@@ -120,7 +120,7 @@ def test_plots_grid_and_samples(seed_params, tmp_path):
     g = roa_grid(seed_params, ctrl, "q1=-0.1:0.1:5,q1d=-0.5:0.5:5", 0.5, FAST)
     s = roa_samples(seed_params, ctrl, "q1=-0.1:0.1", 15, 0.5, FAST, seed=1)  # one box axis
     from atlas_balance.plotting import close_figure
-    from atlas_balance.simulation.kernels import STATUS_NAMES
+    from atlas_balance.simulation.status import STATUS_NAMES
 
     present = [n for n in STATUS_NAMES if np.any(g.batch.status_code == STATUS_NAMES.index(n))]
     fig = plot_roa(g, tmp_path / "g.png", seed_params, q2_limit=0.6)
