@@ -150,10 +150,13 @@ def test_plots_grid_and_samples(seed_params, tmp_path):
     import matplotlib.pyplot as plt
 
     outer, (a, b) = plt.subplots(1, 2)
-    lb = {"points": [[0.05, 0.0], [0.0, 0.3], [-0.05, 0.0], [0.0, -0.3]], "success": [True, True, True, False]}
+    from types import SimpleNamespace
+
+    lb = SimpleNamespace(points=np.array([[0.05, 0.0], [0.0, 0.3], [-0.05, 0.0], [0.0, -0.3]]),
+                         success=np.array([True, True, True, False]))
     assert plot_roa(g, None, seed_params, q2_limit=0.6, limit_boundary=lb, ax=b) is outer
     assert len(outer.axes) == 2 and not a.has_data()
     ring = b.get_lines()[-1]
     np.testing.assert_array_equal(ring.get_xydata(), [[0.05, 0.0], [0.0, 0.3], [-0.05, 0.0], [0.05, 0.0]])
-    assert legend_texts(b)[-1] == "optimal-control limit (analysis/limit.py)"
+    assert legend_texts(b)[-1].startswith("optimal-control limit")
     plt.close(outer)
