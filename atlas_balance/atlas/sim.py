@@ -25,9 +25,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..controllers import check_controller, get as get_controller
-from ..controllers.base import describe_controller
+from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
 from ..identification.reduce import WAIST_JOINT, Identification, identify
+from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..simulation import status as ST
 from .model import AtlasModel, build_model, import_mujoco, place, talus_reference
 
@@ -252,6 +253,10 @@ class AtlasBalance:
         observe, after_control = rule.observe, rule.after_control
         mj_step, mj_step1, mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
         pushing = push_force != 0.0
+        compiled = compiled_kernel(ctrl) is not None
+        step_into = ctrl.step_into if compiled else None
+        plant = plant_vector(self.params, tau_max=am.waist_effort)
+        cmdv, last, held, guard = np.zeros(N_CMD), np.zeros(N_CMD), 0, guard_command
         t0 = time.perf_counter()
         c0 = time.process_time()
         k = 0
@@ -285,8 +290,12 @@ class AtlasBalance:
                     ST.STATUS_FELL: f"|q1| reached {FALL_BOUND} rad",
                     ST.STATUS_JOINT_LIMIT: "back_bkx reached its position limit",
                 }.get(status, ST.MESSAGES[STATUSES[status]])
-            cmd = ctrl(t, (q1, q2), (q1d, q2d))
-            tau_ff, q2r, q2dr, kp, kv = cmd[0], cmd[1], cmd[2], cmd[3], cmd[4]
+            if compiled:  # the same compiled law as ctrl(t, q, qd), without building a Command
+                cmdv[:] = step_into(t, q1, q2, q1d, q2d)[:N_CMD]
+            else:
+                ctrl(t, (q1, q2), (q1d, q2d)).to_vector(cmdv)
+            held += guard(plant, cmdv, last)  # the one command guard: non-finite held, all bounded
+            tau_ff, q2r, q2dr, kp, kv = cmdv[:5].tolist()
             after_control(k, t, math.nan)  # (the 3D run reports no reaching time)
             biasprm[wa, 1] = -kp
             biasprm[wa, 2] = -kv
@@ -320,6 +329,7 @@ class AtlasBalance:
             foot_edges=tuple(self.ident.foot_y), waist_limits=(lo, hi), wall_time=wall, sim_time=t_end,
             settle_time=float(res[ST.R_SETTLE]),
         )
+        out.extra["held_commands"] = held
         out.extra["ankle_torque_nonzero_substeps"] = int(np.nansum(r[:, 11]))
         out.extra["cpu_real_time_factor"] = t_end / cpu if cpu > 0 else math.inf
         out.extra["posture_offset"] = self.theta0

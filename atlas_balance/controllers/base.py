@@ -50,7 +50,11 @@ class JointCommand(NamedTuple):
     kv: float = 0.0
 
     def torque(self, q: float, qd: float, tau_max: float = math.inf) -> float:
+        """The servo's torque at (q, qd): the PD law, a non-finite result commanding no torque,
+        clipped to +-tau_max (as the kernels' servo, model.kernels.servo_scalar)."""
         tau = self.tau_ff + self.kp * (self.q_ref - q) + self.kv * (self.qd_ref - qd)
+        if not math.isfinite(tau):
+            return 0.0
         return float(min(max(tau, -tau_max), tau_max))
 
 
@@ -222,11 +226,17 @@ class KernelController(Controller):
         self.cstate[:] = 0.0
         c_reset(cm, gains, cs, float(t0), float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
 
-    def __call__(self, t: float, q, qd) -> Command:
+    def step_into(self, t: float, q1: float, q2: float, qd1: float, qd2: float) -> np.ndarray:
+        """One call of the compiled law on scalars, into ``self.out`` (command then internals,
+        controllers.kernels layout), returned: what ``__call__`` does without building a
+        Command, for Python loops that read the vector (the 3D Atlas loop)."""
         _, c_step, _, (cm, gains, cs, out) = self._bound()
         np.copyto(self.out, _CLEARED_OUT)
-        c_step(cm, gains, cs, float(t), self.dt, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]), out)
-        v = self.out[:N_CMD].tolist()
+        c_step(cm, gains, cs, t, self.dt, q1, q2, qd1, qd2, out)
+        return self.out
+
+    def __call__(self, t: float, q, qd) -> Command:
+        v = self.step_into(float(t), float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))[:N_CMD].tolist()
         if v[5] or v[6] or v[7] or v[8] or v[9]:
             return Command(v[0], v[1], v[2], v[3], v[4], JointCommand(v[5], v[6], v[7], v[8], v[9]))
         return Command(v[0], v[1], v[2], v[3], v[4])

@@ -100,6 +100,10 @@ def atlas_defaults(params, servo: bool = True) -> dict:
     return g
 
 
+#: the b4 = 0 guard of the law: |b4| is floored at this fraction of |b4(0)| (docs/conventions.md).
+#: The note's example passes within 1.6 % of b4(0) (demo, fitted gravity model): untouched.
+B4_GUARD = 0.005
+
 # gains vector layout (SlidingModeTorque.gain_layout)
 GAIN_LAYOUT = ("lam", "uhat", "sigma_lin", "use_sgn", "u_max", "v_max", "kp", "kv")
 G_LAM, G_UHAT, G_SIGMA_LIN, G_USE_SGN, G_U_MAX, G_V_MAX, G_KP, G_KV = range(8)
@@ -115,6 +119,13 @@ def sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out):
     m11, m12, b4, a43 = K.transformed_state(cm, q1, q2, qd1, qd2, out)
     c = cm[K.CM_C]
     Kg1 = cm[K.CM_KG1]
+    # the b4 = 0 guard (errata 8; docs/conventions.md): within B4_GUARD |b4(0)| of the singular
+    # set the law divides by that floor, with b4's sign (b4(0)'s where b4 = 0), so u stays finite
+    a, b = cm[K.CM_A], cm[K.CM_B]
+    b4_0 = cm[K.CM_KG2] - Kg1 * (b + c) / (a + b + 2.0 * c)
+    floor = B4_GUARD * abs(b4_0)
+    if not (abs(b4) >= floor):
+        b4 = floor if (b4 > 0.0 or (b4 == 0.0 and b4_0 > 0.0)) else -floor
     s2 = math.sin(q2)
     D, h, g, gd = out[K.OUT_D], out[K.OUT_H], out[K.OUT_G], out[K.OUT_G_DOT]
     lam2 = lam * lam
@@ -131,6 +142,8 @@ def sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out):
         sat = 1.0 if z > 1.0 else (-1.0 if z < -1.0 else z)
     sb = 1.0 if b4 > 0.0 else -1.0
     u = unom - uhat * sat * sb  # eq. 26 with the listing's sign(Svec*B)
+    if u != u:  # a NaN acceleration (from a non-finite measurement) commands none
+        u = 0.0
     if u > umax:
         u = umax
     elif u < -umax:
@@ -159,8 +172,10 @@ def sliding_pd_step(cm_p, gains_p, cs_p, t, dt, q1, q2, qd1, qd2, out_p):
         qdc = vmax
     elif qdc < -vmax:
         qdc = -vmax
-    cs[CS_Q2D_CMD] = qdc
-    cs[CS_Q2_CMD] = cs[CS_Q2_CMD] + qdc * dt  # eq. 28
+    qc = cs[CS_Q2_CMD] + qdc * dt  # eq. 28
+    if math.isfinite(qdc) and math.isfinite(qc):  # the integrators never take a non-finite value
+        cs[CS_Q2D_CMD] = qdc
+        cs[CS_Q2_CMD] = min(max(qc, -math.pi), math.pi)  # a waist set-point beyond +-pi means nothing
     out[K.OUT_Q2_REF] = cs[CS_Q2_CMD]
     out[K.OUT_Q2D_REF] = cs[CS_Q2D_CMD]
     out[K.OUT_KP] = gains[G_KP]

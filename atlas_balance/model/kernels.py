@@ -75,13 +75,51 @@ def plant_vector(params, tau_max=math.inf, viscous=0.0, coulomb=0.0, coulomb_eps
 
 @njit(cache=True, error_model="numpy", inline="always")
 def servo_scalar(tau_max, tau_ff, q2_ref, q2d_ref, kp, kv, q2, qd2):
-    """The joint servo's torque on scalars (see the module docstring)."""
+    """The joint servo's torque on scalars (see the module docstring). A non-finite torque
+    (from a non-finite input) is no torque: a servo never outputs NaN or inf."""
     tau = tau_ff + kp * (q2_ref - q2) + kv * (q2d_ref - qd2)
+    tau = tau if tau - tau == 0.0 else 0.0  # finite test as a select (keeps the lane loop vectorised)
     if tau > tau_max:
         tau = tau_max
     elif tau < -tau_max:
         tau = -tau_max
     return tau
+
+
+#: command bounds of the guard (docs/conventions.md, "Command safety"): multiples of the model's
+#: largest gravity torque G = |d| + |e| (the static torque about the ankle of the straight robot
+#: lying flat: 19.6 N m for the note's example, about 2 kN m for Atlas v5)
+COMMAND_TAU_PER_G = 100.0  # |tau_ff| <= 100 G (1962 N m for the example)
+COMMAND_KP_PER_G = 1000.0  # 0 <= kp <= 1000 G per rad
+COMMAND_KV_PER_G = 100.0  # 0 <= kv <= 100 G s per rad
+COMMAND_Q_REF_MAX = math.pi  # |q_ref| <= pi rad
+COMMAND_QD_REF_MAX = 1000.0  # |qd_ref| <= 1000 rad/s
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def guard_command(plant, cmd, last):
+    """The one command guard of every loop, between a controller and the servo: a command with
+    any non-finite entry is rejected and the last accepted command ``last`` held instead
+    (returns 1, else 0); then every entry is bounded (COMMAND_* above: finite bounds from the
+    model even when no torque limit is given). ``last`` becomes the command sent."""
+    held = 0
+    for j in range(N_CMD):
+        if not math.isfinite(cmd[j]):
+            held = 1
+    if held == 1:
+        for j in range(N_CMD):
+            cmd[j] = last[j]
+    g = abs(plant[P_D]) + abs(plant[P_E])
+    tmax, kpmax, kvmax = COMMAND_TAU_PER_G * g, COMMAND_KP_PER_G * g, COMMAND_KV_PER_G * g
+    for base in (CMD_WAIST, CMD_ANKLE):
+        cmd[base + S_TAU_FF] = min(max(cmd[base + S_TAU_FF], -tmax), tmax)
+        cmd[base + S_Q_REF] = min(max(cmd[base + S_Q_REF], -COMMAND_Q_REF_MAX), COMMAND_Q_REF_MAX)
+        cmd[base + S_QD_REF] = min(max(cmd[base + S_QD_REF], -COMMAND_QD_REF_MAX), COMMAND_QD_REF_MAX)
+        cmd[base + S_KP] = min(max(cmd[base + S_KP], 0.0), kpmax)
+        cmd[base + S_KV] = min(max(cmd[base + S_KV], 0.0), kvmax)
+    for j in range(N_CMD):
+        last[j] = cmd[j]
+    return held
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -75,6 +75,7 @@ class BatchResult:
     state_steps_per_second: float
     control_steps: int = 0
     end_time: np.ndarray | None = None
+    held_commands: np.ndarray | None = None
     duration: float = math.nan
     workers: int = 1
     backend: str = "local"
@@ -103,6 +104,7 @@ class BatchResult:
             "n_runs": n,
             "counts": self.counts(),
             "n_success": ok,
+            "held_commands": int(self.held_commands.sum()) if self.held_commands is not None else 0,
             "success_fraction": ok / n if n else math.nan,
             "duration": self.duration,
             "state_steps": int(self.state_steps),
@@ -205,7 +207,6 @@ def _run_python_chunk(controller, task, x0, seed, final, results) -> None:
         run_python(controller, task.plant, task.so, task.sensor, s, 0.0, task.n_steps, False, dummy_t, dummy_x,
                    dummy_t, dummy_o, seed + i, results[i])
         final[i] = s
-        results[i, ST.R_SPARE] = 0.0
 
 
 def _check_picklable(controller, where: str) -> None:
@@ -386,7 +387,8 @@ def _assemble(final, res, options, duration, elapsed, workers, backend) -> Batch
         elapsed=elapsed,
         state_steps_per_second=state_steps / elapsed if elapsed > 0 else math.inf,
         control_steps=ctrl_steps,
-        end_time=res[:, 6].copy(),
+        end_time=res[:, ST.R_T_END].copy(),
+        held_commands=res[:, ST.R_HELD].astype(np.int64),
         duration=duration,
         workers=workers,
         backend=backend,

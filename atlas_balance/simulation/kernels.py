@@ -4,9 +4,11 @@ runs many, the physics of 16 at a time in one vectorised loop, bit-identical to 
 Any compiled controller law (a ``step``/``reset`` pair of C-callables, see
 :mod:`atlas_balance.controllers.kernels`) is an argument: one compiled loop runs them all.
 
-The tick (the same in run_one, run_lanes and the Python loop of :mod:`.loop`): status of the
-true state (:mod:`.status`), measurement (delay, then noise), controller (reset at tick 0, then
-a step while the run goes on), command held over the control period.
+The tick (the same in run_one, run_lanes, the Python loop of :mod:`.loop` and the 3D Atlas
+loop): status of the true state (:mod:`.status`), measurement (delay, then noise), controller
+(reset at tick 0, then a step while the run goes on), the command guard
+(:func:`~atlas_balance.model.kernels.guard_command`: a non-finite command is rejected and the
+last one held, every entry bounded), command held over the control period.
 
 Options vector ``so``: :mod:`.status`. Sensor vector ``sensor`` (float64[N_SENSOR]):
 ``SE_ANGLE_NOISE`` [rad std], ``SE_RATE_NOISE`` [rad/s std], ``SE_DELAY`` [control periods].
@@ -22,10 +24,10 @@ from numba import njit, prange
 from ..controllers.kernels import N_CSTATE, N_OUT, OUT_SIGMA, kernel_reset, kernel_step
 from ..model.kernels import (
     CMD_WAIST, N_CMD, P_A, P_B, P_C, P_CORIOLIS, P_COULOMB, P_D, P_E, P_TAU_MAX, P_VISCOUS, P_ANKLE_TAU_MAX,
-    S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF, advance, rk4_scalar, servo_torque,
+    S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF, advance, guard_command, rk4_scalar, servo_torque,
 )
 from .status import (
-    NO_FAULT, N_ACC, N_RES, SO_CONTROL_DT, SO_N_SUB, SO_PHYSICS_DT, SO_REACH_FRACTION, SO_SETTLE_HOLD,
+    NO_FAULT, N_ACC, N_RES, R_HELD, SO_CONTROL_DT, SO_N_SUB, SO_PHYSICS_DT, SO_REACH_FRACTION, SO_SETTLE_HOLD,
     after_control, finish, note_torque, observe, start,
 )
 
@@ -95,6 +97,8 @@ def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, r
     cs = np.zeros(N_CSTATE)
     out = np.zeros(N_OUT)
     cmd = np.zeros(N_CMD)
+    last = np.zeros(N_CMD)  # the last command the guard let through (none yet: passive)
+    held = 0
     buf = np.zeros((1, MAX_DELAY + 1, 4))
     _fill_delay(buf, 0, s[0], s[1], s[2], s[3])
     acc = np.zeros((1, N_ACC))
@@ -107,6 +111,7 @@ def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, r
             kernel_reset(reset, cm, gains, cs, t0, m0, m1, m2, m3)
         if status < 0 or record:
             kernel_step(step, cm, gains, cs, t, dt, m0, m1, m2, m3, out)
+            held += guard_command(plant, out, last)
         for j in range(N_CMD):
             cmd[j] = out[j]
         after_control(acc, 0, k, t, out[OUT_SIGMA], reach_frac)
@@ -124,6 +129,7 @@ def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, r
     r = finish(acc, 0, t0, hold)
     for j in range(7):
         res[j] = r[j]
+    res[R_HELD] = held
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -171,6 +177,8 @@ def run_lanes(step, reset, cm, gains, plant, so, sensor, x0, n_steps, final, res
     cs = np.zeros((LANES, N_CSTATE))  # controller state of each lane, copied to and from cs1
     cs1 = np.zeros(N_CSTATE)
     out = np.zeros(N_OUT)  # every entry is rewritten by each kernel_step
+    last = np.zeros(N_CMD)  # a lane's last accepted command, for the guard (the ankle stays passive)
+    held = np.zeros(LANES)
     sigma = np.zeros(LANES)  # the last sigma of each lane (run_one's out[OUT_SIGMA] when no step is taken)
     acc = np.zeros((LANES, N_ACC))
     run = np.full(LANES, -1, dtype=np.int64)  # the row of x0 in each lane, -1: idle
@@ -193,6 +201,7 @@ def run_lanes(step, reset, cm, gains, plant, so, sensor, x0, n_steps, final, res
                         _fill_delay(buf, ln, q1[ln], q2[ln], w1[ln], w2[ln])
                     start(acc, ln, 0.0, q2[ln])
                     sigma[ln] = 0.0  # run_one's out starts at zero
+                    held[ln] = 0.0
                 k = kk[ln]
                 t = k * dt
                 status = observe(acc, ln, so, t, q1[ln], q2[ln], w1[ln], w2[ln], NO_FAULT)
@@ -204,6 +213,9 @@ def run_lanes(step, reset, cm, gains, plant, so, sensor, x0, n_steps, final, res
                         cs1[j] = cs[ln, j]
                 if status < 0:
                     kernel_step(step, cm, gains, cs1, t, dt, m0, m1, m2, m3, out)
+                    last[w + S_TAU_FF], last[w + S_Q_REF], last[w + S_QD_REF] = tau_ff[ln], q2_ref[ln], q2d_ref[ln]
+                    last[w + S_KP], last[w + S_KV] = kp[ln], kv[ln]
+                    held[ln] += guard_command(plant, out, last)
                     tau_ff[ln], q2_ref[ln], q2d_ref[ln] = out[w + S_TAU_FF], out[w + S_Q_REF], out[w + S_QD_REF]
                     kp[ln], kv[ln] = out[w + S_KP], out[w + S_KV]
                     sigma[ln] = out[OUT_SIGMA]
@@ -216,7 +228,7 @@ def run_lanes(step, reset, cm, gains, plant, so, sensor, x0, n_steps, final, res
                     r = finish(acc, ln, 0.0, hold)
                     for j in range(7):
                         results[i, j] = r[j]
-                    results[i, 7] = 0.0
+                    results[i, R_HELD] = held[ln]
                     run[ln] = -1
                     q1[ln] = q2[ln] = w1[ln] = w2[ln] = 0.0  # an idle lane integrates rest
                     tau_ff[ln] = q2_ref[ln] = q2d_ref[ln] = kp[ln] = kv[ln] = 0.0

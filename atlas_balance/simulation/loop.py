@@ -15,9 +15,9 @@ from numba import njit
 from ..controllers.base import Command
 from ..controllers.kernels import INTERNAL_NAMES, N_OUT, OUT_SIGMA
 from ..errors import InputError
-from ..model.kernels import N_CMD, accel, advance, servo_torque
+from ..model.kernels import N_CMD, accel, advance, guard_command, servo_torque
 from . import kernels as SK
-from .status import SO_CONTROL_DT, SO_N_SUB, SO_PHYSICS_DT, StatusTracker
+from .status import R_HELD, SO_CONTROL_DT, SO_N_SUB, SO_PHYSICS_DT, StatusTracker
 
 
 class ControllerCallError(InputError):
@@ -93,6 +93,8 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
         buf[0, j] = s
     out = np.zeros(N_OUT)
     cmd = np.zeros(N_CMD)
+    last = np.zeros(N_CMD)
+    held = 0
     rule = StatusTracker(so, t0, s[1])
     who = getattr(controller, "name", type(controller).__name__)
     for k in range(n_steps + 1):
@@ -106,6 +108,7 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
             out[N_CMD:] = math.nan
             _command_vector(controller(t, (m[0], m[1]), (m[2], m[3])), out, who)
             _internals(controller, out)
+            held += guard_command(plant, out, last)
         cmd[:] = out[:N_CMD]
         rule.after_control(k, t, out[OUT_SIGMA])
         if record:
@@ -117,3 +120,4 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
             break
         rule.note_torque(physics(plant, cmd, s, so))
     res[:] = rule.finish()
+    res[R_HELD] = held

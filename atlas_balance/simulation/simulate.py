@@ -146,7 +146,8 @@ class SimulationResult:
     internals: sigma, D, h, g, g_dot, u, phase, b4 (each (n,)), setpoints: tau_ff, q2_ref,
     q2d_ref, kp, kv (each (n,)). status in STATUS_NAMES; times in s (NaN where undefined).
     ``upright``: the run stayed upright within its limits; ``settled``: it came to rest upright
-    (simulation.status).
+    (simulation.status). ``held_commands``: control periods whose command was non-finite, so the
+    guard held the last finite one (model.kernels.guard_command).
     """
 
     t: np.ndarray
@@ -165,6 +166,7 @@ class SimulationResult:
     options: dict
     plant_params: AcrobotParams | None = None
     message: str = ""
+    held_commands: int = 0
     extra: dict = field(default_factory=dict)
 
     @property
@@ -194,6 +196,7 @@ class SimulationResult:
             "reach_time": num(self.reach_time) if ctrl.get("has_sigma") else None,
             "max_abs_q2": num(self.max_abs_q2),
             "max_abs_tau2": num(self.max_abs_tau2),
+            "held_commands": self.held_commands,
             "final_state": [num(v) for v in self.final_state],
             "duration": num(self.t[-1] - self.t[0]),
             "params": self.params.to_dict(),
@@ -283,7 +286,7 @@ def simulate(
         internals=internals, setpoints=setpoints, status=status, settle_time=float(res[ST.R_SETTLE]),
         reach_time=float(res[ST.R_REACH]), max_abs_q2=float(res[ST.R_MAX_Q2]), max_abs_tau2=float(res[ST.R_MAX_TAU]),
         params=plant_p, controller=_describe(controller), options=options.to_dict(),
-        plant_params=plant_params, message=MESSAGES[status],
+        plant_params=plant_params, message=MESSAGES[status], held_commands=int(res[ST.R_HELD]),
     )
 
 

@@ -60,8 +60,8 @@ N_SO = 12
 A_STATUS, A_LAST_OUT, A_MAX_Q2, A_MAX_TAU, A_SIGMA0, A_REACH, A_T, A_K = range(8)
 N_ACC = 8
 
-# result row of a finished run
-R_STATUS, R_STEPS, R_SETTLE, R_MAX_Q2, R_MAX_TAU, R_REACH, R_T_END, R_SPARE = range(8)
+# result row of a finished run (R_HELD: commands the guard rejected as non-finite and held)
+R_STATUS, R_STEPS, R_SETTLE, R_MAX_Q2, R_MAX_TAU, R_REACH, R_T_END, R_HELD = range(8)
 N_RES = 8
 
 
