@@ -49,7 +49,7 @@ def register(sub) -> None:
     p.add_argument("--dask-timeout", type=finite_float, default=5.0, metavar="S",
                    help="seconds to wait for the Dask scheduler (default 5)")
     p.add_argument("--chunk-size", type=positive_int, default=None, metavar="N",
-                   help="states per chunk (default 4096, smaller for many workers)")
+                   help="states per chunk (default 1024, smaller for many workers)")
     p.add_argument("--out", metavar="FILE.npz", help="save axes, status and per-run metrics")
     p.add_argument("--plot", metavar="FILE.png", help="save the ROA map")
     p.add_argument("--limit-overlay", action="store_true",
@@ -163,13 +163,10 @@ def run(args) -> int:
 
 
 def _limit_boundary(params, result, args):
-    """The optimal-control limit on the slice, if analysis/limit.py provides it."""
+    """The optimal-control limit on the slice (analysis.limit)."""
     if result.kind != "grid":
         raise UsageError("--limit-overlay needs --grid")
-    try:
-        from ..analysis.limit import Limits, limit_boundary_on_slice
-    except ImportError as exc:
-        raise UsageError(f"--limit-overlay is unavailable ({exc})") from None
+    from ..analysis.limit import Limits, limit_boundary_on_slice
     lim = {"q1_max": args.fall_bound}
     for name, key in (("tau_max", "tau_max"), ("q2_limit", "q2_max"), ("q2d_limit", "q2d_max")):
         v = getattr(args, name)

@@ -237,7 +237,6 @@ class LimitSolution:
         }
 
 
-_PRINT_TIME = False
 _EXTRA_IPOPT: dict = {}
 _SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -292,7 +291,7 @@ def _problem_key(params: AcrobotParams, settings: LimitSettings) -> tuple:
 
 
 def _solver_options(settings: LimitSettings) -> dict:
-    return {"print_time": _PRINT_TIME, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
+    return {"print_time": False, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
             "ipopt.tol": settings.ipopt_tol, "ipopt.max_iter": settings.max_iter,
             "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive", **_EXTRA_IPOPT}
 
