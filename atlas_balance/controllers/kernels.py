@@ -31,7 +31,7 @@ from dataclasses import dataclass
 
 from numba import carray, cfunc, njit, types
 
-from ..model.kernels import CMD_WAIST, N_CMD, S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF
+from ..model.kernels import CMD_WAIST, N_CMD, S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF, inertia_terms
 
 # controller model vector
 CM_A, CM_B, CM_C, CM_D, CM_E, CM_KG1, CM_KG2 = range(7)
@@ -146,9 +146,7 @@ def transformed_state(cm, q1, q2, qd1, qd2, out):
     """Fill D, h, g, g_dot, b4 of eqs. 12/15 into out; return (m11, m12, b4, a43)."""
     a, b, c = cm[CM_A], cm[CM_B], cm[CM_C]
     Kg1, Kg2 = cm[CM_KG1], cm[CM_KG2]
-    c2 = math.cos(q2)
-    m11 = a + b + 2.0 * c * c2
-    m12 = b + c * c2
+    m11, m12, _ = inertia_terms(a, b, c, math.cos(q2))
     out[OUT_D] = m11 * q1 + m12 * q2  # D, eq. 10
     out[OUT_H] = m11 * qd1 + m12 * qd2  # h, eq. 5
     out[OUT_G] = Kg1 * q1 + Kg2 * q2  # g = -g(1), eq. 4/12
@@ -163,11 +161,8 @@ def transformed_state(cm, q1, q2, qd1, qd2, out):
 def computed_torque(cm, q1, q2, qd1, qd2, q2dd):
     """tau2 achieving q2_ddot = q2dd under the controller's model (eq. 8)."""
     a, b, c, d, e = cm[CM_A], cm[CM_B], cm[CM_C], cm[CM_D], cm[CM_E]
-    c2 = math.cos(q2)
     s2 = math.sin(q2)
-    m11 = a + b + 2.0 * c * c2
-    m12 = b + c * c2
-    det = m11 * b - m12 * m12
+    m11, m12, det = inertia_terms(a, b, c, math.cos(q2))
     cv1 = -c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2)
     cv2 = c * s2 * qd1 * qd1
     s12 = e * math.sin(q1 + q2)

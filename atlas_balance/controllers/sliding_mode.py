@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 from numba import njit
 
+from ..model.kernels import inertia_terms
 from . import kernels as K
 from .base import KernelController, _positive, gain, no_reset
 
@@ -67,9 +68,8 @@ ATLAS_SIGMA_LIN_PER_M11 = 10.0
 
 def effective_waist_inertia(p) -> float:
     """b_eff = det M(0) / M11(0): the waist inertia felt with the ankle free [kg m^2]."""
-    m11 = p.a + p.b + 2 * p.c
-    m12 = p.b + p.c
-    return (m11 * p.b - m12 * m12) / m11
+    m11, _, det = inertia_terms(p.a, p.b, p.c, 1.0)
+    return det / m11
 
 
 def model_defaults(params, servo: bool = True) -> dict:
@@ -78,7 +78,7 @@ def model_defaults(params, servo: bool = True) -> dict:
     sigma_lin has the units of sigma (an inertia times rad/s^3) and scales with M11 at upright,
     sigma_lin = 3.75 M11; the servo keeps bandwidth 77.5 rad/s and damping 1.16 on the link-2
     inertia b (kp = 6000 b, kv = 180 b). For the note's example: the class defaults."""
-    m11 = params.a + params.b + 2.0 * params.c
+    m11 = inertia_terms(params.a, params.b, params.c, 1.0)[0]
     g = {"lam": 4.0, "uhat": 100.0, "sigma_lin": SIGMA_LIN_PER_M11 * m11}
     if servo:
         g.update(kp=KP_PER_B * params.b, kv=KV_PER_B * params.b)
@@ -92,7 +92,7 @@ def atlas_defaults(params, servo: bool = True) -> dict:
     and a critically damped servo of bandwidth 35 rad/s on b_eff (kp = b_eff w^2,
     kv = 2 b_eff w). On the Atlas v5 acrobot with its URDF limits sliding-pd recovers
     0.0162 rad with these and 0.0122 rad with :func:`model_defaults`."""
-    m11 = params.a + params.b + 2.0 * params.c
+    m11 = inertia_terms(params.a, params.b, params.c, 1.0)[0]
     g = {"lam": 4.0, "uhat": 100.0, "sigma_lin": ATLAS_SIGMA_LIN_PER_M11 * m11}
     if servo:
         be = effective_waist_inertia(params)
@@ -121,8 +121,8 @@ def sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out):
     Kg1 = cm[K.CM_KG1]
     # the b4 = 0 guard (errata 8; docs/conventions.md): within B4_GUARD |b4(0)| of the singular
     # set the law divides by that floor, with b4's sign (b4(0)'s where b4 = 0), so u stays finite
-    a, b = cm[K.CM_A], cm[K.CM_B]
-    b4_0 = cm[K.CM_KG2] - Kg1 * (b + c) / (a + b + 2.0 * c)
+    m11_0, m12_0, _ = inertia_terms(cm[K.CM_A], cm[K.CM_B], c, 1.0)
+    b4_0 = cm[K.CM_KG2] - Kg1 * m12_0 / m11_0
     floor = B4_GUARD * abs(b4_0)
     if not (abs(b4) >= floor):
         b4 = floor if (b4 > 0.0 or (b4 == 0.0 and b4_0 > 0.0)) else -floor

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from ..model.kernels import inertia_terms
 from . import kernels as K
 from .base import KernelController, _positive, gain
 from .lqr import LQRGains, linearize_upright, lqr_gain, lqr_torque
@@ -91,7 +92,7 @@ def switching_step(cm_p, gains_p, cs_p, t, dt, q1, q2, qd1, qd2, out_p):
         q2b_t = -sgn * q2b
         d, e = cm[K.CM_D], cm[K.CM_E]
         a, b, c = cm[K.CM_A], cm[K.CM_B], cm[K.CM_C]
-        m11b = a + b + 2.0 * c * math.cos(q2b_t)
+        m11b = inertia_terms(a, b, c, math.cos(q2b_t))[0]
         # the equivalent instantaneous move happens ~2/wn after the switch (the lag of a
         # critically damped tracking response): add the drift at the current momentum
         h = out[K.OUT_H]
@@ -127,9 +128,7 @@ def switching_step(cm_p, gains_p, cs_p, t, dt, q1, q2, qd1, qd2, out_p):
 def switching_reset(cm_p, gains_p, cs_p, t0, q1, q2, qd1, qd2):
     cm, gains, cs = K.arrays(cm_p, gains_p, cs_p)
     a, b, c = cm[K.CM_A], cm[K.CM_B], cm[K.CM_C]
-    c2 = math.cos(q2)
-    m11 = a + b + 2.0 * c * c2
-    m12 = b + c * c2
+    m11, m12, _ = inertia_terms(a, b, c, math.cos(q2))
     D = m11 * q1 + m12 * q2
     h = m11 * qd1 + m12 * qd2
     omega = math.sqrt(cm[K.CM_KG1] / m11)

@@ -22,13 +22,20 @@ def _split(q):
     return q[..., 0], q[..., 1]
 
 
+def inertia_terms(a, b, c, cos_q2):
+    """(M11, M12, det M) of eq. 1 from a, b, c and cos q2 (M22 = b). Plain arithmetic, so the
+    one expression serves every execution model: numpy arrays here, numba (model.kernels and
+    the controllers compile this very function) and casadi symbols (analysis.limit)."""
+    m11 = a + b + 2.0 * c * cos_q2
+    m12 = b + c * cos_q2
+    return m11, m12, m11 * b - m12 * m12
+
+
 def mass_matrix(params: AcrobotParams, q) -> np.ndarray:
     """M(q), eq. 1. Shape ``(..., 2, 2)``, symmetric positive definite."""
     _, q2 = _split(q)
-    a, b, c = params.a, params.b, params.c
-    c2 = np.cos(q2)
-    m11 = a + b + 2.0 * c * c2
-    m12 = b + c * c2
+    b = params.b
+    m11, m12, _ = inertia_terms(params.a, b, params.c, np.cos(q2))
     out = np.empty(np.shape(q2) + (2, 2))
     out[..., 0, 0] = m11
     out[..., 0, 1] = m12
@@ -39,8 +46,8 @@ def mass_matrix(params: AcrobotParams, q) -> np.ndarray:
 
 def mass_matrix_entries(params: AcrobotParams, q2):
     """(M11, M12, M22) as arrays of the shape of ``q2`` (M depends on q2 only)."""
-    c2 = np.cos(q2)
-    return params.a + params.b + 2.0 * params.c * c2, params.b + params.c * c2, params.b
+    m11, m12, _ = inertia_terms(params.a, params.b, params.c, np.cos(q2))
+    return m11, m12, params.b
 
 
 def coriolis_matrix(params: AcrobotParams, q, qd) -> np.ndarray:
@@ -90,9 +97,7 @@ def forward_dynamics(params: AcrobotParams, q, qd, tau2) -> np.ndarray:
     tau2 = np.asarray(tau2, dtype=float)
     a, b, c, d, e = params.constants
     c2, s2 = np.cos(q2), np.sin(q2)
-    m11 = a + b + 2.0 * c * c2
-    m12 = b + c * c2
-    det = m11 * b - m12 * m12
+    m11, m12, det = inertia_terms(a, b, c, c2)
     s12 = e * np.sin(q1 + q2)
     r1 = c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2) - (d * np.sin(q1) + s12)
     r2 = tau2 - c * s2 * qd1 * qd1 - s12

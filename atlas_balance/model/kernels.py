@@ -30,7 +30,11 @@ import math
 import numpy as np
 from numba import njit
 
+from .dynamics import inertia_terms as _inertia_terms
 from .trig import sincos
+
+#: M11, M12, det M of eq. 1 (model.dynamics.inertia_terms, compiled: one expression everywhere)
+inertia_terms = njit(cache=True, error_model="numpy", inline="always")(_inertia_terms)
 
 # plant vector layout
 P_A, P_B, P_C, P_D, P_E = 0, 1, 2, 3, 4
@@ -153,9 +157,7 @@ def accel_terms(a, b, c, d, e, viscous, coulomb, coulomb_eps, coriolis, q1, q2, 
     """
     s1, c1 = sincos(q1)
     s2, c2 = sincos(q2)
-    m11 = a + b + 2.0 * c * c2
-    m12 = b + c * c2
-    det = m11 * b - m12 * m12
+    m11, m12, det = inertia_terms(a, b, c, c2)
     s12 = e * (s1 * c2 + c1 * s2)  # e sin(q1 + q2)
     tau = tau2 - viscous * qd2
     if coulomb != 0.0:

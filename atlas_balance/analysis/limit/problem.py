@@ -15,6 +15,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ...errors import InputError
+from ...model.dynamics import inertia_terms
 from ...model.params import AcrobotParams
 
 
@@ -162,9 +163,7 @@ def casadi_dynamics(params: AcrobotParams):
     tau = ca.SX.sym("tau")
     q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
     c2, s2 = ca.cos(q2), ca.sin(q2)
-    m11 = a + b + 2 * c * c2
-    m12 = b + c * c2
-    det = m11 * b - m12 * m12
+    m11, m12, det = inertia_terms(a, b, c, c2)
     s12 = e * ca.sin(q1 + q2)
     r1 = c * s2 * (2 * w1 * w2 + w2 * w2) - (d * ca.sin(q1) + s12)
     r2 = tau - c * s2 * w1 * w1 - s12
