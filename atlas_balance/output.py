@@ -6,7 +6,8 @@ and renamed over it only on success; on any failure the temporary file is remove
 that cannot be written (missing folder, a file where a folder should be, a folder where the
 file should be, no permission, a read-only file system) raises :class:`OutputPathError`, an
 :class:`~atlas_balance.errors.InputError` naming the path. :func:`check_output_path` runs the
-same checks up front, so a command can refuse a bad ``--out`` before any work.
+same checks up front, so a command can refuse a bad ``--out`` before any work
+(:func:`check_output_folder` for an output folder).
 """
 
 from __future__ import annotations
@@ -79,8 +80,17 @@ def check_output_path(path: str | Path | None, flag: str | None = None) -> Path 
     """
     if path is None:
         return None
-    path = Path(path)
+    empty = not str(path).strip()
     lead = f"{flag} {str(path)!r}" if flag else repr(str(path))
+    path = Path(path)
+    why = "the file name is empty" if empty else _path_problem(path)
+    if why is not None:
+        raise OutputPathError(f"{lead}: {why}")
+    return path
+
+
+def _path_problem(path: Path) -> str | None:
+    """Why no file can be written at ``path`` (trying a temporary file beside it), or None."""
     why = _folder_problem(path)
     if why is None and path.is_dir():
         why = "is a folder, not a file"
@@ -93,8 +103,34 @@ def check_output_path(path: str | Path | None, flag: str | None = None) -> Path 
         else:
             os.close(fd)
             os.unlink(tmp)
+    return why
+
+
+def check_output_folder(path: str | Path | None, flag: str | None = None,
+                        files: tuple[str, ...] = ()) -> Path | None:
+    """Raise :class:`OutputPathError` unless ``path`` can be (or is) a folder to write into,
+    before any work: an existing folder must accept a new file, a missing one needs an existing
+    parent that does (it is not created here, and a missing grandparent is an error, never
+    created silently), and a regular file there is refused. ``files`` (names inside the folder)
+    are checked like :func:`check_output_path` (e.g. one that exists as a folder)."""
+    if path is None:
+        return None
+    if not str(path).strip():
+        raise OutputPathError(f"{flag + ' ' if flag else ''}{str(path)!r}: the folder name is empty")
+    path = Path(path)
+    lead = f"{flag} {str(path)!r}" if flag else repr(str(path))
+    if path.exists() or path.is_symlink():
+        if not path.is_dir():
+            raise OutputPathError(f"{lead}: is a file, not a folder")
+        probe = path / ".check"
+    else:
+        probe = path  # the folder itself will be created in its parent
+    why = _path_problem(probe)
     if why is not None:
         raise OutputPathError(f"{lead}: {why}")
+    if path.is_dir():
+        for name in files:
+            check_output_path(path / name, flag)
     return path
 
 

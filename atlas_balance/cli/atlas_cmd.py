@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 from ..controllers import get as get_controller, names
 from ..identification import STANCES
 from .common import (
-    UsageError, add_controller_args, atomic_path, check_suffix, controller_from_args, gains_from_args, print_json,
+    UsageError, add_controller_args, atomic_path, check_output, controller_from_args, gains_from_args, print_json,
 )
 
 
@@ -45,18 +46,21 @@ def _number(name, text):
     return v
 
 
-def _video(ab, frames, path: str) -> str:
-    """MuJoCo offscreen rendering if an OpenGL context exists, else a stick figure."""
+def _video_target(path: str) -> tuple[Path, str]:
+    """The file --video writes (an MP4 becomes a GIF without ffmpeg) and why it differs."""
     import shutil
-    from pathlib import Path
-
-    from ..atlas.render import RenderUnavailable, render_run
 
     target = Path(path)
-    why = ""
     if target.suffix.lower() == ".mp4" and shutil.which("ffmpeg") is None:
-        target = target.with_suffix(".gif")
-        why = "ffmpeg not found, wrote a GIF instead of MP4; "
+        return target.with_suffix(".gif"), "ffmpeg not found, wrote a GIF instead of MP4; "
+    return target, ""
+
+
+def _video(ab, frames, path: str) -> str:
+    """MuJoCo offscreen rendering if an OpenGL context exists, else a stick figure."""
+    from ..atlas.render import RenderUnavailable, render_run
+
+    target, why = _video_target(path)
     try:
         with atomic_path(target) as tmp:
             note = render_run(ab, [(f[0], f[2]) for f in frames], tmp)
@@ -87,8 +91,11 @@ def run(args) -> int:
         raise UsageError(f"--push {args.push!r} must satisfy |push| <= 1e4 N s")
     if not math.isfinite(args.lift) or abs(args.lift) > 1.0:
         raise UsageError(f"--lift {args.lift!r} must be a finite angle within +-1 rad")
-    check_suffix("--out", args.out or None, ".npz")
-    check_suffix("--video", args.video or None, ".gif", ".mp4", ".png")
+    check_output("--out", args.out, ".npz")
+    check_output("--plot", args.plot, ".png")
+    check_output("--video", args.video, ".gif", ".mp4", ".png")
+    if args.video is not None and _video_target(args.video)[0] != Path(args.video):  # the GIF written instead
+        check_output("--video", str(_video_target(args.video)[0]))
     import os
 
     if args.video:

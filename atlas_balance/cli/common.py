@@ -17,15 +17,16 @@ import sys
 from ..errors import InputError
 from ..model.params import AcrobotParams, load_params
 from ..output import (
-    OutputPathError, atomic_path, atomic_write, check_output_path, json_clean, save_json,
+    OutputPathError, atomic_path, atomic_write, check_output_folder, check_output_path, json_clean, save_json,
 )
 
 __all__ = [
     "UsageError", "USER_ERRORS", "ArgumentParser", "finite_float", "nonneg_float_or_inf", "check_suffix",
     "positive_float", "positive_int", "add_params_arg", "add_limit_args", "add_rate_args",
-    "params_from_args", "print_json", "fail",
+    "params_from_args", "print_json", "fail", "check_output", "nonempty",
     # atlas_balance.output's, for the commands
-    "OutputPathError", "atomic_path", "atomic_write", "check_output_path", "json_clean", "save_json",
+    "OutputPathError", "atomic_path", "atomic_write", "check_output_folder", "check_output_path", "json_clean",
+    "save_json",
 ]
 
 
@@ -69,6 +70,25 @@ def check_suffix(flag: str, path: str | None, *suffixes: str) -> None:
     if path is not None and not path.lower().endswith(suffixes):
         names = suffixes[0] if len(suffixes) == 1 else ", ".join(suffixes[:-1]) + " or " + suffixes[-1]
         raise UsageError(f"{flag} {path!r} must end in {names}")
+
+
+def check_output(flag: str, path: str | None, *suffixes: str) -> None:
+    """Everything about an output file flag, before any work: not empty, one of ``suffixes``
+    (if given), and a place where a file can be written (:func:`check_output_path`)."""
+    if path is None:
+        return
+    if not path.strip():
+        raise UsageError(f"{flag} is empty (give a file name)")
+    if suffixes:
+        check_suffix(flag, path, *suffixes)
+    check_output_path(path, flag)
+
+
+def nonempty(flag: str, text: str | None) -> str | None:
+    """``text`` unless it is an empty (or blank) string given on the command line."""
+    if text is not None and not text.strip():
+        raise UsageError(f"{flag} is empty")
+    return text
 
 
 def positive_float(text: str) -> float:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 
-from .common import UsageError, add_params_arg, atomic_path, check_suffix, params_from_args, print_json
+from .common import UsageError, add_params_arg, atomic_path, check_output, params_from_args, print_json
 from .limit_cmd import _settings, add_physical_limit_args, limits_from_args
 
 
@@ -80,8 +80,8 @@ def run(args) -> int:
     n = _num("--grid", args.grid, int, 3, 401)
     rays = _num("--rays", args.rays, int, 3, 360)
     refine = _num("--refine-rays", args.refine_rays, int, 0, 360)
-    plot = None if args.no_plot else (args.plot or "compare.png")
-    check_suffix("--plot", plot, ".png")
+    plot = None if args.no_plot else ("compare.png" if args.plot is None else args.plot)
+    check_output("--plot", plot, ".png")
     spec = dict(STANDARD_SLICE, n=n)
     settings = _settings(args)
     res = compare_controllers(params, limits, names, reference_lean=ref, duration=duration, slice_spec=spec,

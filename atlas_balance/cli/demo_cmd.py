@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 OUT = "atlas-balance-output"
+FILES = ("demo_sliding_pd_run.png", "demo_sliding_pd_run.csv", "demo_summary.json")  # beside the figures
 
 
 def register(sub) -> None:
@@ -22,12 +23,11 @@ def run(args) -> int:
     from ..model.params import AcrobotParams
     from ..plotting.figures import note_figures, run_figure, save_figures
     from ..simulation.io import save_result
-    from .common import atomic_path, json_clean
+    from .common import atomic_path, check_output_folder, json_clean
 
+    out = check_output_folder(args.out, "--out", FILES)  # before any work; its parent must exist
     params = AcrobotParams.seed_example()
     torque, pd = ex.sliding_mode_runs(params)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     s = pd.summary()
     print("atlas-balance demo: the note's acrobot (m = 1 kg, L1 = 1 m) leaning 0.05 rad left, at rest,")
     print("recovered by the waist alone through PD position/velocity commands (eqs. 26-28)\n")
@@ -48,6 +48,7 @@ def run(args) -> int:
     print(f"\n  note claims reproduced: {sum(c.passed for c in claims)}/{len(claims)} (atlas-balance reproduce)")
     figs = note_figures(params)
     figs["demo_sliding_pd_run.png"] = run_figure(pd, "demo: sliding mode through PD commands from q1 = 0.05 rad")
+    out.mkdir(exist_ok=True)
     written = save_figures(figs, out)
     save_result(pd, out / "demo_sliding_pd_run.csv")
     with atomic_path(out / "demo_summary.json") as tmp:

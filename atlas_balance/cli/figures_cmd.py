@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .common import add_params_arg, params_from_args
+from .common import add_params_arg, check_output_folder, params_from_args
 
 
 def register(sub) -> None:
@@ -15,6 +15,7 @@ def register(sub) -> None:
 def run(args) -> int:
     from ..plotting.figures import note_figures, save_figures
 
+    check_output_folder(args.out, "--out")  # before any work; its parent must exist
     params = params_from_args(args)
     written = save_figures(note_figures(params), args.out)
     for path in written:

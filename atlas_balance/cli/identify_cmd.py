@@ -7,7 +7,7 @@ import json
 import math
 
 from ..identification import STANCES, identify, load_urdf
-from .common import UsageError, atomic_path, print_json
+from .common import UsageError, atomic_path, check_output, print_json
 
 
 def register(sub) -> None:
@@ -64,13 +64,11 @@ def run(args) -> int:
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
     if not math.isfinite(args.lift) or abs(args.lift) > 1.0:
         raise UsageError(f"--lift {args.lift!r} must be a finite angle within +-1 rad")
-    fmt = None
-    if args.out:
-        fmt = "." + args.out.rsplit(".", 1)[-1].lower() if "." in args.out else ""
-        if fmt not in (".toml", ".json"):
-            raise UsageError(f"--out {args.out!r} must end in .toml or .json")
-    if args.plot and not args.measure:
+    check_output("--out", args.out, ".toml", ".json")
+    fmt = "." + args.out.rsplit(".", 1)[-1].lower() if args.out else None
+    if args.plot is not None and not args.measure:
         raise UsageError("--plot needs --measure")
+    check_output("--plot", args.plot, ".png")
     robot = load_urdf(args.urdf)
     ident = identify(robot, args.stance, args.posture, args.lift)
     out = ident.to_dict()

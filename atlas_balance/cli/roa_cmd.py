@@ -16,8 +16,8 @@ from ..controllers import names
 from ..errors import InputError
 from ..simulation import SimulationOptions
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_suffix, finite_float,
-    controller_from_args, params_from_args, positive_int, print_json,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_output, finite_float,
+    controller_from_args, nonempty, params_from_args, positive_int, print_json,
 )
 
 _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?[^\s/:]+(?::\d{1,5})?$")
@@ -34,7 +34,7 @@ def register(sub) -> None:
                       help="N random states, uniform in --box (seeded by --seed)")
     p.add_argument("--box", metavar='"A=LOW:HIGH,..."', default=None,
                    help='box for --samples (default "q1=-0.1:0.1,q1d=-0.5:0.5")')
-    p.add_argument("--fixed", default="", metavar='"q2=0,q2d=0"',
+    p.add_argument("--fixed", default=None, metavar='"q2=0,q2d=0"',
                    help="values of the axes not swept (default 0)")
     p.add_argument("--seed", type=int, default=0, help="seed of --samples and of sensor noise (default 0)")
     p.add_argument("--duration", type=str, default="3", metavar="S", help="seconds per run (default 3)")
@@ -93,25 +93,29 @@ def run(args) -> int:
 
     params = params_from_args(args)
     duration = _duration(args.duration)
-    check_suffix("--out", args.out or None, ".npz")
-    check_suffix("--plot", args.plot or None, ".png")
+    check_output("--out", args.out, ".npz")
+    check_output("--plot", args.plot, ".png")
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed!r} must be >= 0")
     if args.fall_bound <= 0 or args.fall_bound > math.pi / 2:
         raise UsageError(f"--fall-bound {args.fall_bound!r} must be in (0, pi/2]")
-    fixed = R.parse_fixed(args.fixed)
+    fixed = R.parse_fixed(nonempty("--fixed", args.fixed))
+    if args.limit_overlay and (args.samples is not None or args.plot is None):
+        raise UsageError("--limit-overlay draws on the --plot of a --grid: give --plot and no --samples")
+    if args.limit_overlay and args.limit_rays < 3:
+        raise UsageError(f"--limit-rays {args.limit_rays!r} must be at least 3")
     if args.samples is None:
-        if args.box:
+        if args.box is not None:
             raise UsageError("--box goes with --samples (a grid takes --grid)")
-        axes = R.parse_grid(args.grid or "q1=-0.1:0.1:41,q1d=-0.5:0.5:41")
+        axes = R.parse_grid("q1=-0.1:0.1:41,q1d=-0.5:0.5:41" if args.grid is None else args.grid)
     else:
-        box = R.parse_box(args.box or "q1=-0.1:0.1,q1d=-0.5:0.5")
+        box = R.parse_box("q1=-0.1:0.1,q1d=-0.5:0.5" if args.box is None else args.box)
     _, controller = controller_from_args(args, params, names())
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, tau_max=args.tau_max,
         q2_limit=args.q2_limit, q2d_limit=args.q2d_limit, fall_bound=args.fall_bound, seed=args.seed,
     )
-    client = _dask_client(args.dask_scheduler, args.dask_timeout) if args.dask_scheduler else None
+    client = _dask_client(args.dask_scheduler, args.dask_timeout) if args.dask_scheduler is not None else None
     progress = None
     if not args.quiet and sys.stderr.isatty():
         from ..progress import ProgressBar

@@ -8,7 +8,7 @@ import math
 
 from ..controllers import get as get_controller, names
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_suffix, gains_from_args,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output, gains_from_args, nonempty,
     params_from_args, save_json,
 )
 from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
@@ -78,11 +78,11 @@ def run(args) -> int:
     for flag, v in (("--settle-angle-tol", args.settle_angle_tol), ("--settle-rate-tol", args.settle_rate_tol)):
         if not (math.isfinite(v) and v > 0):
             raise UsageError(f"{flag} {v!r} must be a finite number > 0")
-    check_suffix("--out", args.out or None, ".json")
-    check_suffix("--plot", args.plot or None, ".png")
+    check_output("--out", args.out, ".json")
+    check_output("--plot", args.plot, ".png")
     params = params_from_args(args)
     gains = gains_from_args(args.controller, args)
-    factors = [f.strip() for f in args.factors.split(",") if f.strip()] if args.factors else None
+    factors = [f.strip() for f in args.factors.split(",") if f.strip()] if nonempty("--factors", args.factors) else None
     levels = _parse_levels(args.levels)
     states = make_test_states(args.lean, args.samples, seed=args.seed)
     from dataclasses import replace

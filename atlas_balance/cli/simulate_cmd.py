@@ -8,7 +8,7 @@ from ..controllers import names
 from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_suffix,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_output,
     controller_from_args, finite_float, params_from_args, print_json,
 )
 
@@ -41,7 +41,7 @@ def run(args) -> int:
         raise UsageError(f"--duration {args.duration!r} must be > 0")
     if args.control_rate <= 0:
         raise UsageError(f"--control-rate {args.control_rate!r} must be > 0")
-    check_suffix("--out", args.out or None, ".csv", ".npz")
+    check_output("--out", args.out, ".csv", ".npz")
     _, controller = controller_from_args(args, params, names(balance=None))
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, integrator=args.integrator,

@@ -9,7 +9,7 @@ import time
 
 from ..controllers import names, tune_space
 from .common import (
-    UsageError, add_limit_args, add_params_arg, atomic_path, check_suffix, params_from_args, save_json,
+    UsageError, add_limit_args, add_params_arg, atomic_path, check_output, params_from_args, save_json,
 )
 
 
@@ -131,8 +131,8 @@ def run(args) -> int:
         raise UsageError(f"--q1-span {args.q1_span!r} must be in (0, pi/2)")
     if args.q1d_span is not None and not (math.isfinite(args.q1d_span) and args.q1d_span >= 0):
         raise UsageError(f"--q1d-span {args.q1d_span!r} must be a finite number >= 0")
-    check_suffix("--out", args.out or None, ".json")
-    check_suffix("--plot", args.plot or None, ".png")
+    check_output("--out", args.out, ".json")
+    check_output("--plot", args.plot, ".png")
     params = params_from_args(args)
     options = limit_options(args)
     progress = LineProgress("tune", quiet=args.quiet)

@@ -1,0 +1,218 @@
+"""Bad command lines, in-process through ``atlas_balance.cli.main``: every output target is
+checked before any work (and nothing is written), sizes are capped up front with the limit in
+the message, empty specs are errors, negative values reach the value checks. Each case: exit
+status 2, one line on stderr naming the bad value, no traceback, no file left behind."""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+from atlas_balance.cli import main
+
+WORK = {  # the function each command's work starts with: must not be called on bad input
+    "simulate": ("atlas_balance.cli.simulate_cmd", "simulate"),
+    "roa": ("atlas_balance.analysis.roa", "roa_grid"),
+    "compare": ("atlas_balance.analysis.compare", "compare_controllers"),
+    "tune": ("atlas_balance.analysis.tune", "tune"),
+    "robustness": ("atlas_balance.analysis.robustness", "robustness_study"),
+    "identify": ("atlas_balance.cli.identify_cmd", "identify"),
+    "demo": ("atlas_balance.analysis.experiments", "sliding_mode_runs"),
+    "figures": ("atlas_balance.plotting.figures", "note_figures"),
+}
+
+
+class WorkStarted(AssertionError):
+    pass
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Make the start of every command's work fail the test."""
+    import importlib
+
+    def forbid(*a, **k):
+        raise WorkStarted("the work started before the bad input was refused")
+
+    for mod, attr in WORK.values():
+        monkeypatch.setattr(importlib.import_module(mod), attr, forbid)
+    return forbid
+
+
+@pytest.fixture
+def folder(tmp_path, monkeypatch):
+    """A working folder with a file notes.txt and a folder d.npz, d.csv, ... in it."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "notes.txt").write_text("notes")
+    for ext in (".npz", ".csv", ".png", ".json", ".toml", ".gif", ".mp4"):
+        (tmp_path / f"d{ext}").mkdir()
+    return tmp_path
+
+
+def contents(path):
+    return sorted(p.name for p in path.iterdir())
+
+
+def run(argv, capsys):
+    """(exit status, stdout, stderr) of the command line, in this process."""
+    try:
+        rc = main(argv)
+    except SystemExit as exc:  # argparse
+        rc = exc.code
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def assert_one_line_error(rc, err, *needles):
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("atlas-balance: error: "), err
+    assert "Traceback" not in err
+    for n in needles:
+        assert n in lines[0], (n, lines[0])
+
+
+URDF_MISSING = "no-such-robot.urdf"
+
+# (command line before the output flag, flag, suffix)
+OUTPUTS = [
+    (["simulate", "--duration", "0.01"], "--out", ".csv"),
+    (["simulate", "--duration", "0.01"], "--out", ".npz"),
+    (["roa", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--duration", "0.01"], "--out", ".npz"),
+    (["roa", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--duration", "0.01"], "--plot", ".png"),
+    (["compare", "--grid", "3"], "--plot", ".png"),
+    (["tune", "--budget", "1", "--grid", "3"], "--out", ".json"),
+    (["tune", "--budget", "1", "--grid", "3"], "--plot", ".png"),
+    (["robustness", "--mc-samples", "0", "--factors", "delay"], "--out", ".json"),
+    (["robustness", "--mc-samples", "0", "--factors", "delay"], "--plot", ".png"),
+    (["identify", "--urdf", URDF_MISSING], "--out", ".toml"),
+    (["identify", "--urdf", URDF_MISSING, "--measure"], "--plot", ".png"),
+    (["atlas", "--urdf", URDF_MISSING], "--out", ".npz"),
+    (["atlas", "--urdf", URDF_MISSING], "--plot", ".png"),
+    (["atlas", "--urdf", URDF_MISSING], "--video", ".gif"),
+]
+BAD = {  # name -> (path for suffix, words expected in the message)
+    "parent is a file": (lambda ext: f"notes.txt/x{ext}", "is a file, not a folder"),
+    "is a folder": (lambda ext: f"d{ext}", "is a folder, not a file"),
+    "missing folder": (lambda ext: f"missing_folder/x{ext}", "does not exist"),
+    "pseudo file system": (lambda ext: f"/proc/x{ext}", "not writable"),
+}
+
+
+@pytest.mark.parametrize("bad", list(BAD))
+@pytest.mark.parametrize("head,flag,ext", OUTPUTS, ids=[f"{h[0]} {f} {e}" for h, f, e in OUTPUTS])
+def test_bad_output_target_refused_before_any_work(head, flag, ext, bad, folder, capsys, no_work):
+    path_of, why = BAD[bad]
+    path = path_of(ext)
+    before = contents(folder)
+    rc, _, err = run(head + [flag, path], capsys)
+    assert_one_line_error(rc, err, flag, path, why)
+    assert contents(folder) == before  # nothing written, no temporary left
+
+
+@pytest.mark.parametrize("head,flag,ext", OUTPUTS, ids=[f"{h[0]} {f} {e}" for h, f, e in OUTPUTS])
+def test_empty_output_name_is_an_error(head, flag, ext, folder, capsys, no_work):
+    rc, _, err = run(head + [flag, ""], capsys)
+    assert_one_line_error(rc, err, flag, "empty")
+
+
+def test_roa_second_output_bad_writes_nothing(folder, capsys):
+    """Was: ok.npz written, then exit 2 on the plot."""
+    before = contents(folder)
+    rc, _, err = run(["roa", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--duration", "0.01",
+                      "--out", "ok.npz", "--plot", "missing_folder/x.png"], capsys)
+    assert_one_line_error(rc, err, "--plot", "missing_folder")
+    assert contents(folder) == before
+
+
+def test_compare_default_plot_checked_first(folder, capsys, no_work):
+    """compare writes compare.png by default: a folder of that name is refused before the work."""
+    (folder / "compare.png").mkdir()
+    rc, _, err = run(["compare", "--grid", "3"], capsys)
+    assert_one_line_error(rc, err, "--plot", "compare.png", "is a folder")
+
+
+def test_atlas_mp4_without_ffmpeg_checks_the_gif_it_writes(folder, capsys, monkeypatch):
+    import shutil
+
+    real = shutil.which
+    monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None if name == "ffmpeg" else real(name, *a, **k))
+    (folder / "run.gif").mkdir()  # where the GIF would go
+    rc, _, err = run(["atlas", "--urdf", URDF_MISSING, "--video", "run.mp4"], capsys)
+    assert_one_line_error(rc, err, "--video", "run.gif", "is a folder")
+
+
+@pytest.mark.parametrize("cmd", ["demo", "figures"])
+@pytest.mark.parametrize("target,why", [
+    ("notes.txt", "is a file, not a folder"),           # a file where the folder should be
+    ("missing/out", "does not exist"),                   # its parent is missing
+    ("notes.txt/out", "is a file, not a folder"),
+    ("/proc/atlas-out", "not writable"),
+    ("", "empty"),
+])
+def test_output_folder_refused_before_any_work(cmd, target, why, folder, capsys, no_work):
+    before = contents(folder)
+    rc, _, err = run([cmd, "--out", target], capsys)
+    assert_one_line_error(rc, err, "--out", why)
+    assert contents(folder) == before
+
+
+def test_demo_file_inside_the_folder_that_is_a_folder(folder, capsys, no_work):
+    (folder / "out").mkdir()
+    (folder / "out" / "demo_summary.json").mkdir()
+    rc, _, err = run(["demo", "--out", "out"], capsys)
+    assert_one_line_error(rc, err, "--out", "demo_summary.json", "is a folder")
+
+
+# ------------------------------------------------------------------------- empty specs
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["roa", "--grid", ""], "--grid"),
+    (["roa", "--grid", " "], "--grid"),
+    (["roa", "--samples", "10", "--box", ""], "--box"),
+    (["roa", "--fixed", ""], "--fixed"),
+    (["roa", "--dask-scheduler", ""], "--dask-scheduler"),
+    (["robustness", "--factors", ""], "--factors"),
+    (["compare", "--controllers", ""], "--controllers"),
+    (["compare", "--controllers", ","], "--controllers"),
+])
+def test_empty_spec_is_an_error(argv, needle, folder, capsys, no_work):
+    rc, _, err = run(argv, capsys)
+    assert_one_line_error(rc, err, needle)
+    assert "empty" in err or "at least one" in err or "not an address" in err
+
+
+def test_roa_limit_overlay_needs_a_grid_plot_before_work(folder, capsys, no_work, monkeypatch):
+    import atlas_balance.analysis.roa as R
+
+    monkeypatch.setattr(R, "roa_samples", no_work)
+    rc, _, err = run(["roa", "--samples", "10", "--limit-overlay", "--out", "x.npz", "--plot", "x.png"], capsys)
+    assert_one_line_error(rc, err, "--limit-overlay")
+    assert not (folder / "x.npz").exists()
+
+
+# ------------------------------------------------------------------------- negative values
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["simulate", "--q2d", "-inf"], ("--q2d", "-inf", "not finite")),
+    (["simulate", "--controller", "lqr", "--Q", "-1,1,1,1"], ("Q",)),
+    (["simulate", "--lam=-1"], ("lam",)),
+    (["simulate", "--lam", "-1"], ("lam",)),
+    (["simulate", "--q1", "-2"], ("--q1", "-2")),
+    (["simulate", "--q1", "-nan"], ("--q1", "not finite")),
+    (["simulate", "--duration", "-1"], ("--duration",)),
+    (["roa", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--tau-max", "-5"], ("--tau-max", "-5")),
+])
+def test_negative_values_reach_the_value_checks(argv, needles, folder, capsys, no_work):
+    rc, _, err = run(argv, capsys)
+    assert_one_line_error(rc, err, *needles)
+    assert "expected one argument" not in err
+
+
+def test_negative_lean_is_accepted(folder, capsys):
+    rc, out, err = run(["simulate", "--q1", "-0.05", "--duration", "0.05", "--json"], capsys)
+    assert rc == 0, err
+    assert '"final_state"' in out
