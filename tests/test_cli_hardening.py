@@ -216,3 +216,83 @@ def test_negative_lean_is_accepted(folder, capsys):
     rc, out, err = run(["simulate", "--q1", "-0.05", "--duration", "0.05", "--json"], capsys)
     assert rc == 0, err
     assert '"final_state"' in out
+
+
+# ------------------------------------------------------------------------- sizes, checked first
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["simulate", "--duration", "1e9"], ("1e+12 control steps", "limit of 5,000,000", "GB")),
+    (["simulate", "--control-rate", "1e12"], ("control steps", "limit of 5,000,000", "GB")),
+    (["simulate", "--physics-dt", "1e-12"], ("physics_dt", "at most 10000")),
+    (["roa", "--grid", "q1=-0.1:0.1:10000000000,q1d=-0.5:0.5:81"], ("--grid", "limit of 4,000,000", "GB")),
+    (["roa", "--samples", "100000000"], ("--samples", "100,000,000", "limit of 4,000,000", "GB")),
+    (["roa", "--duration", "1e300"], ("control steps", "limit of 1,000,000,000")),
+    (["tune", "--grid", "100000x100000"], ("100000x100000", "limit of 4,000,000", "GB")),
+    (["tune", "--grid", "1000x1000", "--budget", "1000"], ("1,000 candidates", "limit of 500,000,000")),
+    (["robustness", "--samples", "100000000"], ("100,000,002 test states", "limit of 10,000,000", "GB")),
+    (["robustness", "--mc-samples", "100000000"], ("conditions", "limit of 10,000,000", "GB")),
+])
+def test_sizes_are_capped_before_anything_is_allocated(argv, needles, folder, capsys, monkeypatch):
+    import numpy as np
+
+    real_zeros, real_linspace = np.zeros, np.linspace
+
+    def small(real):  # an allocation of more than 100 MB means the check came too late
+        def f(*a, **k):
+            out = real(*a, **k)
+            assert out.nbytes < 1e8, "a huge array was allocated before the size check"
+            return out
+        return f
+
+    monkeypatch.setattr(np, "zeros", small(real_zeros))
+    monkeypatch.setattr(np, "linspace", small(real_linspace))
+    rc, _, err = run(argv, capsys)
+    assert_one_line_error(rc, err, *needles)
+    assert "MemoryError" not in err
+
+
+def test_library_size_checks_where_the_functions_start(seed_params):
+    """Library users get the same caps (the command line only passes the values on)."""
+    import numpy as np
+
+    import atlas_balance as ab
+    from atlas_balance import sizes
+    from atlas_balance.analysis import roa as R
+    from atlas_balance.analysis import robustness as RB
+    from atlas_balance.analysis import tune as T
+    from atlas_balance.errors import InputError
+    from atlas_balance.simulation import SimulationError
+
+    ctrl = ab.make_controller("sliding-pd", seed_params)
+    with pytest.raises(SimulationError, match="limit of 5,000,000"):
+        ab.simulate(seed_params, ctrl, (0.01, 0, 0, 0), 1e9)
+    with pytest.raises(SimulationError, match="recorded run"):  # kept runs are recorded
+        ab.simulate_batch(seed_params, ctrl, [(0.01, 0, 0, 0)], 6000.0, keep=[0])
+    with pytest.raises(SimulationError, match="limit of 1,000,000,000"):
+        ab.simulate_batch(seed_params, ctrl, [(0.01, 0, 0, 0)], 1e300)
+    big = [("q1", np.linspace(-0.1, 0.1, 3000)), ("q1d", np.linspace(-0.5, 0.5, 3000))]
+    with pytest.raises(R.RoaError, match="limit of 4,000,000"):
+        R.roa_grid(seed_params, ctrl, big, 1.0)
+    with pytest.raises(R.RoaError, match="limit of 4,000,000"):
+        R.parse_grid("q1=-0.1:0.1:10000000000,q1d=-0.5:0.5:81")
+    with pytest.raises(R.RoaError, match="limit of 4,000,000"):
+        R.sample_states([("q1", -0.1, 0.1)], {}, 10**8, 0)
+    with pytest.raises(T.TuneError, match="limit of 4,000,000"):
+        T.grid_states(0.1, 0.5, (100_000, 100_000))
+    with pytest.raises(T.TuneError, match="candidates"):
+        T.tune(seed_params, "sliding-pd", states=np.zeros((1_000_000, 4)), budget=1000)
+    with pytest.raises(RB.RobustnessError, match="limit of 10,000,000"):
+        RB.make_test_states(0.03, 10**8)
+    with pytest.raises(RB.RobustnessError, match="conditions"):
+        RB.robustness_study(seed_params, "sliding-pd", states=np.full((10, 4), 0.01) * [1, 0, 0, 0],
+                            mc_samples=10**8)
+    for err in (SimulationError, R.RoaError, T.TuneError, RB.RobustnessError, sizes.SizeError):
+        assert issubclass(err, InputError)
+
+
+def test_long_recorded_run_within_the_cap_writes_a_streamed_csv(folder, capsys):
+    rc, _, err = run(["simulate", "--duration", "20", "--control-rate", "200", "--out", "run.csv"], capsys)
+    assert rc == 0, err
+    lines = (folder / "run.csv").read_text().splitlines()
+    assert lines[0].startswith("# {") and len(lines) == 2 + 20 * 200 + 1

@@ -18,12 +18,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from ..sizes import BYTES_PER_GRID_POINT, MAX_GRID_POINTS, check_size, count
 from ..simulation.batch import BatchResult, simulate_batch
 from ..simulation.status import STATUS_NAMES
 
 AXES = ("q1", "q2", "q1d", "q2d")
 UNITS = {"q1": "rad", "q2": "rad", "q1d": "rad/s", "q2d": "rad/s"}
-MAX_POINTS = 10_000_000
+MAX_POINTS = MAX_GRID_POINTS  # states of one sweep (atlas_balance.sizes: about 500 bytes each)
 
 
 class RoaError(InputError):
@@ -57,9 +58,14 @@ def _items(spec: str, what: str):
         yield _axis_name(name, what), value.strip(), item.strip()
 
 
+def _check_points(n, what: str) -> None:
+    check_size(n, MAX_POINTS, f"{what} ({count(n)} states)", BYTES_PER_GRID_POINT, RoaError)
+
+
 def parse_grid(spec: str) -> list[tuple[str, np.ndarray]]:
     """'q1=-0.1:0.1:81,q1d=-0.5:0.5:81' -> [(axis, values), (axis, values)]: exactly two
-    distinct axes, each LOW:HIGH:N with LOW < HIGH and N >= 2 (np.linspace, ends included)."""
+    distinct axes, each LOW:HIGH:N with LOW < HIGH and N >= 2 (np.linspace, ends included),
+    at most MAX_POINTS states in all (checked before anything is allocated)."""
     axes = []
     for name, value, item in _items(spec, "--grid"):
         parts = value.split(":")
@@ -75,15 +81,14 @@ def parse_grid(spec: str) -> list[tuple[str, np.ndarray]]:
             raise RoaError(f"--grid {name}: N={n} must be >= 2")
         if not low < high:
             raise RoaError(f"--grid {name}: low {low!r} must be < high {high!r}")
-        axes.append((name, np.linspace(low, high, n)))
-    names = [a for a, _ in axes]
+        axes.append((name, low, high, n))
+    names = [a[0] for a in axes]
     if len(axes) != 2:
         raise RoaError(f"--grid must name exactly two axes, got {len(axes)} ({', '.join(names)})")
     if names[0] == names[1]:
         raise RoaError(f"--grid names axis {names[0]!r} twice")
-    if axes[0][1].size * axes[1][1].size > MAX_POINTS:
-        raise RoaError(f"--grid has {axes[0][1].size * axes[1][1].size} points (limit {MAX_POINTS})")
-    return axes
+    _check_points(axes[0][3] * axes[1][3], f"--grid {axes[0][3]}x{axes[1][3]}")
+    return [(name, np.linspace(low, high, n)) for name, low, high, n in axes]
 
 
 def parse_box(spec: str) -> list[tuple[str, float, float]]:
@@ -232,8 +237,7 @@ def sample_states(box, fixed, n: int, seed: int) -> np.ndarray:
     """n states uniform in the box (numpy default_rng(seed), axes drawn in box order)."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise RoaError(f"--samples {n!r} must be a whole number >= 1")
-    if n > MAX_POINTS:
-        raise RoaError(f"--samples {n} exceeds the limit {MAX_POINTS}")
+    _check_points(n, "--samples")
     base = _base_state(fixed, [b[0] for b in box])
     rng = np.random.default_rng(seed)
     x = np.tile(base, (n, 1))
@@ -246,6 +250,7 @@ def roa_grid(params, controller, axes, duration, options=None, fixed=None, plant
     """Sweep a 2-D grid slice; ``axes`` as returned by :func:`parse_grid` (or a spec string)."""
     if isinstance(axes, str):
         axes = parse_grid(axes)
+    _check_points(np.size(axes[0][1]) * np.size(axes[1][1]), "a grid")
     fixed = parse_fixed(fixed) if isinstance(fixed, str) or fixed is None else dict(fixed)
     x = grid_states(axes, fixed)
     _check_lean(x)

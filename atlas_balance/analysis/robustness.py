@@ -36,6 +36,7 @@ from ..errors import InputError
 from ..model.params import AcrobotParams
 from ..simulation.batch import simulate_batch
 from ..simulation.simulate import SimulationOptions
+from ..sizes import BYTES_PER_ROBUSTNESS_RUN, MAX_ROBUSTNESS_RUNS, check_size, count
 
 PARAM_NAMES = ("m1", "m2", "L1", "Lc1", "Lc2", "Ic1", "Ic2")
 
@@ -133,6 +134,8 @@ def make_test_states(lean: float = 0.03, n_sample: int = 8, seed: int = 0,
         raise RobustnessError(f"test lean {lean!r} must be in (0, pi/2) rad")
     if n_sample < 0:
         raise RobustnessError(f"number of sampled test states {n_sample!r} must be >= 0")
+    check_size(n_sample + 2, MAX_ROBUSTNESS_RUNS, f"a set of {count(n_sample + 2)} test states", BYTES_PER_ROBUSTNESS_RUN,
+               RobustnessError)
     rate_span = lean if rate_span is None else float(rate_span)
     if not (math.isfinite(rate_span) and rate_span >= 0):
         raise RobustnessError(f"test rate span {rate_span!r} must be a finite number >= 0")
@@ -283,6 +286,9 @@ def robustness_study(
         return _check_levels(f, lv)
 
     total = 1 + sum(len(levels_of(f)) + (1 if _family(f) == "torque_limit" else 0) for f in factors) + mc_samples
+    check_size(total * states.shape[0], MAX_ROBUSTNESS_RUNS,  # before any run (atlas_balance.sizes)
+               f"a study of {count(states.shape[0])} test states x {count(total)} conditions", BYTES_PER_ROBUSTNESS_RUN,
+               RobustnessError, "use fewer test states, levels or Monte Carlo samples")
     done = 0
 
     def tick(text):

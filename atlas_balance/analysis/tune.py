@@ -35,6 +35,7 @@ from ..controllers import GainRange, make_controller, tune_space
 from ..errors import InputError
 from ..model.params import AcrobotParams
 from ..simulation.simulate import SimulationOptions
+from ..sizes import BYTES_PER_TUNE_STATE, MAX_TUNE_EVALUATIONS, MAX_TUNE_STATES, check_size, count
 from .capture import capture_constants, capture_lean_bound
 from .robustness import run_states
 
@@ -90,6 +91,8 @@ def _grid_shape(n) -> tuple[int, int]:
     for v in (a, b):
         if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
             raise TuneError(f"grid size {n!r} must be a whole number >= 1 (or a pair of them)")
+    check_size(int(a) * int(b), MAX_TUNE_STATES, f"a test grid of {int(a)}x{int(b)} ({count(int(a) * int(b))} states)",
+               BYTES_PER_TUNE_STATE, TuneError)
     return int(a), int(b)
 
 
@@ -153,6 +156,14 @@ def largest_lean_at_rest(params, controller_name, gains, options, duration, hi, 
     return out
 
 
+def _check_search_size(n_states: int, budget: int) -> None:
+    """Test states and, kept per candidate, one byte per state (atlas_balance.sizes)."""
+    check_size(n_states, MAX_TUNE_STATES, f"a set of {count(n_states)} test states", BYTES_PER_TUNE_STATE, TuneError)
+    check_size(n_states * budget, MAX_TUNE_EVALUATIONS,
+               f"a search of {count(budget)} candidates x {count(n_states)} test states", 1, TuneError,
+               "lower the budget or the grid")
+
+
 class _Budget(Exception):
     pass
 
@@ -192,6 +203,7 @@ def tune(
         box = (q1_span if q1_span is not None else d1, q1d_span if q1d_span is not None else d2)
         states = grid_states(box[0], box[1], grid)
     states = np.atleast_2d(np.asarray(states, dtype=float))
+    _check_search_size(states.shape[0], budget)
     t_start = time.perf_counter()
     candidates: list[dict] = []
     success: dict[int, np.ndarray] = {}  # per candidate: which test states it recovered

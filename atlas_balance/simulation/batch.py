@@ -43,7 +43,7 @@ from . import status as ST
 from .executors import run_dask, run_local, run_processes
 from .loop import run_python
 from .status import STATUS_NAMES
-from .simulate import SimulationError, SimulationOptions, _check_duration
+from .simulate import SimulationError, SimulationOptions, _check_duration, control_steps
 
 DEFAULT_CHUNK = 1024
 _STATUS_ARRAY = np.array(STATUS_NAMES)
@@ -287,9 +287,7 @@ def simulate_batch(
     x = _check_states(x0)
     duration = _check_duration(duration)
     workers = _check_int("workers", workers, 1)
-    n_steps = int(round(duration * options.control_rate))
-    if n_steps < 1:
-        raise SimulationError(f"duration={duration!r} is shorter than one control period")
+    n_steps = control_steps(duration, options, recorded=keep is not None)  # kept runs are recorded
     seed = int(options.seed if seed is None else _check_int("seed", seed, 0))
     n = x.shape[0]
     if chunk_size is None:

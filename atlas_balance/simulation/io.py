@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 
@@ -37,11 +36,10 @@ def save_result(result, path: str | Path) -> Path:
         if suffix == ".npz":
             np.savez_compressed(tmp, header=np.array(header), **cols)
         else:
-            buf = io.StringIO()
-            buf.write("# " + header + "\n")
-            buf.write(",".join(cols) + "\n")
-            np.savetxt(buf, np.column_stack(list(cols.values())), delimiter=",", fmt="%.10g")
-            Path(tmp).write_text(buf.getvalue())
+            with open(tmp, "w") as fh:  # streamed: a long run's text is never held in memory
+                fh.write("# " + header + "\n")
+                fh.write(",".join(cols) + "\n")
+                np.savetxt(fh, np.column_stack(list(cols.values())), delimiter=",", fmt="%.10g")
     return path
 
 

@@ -14,6 +14,7 @@ from ..controllers.kernels import INTERNAL_NAMES, N_OUT, OUT_SIGMA
 from ..errors import InputError
 from ..model.kernels import CMD_ANKLE, CMD_WAIST, SERVO_FIELDS, SERVO_SIZE, plant_vector
 from ..model.params import AcrobotParams
+from ..sizes import BYTES_PER_RECORDED_STEP, MAX_RECORDED_STEPS, MAX_RUN_STEPS, check_size, count
 from . import kernels as SK
 from . import status as ST
 from .loop import rk4_physics, run_python, scipy_physics
@@ -22,6 +23,28 @@ from .status import MESSAGES, STATUS_NAMES
 
 class SimulationError(InputError):
     """An option or initial state that cannot be simulated."""
+
+
+MAX_SUBSTEPS = 10_000  # integrator steps per control period
+
+
+def control_steps(duration: float, options, recorded: bool) -> int:
+    """Control periods of a run, checked before anything is allocated: a recorded run keeps
+    every step (atlas_balance.sizes: MAX_RECORDED_STEPS, about 400 bytes each), a batch run
+    none (MAX_RUN_STEPS keeps it a machine integer and finite in time)."""
+    steps = duration * options.control_rate
+    what = (f"a recorded run of {count(steps)} control steps (duration {duration:g} s at "
+            f"{options.control_rate:g} Hz)")
+    if recorded:
+        check_size(steps, MAX_RECORDED_STEPS, what, BYTES_PER_RECORDED_STEP, SimulationError,
+                   "shorten the duration or lower the control rate")
+    else:
+        check_size(steps, MAX_RUN_STEPS, what.replace("a recorded run", "a run"), 0, SimulationError,
+                   "shorten the duration or lower the control rate")
+    n_steps = int(round(steps))
+    if n_steps < 1:
+        raise SimulationError(f"duration={duration!r} is shorter than one control period")
+    return n_steps
 
 
 @dataclass(frozen=True)
@@ -78,6 +101,8 @@ class SimulationOptions:
             if not (math.isfinite(v) and v > 0):
                 bad("physics_dt", "must be a finite number > 0")
             ratio = (1.0 / self.control_rate) / v
+            if ratio > MAX_SUBSTEPS + 0.5:
+                bad("physics_dt", f"gives {ratio:.3g} integrator steps per control period (at most {MAX_SUBSTEPS})")
             if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
                 bad("physics_dt", f"must divide the control period {1.0 / self.control_rate!r} s")
         if self.integrator not in ("rk4", "scipy"):
@@ -256,9 +281,7 @@ def simulate(
     x = _check_state(x0)
     duration = _check_duration(duration)
     plant_p = plant_params or params
-    n_steps = int(round(duration * options.control_rate))
-    if n_steps < 1:
-        raise SimulationError(f"duration={duration!r} is shorter than one control period")
+    n_steps = control_steps(duration, options, recorded=True)
     n = n_steps + 1
     rec_t = np.zeros(n)
     rec_x = np.zeros((n, 4))
