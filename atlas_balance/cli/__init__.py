@@ -1,10 +1,19 @@
 """The ``atlas-balance`` command: a thin layer that parses, calls one library function, writes
-files and returns an exit code. Each subcommand lives in its own module here."""
+files and returns an exit code. Each subcommand lives in its own module here.
+
+Exit status: 0 done; 2 bad input (one line on stderr), or interrupted (Ctrl-C); 143 (128 +
+SIGTERM, what a shell reports for a terminated process) when terminated by SIGTERM, e.g. by a
+job scheduler or ``timeout``. SIGTERM is handled like Ctrl-C: it raises :class:`Terminated` (a
+KeyboardInterrupt) in the main thread, so every cleanup of an interrupt runs (temporary output
+files removed, local worker processes stopped, Dask futures cancelled) and one line is printed:
+``atlas-balance: error: terminated (SIGTERM)``."""
 
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
+import threading
 
 from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values
 
@@ -24,16 +33,58 @@ def build_parser() -> ArgumentParser:
     return parser
 
 
+TERMINATED = 128 + signal.SIGTERM  # 143
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived: raised in the main thread like Ctrl-C's KeyboardInterrupt."""
+
+
+_terminated = False
+
+
+def _on_sigterm(signum, frame):
+    global _terminated
+    if _terminated:  # a second SIGTERM while cleaning up: the first is being handled
+        return
+    _terminated = True
+    raise Terminated()
+
+
+def _install_sigterm():
+    """The SIGTERM handler while a command runs (main thread only; None elsewhere)."""
+    global _terminated
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    _terminated = False
+    return signal.signal(signal.SIGTERM, _on_sigterm)
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    previous = _install_sigterm()
     try:
-        return int(args.func(args) or 0)
-    except USER_ERRORS as exc:
-        return fail(str(exc))
+        return _run(args)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def _run(args) -> int:
+    try:
+        try:
+            return int(args.func(args) or 0)
+        except USER_ERRORS as exc:
+            if _terminated:  # e.g. a worker killed by the same SIGTERM, seen first
+                raise Terminated() from None
+            return fail(str(exc))
+    except Terminated:
+        fail("terminated (SIGTERM)")
+        return TERMINATED
     except KeyboardInterrupt:
         return fail("interrupted")
     except BrokenPipeError:  # output piped into e.g. `head`: stop quietly

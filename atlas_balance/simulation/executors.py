@@ -17,6 +17,16 @@ def run_local(run_chunk, tasks, collect) -> None:
 _POOLS: dict = {}
 
 
+def _start_worker(initializer) -> None:
+    """In each worker: Ctrl-C (sent to the whole terminal process group) is the parent's to
+    handle, which then stops the workers; then the caller's initializer."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if initializer is not None:
+        initializer()
+
+
 def _pool(workers, initializer):
     """A process pool of ``workers`` spawned processes, kept for later batches (starting a
     process and loading the compiled kernels costs about a second)."""
@@ -27,18 +37,47 @@ def _pool(workers, initializer):
     ex = _POOLS.get(workers)
     if ex is None:
         ctx = mp.get_context("spawn")  # numba's thread pool is not fork-safe
-        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=initializer)
+        ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_start_worker,
+                                 initargs=(initializer,))
         if not _POOLS:
             atexit.register(shutdown_pools)
         _POOLS[workers] = ex
     return ex
 
 
-def shutdown_pools() -> None:
-    """Stop the local worker processes kept by :func:`simulate_batch`."""
+def _terminate_pool(ex, timeout: float = 5.0) -> None:
+    """Stop a pool now: cancel what is queued, terminate the workers mid-chunk (SIGTERM, then
+    SIGKILL after ``timeout``), and wait for them, so none outlives the caller (an orphaned
+    worker would keep computing and hold the caller's stdout open)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    for p in procs:
+        try:
+            p.terminate()
+        except Exception:  # already gone
+            pass
+    try:
+        ex.shutdown(wait=False, cancel_futures=True)
+    except Exception:
+        pass
+    for p in procs:
+        try:
+            p.join(timeout)
+            if p.is_alive():
+                p.kill()
+                p.join(timeout)
+        except Exception:
+            pass
+
+
+def shutdown_pools(now: bool = False) -> None:
+    """Stop the local worker processes kept by :func:`simulate_batch` (``now``: terminate them
+    mid-work, as on an interrupt)."""
     while _POOLS:
         _, ex = _POOLS.popitem()
-        ex.shutdown(wait=True, cancel_futures=True)
+        if now:
+            _terminate_pool(ex)
+        else:
+            ex.shutdown(wait=True, cancel_futures=True)
 
 
 def run_processes(run_chunk, workers, tasks, collect, initializer=None) -> None:
@@ -51,13 +90,15 @@ def run_processes(run_chunk, workers, tasks, collect, initializer=None) -> None:
         for fut in as_completed(futures):
             collect(fut.result())
     except BrokenProcessPool:
-        _POOLS.pop(workers, None)
+        _terminate_pool(_POOLS.pop(workers, ex))
         raise SimulationError(
             f"a local worker process died (workers={workers}); run with workers=1 to see why"
         ) from None
-    except BaseException:
+    except BaseException as exc:
         for f in futures:
             f.cancel()
+        if isinstance(exc, KeyboardInterrupt):  # Ctrl-C or SIGTERM: stop the workers mid-chunk
+            _terminate_pool(_POOLS.pop(workers, ex))
         raise
 
 
