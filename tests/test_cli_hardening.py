@@ -296,3 +296,67 @@ def test_long_recorded_run_within_the_cap_writes_a_streamed_csv(folder, capsys):
     assert rc == 0, err
     lines = (folder / "run.csv").read_text().splitlines()
     assert lines[0].startswith("# {") and len(lines) == 2 + 20 * 200 + 1
+
+
+# ------------------------------------------------------------------------- robots that cannot be simulated
+
+_INERTIAL = ("<inertial><mass value='{m}'/><origin xyz='0 0 {z}'/>"
+             "<inertia ixx='{i}' iyy='{i}' izz='{i}' ixy='0' ixz='0' iyz='0'/></inertial>")
+
+
+def mini_urdf(pelvis=(30, 0.1, 1), utorso=(50, 0.3, 2), foot=(2, 0, 0.01)) -> str:
+    """Three links: pelvis (link 1) on the stance ankle r_leg_akx over r_foot, utorso (link 2)
+    on back_bkx. Each mass is (mass, COM height, inertia) or None for no <inertial>."""
+    def inertial(v):
+        return "" if v is None else _INERTIAL.format(m=v[0], z=v[1], i=v[2])
+
+    return f"""<robot name="mini">
+  <link name="pelvis">{inertial(pelvis)}</link>
+  <link name="r_foot">{inertial(foot)}<collision><origin xyz="0 0 -0.05"/>
+    <geometry><box size="0.2 0.1 0.05"/></geometry></collision></link>
+  <link name="utorso">{inertial(utorso)}</link>
+  <joint name="r_leg_akx" type="revolute"><parent link="pelvis"/><child link="r_foot"/>
+    <origin xyz="0 0 -1"/><axis xyz="1 0 0"/><limit lower="-0.8" upper="0.8" effort="100" velocity="10"/></joint>
+  <joint name="back_bkx" type="revolute"><parent link="pelvis"/><child link="utorso"/>
+    <origin xyz="0 0 0.1"/><axis xyz="1 0 0"/><limit lower="-0.5" upper="0.5" effort="300" velocity="10"/></joint>
+</robot>"""
+
+
+def test_mini_urdf_reduces(tmp_path, capsys):
+    path = tmp_path / "mini.urdf"
+    path.write_text(mini_urdf())
+    rc, out, err = run(["identify", "--urdf", str(path), "--json"], capsys)
+    assert rc == 0, err
+    import json
+
+    d = json.loads(out)
+    assert d["m1"] == pytest.approx(30) and d["m2"] == pytest.approx(50) and d["Lc2"] == pytest.approx(0.3)
+
+
+@pytest.mark.parametrize("kw,needles", [
+    (dict(pelvis=None, utorso=None, foot=None), ("no mass", "'pelvis'", "'utorso'", "<inertial>")),
+    (dict(pelvis=(0, 0.1, 0), utorso=(0, 0.3, 0), foot=(0, 0, 0)), ("no mass", "'pelvis'", "'utorso'")),
+    (dict(utorso=(0, 0.3, 0)), ("no mass above joint 'back_bkx'", "'utorso'")),
+    (dict(utorso=None), ("no mass above joint 'back_bkx'", "'utorso'")),
+    (dict(pelvis=(0, 0.1, 0)), ("no mass between the stance ankle 'r_leg_akx'", "'pelvis'")),
+    (dict(utorso=(50, 0.3, -2)), ("'utorso'", "negative inertia ixx=-2.0")),
+])
+def test_robot_that_cannot_be_simulated_is_named(kw, needles, tmp_path, capsys):
+    import warnings
+
+    path = tmp_path / "bad.urdf"
+    path.write_text(mini_urdf(**kw))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # was: RuntimeWarnings and "Lc2=nan"
+        rc, _, err = run(["identify", "--urdf", str(path)], capsys)
+    assert_one_line_error(rc, err, "bad.urdf", *needles)
+    assert "nan" not in err
+
+
+def test_library_identify_raises_an_input_error(tmp_path):
+    from atlas_balance.errors import InputError
+    from atlas_balance.identification import identify, parse_urdf
+
+    robot = parse_urdf(mini_urdf(pelvis=None, utorso=None, foot=None), source="mini")
+    with pytest.raises(InputError, match="has no mass"):
+        identify(robot)

@@ -248,6 +248,31 @@ def _foot_sole(robot: RobotModel, foot: str, R_foot, p_foot, R_ref, p_ref):
     return (float(sole[:, 1].min()), float(sole[:, 1].max())), float(zmin)
 
 
+def _names(links, most: int = 6) -> str:
+    links = sorted(links)
+    shown = ", ".join(repr(n) for n in links[:most])
+    return shown + (f" and {len(links) - most} more" if len(links) > most else "")
+
+
+def _check_masses(robot: RobotModel, ankle: str, below_foot: set, upper: set) -> None:
+    """Both links of the acrobot need mass: say which links of which robot have none."""
+    src = f"robot description {robot.source!r}" if robot.source else "robot description"
+    lower = [n for n in robot.links if n not in below_foot and n not in upper]
+    massless = lambda names: [n for n in names if not robot.links[n].mass > 0]  # noqa: E731
+    if not any(robot.links[n].mass > 0 for n in robot.links):
+        raise IdentificationError(
+            f"{src} has no mass: none of its links ({_names(robot.links)}) has an <inertial> "
+            f"with a <mass value> > 0, so it cannot be simulated")
+    if not any(robot.links[n].mass > 0 for n in upper):
+        raise IdentificationError(
+            f"{src} has no mass above joint {WAIST_JOINT!r} (link 2): its links {_names(massless(upper))} "
+            f"have no <inertial> with a <mass value> > 0")
+    if not any(robot.links[n].mass > 0 for n in lower):
+        raise IdentificationError(
+            f"{src} has no mass between the stance ankle {ankle!r} and joint {WAIST_JOINT!r} (link 1): "
+            f"its links {_names(massless(lower))} have no <inertial> with a <mass value> > 0")
+
+
 def planar_robot(robot: RobotModel, stance: str = "right", posture: dict | None = None) -> PlanarRobot:
     """Frozen robot at ``posture`` in the stance-foot frame (from the URDF's mass properties)."""
     names = stance_names(stance)
@@ -274,6 +299,7 @@ def planar_robot(robot: RobotModel, stance: str = "right", posture: dict | None 
     below_foot = set(robot.subtree_links(foot))
     if upper & below_foot:
         raise UrdfError(f"joint {WAIST_JOINT!r} is not above the stance ankle {names['ankle']!r}")
+    _check_masses(robot, names["ankle"], below_foot, upper)
     ms, coms, Is, nm, is2 = [], [], [], [], []
     for ln, link in robot.links.items():
         if ln in below_foot or link.mass <= 0:

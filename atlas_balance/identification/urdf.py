@@ -189,6 +189,9 @@ def parse_urdf(text: str, source: str = "<string>") -> RobotModel:
                 raise UrdfError(f"URDF file {source!r}: link {name!r} inertial has no <inertia>")
             vals = {k: _floats(i.get(k, "0"), 1, f"link {name!r} inertia {k}")[0]
                     for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+            for k in ("ixx", "iyy", "izz"):
+                if vals[k] < 0:
+                    raise UrdfError(f"URDF file {source!r}: link {name!r} has a negative inertia {k}={vals[k]!r}")
             I = np.array([[vals["ixx"], vals["ixy"], vals["ixz"]],
                           [vals["ixy"], vals["iyy"], vals["iyz"]],
                           [vals["ixz"], vals["iyz"], vals["izz"]]])
