@@ -20,7 +20,7 @@ from .common import (
     controller_from_args, nonempty, params_from_args, positive_int, print_json,
 )
 
-_ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?[^\s/:]+(?::\d{1,5})?$")
+_ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?(?:[^\s/:\[\]]+|\[[0-9A-Fa-f:.]+\])(?::\d{1,5})?$")
 
 
 def register(sub) -> None:
@@ -45,9 +45,10 @@ def register(sub) -> None:
     p.add_argument("--workers", type=positive_int, default=1, metavar="N",
                    help="local processes (default 1: this process)")
     p.add_argument("--dask-scheduler", metavar="ADDRESS",
-                   help="send chunks to an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+                   help="send chunks to an existing Dask cluster, e.g. tcp://10.0.0.5:8786 or tcp://[::1]:8786")
     p.add_argument("--dask-timeout", type=finite_float, default=5.0, metavar="S",
-                   help="seconds to wait for the Dask scheduler (default 5)")
+                   help="seconds to wait for the Dask scheduler to connect, and for a lost scheduler or "
+                        "a cluster without workers during the sweep before giving up (default 5)")
     p.add_argument("--chunk-size", type=positive_int, default=None, metavar="N",
                    help="states per chunk (default 1024, smaller for many workers)")
     p.add_argument("--out", metavar="FILE.npz", help="save axes, status and per-run metrics")
@@ -73,13 +74,28 @@ def _duration(text: str) -> float:
     return v
 
 
+def _quiet_dask_logging() -> None:
+    """One line on failure: distributed would also log every lost connection, retry and
+    closing client on stderr (through the one handler it attaches to its loggers)."""
+    import logging
+
+    try:
+        import distributed  # noqa: F401  (sets up its loggers)
+    except ImportError:
+        return
+    for name in ("distributed", "distributed.client", "distributed.gc", "tornado", "tornado.application", "bokeh"):
+        for h in logging.getLogger(name).handlers:
+            h.setLevel(logging.CRITICAL + 1)
+
+
 def _dask_client(address: str, timeout: float):
     if not _ADDRESS.match(address.strip()):
         raise UsageError(f"--dask-scheduler {address!r} is not an address like tcp://HOST:PORT")
-    if not timeout > 0:
-        raise UsageError(f"--dask-timeout {timeout!r} must be > 0")
+    if not 0 < timeout <= 86400:
+        raise UsageError(f"--dask-timeout {timeout!r} must be > 0 and at most 86400 s")
     from ..simulation.executors import connect_dask
 
+    _quiet_dask_logging()
     try:
         return connect_dask(address.strip(), timeout=timeout)
     except InputError as exc:
@@ -130,7 +146,9 @@ def run(args) -> int:
                                    fixed=fixed, seed=args.seed, **kw)
     finally:
         if client is not None:
-            client.close()
+            from ..simulation.executors import close_dask
+
+            close_dask(client)
     summary = result.summary()
     summary.update({"controller": args.controller, "duration": duration,
                     "limits": {"tau_max": args.tau_max, "q2_limit": args.q2_limit,
