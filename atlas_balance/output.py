@@ -145,7 +145,8 @@ def _temporary(path: Path, prefix: str) -> str:
     if why is not None:
         raise OutputPathError(f"cannot write {str(path)!r}: {why}")
     try:
-        fd, tmp = tempfile.mkstemp(dir=parent, prefix=prefix, suffix=path.suffix)
+        fd, tmp = tempfile.mkstemp(dir=parent, prefix=prefix, suffix=path.suffix.lower())  # savers that append
+        # ".npz" or pick a format by suffix see the lower-case one (X.NPZ would become X.NPZ.npz)
     except OSError as exc:
         raise OutputPathError(f"cannot write {str(path)!r}: {_unwritable(parent, exc)}") from None
     os.close(fd)

@@ -5,16 +5,20 @@ The machine this is planned for has 24 GB shared by a few processes (local worke
 jobs), so no single call may plan for more than about 2 GB. Each cap is stated with the memory
 it implies, measured on the package's own code (tracemalloc peak per unit, rounded up):
 
-====================  =====================  ===============  ===========================
-what                  cap                    bytes per unit   memory at the cap
-====================  =====================  ===============  ===========================
-recorded run          5e6 control steps      400              2 GB (run, copies, NPZ/CSV)
-batch run (not kept)  1e9 control steps      0                (time: days of simulation)
-ROA grid or samples   4e6 states             500              2 GB (results, NPZ, map)
-tuning test states    4e6 states             300              1.2 GB
-tuning search         5e8 states*candidates  1                0.5 GB (per-candidate maps)
-robustness study      1e7 state-runs         150              1.5 GB (per-run lists, JSON)
-====================  =====================  ===============  ===========================
+=======================  =======================  ==============  ===========================
+what                     cap                      bytes per unit  memory at the cap
+=======================  =======================  ==============  ===========================
+recorded run             5e6 control steps        400             2 GB (run, copies, NPZ/CSV)
+batch run (not kept)     1e9 control steps        0               (time: days of simulation)
+ROA grid or samples      4e6 states               500             2 GB (results, NPZ, map)
+tuning test states       4e6 states               300             1.2 GB
+tuning search            5e8 states x candidates  1               0.5 GB (per-candidate maps)
+robustness study         1e7 state-runs           150             1.5 GB (per-run lists, JSON)
+local worker processes   4 per CPU, at least 8    170 MB          1.4 GB on a 2-CPU machine
+physical-limit NLP       1e4 intervals, 1e5 RK4   -               (the symbolic NLP and IPOPT
+                         steps                                     grow with both; default
+                                                                   300 and 1500)
+=======================  =======================  ==============  ===========================
 
 A *recorded* run (:func:`~atlas_balance.simulation.simulate`) keeps every control step (time,
 state, torque, the controller's internals and set-points: about 400 bytes with the result's
@@ -41,6 +45,17 @@ BYTES_PER_TUNE_STATE = 300
 MAX_TUNE_EVALUATIONS = 500_000_000  # test states x candidates (one byte each)
 MAX_ROBUSTNESS_RUNS = 10_000_000
 BYTES_PER_ROBUSTNESS_RUN = 150
+MAX_NLP_INTERVALS = 10_000
+MAX_NLP_STEPS = 100_000
+BYTES_PER_WORKER = 170_000_000  # resident size of a spawned worker with the compiled kernels
+
+
+def max_workers() -> int:
+    """Local worker processes one batch may start: 4 per CPU, at least 8 (each is a spawned
+    Python with numba and the kernels loaded; more than the CPUs only share them)."""
+    import os
+
+    return max(8, 4 * (os.cpu_count() or 1))
 
 
 def _gb(nbytes: float) -> str:

@@ -360,3 +360,38 @@ def test_library_identify_raises_an_input_error(tmp_path):
     robot = parse_urdf(mini_urdf(pelvis=None, utorso=None, foot=None), source="mini")
     with pytest.raises(InputError, match="has no mass"):
         identify(robot)
+
+
+# ------------------------------------------------------------------------- found by trying bad command lines
+
+
+@pytest.mark.parametrize("argv,name", [
+    (["simulate", "--duration", "0.01", "--out", "X.NPZ"], "X.NPZ"),
+    (["roa", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--duration", "0.01", "--out", "X.NPZ"], "X.NPZ"),
+])
+def test_upper_case_suffix_writes_exactly_that_file(argv, name, folder, capsys):
+    """Was: numpy appended .npz to the temporary (.X.abc.NPZ.npz left beside an empty X.NPZ)."""
+    import numpy as np
+
+    before = set(contents(folder))
+    rc, _, err = run(argv, capsys)
+    assert rc == 0, err
+    assert set(contents(folder)) - before == {name}
+    with np.load(folder / name) as z:
+        assert z.files
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["roa", "--workers", "100000"], ("workers=100000", "limit of", "GB")),
+    (["tune", "--workers", "1000", "--budget", "1", "--grid", "2"], ("workers=1000", "limit of")),
+    (["robustness", "--factors", ","], ("--factors", "names nothing")),
+    (["limit", "--horizon", "1e300"], ("RK4 steps", "limit of 100,000")),
+    (["limit", "--intervals", "1000000000", "--horizon", "1e9", "--step", "1"], ("n_intervals", "limit of 10,000")),
+    (["identify", "--urdf", ""], ("URDF path is empty",)),
+    (["roa", "--dask-scheduler", "tcp://127.0.0.1:1", "--dask-timeout", "1e300"], ("--dask-timeout",)),
+])
+def test_more_bad_values(argv, needles, folder, capsys):
+    rc, _, err = run(argv, capsys)
+    assert_one_line_error(rc, err, *needles)
+    assert contents(folder) == sorted(["notes.txt", *[f"d{e}" for e in (".npz", ".csv", ".png", ".json", ".toml",
+                                                                         ".gif", ".mp4")]])

@@ -23,7 +23,7 @@ from ..output import (
 __all__ = [
     "UsageError", "USER_ERRORS", "ArgumentParser", "finite_float", "nonneg_float_or_inf", "check_suffix",
     "positive_float", "positive_int", "add_params_arg", "add_limit_args", "add_rate_args",
-    "params_from_args", "print_json", "fail", "check_output", "nonempty",
+    "params_from_args", "print_json", "fail", "check_output", "nonempty", "name_list",
     # atlas_balance.output's, for the commands
     "OutputPathError", "atomic_path", "atomic_write", "check_output_folder", "check_output_path", "json_clean",
     "save_json",
@@ -89,6 +89,16 @@ def nonempty(flag: str, text: str | None) -> str | None:
     if text is not None and not text.strip():
         raise UsageError(f"{flag} is empty")
     return text
+
+
+def name_list(flag: str, text: str | None) -> list[str] | None:
+    """'a,b' -> ['a', 'b'] (None stays None); a spec that names nothing ('', ',') is an error."""
+    if text is None:
+        return None
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise UsageError(f"{flag} {text!r} names nothing (it is empty)")
+    return names
 
 
 def positive_float(text: str) -> float:

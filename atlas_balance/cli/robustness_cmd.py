@@ -8,7 +8,7 @@ import math
 
 from ..controllers import get as get_controller, names
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output, gains_from_args, nonempty,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output, gains_from_args, name_list,
     params_from_args, save_json,
 )
 from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
@@ -82,7 +82,7 @@ def run(args) -> int:
     check_output("--plot", args.plot, ".png")
     params = params_from_args(args)
     gains = gains_from_args(args.controller, args)
-    factors = [f.strip() for f in args.factors.split(",") if f.strip()] if nonempty("--factors", args.factors) else None
+    factors = name_list("--factors", args.factors)
     levels = _parse_levels(args.levels)
     states = make_test_states(args.lean, args.samples, seed=args.seed)
     from dataclasses import replace

@@ -150,6 +150,8 @@ class RobotModel:
 
 def load_urdf(path: str | Path) -> RobotModel:
     """Parse a URDF file. Raises :class:`UrdfError` with a one-line reason."""
+    if not str(path).strip():
+        raise UrdfError("URDF path is empty")
     path = Path(path)
     try:
         text = path.read_text()

@@ -43,6 +43,7 @@ from . import status as ST
 from .executors import run_dask, run_local, run_processes
 from .loop import run_python
 from .status import STATUS_NAMES
+from ..sizes import BYTES_PER_WORKER, check_size, max_workers
 from .simulate import SimulationError, SimulationOptions, _check_duration, control_steps
 
 DEFAULT_CHUNK = 1024
@@ -287,6 +288,7 @@ def simulate_batch(
     x = _check_states(x0)
     duration = _check_duration(duration)
     workers = _check_int("workers", workers, 1)
+    check_size(workers, max_workers(), f"workers={workers}", BYTES_PER_WORKER, SimulationError)
     n_steps = control_steps(duration, options, recorded=keep is not None)  # kept runs are recorded
     seed = int(options.seed if seed is None else _check_int("seed", seed, 0))
     n = x.shape[0]

@@ -17,6 +17,7 @@ import numpy as np
 from ...errors import InputError
 from ...model.dynamics import inertia_terms
 from ...model.params import AcrobotParams
+from ...sizes import MAX_NLP_INTERVALS, MAX_NLP_STEPS, check_size, count
 
 
 class LimitError(InputError):
@@ -110,6 +111,11 @@ class LimitSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and v >= 1):
                 raise LimitError(f"setting {name}={v!r} must be a whole number >= 1")
+        check_size(self.n_intervals, MAX_NLP_INTERVALS, f"n_intervals={self.n_intervals}", 0, LimitError,
+                   "the NLP grows with every interval (default 300)")
+        check_size(self.horizon / self.step, MAX_NLP_STEPS,
+                   f"horizon/step = {self.horizon:g}/{self.step:g} = {count(self.horizon / self.step)} RK4 steps", 0,
+                   LimitError, "the NLP grows with every step (default 1500)")
         for name in ("terminal_tol", "effort_weight"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
