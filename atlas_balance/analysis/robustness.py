@@ -134,8 +134,8 @@ def make_test_states(lean: float = 0.03, n_sample: int = 8, seed: int = 0,
         raise RobustnessError(f"test lean {lean!r} must be in (0, pi/2) rad")
     if n_sample < 0:
         raise RobustnessError(f"number of sampled test states {n_sample!r} must be >= 0")
-    check_size(n_sample + 2, MAX_ROBUSTNESS_RUNS, f"a set of {count(n_sample + 2)} test states", BYTES_PER_ROBUSTNESS_RUN,
-               RobustnessError)
+    check_size(n_sample + 2, MAX_ROBUSTNESS_RUNS, f"a set of {count(n_sample + 2)} test states",
+               BYTES_PER_ROBUSTNESS_RUN, RobustnessError)
     rate_span = lean if rate_span is None else float(rate_span)
     if not (math.isfinite(rate_span) and rate_span >= 0):
         raise RobustnessError(f"test rate span {rate_span!r} must be a finite number >= 0")

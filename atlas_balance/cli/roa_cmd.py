@@ -16,8 +16,8 @@ from ..controllers import names
 from ..errors import InputError
 from ..simulation import SimulationOptions
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_output, finite_float,
-    controller_from_args, nonempty, params_from_args, positive_int, print_json,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_output,
+    controller_from_args, finite_float, nonempty, params_from_args, positive_int, print_json,
 )
 
 _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?(?:[^\s/:\[\]]+|\[[0-9A-Fa-f:.]+\])(?::\d{1,5})?$")

@@ -8,8 +8,8 @@ import math
 
 from ..controllers import get as get_controller, names
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output, gains_from_args, name_list,
-    params_from_args, save_json,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output, gains_from_args,
+    name_list, params_from_args, save_json,
 )
 from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
 
