@@ -149,6 +149,7 @@ def _temporary(path: Path, prefix: str) -> str:
         # ".npz" or pick a format by suffix see the lower-case one (X.NPZ would become X.NPZ.npz)
     except OSError as exc:
         raise OutputPathError(f"cannot write {str(path)!r}: {_unwritable(parent, exc)}") from None
+    _LIVE.add(tmp)
     os.close(fd)
     try:
         _public_mode(tmp)
@@ -158,7 +159,36 @@ def _temporary(path: Path, prefix: str) -> str:
     return tmp
 
 
+_LIVE: set = set()  # temporaries not yet renamed or removed (for remove_temporaries)
+_STOP: list = []  # a reason to refuse committing any output (request_stop)
+
+
+def request_stop(reason: str) -> None:
+    """From now on no output is committed: renaming a finished temporary into place raises
+    KeyboardInterrupt instead (the process was asked to stop, e.g. by SIGTERM, and code that
+    swallowed the interrupt must not publish a result after it)."""
+    _STOP[:] = [reason]
+
+
+def clear_stop() -> None:
+    _STOP.clear()
+
+
+def remove_temporaries() -> None:
+    """Remove every temporary still being written (an emergency exit, from any thread)."""
+    for tmp in list(_LIVE):
+        _remove(tmp)
+
+
+def _commit(tmp, path: Path) -> None:
+    if _STOP:
+        raise KeyboardInterrupt(_STOP[0])
+    os.replace(tmp, path)
+    _LIVE.discard(tmp)
+
+
 def _remove(tmp) -> None:
+    _LIVE.discard(tmp)
     try:
         os.unlink(tmp)
     except OSError:
@@ -173,7 +203,7 @@ def atomic_write(path: str | Path, mode: str = "wb"):
     try:
         with open(tmp, mode) as fh:
             yield fh
-        os.replace(tmp, path)
+        _commit(tmp, path)
     except OSError as exc:
         _remove(tmp)
         if _ours(exc, path, tmp):
@@ -200,8 +230,11 @@ class _AtomicPath:
     def __exit__(self, exc_type, exc, tb):
         if exc_type is None:
             try:
-                os.replace(self.tmp, self.path)
-            except OSError as e:
+                _commit(self.tmp, self.path)
+            except BaseException as e:
+                if not isinstance(e, OSError):
+                    _remove(self.tmp)
+                    raise
                 _remove(self.tmp)
                 raise _error(self.path, e) from None
             return False

@@ -159,6 +159,48 @@ def test_sigterm_while_writing_removes_the_temporary(tmp_path, monkeypatch, caps
     assert signal.getsignal(signal.SIGTERM) == before
 
 
+STUCK = """
+import sys, time
+import atlas_balance.analysis.roa as R
+import atlas_balance.cli as C
+C.GRACE = 1.0
+real = R.roa_grid
+def work(*a, **k):
+    print("working", file=sys.stderr, flush=True)
+    if sys.argv[1] == "swallow":  # an interrupt swallowed on the way, as casadi's callbacks do
+        try:
+            time.sleep(30)
+        except KeyboardInterrupt:
+            pass
+        return real(*a, **k)
+    while True:  # a library that swallows every interrupt and goes on (in Python or in C without the GIL)
+        try:
+            time.sleep(100)
+        except KeyboardInterrupt:
+            pass
+R.roa_grid = work
+sys.exit(C.main(["roa", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--duration", "0.01", "--out", "x.npz"]))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("how", ["swallow", "swallow-forever"])
+def test_sigterm_when_the_interrupt_is_swallowed(how, tmp_path):
+    """swallow: the work goes on and finishes after SIGTERM, but publishes nothing; forever: the
+    watchdog woken by the signal ends the process after GRACE seconds. Both: 143, one line."""
+    p = subprocess.Popen([sys.executable, "-c", STUCK, how], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE)
+    assert p.stderr.readline().strip() == b"working"
+    time.sleep(0.3)
+    t0 = time.monotonic()
+    p.send_signal(signal.SIGTERM)
+    out, err = p.communicate(timeout=30)
+    assert time.monotonic() - t0 < 10
+    assert p.returncode == 143, err
+    assert err.decode().strip().splitlines() == ["atlas-balance: error: terminated (SIGTERM)"]
+    assert list(tmp_path.iterdir()) == []
+
+
 # ------------------------------------------------------------------------- Dask faults (loopback only)
 
 distributed = pytest.importorskip("distributed", reason="Dask extra not installed")

@@ -6,15 +6,25 @@ SIGTERM, what a shell reports for a terminated process) when terminated by SIGTE
 job scheduler or ``timeout``. SIGTERM is handled like Ctrl-C: it raises :class:`Terminated` (a
 KeyboardInterrupt) in the main thread, so every cleanup of an interrupt runs (temporary output
 files removed, local worker processes stopped, Dask futures cancelled) and one line is printed:
-``atlas-balance: error: terminated (SIGTERM)``."""
+``atlas-balance: error: terminated (SIGTERM)``. After a SIGTERM no output is committed any more
+(:func:`atlas_balance.output.request_stop`: code that swallows the interrupt, as casadi's
+callbacks do, cannot publish a result after it), and if the orderly stop has not ended the
+process within ``GRACE`` seconds (the interrupt swallowed and the work going on), a watchdog
+thread woken by the signal itself (``signal.set_wakeup_fd``) removes the temporaries,
+terminates the workers, prints the same line and exits 143. Compiled code that holds the GIL
+(a numba chunk, at most 1024 states: about a second at the defaults) delays both until it
+returns; no temporary exists while it runs."""
 
 from __future__ import annotations
 
 import importlib
+import os
 import signal
+import socket
 import sys
 import threading
 
+from ..output import clear_stop, remove_temporaries, request_stop
 from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values
 
 # subcommand modules, in the order shown by --help
@@ -34,6 +44,7 @@ def build_parser() -> ArgumentParser:
 
 
 TERMINATED = 128 + signal.SIGTERM  # 143
+GRACE = 10.0  # s from SIGTERM to the emergency exit, when the orderly stop has not ended the process
 
 
 class Terminated(KeyboardInterrupt):
@@ -48,16 +59,75 @@ def _on_sigterm(signum, frame):
     if _terminated:  # a second SIGTERM while cleaning up: the first is being handled
         return
     _terminated = True
+    request_stop("terminated (SIGTERM)")
     raise Terminated()
 
 
+def _emergency_exit() -> None:
+    """The main thread did not stop in time: clean up from this thread and leave."""
+    remove_temporaries()
+    executors = sys.modules.get("atlas_balance.simulation.executors")
+    if executors is not None:
+        try:
+            executors.shutdown_pools(now=True)
+        except Exception:
+            pass
+    try:
+        sys.stderr.write("atlas-balance: error: terminated (SIGTERM)\n")
+        sys.stderr.flush()
+    except Exception:
+        pass
+    os._exit(TERMINATED)
+
+
+def _watch(sock, done: threading.Event) -> None:
+    """Woken by every signal with a Python handler (the wakeup fd gets its number at once,
+    even while the main thread runs compiled code); after a SIGTERM, wait GRACE seconds for
+    the orderly stop, then exit."""
+    while not done.is_set():
+        try:
+            data = sock.recv(64)
+        except OSError:
+            return
+        if not data or done.is_set():
+            return
+        if signal.SIGTERM in data and not done.wait(GRACE):
+            _emergency_exit()
+
+
 def _install_sigterm():
-    """The SIGTERM handler while a command runs (main thread only; None elsewhere)."""
+    """The SIGTERM handler and its watchdog while a command runs (main thread only); returns
+    the function that restores what was there (None off the main thread)."""
     global _terminated
     if threading.current_thread() is not threading.main_thread():
         return None
     _terminated = False
-    return signal.signal(signal.SIGTERM, _on_sigterm)
+    clear_stop()
+    previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    done = threading.Event()
+    try:
+        r, w = socket.socketpair()
+        w.setblocking(False)
+        old_fd = signal.set_wakeup_fd(w.fileno(), warn_on_full_buffer=False)
+    except (OSError, ValueError):
+        r = w = None
+    else:
+        threading.Thread(target=_watch, args=(r, done), name="atlas-balance-sigterm", daemon=True).start()
+
+    def restore():
+        done.set()
+        if w is not None:
+            signal.set_wakeup_fd(old_fd)
+            try:
+                w.send(b"\0")  # wake the watchdog, which sees done and returns
+            except OSError:
+                pass
+            w.close()
+            r.close()
+        signal.signal(signal.SIGTERM, previous)
+        clear_stop()
+
+    return restore
 
 
 def main(argv=None) -> int:
@@ -66,26 +136,29 @@ def main(argv=None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    previous = _install_sigterm()
+    restore = _install_sigterm()
     try:
         return _run(args)
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        if restore is not None:
+            restore()
 
 
 def _run(args) -> int:
     try:
         try:
-            return int(args.func(args) or 0)
+            status = int(args.func(args) or 0)
         except USER_ERRORS as exc:
             if _terminated:  # e.g. a worker killed by the same SIGTERM, seen first
                 raise Terminated() from None
             return fail(str(exc))
-    except Terminated:
-        fail("terminated (SIGTERM)")
-        return TERMINATED
-    except KeyboardInterrupt:
+        if _terminated:  # the interrupt was swallowed on the way (and no output committed after it)
+            raise Terminated()
+        return status
+    except KeyboardInterrupt:  # Ctrl-C, or SIGTERM (Terminated, or a refused commit after it)
+        if _terminated:
+            fail("terminated (SIGTERM)")
+            return TERMINATED
         return fail("interrupted")
     except BrokenPipeError:  # output piped into e.g. `head`: stop quietly
         import os
