@@ -395,3 +395,23 @@ def test_more_bad_values(argv, needles, folder, capsys):
     assert_one_line_error(rc, err, *needles)
     assert contents(folder) == sorted(["notes.txt", *[f"d{e}" for e in (".npz", ".csv", ".png", ".json", ".toml",
                                                                          ".gif", ".mp4")]])
+
+
+@pytest.mark.parametrize("argv,needles", [
+    (["roa", "--seed", "99999999999999999999", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--duration", "0.01"],
+     ("seed=99999999999999999999", "2**62")),  # was: a numba OverflowError traceback
+    (["roa", "--limit-overlay", "--plot", "x.png", "--limit-rays", "100000"], ("--limit-rays", "360")),
+])
+def test_values_that_overflowed_or_ran_for_ever(argv, needles, folder, capsys):
+    rc, _, err = run(argv, capsys)
+    assert_one_line_error(rc, err, *needles)
+
+
+def test_library_seed_check(seed_params):
+    import atlas_balance as ab
+    from atlas_balance.simulation import SimulationError, SimulationOptions
+
+    with pytest.raises(SimulationError, match="seed"):
+        SimulationOptions(seed=2**64)
+    with pytest.raises(SimulationError, match="seed"):
+        ab.simulate_batch(seed_params, ab.make_controller("none", seed_params), [(0.01, 0, 0, 0)], 0.01, seed=2**63)

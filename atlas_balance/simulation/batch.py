@@ -44,7 +44,7 @@ from .executors import run_dask, run_local, run_processes
 from .loop import run_python
 from .status import STATUS_NAMES
 from ..sizes import BYTES_PER_WORKER, check_size, max_workers
-from .simulate import SimulationError, SimulationOptions, _check_duration, control_steps
+from .simulate import MAX_SEED, SimulationError, SimulationOptions, _check_duration, control_steps
 
 DEFAULT_CHUNK = 1024
 _STATUS_ARRAY = np.array(STATUS_NAMES)
@@ -291,6 +291,8 @@ def simulate_batch(
     check_size(workers, max_workers(), f"workers={workers}", BYTES_PER_WORKER, SimulationError)
     n_steps = control_steps(duration, options, recorded=keep is not None)  # kept runs are recorded
     seed = int(options.seed if seed is None else _check_int("seed", seed, 0))
+    if seed > MAX_SEED:  # run i uses seed + i, a 64-bit integer in the compiled loops
+        raise SimulationError(f"seed={seed!r} must be a whole number in [0, 2**62]")
     n = x.shape[0]
     if chunk_size is None:
         chunk = DEFAULT_CHUNK

@@ -26,6 +26,7 @@ class SimulationError(InputError):
 
 
 MAX_SUBSTEPS = 10_000  # integrator steps per control period
+MAX_SEED = 2**62  # run i of a batch uses seed + i, a 64-bit integer in the compiled loops
 
 
 def control_steps(duration: float, options, recorded: bool) -> int:
@@ -121,6 +122,8 @@ class SimulationOptions:
             v = getattr(self, name)
             if not (math.isfinite(v) and v >= 0):
                 bad(name, "must be a finite number >= 0")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed <= MAX_SEED:
+            bad("seed", "must be a whole number in [0, 2**62]")
         if round(self.delay * self.control_rate) > SK.MAX_DELAY:
             bad("delay", f"exceeds {SK.MAX_DELAY} control periods")
 
