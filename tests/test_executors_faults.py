@@ -316,9 +316,12 @@ class Cluster:
         self.scheduler = subprocess.Popen(
             dask + ["--host", h, "--port", str(port), "--no-dashboard"], env=ENV,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+        import tempfile
+
+        self.scratch = tempfile.mkdtemp(prefix="atlas-balance-dask-")
         self.workers = [subprocess.Popen(
             [sys.executable, "-m", "distributed.cli.dask_worker", self.address, "--no-nanny", "--nthreads", "1",
-             "--no-dashboard", "--host", h], env=ENV,
+             "--no-dashboard", "--host", h, "--local-directory", self.scratch], env=ENV,
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True) for _ in range(n_workers)]
         self.client = None
         deadline = time.monotonic() + 60
@@ -356,6 +359,9 @@ class Cluster:
             if p.poll() is None:
                 p.kill()
             p.wait(10)
+        import shutil
+
+        shutil.rmtree(self.scratch, ignore_errors=True)
 
 
 @pytest.fixture
