@@ -164,3 +164,33 @@ def test_non_utf8_file_raises_parameter_error(tmp_path):
     f.write_bytes(b"\xff\xfe\x00m1 = 1\n")
     with pytest.raises(ParameterError, match="binary.toml"):
         AcrobotParams.from_file(f)
+
+
+@pytest.mark.parametrize("change, names", [
+    (dict(Lc1=0.0, Ic1=0.0, Ic2=0.0), ("Lc1", "Ic1", "Ic2")),  # point masses, link 1's at the ankle
+    (dict(Lc2=0.0, Ic2=0.0), ("Lc2", "Ic2")),  # link 2 all at the waist axis: b = 0
+])
+def test_a_singular_robot_is_refused_at_construction_naming_the_parameters(change, names):
+    """det M(q2) = a b - c^2 cos^2 q2 must stay > 0 for every q2 (its minimum is at q2 = 0)."""
+    base = AcrobotParams.seed_example().to_dict()
+    with pytest.raises(ParameterError, match="singular") as e:
+        AcrobotParams(**{**base, **change})
+    assert all(n in str(e.value) for n in names)
+
+
+def test_the_smallest_det_m_is_the_one_checked():
+    """A robot just off the singular set is accepted and its det M is positive at every q2."""
+    import numpy as np
+
+    from atlas_balance import mass_matrix
+
+    p = AcrobotParams(**{**AcrobotParams.seed_example().to_dict(), "Lc1": 0.0, "Ic1": 0.0, "Ic2": 1e-3})
+    q2 = np.linspace(-np.pi, np.pi, 721)
+    det = np.linalg.det(mass_matrix(p, np.column_stack([np.zeros_like(q2), q2])))
+    assert det.min() > 0 and det.min() == pytest.approx(p.a * p.b - p.c**2, rel=1e-9)
+
+
+def test_parameters_whose_constants_overflow_name_the_parameter():
+    base = AcrobotParams.seed_example().to_dict()
+    with pytest.raises(ParameterError, match=r"m1=1e\+300.*overflow"):
+        AcrobotParams(**{**base, "m1": 1e300})

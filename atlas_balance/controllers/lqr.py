@@ -32,9 +32,16 @@ def linearize_upright(params: AcrobotParams):
 
 
 def lqr_gain(A, B, Q, R):
-    """K of u = -K x minimising the integral of x'Qx + u'Ru; also returns the Riccati P."""
-    P = scipy.linalg.solve_continuous_are(A, B, Q, R)
-    Kmat = np.linalg.solve(R, B.T @ P)
+    """K of u = -K x minimising the integral of x'Qx + u'Ru; also returns the Riccati P.
+    GainError naming Q and R when the Riccati equation has no stabilising solution."""
+    try:
+        P = scipy.linalg.solve_continuous_are(A, B, Q, R)
+        Kmat = np.linalg.solve(R, B.T @ P)
+    except (np.linalg.LinAlgError, ValueError) as exc:
+        raise GainError(f"LQR weights Q={np.diag(Q).tolist()!r}, R={np.ravel(R).tolist()!r} give no stabilising "
+                        f"gain ({exc})") from None
+    if not np.all(np.isfinite(Kmat)):
+        raise GainError(f"LQR weights Q={np.diag(Q).tolist()!r}, R={np.ravel(R).tolist()!r} give a non-finite gain")
     return Kmat, P
 
 

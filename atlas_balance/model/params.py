@@ -89,6 +89,30 @@ class AcrobotParams:
                 raise ParameterError(f"parameter {name}={getattr(self, name)!r} must be >= 0 (an inertia)")
         if self.g <= 0:
             raise ParameterError(f"parameter g={self.g!r} must be > 0")
+        self._check_model()
+
+    def _check_model(self) -> None:
+        """The constants must be finite and M(q) invertible for every q2: det M = a b - c^2
+        cos^2 q2 is smallest at q2 = 0, where a b - c^2 = (Ic1 + m1 Lc1^2) b + m2 L1^2 Ic2."""
+        names = ("m1", "m2", "L1", "Lc1", "Lc2", "Ic1", "Ic2", "g")
+        derived = {"a": self.a, "b": self.b, "c": self.c, "d": self.d, "e": self.e}
+        products = {"a*b": self.a * self.b, "c^2": self.c * self.c, "d^2": self.d * self.d, "e^2": self.e * self.e}
+        bad = [k for k, v in {**derived, **products}.items() if not math.isfinite(v)]
+        if bad:
+            big = max(names, key=lambda n: abs(getattr(self, n)))
+            raise ParameterError(
+                f"parameter {big}={getattr(self, big)!r} makes the model's constants overflow ({', '.join(bad)} "
+                "not finite): give the mass properties in SI units")
+        if self.b <= 0:
+            raise ParameterError(
+                f"parameters Lc2={self.Lc2!r} and Ic2={self.Ic2!r} give link 2 no inertia about the waist "
+                "(b = Ic2 + m2 Lc2^2 = 0): the mass matrix is singular")
+        det0 = (self.Ic1 + self.m1 * self.Lc1**2) * self.b + self.m2 * self.L1**2 * self.Ic2
+        if not det0 > 1e-12 * self.a * self.b:
+            raise ParameterError(
+                f"parameters Lc1={self.Lc1!r}, Ic1={self.Ic1!r} and Ic2={self.Ic2!r} make the mass matrix singular "
+                "at q2 = 0 (det M = (Ic1 + m1 Lc1^2) b + m2 L1^2 Ic2 = 0): link 1 needs inertia about the ankle "
+                "or link 2 about its centre of mass")
 
     # --- the note's constants (eqs. 1-3) ---------------------------------------------
     @property
