@@ -28,7 +28,7 @@ def _looped_run_one(ctrl, plant, so, sensor, x0, n_steps, seed=0):
     dummy_t, dummy_x, dummy_o = np.zeros(1), np.zeros((1, 4)), np.zeros((1, SK.N_OUT))
     for i in range(len(x0)):
         s = x0[i].copy()
-        SK.run_one(*_kernel(ctrl), plant, so, sensor, s, 0.0, n_steps, False,
+        SK.run_one(*_kernel(ctrl), plant, so, sensor, s, 0.0, n_steps, 0,
                    dummy_t, dummy_x, dummy_t, dummy_o, seed + i, res[i])
         final[i] = s
     return final, res

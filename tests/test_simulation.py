@@ -230,3 +230,34 @@ def test_batch_kernel_matches_single_runs(seed_params):
         np.testing.assert_allclose(final[i], r.final_state, rtol=0, atol=1e-12)
         assert res[i, R_MAX_Q2] == pytest.approx(r.max_abs_q2, rel=1e-12, nan_ok=True)
         assert res[i, R_MAX_TAU] == pytest.approx(r.max_abs_tau2, rel=1e-12, nan_ok=True)
+
+
+@pytest.mark.parametrize("every", [1, 7, 10])
+def test_decimated_recording_keeps_every_nth_tick_and_the_last(seed_params, every):
+    """record_every N: rows are ticks 0, N, 2N, ... and the final tick; the status and every
+    metric come from all ticks, so they equal the full recording's — in the compiled loop and in
+    the Python loop (a run that ends early, by falling, and one that runs to the end)."""
+    from atlas_balance.controllers import Command
+
+    class Mine:
+        def reset(self, *a):
+            pass
+
+        def __call__(self, t, q, qd):
+            return Command(-60 * q[0] - 20 * qd[0], 0.0, 0.0, 0.0, 0.0)
+
+    for ctrl in (make_controller("sliding-pd", seed_params), Mine()):
+        for x0, dur in ((X0, 1.003), ((0.3, 0, 0, 0), 3.0)):
+            full = simulate(seed_params, ctrl, x0, dur, tau_max=80.0)
+            dec = simulate(seed_params, ctrl, x0, dur, tau_max=80.0, record_every=every)
+            rows = list(range(0, len(full.t), every))
+            if rows[-1] != len(full.t) - 1:
+                rows.append(len(full.t) - 1)
+            np.testing.assert_array_equal(dec.t, full.t[rows])
+            np.testing.assert_array_equal(dec.q, full.q[rows])
+            np.testing.assert_array_equal(dec.internals["sigma"], full.internals["sigma"][rows])
+            assert dec.status == full.status
+            for key in ("settle_time", "max_abs_q2", "max_abs_tau2"):
+                assert getattr(dec, key) == pytest.approx(getattr(full, key), nan_ok=True)
+    with pytest.raises(SimulationError, match="record_every"):
+        simulate(seed_params, make_controller("none", seed_params), X0, 0.1, record_every=0)

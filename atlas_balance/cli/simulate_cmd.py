@@ -9,7 +9,7 @@ from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
     UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_suffix,
-    controller_from_args, finite_float, params_from_args, print_json,
+    controller_from_args, finite_float, params_from_args, positive_int, print_json,
 )
 
 def register(sub) -> None:
@@ -26,6 +26,8 @@ def register(sub) -> None:
     p.add_argument("--integrator", choices=("rk4", "scipy"), default="rk4",
                    help="fixed-step RK4, or scipy's adaptive DOP853 as an accuracy reference")
     p.add_argument("--out", metavar="FILE.csv|FILE.npz", help="save the recorded run")
+    p.add_argument("--record-every", type=positive_int, default=1, metavar="N",
+                   help="record every N-th control tick and the last (default 1: all; status and metrics use all)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_controller_args(p, names(balance=None))
     p.set_defaults(func=run)
@@ -48,7 +50,7 @@ def run(args) -> int:
         tau_max=args.tau_max, q2_limit=args.q2_limit, q2d_limit=args.q2d_limit,
         fall_bound=args.fall_bound,
     )
-    result = simulate(params, controller, x0, duration, options)
+    result = simulate(params, controller, x0, duration, options, record_every=args.record_every)
     if args.out:
         save_result(result, args.out)
     summary = result.summary()

@@ -204,7 +204,7 @@ def _run_python_chunk(controller, task, x0, seed, final, results) -> None:
     dummy_t, dummy_x, dummy_o = np.zeros(1), np.zeros((1, 4)), np.zeros((1, 1))
     for i in range(x0.shape[0]):
         s = x0[i].copy()
-        run_python(controller, task.plant, task.so, task.sensor, s, 0.0, task.n_steps, False, dummy_t, dummy_x,
+        run_python(controller, task.plant, task.so, task.sensor, s, 0.0, task.n_steps, 0, dummy_t, dummy_x,
                    dummy_t, dummy_o, seed + i, results[i])
         final[i] = s
 

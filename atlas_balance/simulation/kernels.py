@@ -84,7 +84,9 @@ def measure(buf, i, k, delay, noisy, sensor, q1, q2, w1, w2):
 @njit(cache=True, error_model="numpy")
 def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, rec_x, rec_tau, rec_out, seed, res):
     """Run one closed-loop simulation of the compiled law (step, reset) from state s (modified in
-    place to the final state). res <- the result row (status.R_*)."""
+    place to the final state). res <- the result row (status.R_*). ``record``: 0 records
+    nothing, N > 0 records every N-th control tick and the last one into rec_* (row j holds
+    tick j N; the last row the final tick: :func:`recorded_rows`)."""
     dt = so[SO_CONTROL_DT]
     pdt = so[SO_PHYSICS_DT]
     n_sub = int(so[SO_N_SUB])
@@ -109,20 +111,23 @@ def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, r
         m0, m1, m2, m3 = measure(buf, 0, k, delay, noisy, sensor, s[0], s[1], s[2], s[3])
         if k == 0:
             kernel_reset(reset, cm, gains, cs, t0, m0, m1, m2, m3)
-        if status < 0 or record:
+        last_tick = status >= 0 or k == n_steps
+        keep = record > 0 and (k % record == 0 or last_tick)
+        if status < 0 or keep:
             kernel_step(step, cm, gains, cs, t, dt, m0, m1, m2, m3, out)
             held += guard_command(plant, out, last)
         for j in range(N_CMD):
             cmd[j] = out[j]
         after_control(acc, 0, k, t, out[OUT_SIGMA], reach_frac)
-        if record:
-            rec_t[k] = t
+        if keep:
+            row = (k + record - 1) // record  # k / record, or the row after the last whole one
+            rec_t[row] = t
             for j in range(4):
-                rec_x[k, j] = s[j]
-            rec_tau[k] = servo_torque(plant, cmd, s[1], s[3])
+                rec_x[row, j] = s[j]
+            rec_tau[row] = servo_torque(plant, cmd, s[1], s[3])
             for j in range(N_OUT):
-                rec_out[k, j] = out[j]
-        if status >= 0 or k == n_steps:
+                rec_out[row, j] = out[j]
+        if last_tick:
             break
         # ---- physics over one control period ----
         note_torque(acc, 0, advance(plant, cmd, s, pdt, n_sub))
@@ -130,6 +135,12 @@ def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, r
     for j in range(7):
         res[j] = r[j]
     res[R_HELD] = held
+
+
+def recorded_rows(n_ticks: int, record: int) -> int:
+    """Rows that run_one fills when recording every ``record``-th of ``n_ticks`` ticks (0..n-1)."""
+    last = n_ticks - 1
+    return last // record + 1 + (1 if last % record else 0)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -279,7 +290,7 @@ def run_batch(step, reset, cm, gains, plant, so, sensor, x0, n_steps, seed, fina
     for i in prange(n):
         s = x0[i].copy()
         r = np.zeros(N_RES)
-        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t,
+        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, 0, dummy_t, dummy_x, dummy_t,
                 dummy_o, seed + i, r)
         for j in range(4):
             final[i, j] = s[j]
@@ -303,7 +314,7 @@ def run_batch_serial(step, reset, cm, gains, plant, so, sensor, x0, n_steps, see
     for i in range(n):
         for j in range(4):
             s[j] = x0[i, j]
-        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, False, dummy_t, dummy_x, dummy_t,
+        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, 0, dummy_t, dummy_x, dummy_t,
                 dummy_o, seed + i, r)
         for j in range(4):
             final[i, j] = s[j]

@@ -103,7 +103,9 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
         m = _measure(buf, k, delay, noisy, sensor, s[0], s[1], s[2], s[3])
         if k == 0:
             controller.reset(t0, (m[0], m[1]), (m[2], m[3]), dt)
-        if status < 0 or record:
+        last_tick = status >= 0 or k == n_steps
+        keep = record > 0 and (k % record == 0 or last_tick)
+        if status < 0 or keep:
             out[:N_CMD] = 0.0
             out[N_CMD:] = math.nan
             _command_vector(controller(t, (m[0], m[1]), (m[2], m[3])), out, who)
@@ -111,12 +113,13 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
             held += guard_command(plant, out, last)
         cmd[:] = out[:N_CMD]
         rule.after_control(k, t, out[OUT_SIGMA])
-        if record:
-            rec_t[k] = t
-            rec_x[k] = s
-            rec_tau[k] = servo_torque(plant, cmd, s[1], s[3])
-            rec_out[k] = out
-        if status >= 0 or k == n_steps:
+        if keep:
+            row = (k + record - 1) // record  # as run_one: every record-th tick and the last
+            rec_t[row] = t
+            rec_x[row] = s
+            rec_tau[row] = servo_torque(plant, cmd, s[1], s[3])
+            rec_out[row] = out
+        if last_tick:
             break
         rule.note_torque(physics(plant, cmd, s, so))
     res[:] = rule.finish()

@@ -220,6 +220,12 @@ def _check_state(x0) -> np.ndarray:
     return x
 
 
+def _check_record_every(v) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise SimulationError(f"record_every={v!r} must be a whole number >= 1")
+    return int(v)
+
+
 def _check_duration(duration) -> float:
     try:
         d = float(duration)
@@ -237,6 +243,7 @@ def simulate(
     duration: float,
     options: SimulationOptions | None = None,
     plant_params: AcrobotParams | None = None,
+    record_every: int = 1,
     **option_overrides,
 ) -> SimulationResult:
     """Simulate the acrobot under ``controller`` from x0 = (q1, q2, q1_dot, q2_dot).
@@ -246,7 +253,9 @@ def simulate(
     Python loop (:func:`.loop.run_python`) with the same tick and status rule. ``params``
     describe the plant; the controller carries its own model (which may differ, e.g. in
     robustness studies; ``plant_params`` overrides the plant if given). Options are a
-    :class:`SimulationOptions` or keyword overrides of its fields.
+    :class:`SimulationOptions` or keyword overrides of its fields. ``record_every`` N keeps every
+    N-th control tick and the last one (decimated recording: an hour at 1 kHz is 1.2 GB at
+    N = 1, 12 MB at N = 100); the status and metrics always see every tick.
     """
     if options is None:
         options = SimulationOptions(**option_overrides)
@@ -259,14 +268,15 @@ def simulate(
     n_steps = int(round(duration * options.control_rate))
     if n_steps < 1:
         raise SimulationError(f"duration={duration!r} is shorter than one control period")
-    n = n_steps + 1
+    every = _check_record_every(record_every)
+    n = SK.recorded_rows(n_steps + 1, every)
     rec_t = np.zeros(n)
     rec_x = np.zeros((n, 4))
     rec_tau = np.zeros(n)
     rec_out = np.zeros((n, N_OUT))
     res = np.zeros(ST.N_RES)
     s = x.copy()
-    args = (options.plant(plant_p), options.option_vector(), options.sensor_vector(), s, 0.0, n_steps, True,
+    args = (options.plant(plant_p), options.option_vector(), options.sensor_vector(), s, 0.0, n_steps, every,
             rec_t, rec_x, rec_tau, rec_out, int(options.seed), res)
     kernel = compiled_kernel(controller)
     if kernel is not None and options.integrator == "rk4":
@@ -274,7 +284,7 @@ def simulate(
         SK.run_one(*law.functions, cm, gains, *args)
     else:
         run_python(controller, *args, physics=rk4_physics if options.integrator == "rk4" else scipy_physics)
-    m = int(res[ST.R_STEPS]) + 1
+    m = SK.recorded_rows(int(res[ST.R_STEPS]) + 1, every)
     status = STATUS_NAMES[int(res[ST.R_STATUS])]
     out = rec_out[:m]
     internals = {name: out[:, OUT_SIGMA + i].copy() for i, name in enumerate(INTERNAL_NAMES)}
