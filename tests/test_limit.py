@@ -62,9 +62,11 @@ def test_capture_bound_equals_its_formula(seed_params):
     for q2max in (0.3, 0.6, 1.0):
         assert capture_lean_bound(p, q2max) == pytest.approx(abs(b4) * q2max / gm.Kg1, rel=1e-12)
     k = capture_constants(p)
-    assert k["omega"] == pytest.approx(math.sqrt(gm.Kg1 / m11))
+    assert k.omega == pytest.approx(math.sqrt(gm.Kg1 / m11))
+    assert k.to_json() == {"omega": k.omega, "b4": pytest.approx(b4), "M11": pytest.approx(m11),
+                           "M12": pytest.approx(m12), "Kg1": gm.Kg1, "Kg2": gm.Kg2}  # the limit report's keys
     # |D + h/omega| < |b4| q2max / omega^2 at rest: M11 q1 < |b4| q2max M11/Kg1
-    assert abs(b4) * 0.6 / k["omega"] ** 2 / m11 == pytest.approx(capture_lean_bound(p, 0.6))
+    assert abs(b4) * 0.6 / k.omega ** 2 / m11 == pytest.approx(capture_lean_bound(p, 0.6))
     assert math.isinf(capture_lean_bound(p, math.inf))
     assert capture_lean_bound(p, 0.6) == pytest.approx(0.0408, abs=5e-4)
 

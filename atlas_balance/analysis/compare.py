@@ -193,9 +193,9 @@ def compare_controllers(
                      f"torque history)")
     else:
         k = capture_constants(params)
-        zmax = abs(k["b4"]) * limits.q2_max / k["omega"] ** 2
+        zmax = abs(k.b4) * limits.q2_max / k.omega ** 2
         Xg = X.reshape(A.shape + (4,))
-        z = k["M11"] * Xg[..., 0] + k["M12"] * Xg[..., 1] + (k["M11"] * Xg[..., 2] + k["M12"] * Xg[..., 3]) / k["omega"]
+        z = k.M11 * Xg[..., 0] + k.M12 * Xg[..., 1] + (k.M11 * Xg[..., 2] + k.M12 * Xg[..., 3]) / k.omega
         mask = np.abs(z) < zmax
         notes.append("physical area: the linear capture band |D + h/omega| < |b4| q2_max/omega^2 "
                      "clipped to the slice")

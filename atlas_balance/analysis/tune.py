@@ -117,7 +117,7 @@ def default_box(params: AcrobotParams, q2_limit: float) -> tuple[float, float]:
         span = min(1.2 * capture_lean_bound(params, q2_limit), 1.2)
     else:
         span = 0.2
-    return span, k["omega"] * span
+    return span, k.omega * span
 
 
 def evaluate(params, controller_name, gains, states, duration, options, workers=1) -> dict:
@@ -280,7 +280,7 @@ def tune(
             "q1d": np.unique(states[:, 2]).tolist() if n2 > 1 else [0.0],
             "default_success": d_success.reshape(n1, n2).tolist(),
             "best_success": success[b["index"]].reshape(n1, n2).tolist(),
-            "omega": capture_constants(params)["omega"],  # of the capture band |q1 + q1_dot/omega| < bound
+            "omega": capture_constants(params).omega,  # of the capture band |q1 + q1_dot/omega| < bound
         }
     if lean_scan:
         hi = box[0] if box else float(np.max(np.abs(states[:, 0])))

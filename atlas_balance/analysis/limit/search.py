@@ -10,6 +10,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from ...model.params import AcrobotParams
+from ..capture import CaptureConstants
 from .problem import LimitError, Limits, LimitSettings, LimitSolution, _check_vec, _solve, effective_bounds
 from .replay import replay
 
@@ -35,7 +36,7 @@ def _capture_hint(params, base, direction, limits) -> float:
     if not math.isfinite(limits.q2_max):
         return 0.05
     k = capture_constants(params)
-    zmax = abs(k["b4"]) * limits.q2_max / k["omega"] ** 2
+    zmax = abs(k.b4) * limits.q2_max / k.omega ** 2
     zb = float(unstable_mode(params, base))
     zd = float(unstable_mode(params, direction))
     if abs(zd) < 1e-12 or abs(zb) >= zmax:
@@ -160,7 +161,7 @@ class PhysicalLimit:
     max_lean_negative: float | None
     capture_bound: float
     capture_bound_tangent: float
-    capture_constants: dict
+    capture_constants: CaptureConstants
     limits: Limits
     settings: LimitSettings
     bounds: dict
@@ -178,7 +179,7 @@ class PhysicalLimit:
             "max_lean_negative": self.max_lean_negative,
             "capture_bound": self.capture_bound,
             "capture_bound_tangent": self.capture_bound_tangent,
-            "capture_constants": self.capture_constants,
+            "capture_constants": self.capture_constants.to_json(),
             "limits": self.limits.to_dict(),
             "bounds": self.bounds,
             "horizon": st.horizon,
