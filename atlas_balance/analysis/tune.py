@@ -124,12 +124,12 @@ def evaluate(params, controller_name, gains, states, duration, options, workers=
     """Score of one gain set on the test states: fraction balanced, mean settle time, counts."""
     ctrl = make_controller(controller_name, params, **gains)
     runs = run_states(params, ctrl, states, duration, options, workers=workers)
-    succ = runs["success"]
-    st = runs["settle_time"][succ]
+    succ = runs.success
+    st = runs.settle_time[succ]
     frac = float(succ.mean())
     mean_settle = float(st.mean()) if st.size else math.nan
     counts: dict[str, int] = {}
-    for s in runs["status"]:
+    for s in runs.status:
         counts[str(s)] = counts.get(str(s), 0) + 1
     penalty = (mean_settle if math.isfinite(mean_settle) else duration) / duration
     return {"success_fraction": frac, "n_success": int(succ.sum()), "mean_settle_time": mean_settle,
@@ -145,7 +145,7 @@ def largest_lean_at_rest(params, controller_name, gains, options, duration, hi, 
     for sign, key in ((1.0, "positive"), (-1.0, "negative")):
         X = np.zeros((n, 4))
         X[:, 0] = sign * leans
-        ok = run_states(params, ctrl, X, duration, options, workers=workers)["success"]
+        ok = run_states(params, ctrl, X, duration, options, workers=workers).success
         bad = np.flatnonzero(~ok)
         out[key] = float(leans[bad[0] - 1]) if bad.size and bad[0] > 0 else (0.0 if bad.size else float(hi))
     out["both"] = min(out["positive"], out["negative"])

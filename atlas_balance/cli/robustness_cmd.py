@@ -5,11 +5,12 @@ docs/robustness.md). Numbers to JSON (--out), curves to PNG (--plot)."""
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
-from ..controllers import get as get_controller, names
+from ..controllers import names
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_suffix, gains_from_args,
-    params_from_args, save_json,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_suffix,
+    controller_from_args, params_from_args, save_json,
 )
 from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
 
@@ -64,7 +65,6 @@ def _parse_levels(items) -> dict:
 def run(args) -> int:
     from ..analysis.robustness import make_test_states, robustness_study
 
-    get_controller(args.controller, names())
     check_limits(args)
     if not (math.isfinite(args.lean) and 0 < args.lean < math.pi / 2):
         raise UsageError(f"--lean {args.lean!r} must be in (0, pi/2) rad")
@@ -81,23 +81,21 @@ def run(args) -> int:
     check_suffix("--out", args.out or None, ".json")
     check_suffix("--plot", args.plot or None, ".png")
     params = params_from_args(args)
-    gains = gains_from_args(args.controller, args)
+    _, controller = controller_from_args(args, params, names())
     factors = [f.strip() for f in args.factors.split(",") if f.strip()] if args.factors else None
     levels = _parse_levels(args.levels)
     states = make_test_states(args.lean, args.samples, seed=args.seed)
-    from dataclasses import replace
-
     options = replace(limit_options(args), settle_angle_tol=args.settle_angle_tol,
                       settle_rate_tol=args.settle_rate_tol)
     report = robustness_study(
-        params, args.controller, gains, options=options, states=states,
+        params, controller, options=options, states=states,
         duration=args.duration, factors=factors, levels=levels, mc_samples=args.mc_samples,
         mc_scale=args.mc_scale, seed=args.seed, workers=args.workers,
         progress=LineProgress("robustness", quiet=args.quiet),
     )
-    report["test_states_spec"] = {"lean": args.lean, "samples": args.samples, "seed": args.seed}
+    report = replace(report, test_states_spec={"lean": args.lean, "samples": args.samples, "seed": args.seed})
     if args.out:
-        save_json(args.out, report)
+        save_json(args.out, report.to_json())
     if args.plot:
         from ..plotting import close_figure
         from ..plotting.robustness_plots import plot_robustness
@@ -117,20 +115,20 @@ def _num(v, fmt=".3g"):
 
 
 def _print_summary(report) -> None:
-    nom = report["nominal"]
-    print(f"controller {report['controller']}: nominal success {nom['success_rate']:.2f} "
-          f"over {nom['n']} test states, median settle {_num(nom['median_settle_time'])} s")
-    for name, e in report["factors"].items():
-        cells = " ".join(f"{_num(l, '.3g')}:{r:.2f}" for l, r in zip(e["levels"], e["success_rate"]))
+    nom = report.nominal
+    print(f"controller {report.controller}: nominal success {nom.success_rate:.2f} "
+          f"over {nom.n} test states, median settle {_num(nom.median_settle_time)} s")
+    for name, e in report.factors.items():
+        cells = " ".join(f"{_num(l, '.3g')}:{r:.2f}" for l, r in zip(e.levels, e.success_rate))
         print(f"  {name:<16} {cells}")
-    mc = report["monte_carlo"]
-    if mc.get("samples"):
-        print(f"  monte carlo      {mc['samples']} samples at scale {mc['scale']:g}: success "
-              f"{mc['success_rate']:.2f} (upright {mc['upright_rate']:.2f}), all states recovered in "
-              f"{mc['fraction_all_recovered']:.2f} of samples")
-    h = report["headline"]
+    mc = report.monte_carlo
+    if mc.samples:
+        print(f"  monte carlo      {mc.samples} samples at scale {mc.scale:g}: success "
+              f"{mc.success_rate:.2f} (upright {mc.upright_rate:.2f}), all states recovered in "
+              f"{mc.fraction_all_recovered:.2f} of samples")
+    h = report.headline
     if "most_sensitive_param" in h:
         print(f"  most sensitive parameter: {h['most_sensitive_param']}")
-    if "delay" in report["factors"]:
-        d = h.get("delay_below_50pct")
-        print(f"  delay with success < 50%: {'none up to ' + _num(max(report['factors']['delay']['levels'])) + ' s' if d is None else _num(d) + ' s'}")
+    if "delay" in report.factors:
+        d = h["delay_below_50pct"]
+        print(f"  delay with success < 50%: {'none up to ' + _num(max(report.factors['delay'].levels)) + ' s' if d is None else _num(d) + ' s'}")

@@ -8,17 +8,13 @@ import math
 from . import _mpl
 
 
-def _finite(v):
-    return v is not None and isinstance(v, (int, float)) and math.isfinite(v)
-
-
-def plot_robustness(report: dict, path=None, *, fig=None):
-    """The figure of a :func:`atlas_balance.analysis.robustness.robustness_study` report: one
-    panel per factor (success rate, median settle time on a twin axis) and the Monte Carlo
-    histogram; saved (PNG) to ``path`` if given. Returns the figure."""
-    factors = report["factors"]
-    mc = report.get("monte_carlo", {})
-    n = len(factors) + (1 if mc.get("samples") else 0)
+def plot_robustness(report, path=None, *, fig=None):
+    """The figure of a :class:`~atlas_balance.analysis.robustness.RobustnessReport`: one panel
+    per factor (success and upright rate, median settle time on a twin axis) and the Monte
+    Carlo histogram; saved (PNG) to ``path`` if given. Returns the figure."""
+    factors = report.factors
+    mc = report.monte_carlo
+    n = len(factors) + (1 if mc.samples else 0)
     ncol = 4 if n > 6 else max(1, min(n, 3))
     nrow = max(1, math.ceil(n / ncol))
     own = fig is None
@@ -26,14 +22,14 @@ def plot_robustness(report: dict, path=None, *, fig=None):
     axes = fig.subplots(nrow, ncol, squeeze=False)
     flat = axes.ravel()
     for ax, (name, e) in zip(flat, factors.items()):
-        levels = list(e["levels"])
-        x_label = e["unit"]
+        levels = list(e.levels)
+        x_label = e.unit
         if name == "torque_limit":
             # plot against the fraction of nominal peak torque; the base (no limit) at the right
-            fr = e.get("peak_fraction", levels)
-            finite = [f for f in fr if _finite(f)]
+            fr = e.extras["peak_fraction"]
+            finite = [f for f in fr if math.isfinite(f)]
             right = (max(finite) * 1.25) if finite else 2.0
-            xs = [f if _finite(f) else right for f in fr]
+            xs = [f if math.isfinite(f) else right for f in fr]
             x_label = "limit / nominal peak torque (right: base)"
         elif name == "delay":
             xs = [1e3 * v for v in levels]
@@ -42,11 +38,10 @@ def plot_robustness(report: dict, path=None, *, fig=None):
             xs = levels
         order = sorted(range(len(xs)), key=lambda i: xs[i])
         xs_o = [xs[i] for i in order]
-        sr = [e["success_rate"][i] for i in order]
-        st = [e["median_settle_time"][i] for i in order]
+        sr = [e.success_rate[i] for i in order]
+        st = [e.median_settle_time[i] for i in order]
         ax.plot(xs_o, sr, "o-", color="C0", label="success")
-        if "upright_rate" in e:
-            ax.plot(xs_o, [e["upright_rate"][i] for i in order], "^:", color="C2", ms=3, label="upright")
+        ax.plot(xs_o, [e.upright_rate[i] for i in order], "^:", color="C2", ms=3, label="upright")
         ax.set_ylim(-0.05, 1.05)
         ax.set_title(name, fontsize=9)
         ax.set_xlabel(x_label, fontsize=8)
@@ -57,7 +52,7 @@ def plot_robustness(report: dict, path=None, *, fig=None):
             else:
                 ax.set_xscale("symlog", linthresh=min(v for v in xs_o if v > 0))
         ax2 = ax.twinx()
-        ax2.plot(xs_o, [v if _finite(v) else float("nan") for v in st], "s--", color="C1", ms=3)
+        ax2.plot(xs_o, st, "s--", color="C1", ms=3)
         ax2.ticklabel_format(axis="y", useOffset=False)
         ax2.set_ylabel("median settle [s]", fontsize=7, color="C1")
         ax2.tick_params(labelsize=7, colors="C1")
@@ -65,20 +60,19 @@ def plot_robustness(report: dict, path=None, *, fig=None):
     if factors:
         flat[0].legend(fontsize=6, loc="lower left")
     k = len(factors)
-    if mc.get("samples"):
+    if mc.samples:
         ax = flat[k]
-        rates = mc.get("sample_success_rate", [])
-        ax.hist(rates, bins=11, range=(0, 1), color="C4")
-        ax.set_title(f"Monte Carlo ({mc['samples']} samples, scale {mc['scale']:g}): "
-                     f"success {mc['success_rate']:.2f}", fontsize=8)
+        ax.hist(mc.sample_success_rate, bins=11, range=(0, 1), color="C4")
+        ax.set_title(f"Monte Carlo ({mc.samples} samples, scale {mc.scale:g}): "
+                     f"success {mc.success_rate:.2f}", fontsize=8)
         ax.set_xlabel("success rate per sample", fontsize=8)
         ax.tick_params(labelsize=7)
         k += 1
     for ax in flat[k:]:
         ax.set_visible(False)
-    nom = report.get("nominal", {})
-    fig.suptitle(f"robustness of {report.get('controller', '?')}: nominal success "
-                 f"{nom.get('success_rate', float('nan')):.2f} on {nom.get('n', '?')} test states", fontsize=10)
+    nom = report.nominal
+    fig.suptitle(f"robustness of {report.controller}: nominal success "
+                 f"{nom.success_rate:.2f} on {nom.n} test states", fontsize=10)
     if own:
         fig.tight_layout()
     if path is not None:
