@@ -6,6 +6,7 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -39,7 +40,7 @@ def test_run_states_matches_single_runs(seed_params):
     ctrl = make_controller("lqr", seed_params)
     opts = SimulationOptions(q2_limit=0.6)
     X = np.array([[0.01, 0, 0, 0], [0.03, 0, 0, 0], [0.0, 0, 0.05, 0]])
-    ok, st, _ = run_states(seed_params, ctrl, X, 8.0, opts)
+    ok = run_states(seed_params, ctrl, X, 8.0, opts).success
     for i, x in enumerate(X):
         r = simulate(seed_params, ctrl, x, 8.0, opts)
         assert ok[i] == (r.status == "balanced")
@@ -50,15 +51,16 @@ def test_compare_controllers_capture_area(seed_params, tmp_path):
     spec = {"axes": ("q1", "q1d"), "q1": (-0.1, 0.1), "q1d": (-0.5, 0.5), "n": 11}
     res = compare_controllers(seed_params, lim, ("none", "sliding-torque"), slice_spec=spec,
                               physical_area="capture", physical=FAKE_PHYSICAL)
-    rows = {r["controller"]: r for r in res.rows}
-    assert rows["none"]["max_lean_positive"] == 0.0
+    rows = {r.controller: r for r in res.rows}
+    assert rows["none"].max_lean_positive == 0.0
     st = rows["sliding-torque"]
-    assert st["max_lean_positive"] == pytest.approx(-st["max_lean_negative"], rel=1e-3)
-    assert st["lean_fraction_positive"] == pytest.approx(st["max_lean_positive"] / 0.0373)
-    assert st["area_fraction"] == pytest.approx(st["roa_points"] / res.physical["area_points"])
-    assert 0 < st["area_fraction"] <= 1.0
-    assert st["outside_physical_points"] == 0
-    assert st["settle_time"] is not None and 0 < st["settle_time"] < 8
+    assert st.max_lean_positive == pytest.approx(-st.max_lean_negative, rel=1e-3)
+    assert st.lean_fraction_positive == pytest.approx(st.max_lean_positive / 0.0373)
+    assert st.area_fraction == pytest.approx(st.roa_points / res.physical.area_points)
+    assert 0 < st.area_fraction <= 1.0
+    assert st.outside_physical_points == 0
+    assert st.settle_time is not None and 0 < st.settle_time < 8
+    assert res.to_json()["controllers"][1] == st.to_json() and list(st.to_json())[0] == "controller"
     # the capture band on the slice: |q1 + q1d/omega| < bound
     assert res.physical_mask.shape == (11, 11)
     assert res.physical_mask[5, 5] and not res.physical_mask[0, 5]
@@ -75,7 +77,7 @@ def test_compare_controllers_capture_area(seed_params, tmp_path):
     assert [t.get_text() for t in bx.get_xticklabels()] == ["none", "sliding-torque"]
     heights = [p.get_height() for p in bx.patches]  # bars grouped by measure, controllers in order
     keys = ("lean_fraction_positive", "lean_fraction_negative", "area_fraction")
-    assert heights == pytest.approx([r[k] or 0.0 for k in keys for r in res.rows])
+    assert heights == pytest.approx([getattr(r, k) or 0.0 for k in keys for r in res.rows])
     assert legend_texts(bx) == ["max lean +", "max lean -", "ROA area on slice"]
     assert fig.get_suptitle() == "controllers vs physical limit: |q2| 0.6 rad, |tau2| none, |q2_dot| none"
     assert_png_size(out, 12, 5, 110)
@@ -85,6 +87,48 @@ def test_compare_controllers_capture_area(seed_params, tmp_path):
     close_figure(fig)
 
 
+class ForwardingLQR:
+    """A user's controller: a plain class (no base, no registered class) that forwards to the
+    built-in LQR through reset and __call__ only, so it runs in the Python loop."""
+
+    name = "forwarding-lqr"
+
+    def __init__(self, params):
+        self.inner = make_controller("lqr", params)
+
+    def reset(self, t0, q, qd, dt):
+        self.inner.reset(t0, q, qd, dt)
+
+    def __call__(self, t, q, qd):
+        return self.inner(t, q, qd)
+
+
+def test_a_user_controller_object_gives_the_builtin_row(seed_params):
+    from atlas_balance.controllers import compiled_kernel
+    from atlas_balance.plotting import close_figure
+    from atlas_balance.plotting.compare_plots import plot_comparison
+
+    lim = Limits(q2_max=0.6)
+    kw = dict(slice_spec={"axes": ("q1", "q1d"), "q1": (-0.1, 0.1), "q1d": (-0.5, 0.5), "n": 5}, duration=4.0,
+              physical_area="capture", physical=FAKE_PHYSICAL)
+    mine = ForwardingLQR(seed_params)
+    assert compiled_kernel(mine) is None  # the Python loop, not the compiled one
+    res = compare_controllers(seed_params, lim, ["lqr", mine], **kw)
+    ref, got = res.rows
+    assert 0 < ref.max_lean_positive < 0.0373 and 0 < ref.roa_points < 25  # not vacuous
+    assert got.controller == "forwarding-lqr"
+    assert replace(got, controller="lqr") == ref
+    np.testing.assert_array_equal(res.roa["forwarding-lqr"], res.roa["lqr"])
+    fig = plot_comparison(res)  # a label without a colour of its own
+    assert legend_texts(fig.axes[0])[-2:] == ["lqr ROA", "forwarding-lqr ROA"]
+    close_figure(fig)
+    # a mapping labels the rows as given
+    res = compare_controllers(seed_params, lim, {"mine": mine}, **kw)
+    assert [r.controller for r in res.rows] == ["mine"] and replace(res.rows[0], controller="lqr") == ref
+    with pytest.raises(CompareError, match="labelled 'lqr'"):
+        compare_controllers(seed_params, lim, ["lqr", make_controller("lqr", seed_params)], **kw)
+
+
 def test_compare_rejects_bad_settings(seed_params):
     with pytest.raises(CompareError, match="physical_area"):
         compare_controllers(seed_params, Limits(), physical_area="guess", physical=FAKE_PHYSICAL)
@@ -92,9 +136,9 @@ def test_compare_rejects_bad_settings(seed_params):
         compare_controllers(seed_params, Limits(), reference_lean=2.0, physical=FAKE_PHYSICAL)
 
 
-def _cli(*args, timeout=150):
+def _cli(*args, timeout=150, cwd=None):
     return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True, text=True,
-                          timeout=timeout)
+                          timeout=timeout, cwd=cwd)
 
 
 @pytest.mark.parametrize("args, word", [
@@ -102,6 +146,7 @@ def _cli(*args, timeout=150):
     (["--q2-limit", "0"], "--q2-limit"),
     (["--tau-max", "x"], "x"),
     (["--controllers", "lqr,magic"], "magic"),
+    (["--controllers", "lqr,no_such_module:Mine"], "no_such_module"),
     (["--grid", "1"], "--grid"),
     (["--reference-lean", "2"], "--reference-lean"),
     (["--plot", "out.jpg"], "out.jpg"),
@@ -114,15 +159,36 @@ def test_compare_cli_bad_input(args, word):
     assert "Traceback" not in r.stderr
 
 
+MY_CONTROLLER = """
+from atlas_balance import make_controller
+
+
+class Forwarding:
+    name = "forwarding"
+
+    def __init__(self, params):
+        self.inner = make_controller("lqr", params)
+
+    def reset(self, t0, q, qd, dt):
+        self.inner.reset(t0, q, qd, dt)
+
+    def __call__(self, t, q, qd):
+        return self.inner(t, q, qd)
+"""
+
+
 def test_compare_cli_json_and_png(tmp_path):
     pytest.importorskip("casadi")
+    (tmp_path / "my_ctrl.py").write_text(MY_CONTROLLER)
     png = tmp_path / "cmp.png"
-    r = _cli("compare", "--q2-limit", "0.6", "--controllers", "lqr,sliding-torque", "--grid", "9",
-             "--physical-area", "capture", "--intervals", "30", "--step", "0.01", "--plot", str(png), "--json")
+    r = _cli("compare", "--q2-limit", "0.6", "--controllers", "lqr,sliding-torque,my_ctrl:Forwarding", "--grid", "9",
+             "--duration", "4", "--physical-area", "capture", "--intervals", "30", "--step", "0.01",
+             "--plot", str(png), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     names = [row["controller"] for row in out["controllers"]]
-    assert names == ["lqr", "sliding-torque"]
+    assert names == ["lqr", "sliding-torque", "forwarding"]
+    assert {**out["controllers"][2], "controller": "lqr"} == out["controllers"][0]  # a user's LQR: the same row
     phys = out["physical"]
     assert 0 < phys["max_lean_positive"] < phys["capture_bound"]
     for row in out["controllers"]:

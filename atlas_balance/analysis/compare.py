@@ -21,30 +21,25 @@ region of attraction (ROA) on a standard slice, each as a fraction of the physic
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from ..controllers import make_controller
+from ..controllers import check_controller, names
 from ..errors import InputError
 from ..model.params import AcrobotParams
 from ..simulation import SimulationOptions, simulate
-
+from ._controller import resolve_controller
+from .capture import capture_constants, capture_lean_bound
+from .limit import STATE_NAMES, Limits, PhysicalLimit, inside_boundary, limit_boundary_on_slice, physical_limit
+from .robustness import run_states
 
 STANDARD_SLICE = {"axes": ("q1", "q1d"), "q1": (-0.1, 0.1), "q1d": (-0.5, 0.5), "n": 41}
 
 
 class CompareError(InputError):
     """A comparison setting that cannot be used."""
-
-
-def run_states(params, controller, X, duration, options):
-    """(success (N,), settle_time (N,), max_abs_q2 (N,)) of runs from the rows of X."""
-    from ..simulation.batch import simulate_batch
-
-    r = simulate_batch(params, controller, np.atleast_2d(np.asarray(X, dtype=float)), duration, options)
-    return (np.asarray(r.success, dtype=bool), np.asarray(r.settle_time, dtype=float),
-            np.asarray(r.max_abs_q2, dtype=float))
 
 
 def max_recoverable_lean(params, controller, sign, options, duration=8.0, q1_max=1.5,
@@ -57,7 +52,7 @@ def max_recoverable_lean(params, controller, sign, options, duration=8.0, q1_max
     scan = np.geomspace(q1_min, q1_max, n_scan)
     X = np.zeros((n_scan, 4))
     X[:, 0] = sign * scan
-    ok, _, _ = run_states(params, controller, X, duration, options)
+    ok = run_states(params, controller, X, duration, options).success
     if not ok.any():
         value, gaps = 0.0, False
     elif ok.all():
@@ -90,44 +85,117 @@ def slice_grid(slice_spec=None):
 
 
 def _states_on_slice(s, A, B):
-    from .limit import STATE_NAMES
-
     X = np.zeros(A.shape + (4,))
     X[..., STATE_NAMES.index(s["axes"][0])] = A
     X[..., STATE_NAMES.index(s["axes"][1])] = B
     return X.reshape(-1, 4)
 
 
-@dataclass
+def _json(obj) -> dict:
+    return {f.name: getattr(obj, f.name) for f in fields(obj)}
+
+
+@dataclass(frozen=True)
+class ControllerRow:
+    """One controller against the physical limit: the largest recoverable leans at rest [rad]
+    (negative side <= 0) and their fractions of the physical limit's (None without a limit),
+    ``lean_gaps`` (some smaller scanned lean failed), the ROA on the slice (area [slice units],
+    grid points, points outside the optimised polygon, fraction of the physical area), and the
+    run from the reference lean (settle time [s], None unless balanced; status; peak |q2|, |tau2|)."""
+
+    controller: str
+    max_lean_positive: float
+    max_lean_negative: float
+    lean_fraction_positive: float | None
+    lean_fraction_negative: float | None
+    lean_gaps: bool
+    roa_area: float
+    roa_points: int
+    outside_physical_points: int
+    settle_time: float | None
+    reference_status: str
+    reference_max_abs_q2: float
+    reference_max_abs_tau2: float
+    area_fraction: float | None
+
+    def to_json(self) -> dict:
+        return _json(self)
+
+
+@dataclass(frozen=True)
+class PhysicalArea:
+    """The physical limit on the comparison: its leans at rest [rad], the linear capture bound
+    [rad], the physical area on the slice (area, grid points, method ``rays`` or ``capture``,
+    points inside the optimised polygon alone), the optimiser's imposed bounds and horizon [s]."""
+
+    max_lean_positive: float | None
+    max_lean_negative: float | None
+    capture_bound: float
+    area: float
+    area_points: int
+    area_method: str
+    bounds: dict
+    horizon: float
+    area_points_polygon: int
+
+    def to_json(self) -> dict:
+        return _json(self)
+
+
+@dataclass(frozen=True, eq=False)
 class ComparisonResult:
-    """rows: one dict per controller; physical: the physical limit (lean, area); slice: the
-    standard slice spec; grids for the plot (A, B, success per controller, physical mask)."""
+    """rows: one :class:`ControllerRow` per controller; physical: the :class:`PhysicalArea`;
+    slice: the standard slice spec; limits; grids for the plot (A, B, ``roa``: label -> success
+    on the grid, physical mask); boundary: the optimised rays (``rays`` method).
+    :meth:`to_json` is what ``atlas-balance compare --json`` prints."""
 
     rows: list
-    physical: dict
+    physical: PhysicalArea
     slice: dict
-    limits: dict
+    limits: Limits
     reference_lean: float
     duration: float
     grid_a: np.ndarray
     grid_b: np.ndarray
     roa: dict
     physical_mask: np.ndarray
-    boundary: dict | None = None
+    boundary: object = None
     notes: list = field(default_factory=list)
 
-    def summary(self) -> dict:
+    def to_json(self) -> dict:
         b = self.boundary
         return {
-            "limits": self.limits,
+            "limits": self.limits.to_dict(),
             "slice": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.slice.items()},
             "reference_lean": self.reference_lean,
             "duration": self.duration,
-            "physical": self.physical,
-            "controllers": self.rows,
+            "physical": self.physical.to_json(),
+            "controllers": [r.to_json() for r in self.rows],
             "boundary_points": None if b is None else np.asarray(b.points).tolist(),
             "notes": self.notes,
         }
+
+
+def _controllers(params: AcrobotParams, controllers) -> dict:
+    """label -> controller object (see :func:`compare_controllers`)."""
+    if controllers is None:
+        return {name: resolve_controller(params, name)[1] for name in names()}
+    if isinstance(controllers, str):
+        controllers = (controllers,)
+    if isinstance(controllers, Mapping):
+        for c in controllers.values():
+            check_controller(c)
+        items = [(str(k), c) for k, c in controllers.items()]
+    else:
+        items = [resolve_controller(params, c)[:2] for c in controllers]
+    out = {}
+    for label, c in items:
+        if label in out:
+            raise CompareError(f"two controllers are labelled {label!r}: give them as a mapping label -> controller")
+        out[label] = c
+    if not out:
+        raise CompareError("no controllers to compare")
+    return out
 
 
 def compare_controllers(
@@ -142,13 +210,18 @@ def compare_controllers(
     refine_rays: int = 8,
     limit_settings=None,
     options: SimulationOptions | None = None,
-    physical: dict | None = None,
+    physical: PhysicalLimit | None = None,
     progress=None,
 ) -> ComparisonResult:
-    """Compare ``controllers`` (command-line names) under ``limits`` (a :class:`.limit.Limits`).
+    """Compare ``controllers`` under ``limits`` (a :class:`.limit.Limits`).
 
-    The simulations use ``options`` (default: the simulator's defaults, 1 kHz) with the limits'
-    tau_max, q2_limit, q2d_limit. ``physical`` may pass a precomputed
+    ``controllers``: None (every registered balance controller with its default gains for the
+    robot), a sequence of registered names and controller objects (rows labelled by the name,
+    or the object's ``name`` attribute, else what ``describe_controller`` records), or a mapping
+    label -> controller object. Labels must differ.
+
+    The simulations use ``options`` (default: the simulator's defaults, 1 kHz) with the
+    limits' tau_max, q2_limit, q2d_limit. ``physical`` may pass a precomputed
     :func:`.limit.physical_limit` result for the same limits. ``progress(message)`` is called
     as the stages finish.
     """
@@ -156,9 +229,6 @@ def compare_controllers(
     def say(msg):
         if progress is not None:
             progress(msg)
-
-    from .capture import capture_constants, capture_lean_bound
-    from .limit import Limits, limit_boundary_on_slice, inside_boundary, physical_limit
 
     limits = limits or Limits()
     if physical_area not in ("rays", "capture"):
@@ -170,6 +240,7 @@ def compare_controllers(
     base = options or SimulationOptions()
     opts = SimulationOptions(**{**base.__dict__, "tau_max": limits.tau_max, "q2_limit": limits.q2_max,
                                 "q2d_limit": limits.q2d_max})
+    ctrls = _controllers(params, controllers)
     notes = []
     if physical is None:
         physical = physical_limit(params, limits, limit_settings)
@@ -202,15 +273,11 @@ def compare_controllers(
     rows = []
     roa = {}
     polygon_mask = mask.copy()
-    from ..controllers import names
-
-    for name in (names() if controllers is None else controllers):
-        ctrl = make_controller(name, params)
+    for name, ctrl in ctrls.items():
         lp, gp = max_recoverable_lean(params, ctrl, 1.0, opts, duration, details=True)
         ln, gn = max_recoverable_lean(params, ctrl, -1.0, opts, duration, details=True)
         ln = -ln
-        ok, _, _ = run_states(params, ctrl, X, duration, opts)
-        ok = ok.reshape(A.shape)
+        ok = run_states(params, ctrl, X, duration, opts).success.reshape(A.shape)
         roa[name] = ok
         r = simulate(params, ctrl, [reference_lean, 0.0, 0.0, 0.0], duration, opts)
         n_ok = int(ok.sum())
@@ -234,21 +301,21 @@ def compare_controllers(
         for ok in roa.values():
             mask = mask | ok
     phys_count = int(mask.sum())
-    physical_summary = {
-        "max_lean_positive": lean_pos,
-        "max_lean_negative": lean_neg,
-        "capture_bound": capture_lean_bound(params, limits.q2_max),
-        "area": phys_count * cell,
-        "area_points": phys_count,
-        "area_method": physical_area,
-        "bounds": physical.bounds,
-        "horizon": physical.horizon,
-    }
-    physical_summary["area_points_polygon"] = int(polygon_mask.sum())
-    for row in rows:
-        row["area_fraction"] = (row["roa_points"] / phys_count) if phys_count else None
+    phys = PhysicalArea(
+        max_lean_positive=lean_pos,
+        max_lean_negative=lean_neg,
+        capture_bound=capture_lean_bound(params, limits.q2_max),
+        area=phys_count * cell,
+        area_points=phys_count,
+        area_method=physical_area,
+        bounds=physical.bounds,
+        horizon=physical.horizon,
+        area_points_polygon=int(polygon_mask.sum()),
+    )
+    rows = [ControllerRow(**row, area_fraction=(row["roa_points"] / phys_count) if phys_count else None)
+            for row in rows]
     return ComparisonResult(
-        rows=rows, physical=physical_summary, slice=s, limits=limits.to_dict(),
+        rows=rows, physical=phys, slice=s, limits=limits,
         reference_lean=float(reference_lean), duration=float(duration), grid_a=A, grid_b=B,
         roa=roa, physical_mask=mask, boundary=boundary, notes=notes,
     )
@@ -268,13 +335,13 @@ def format_table(result: ComparisonResult) -> str:
     ]
     for r in result.rows:
         lines.append(
-            f"| {r['controller']} | {f(r['max_lean_positive'], '.4f')} | {f(r['lean_fraction_positive'], '.2f')} "
-            f"| {f(r['max_lean_negative'], '.4f')} | {f(r['lean_fraction_negative'], '.2f')} "
-            f"| {f(r['roa_area'], '.4f')} | {f(r['area_fraction'], '.2f')} "
-            f"| {f(r['settle_time'], '.2f') if r['settle_time'] is not None else r['reference_status']} |"
+            f"| {r.controller} | {f(r.max_lean_positive, '.4f')} | {f(r.lean_fraction_positive, '.2f')} "
+            f"| {f(r.max_lean_negative, '.4f')} | {f(r.lean_fraction_negative, '.2f')} "
+            f"| {f(r.roa_area, '.4f')} | {f(r.area_fraction, '.2f')} "
+            f"| {f(r.settle_time, '.2f') if r.settle_time is not None else r.reference_status} |"
         )
     lines.append(
-        f"| **physical limit** | {f(p['max_lean_positive'], '.4f')} | 1 | {f(p['max_lean_negative'], '.4f')} | 1 "
-        f"| {f(p['area'], '.4f')} | 1 | – |"
+        f"| **physical limit** | {f(p.max_lean_positive, '.4f')} | 1 | {f(p.max_lean_negative, '.4f')} | 1 "
+        f"| {f(p.area, '.4f')} | 1 | – |"
     )
     return "\n".join(lines)

@@ -199,37 +199,45 @@ def gains_from_args(name: str, args) -> dict:
     return given
 
 
-def load_factory(path: str):
+def load_factory(path: str, flag: str = "--controller"):
     """The object named by ``module:attr`` (a controller class or factory)."""
     import importlib
 
     module, _, attr = path.partition(":")
     if not module or not attr:
-        raise UsageError(f"--controller {path!r}: an import path must look like package.module:Factory")
+        raise UsageError(f"{flag} {path!r}: an import path must look like package.module:Factory")
     try:
         mod = importlib.import_module(module)
     except ImportError as exc:
-        raise UsageError(f"--controller {path!r}: cannot import {module!r} ({exc})") from None
+        raise UsageError(f"{flag} {path!r}: cannot import {module!r} ({exc})") from None
     obj = getattr(mod, attr, None)
     if obj is None:
-        raise UsageError(f"--controller {path!r}: module {module!r} has no {attr!r}")
+        raise UsageError(f"{flag} {path!r}: module {module!r} has no {attr!r}")
     return obj
+
+
+def factory_controller(path: str, params, flag: str = "--controller"):
+    """The controller ``factory(params)`` of the import path ``module:factory``, checked to have
+    the controller interface."""
+    from ..controllers import check_controller
+
+    factory = load_factory(path, flag)
+    try:
+        ctrl = factory(params)
+    except TypeError as exc:
+        raise UsageError(f"{flag} {path!r}: calling it with the params failed ({exc})") from None
+    check_controller(ctrl)
+    return ctrl
 
 
 def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "controller"):
     """(name, controller object) from --controller and the gain flags."""
-    from ..controllers import check_controller, get
+    from ..controllers import get
 
     name = getattr(args, attr)
     if ":" in name:
         gains_from_args(name, args)
-        factory = load_factory(name)
-        try:
-            ctrl = factory(params)
-        except TypeError as exc:
-            raise UsageError(f"--controller {name!r}: calling it with the params failed ({exc})") from None
-        check_controller(ctrl)
-        return name, ctrl
+        return name, factory_controller(name, params)
     spec = get(name, choices)
     return name, spec.make(params, **gains_from_args(name, args))
 

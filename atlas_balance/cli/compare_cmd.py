@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import math
 
-from .common import UsageError, add_params_arg, atomic_path, check_suffix, params_from_args, print_json
+from .common import (
+    UsageError, add_params_arg, atomic_path, check_suffix, factory_controller, params_from_args, print_json,
+)
 from .limit_cmd import _settings, add_physical_limit_args, limits_from_args
 
 
@@ -17,7 +19,8 @@ def register(sub) -> None:
     add_params_arg(p)
     add_physical_limit_args(p)
     p.add_argument("--controllers", default=",".join(COMPARE_CONTROLLERS), metavar="A,B,...",
-                   help=f"controllers to compare (default {','.join(COMPARE_CONTROLLERS)})")
+                   help=f"controllers to compare: registered names or module:Factory for your own (called "
+                        f"with the params; docs/extending.md) (default {','.join(COMPARE_CONTROLLERS)})")
     p.add_argument("--reference-lean", type=str, default="0.02", metavar="RAD",
                    help="lean at rest for the settle time (default 0.02 rad)")
     p.add_argument("--duration", type=str, default="8", metavar="S", help="length of each run [s] (default 8)")
@@ -69,8 +72,13 @@ def run(args) -> int:
     names = [n.strip() for n in args.controllers.split(",") if n.strip()]
     if not names:
         raise UsageError("--controllers must name at least one controller")
+    controllers = []
     for n in names:
-        get(n, registered())
+        if ":" in n:
+            controllers.append(factory_controller(n, params, "--controllers"))
+        else:
+            get(n, registered())
+            controllers.append(n)
     ref = _num("--reference-lean", args.reference_lean)
     if not (0 < abs(ref) < math.pi / 2):
         raise UsageError(f"--reference-lean {args.reference_lean!r} must be non-zero with |q1| < pi/2")
@@ -84,7 +92,7 @@ def run(args) -> int:
     check_suffix("--plot", plot, ".png")
     spec = dict(STANDARD_SLICE, n=n)
     settings = _settings(args)
-    res = compare_controllers(params, limits, names, reference_lean=ref, duration=duration, slice_spec=spec,
+    res = compare_controllers(params, limits, controllers, reference_lean=ref, duration=duration, slice_spec=spec,
                               physical_area=args.physical_area, n_rays=rays, refine_rays=refine, limit_settings=settings,
                               progress=_progress if args.verbose else None)
     if plot is not None:
@@ -94,7 +102,7 @@ def run(args) -> int:
         with atomic_path(plot) as tmp:
             close_figure(plot_comparison(res, tmp))
     if args.json:
-        out = res.summary()
+        out = res.to_json()
         out["plot"] = plot
         print_json(out)
         return 0
@@ -102,14 +110,14 @@ def run(args) -> int:
     lim = res.limits
 
     def fmt(v, unit):
-        return "none" if v is None or not math.isfinite(v) else f"{v:g} {unit}"
+        return "none" if not math.isfinite(v) else f"{v:g} {unit}"
 
-    print(f"limits: |tau2| {fmt(lim['tau_max'], 'N m')}, |q2| {fmt(lim['q2_max'], 'rad')}, "
-          f"|q2_dot| {fmt(lim['q2d_max'], 'rad/s')}")
-    b = p.get("bounds") or {}
-    print(f"physical limit (trajectory optimisation, horizon {p['horizon']:g} s, bounds imposed: "
-          f"|tau2| <= {b.get('tau_max', float('nan')):g} N m, |q2| <= {b.get('q2_max', float('nan')):g} rad, "
-          f"|q2_dot| <= {b.get('q2d_max', float('nan')):g} rad/s); capture bound {fmt(p['capture_bound'], 'rad')}")
+    print(f"limits: |tau2| {fmt(lim.tau_max, 'N m')}, |q2| {fmt(lim.q2_max, 'rad')}, "
+          f"|q2_dot| {fmt(lim.q2d_max, 'rad/s')}")
+    b = p.bounds
+    print(f"physical limit (trajectory optimisation, horizon {p.horizon:g} s, bounds imposed: "
+          f"|tau2| <= {b['tau_max']:g} N m, |q2| <= {b['q2_max']:g} rad, "
+          f"|q2_dot| <= {b['q2d_max']:g} rad/s); capture bound {fmt(p.capture_bound, 'rad')}")
     s = res.slice
     print(f"slice: q1 in [{s['q1'][0]:g}, {s['q1'][1]:g}] rad, q1_dot in [{s['q1d'][0]:g}, {s['q1d'][1]:g}] rad/s, "
           f"q2 = q2_dot = 0, {s['n']} x {s['n']} grid, {res.duration:g} s runs; {res.notes[0]}")

@@ -3,6 +3,8 @@ against the physical limit, and the fractions of the physical limit they reach."
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 
 from . import _mpl
@@ -12,7 +14,7 @@ _COLOURS = {"none": "0.5", "lqr": "tab:blue", "sliding-torque": "tab:orange", "s
 
 
 def plot_comparison(result, path=None, title: str | None = None, *, fig=None):
-    """The comparison figure of a :class:`~atlas_balance.analysis.compare.CompareResult`: the
+    """The comparison figure of a :class:`~atlas_balance.analysis.compare.ComparisonResult`: the
     ROAs on the standard slice over the physical limit, and the fractions of the limit each
     controller reaches (two panels); saved (PNG) to ``path`` if given. Returns the figure."""
     from matplotlib.lines import Line2D
@@ -24,14 +26,15 @@ def plot_comparison(result, path=None, title: str | None = None, *, fig=None):
     A, B = result.grid_a, result.grid_b
     a_name, b_name = result.slice["axes"]
     ax.contourf(A, B, result.physical_mask.astype(float), levels=[0.5, 1.5], colors=["0.88"])
-    handles = [Patch(color="0.88", label=f"physically recoverable ({result.physical['area_method']})")]
+    handles = [Patch(color="0.88", label=f"physically recoverable ({result.physical.area_method})")]
     if result.boundary is not None:
         pts = np.asarray(result.boundary.points)
         good = np.all(np.isfinite(pts), axis=1)
         ax.plot(pts[good, 0], pts[good, 1], "k.", ms=6)
         handles.append(Line2D([], [], color="k", marker=".", ls="", label="optimised boundary rays"))
+    others = itertools.cycle([f"C{i}" for i in range(4, 10)])  # for controllers of one's own
     for name, ok in result.roa.items():
-        c = _COLOURS.get(name, None)
+        c = _COLOURS.get(name) or next(others)
         if ok.any() and not ok.all():
             ax.contour(A, B, ok.astype(float), levels=[0.5], colors=[c], linewidths=1.8)
         handles.append(Line2D([], [], color=c, lw=1.8, label=f"{name} ROA"))
@@ -40,12 +43,12 @@ def plot_comparison(result, path=None, title: str | None = None, *, fig=None):
     ax.set_title("standard slice (q2 = q2_dot = 0)")
     ax.legend(handles=handles, fontsize=7, loc="upper right")
 
-    names = [r["controller"] for r in result.rows]
+    names = [r.controller for r in result.rows]
     x = np.arange(len(names))
     w = 0.27
 
     def vals(key):
-        return [0.0 if r[key] is None else r[key] for r in result.rows]
+        return [getattr(r, key) or 0.0 for r in result.rows]
 
     bx.bar(x - w, vals("lean_fraction_positive"), w, label="max lean +")
     bx.bar(x, vals("lean_fraction_negative"), w, label="max lean -")
@@ -58,10 +61,10 @@ def plot_comparison(result, path=None, title: str | None = None, *, fig=None):
     lim = result.limits
 
     def fmt(v, unit):
-        return "none" if v is None or not np.isfinite(v) else f"{v:g} {unit}"
+        return "none" if not np.isfinite(v) else f"{v:g} {unit}"
 
-    fig.suptitle(title or (f"controllers vs physical limit: |q2| {fmt(lim['q2_max'], 'rad')}, "
-                           f"|tau2| {fmt(lim['tau_max'], 'N m')}, |q2_dot| {fmt(lim['q2d_max'], 'rad/s')}"))
+    fig.suptitle(title or (f"controllers vs physical limit: |q2| {fmt(lim.q2_max, 'rad')}, "
+                           f"|tau2| {fmt(lim.tau_max, 'N m')}, |q2_dot| {fmt(lim.q2d_max, 'rad/s')}"))
     if own:
         fig.tight_layout()
     if path is not None:
