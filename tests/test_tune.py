@@ -8,6 +8,8 @@ import json
 import math
 import subprocess
 import sys
+from dataclasses import replace
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -24,7 +26,7 @@ LIMITS = SimulationOptions(q2_limit=0.6)
 
 
 def _strip(rep):
-    rep = dict(rep)
+    rep = rep.to_json()
     rep.pop("elapsed_s")
     return json.dumps(rep, sort_keys=True, default=str)
 
@@ -49,9 +51,10 @@ def test_objective_is_success_fraction(seed_params):
     ev = evaluate(seed_params, "sliding-pd", {}, X, 4.0, LIMITS)
     ctrl = make_controller("sliding-pd", seed_params)
     ok = [simulate(seed_params, ctrl, x, 4.0, LIMITS).status == "balanced" for x in X]
-    assert ev["n_success"] == sum(ok)
-    assert ev["success_fraction"] == pytest.approx(np.mean(ok))
-    assert 0 < ev["success_fraction"] < 1  # the limit binds somewhere on this grid
+    assert ev.n_success == sum(ok)
+    assert ev.success_fraction == pytest.approx(np.mean(ok))
+    assert list(ev.success) == ok
+    assert 0 < ev.success_fraction < 1  # the limit binds somewhere on this grid
 
 
 def test_search_is_seeded_reported_and_keeps_default(seed_params):
@@ -60,14 +63,16 @@ def test_search_is_seeded_reported_and_keeps_default(seed_params):
     b = tune(seed_params, "sliding-torque", seed=1, **kw)
     c = tune(seed_params, "sliding-torque", seed=2, **kw)
     assert _strip(a) == _strip(b)
-    assert [x["gains"] for x in a["candidates"]] != [x["gains"] for x in c["candidates"]]
-    assert len(a["candidates"]) == 4
-    first = a["candidates"][0]
-    assert first["phase"] == "default" and first["gains"] == {"lam": 4.0, "uhat": 100.0, "sigma_lin": 10.0}
-    for cand in a["candidates"]:
-        assert set(cand) >= {"index", "gains", "success_fraction", "mean_settle_time", "objective"}
-    assert a["best"]["success_fraction"] == max(x["success_fraction"] for x in a["candidates"])
-    assert a["best"]["success_fraction"] >= a["default"]["success_fraction"]
+    assert [x.gains for x in a.candidates] != [x.gains for x in c.candidates]
+    assert len(a.candidates) == 4
+    first = a.candidates[0]
+    assert first.phase == "default" and first.gains == {"lam": 4.0, "uhat": 100.0, "sigma_lin": 10.0}
+    assert a.default is first
+    for cand in a.to_json()["candidates"]:
+        assert list(cand) == ["index", "phase", "gains", "success_fraction", "n_success", "mean_settle_time",
+                              "status_counts", "objective"]
+    assert a.best.score.success_fraction == max(x.score.success_fraction for x in a.candidates)
+    assert a.best.score.success_fraction >= a.default.score.success_fraction
 
 
 def test_search_finds_a_larger_region(seed_params):
@@ -77,23 +82,42 @@ def test_search_finds_a_larger_region(seed_params):
     space = (GainRange("lam", 2.8, 3.4), GainRange("uhat", 500.0, 1000.0), GainRange("sigma_lin", 0.5, 1.5))
     rep = tune(seed_params, "sliding-torque", options=LIMITS, states=states, duration=5.0, budget=4,
                seed=0, space=space, method="random", lean_scan=False)
-    assert rep["default"]["success_fraction"] == 0.0
-    assert rep["best"]["success_fraction"] == 1.0
+    assert rep.default.score.success_fraction == 0.0
+    assert rep.best.score.success_fraction == 1.0
 
 
 def test_de_respects_budget_and_lqr_gains(seed_params):
     rep = tune(seed_params, "lqr", options=LIMITS, grid=(3, 1), duration=2.0, budget=5, seed=0,
                method="de", lean_scan=False)
-    assert len(rep["candidates"]) == 5
-    g = rep["best"]["gains"]
+    assert len(rep.candidates) == 5
+    g = rep.best.gains
     assert len(g["Q"]) == 4 and g["R"] > 0
     make_controller("lqr", seed_params, **g)  # the reported gains are usable as they are
+    # de's first member is the default clipped to the box: the true default is evaluated apart
+    assert rep.default.index is None and rep.default.gains == {"Q": (10.0, 10.0, 1.0, 1.0), "R": 1.0}
+
+
+def test_default_candidate_is_the_robots_default(seed_params):
+    """An identified robot has its own default gains (docs/gains.md): the default candidate is
+    them, also in the tuple entries a search box leaves out."""
+    atlas = replace(seed_params, robot="atlas")
+    want = make_controller("lqr", atlas).gains
+    assert want.Q != make_controller("lqr", seed_params).gains.Q  # the rule differs: not vacuous
+    space = (GainRange("Q_q2", 1e-2, 1e4), GainRange("R", 1e-3, 1e2))
+    rep = tune(atlas, "lqr", options=LIMITS, grid=(3, 1), duration=1.0, budget=2, seed=0, space=space,
+               method="random", lean_scan=False)
+    assert rep.default.gains == {"Q": want.Q, "R": want.R}
+    other = rep.candidates[1].gains
+    assert other["Q"][0] == want.Q[0] and other["Q"][2:] == want.Q[2:] and other["Q"][1] != want.Q[1]
+    with pytest.raises(TuneError, match="Q_x"):
+        tune(atlas, "lqr", space=(GainRange("Q_x", 1.0, 2.0),), grid=(2, 1), budget=1, lean_scan=False)
 
 
 def test_lean_scan(seed_params):
     res = largest_lean_at_rest(seed_params, "sliding-pd", {}, LIMITS, 4.0, 0.04, n=20)
-    assert res["positive"] == res["negative"] == res["both"]  # the acrobot is symmetric
-    assert 0.018 <= res["both"] <= 0.024  # the defaults recover about 0.022 rad with a 0.6 rad waist
+    assert res.positive == res.negative == res.both  # the acrobot is symmetric
+    assert 0.018 <= res.both <= 0.024  # the defaults recover about 0.022 rad with a 0.6 rad waist
+    assert res.resolution == 0.04 / 20
 
 
 @pytest.mark.parametrize("kw, needle", [
@@ -177,16 +201,15 @@ def test_line_progress_only_on_a_terminal():
 
 
 def _tune_report(maps=True):
-    """A small tune() report: four candidates and, with ``maps``, a 3 x 2 test grid."""
-    cands = [{"index": i, "phase": ph, "success_fraction": f}
+    """What plot_tuning reads of a TuneReport: four candidates and, with ``maps``, a 3 x 2 test grid."""
+    cands = [SimpleNamespace(index=i, phase=ph, score=SimpleNamespace(success_fraction=f))
              for i, (ph, f) in enumerate([("default", 0.25), ("global", 0.5), ("global", 0.375), ("local", 0.625)])]
-    rep = {"controller": "sliding-pd", "method": "random-local", "seed": 7, "candidates": cands,
-           "default": {"success_fraction": 0.25}, "best": {"success_fraction": 0.625}}
-    if maps:
-        rep["maps"] = {"q1": [-0.02, 0.0, 0.02], "q1d": [-0.1, 0.1], "omega": 2.7,
-                       "default_success": [[0, 1], [1, 1], [0, 0]], "best_success": [[1, 1], [1, 1], [0, 1]]}
-        rep["capture_bound"] = 0.04
-    return rep
+    return SimpleNamespace(
+        controller="sliding-pd", method="random-local", seed=7, candidates=cands, default=cands[0], best=cands[3],
+        maps=SimpleNamespace(q1=[-0.02, 0.0, 0.02], q1d=[-0.1, 0.1], omega=2.7, default_success=[[0, 1], [1, 1], [0, 0]],
+                             best_success=[[1, 1], [1, 1], [0, 1]]) if maps else None,
+        capture_bound=0.04 if maps else None,
+    )
 
 
 def test_plot_tuning_figure():
@@ -209,7 +232,7 @@ def test_plot_tuning_figure():
     assert default.get_title() == "default gains: 25.0% balanced"
     assert best.get_title() == "best gains: 62.5% balanced"
     np.testing.assert_array_equal(np.asarray(default.collections[0].get_array()).reshape(2, 3),
-                                  np.array(_tune_report()["maps"]["default_success"], float).T)
+                                  np.array(_tune_report().maps.default_success, float).T)
     band = best.get_lines()[0]  # q1_dot = omega (bound - q1)
     np.testing.assert_allclose(band.get_ydata(), 2.7 * (0.04 - np.array([-0.02, 0.0, 0.02])))
     assert legend_texts(best) == ["linear capture bound"]

@@ -142,28 +142,28 @@ def run(args) -> int:
         method=args.method, workers=args.workers, lean_scan=not args.no_lean_scan, progress=progress,
     )
     if args.out:
-        save_json(args.out, report)
+        save_json(args.out, report.to_json())
     if args.plot:
         from ..plotting import close_figure
         from ..plotting.tune_plots import plot_tuning
 
         with atomic_path(args.plot) as tmp:
             close_figure(plot_tuning(report, tmp))
-    d, b = report["default"], report["best"]
-    print(f"controller      {report['controller']}  ({report['method']}, seed {report['seed']}, "
-          f"{len(report['candidates'])} candidates)")
-    print(f"test states     {report['n_test_states']}" + (
-        f"  (grid {report['test_grid']['shape'][0]}x{report['test_grid']['shape'][1]}, |q1| <= {report['test_grid']['q1_span']:.4g} rad, "
-        f"|q1d| <= {report['test_grid']['q1d_span']:.4g} rad/s)" if report["test_grid"] else ""))
-    print(f"default gains   {_fmt(d['gains'])}  recovered {d['success_fraction']:.3f}")
-    print(f"best gains      {_fmt(b['gains'])}  recovered {b['success_fraction']:.3f}  (candidate {b['index']})")
-    if "lean_at_rest" in report:
-        la = report["lean_at_rest"]
-        print(f"lean at rest    default {la['default']['both']:.4g} rad, best {la['best']['both']:.4g} rad"
-              f" (resolution {la['best']['resolution']:.2g})")
-    if report.get("capture_bound") is not None:
-        print(f"capture bound   {report['capture_bound']:.4g} rad (linear, at rest)")
-    print("simulate with   " + _flags(report["controller"], b["gains"]))
+    d, b, grid = report.default, report.best, report.test_grid
+    print(f"controller      {report.controller}  ({report.method}, seed {report.seed}, "
+          f"{len(report.candidates)} candidates)")
+    print(f"test states     {report.n_test_states}" + (
+        f"  (grid {grid.shape[0]}x{grid.shape[1]}, |q1| <= {grid.q1_span:.4g} rad, "
+        f"|q1d| <= {grid.q1d_span:.4g} rad/s)" if grid else ""))
+    print(f"default gains   {_fmt(d.gains)}  recovered {d.score.success_fraction:.3f}")
+    print(f"best gains      {_fmt(b.gains)}  recovered {b.score.success_fraction:.3f}  (candidate {b.index})")
+    if report.lean_at_rest is not None:
+        la = report.lean_at_rest
+        print(f"lean at rest    default {la['default'].both:.4g} rad, best {la['best'].both:.4g} rad"
+              f" (resolution {la['best'].resolution:.2g})")
+    if report.capture_bound is not None:
+        print(f"capture bound   {report.capture_bound:.4g} rad (linear, at rest)")
+    print("simulate with   " + _flags(report.controller, b.gains))
     if args.out:
         print(f"saved           {args.out}")
     if args.plot:
