@@ -16,8 +16,8 @@ from figcheck import assert_png_size, legend_texts
 
 from atlas_balance import SimulationOptions, make_controller, simulate
 from atlas_balance.analysis.robustness import (
-    FAMILIES, PARAM_NAMES, RobustnessError, factor_names, family, first_below, make_test_states,
-    robustness_study, run_states,
+    FAMILIES, PARAM_NAMES, RobustnessError, factor_names, first_below, make_test_states, robustness_study,
+    run_states,
 )
 from atlas_balance.controllers import compiled_kernel
 from atlas_balance.errors import InputError
@@ -180,6 +180,8 @@ def test_servo_bandwidth_needs_a_registered_servo_controller(seed_params):
     by_name = robustness_study(seed_params, "sliding-pd", {"lam": 5.0}, **kw)
     by_object = robustness_study(seed_params, make_controller("sliding-pd", seed_params, lam=5.0), **kw)
     assert by_object.factors["servo_bandwidth"].extras["kp"] == [2000.0 * 0.09, 2000.0]
+    slow, nominal = by_name.factors["servo_bandwidth"].runs
+    assert slow.settle_times != nominal.settle_times  # the rebuilt servo really ran
     assert _js(by_object.to_json()) == _js(by_name.to_json())
     assert by_name.monte_carlo.draws[0]["servo_bandwidth"] != 1.0  # the Monte Carlo rebuilt it too
     with pytest.raises(InputError, match="registered name"):

@@ -9,7 +9,7 @@ import time
 
 from ..controllers import names, tune_space
 from .common import (
-    UsageError, add_limit_args, add_params_arg, atomic_path, check_suffix, params_from_args, save_json,
+    UsageError, add_limit_args, add_params_arg, atomic_path, check_suffix, gain_flag, params_from_args, save_json,
 )
 
 
@@ -185,7 +185,7 @@ def _flags(controller: str, gains: dict) -> str:
     out = [f"--controller {controller}"]
     for k, v in gains.items():
         if isinstance(v, (list, tuple)):
-            out.append(f"--{k} " + ",".join(repr(float(x)) for x in v))
+            out.append(f"{gain_flag(k)} " + ",".join(repr(float(x)) for x in v))
         else:
-            out.append(f"--{k.replace('_', '-')} {float(v)!r}")
+            out.append(f"{gain_flag(k)} {float(v)!r}")
     return " ".join(out)
