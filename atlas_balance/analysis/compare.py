@@ -32,7 +32,9 @@ from ..model.params import AcrobotParams
 from ..simulation import SimulationOptions, simulate
 from ._controller import resolve_controller
 from .capture import capture_constants, capture_lean_bound
-from .limit import STATE_NAMES, Limits, PhysicalLimit, inside_boundary, limit_boundary_on_slice, physical_limit
+from .limit import (
+    STATE_NAMES, Limits, PhysicalLimit, SliceBoundary, inside_boundary, limit_boundary_on_slice, physical_limit,
+)
 from .robustness import run_states
 
 STANDARD_SLICE = {"axes": ("q1", "q1d"), "q1": (-0.1, 0.1), "q1d": (-0.5, 0.5), "n": 41}
@@ -98,7 +100,8 @@ def _json(obj) -> dict:
 @dataclass(frozen=True)
 class ControllerRow:
     """One controller against the physical limit: the largest recoverable leans at rest [rad]
-    (negative side <= 0) and their fractions of the physical limit's (None without a limit),
+    (negative side <= 0) and their fractions of the physical limit's (None where that is
+    unknown or 0),
     ``lean_gaps`` (some smaller scanned lean failed), the ROA on the slice (area [slice units],
     grid points, points outside the optimised polygon, fraction of the physical area), and the
     run from the reference lean (settle time [s], None unless balanced; status; peak |q2|, |tau2|)."""
@@ -159,7 +162,7 @@ class ComparisonResult:
     grid_b: np.ndarray
     roa: dict
     physical_mask: np.ndarray
-    boundary: object = None
+    boundary: SliceBoundary | None = None
     notes: list = field(default_factory=list)
 
     def to_json(self) -> dict:
