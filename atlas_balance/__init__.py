@@ -21,6 +21,7 @@ from .model.dynamics import (
 from .model.gravity import GravityModel, fit_gravity_model, linearized_gravity_model
 from .controllers import make_controller
 from .simulation import SimulationOptions, SimulationResult, simulate, simulate_batch
+from .simulation.io import load_run, save_result
 
 __version__ = "0.1.0"
 
@@ -29,5 +30,5 @@ __all__ = [
     "coriolis_vector", "displacement", "displacement_rate", "forward_dynamics", "gravity_load",
     "gravity_vector", "mass_matrix", "total_energy", "GravityModel", "fit_gravity_model",
     "linearized_gravity_model", "make_controller", "simulate", "SimulationOptions",
-    "SimulationResult", "simulate_batch",
+    "SimulationResult", "simulate_batch", "load_run", "save_result",
 ]

@@ -114,7 +114,12 @@ def test_atlas_json(atlas_urdf, mujoco, tmp_path, capsys):
     assert d["max_abs_ankle_torque"] == 0.0
     assert d["max_abs_back_bkx"] < 0.5236
     assert d["status"] in ("balanced", "unsettled")
-    assert npz.stat().st_size > 0
+    from atlas_balance import load_run
+
+    meta, cols = load_run(npz)  # the same metadata as simulate's runs
+    assert meta["controller"] == "lqr" and meta["lean"] == 0.005 and meta["status"] == d["status"]
+    assert meta["gains"]["R"] == 0.1 and meta["identified_params"]["robot"] == "atlas"
+    assert cols["q"].shape == (len(cols["t"]), 2)
     assert_png_size(png, 8, 9, _savefig_dpi())  # decoded: plot_atlas_run's three panels
 
 

@@ -194,7 +194,8 @@ def test_demo(tmp_path):
     assert 0.15 < summary["run"]["reach_time"] < 0.45
     assert len(list(out.glob("fig*.png"))) == 12
     header = (out / "demo_sliding_pd_run.csv").read_text().splitlines()[0]
-    assert header.startswith("# ") and json.loads(header[2:])["gains"]["lam"] == 4.0
+    assert header.startswith("t_s,q1_rad,q2_rad,q1_dot_rad_per_s")
+    assert json.loads((out / "demo_sliding_pd_run.meta.json").read_text())["gains"]["lam"] == 4.0
 
 
 def test_no_command_prints_help_and_exits_2():

@@ -124,6 +124,11 @@ def test_out_file_is_written_and_loadable(workdir, suffix):
     assert cols["q1"][0] == 0.05 and np.max(np.abs(cols["tau2"])) <= 60.0
     np.testing.assert_allclose(np.diff(cols["t"]), 1e-3, atol=1e-9)
     assert not [p.name for p in workdir.iterdir() if p.name.startswith(".run")]  # no temp files left
+    if suffix == "csv":  # a plain table that standard readers take as it is, metadata beside it
+        table = np.genfromtxt(out, delimiter=",", names=True)
+        assert table.dtype.names[:6] == ("t_s", "q1_rad", "q2_rad", "q1_dot_rad_per_s", "q2_dot_rad_per_s", "tau2_N_m")
+        np.testing.assert_array_equal(table["q1_rad"], cols["q1"])
+        assert json.loads((workdir / "run.meta.json").read_text())["units"]["q1_dot"] == "rad/s"
 
 
 def test_failing_write_leaves_no_file(workdir):

@@ -117,11 +117,20 @@ class AtlasResult:
             **self.extra,
         }
 
-    def save_npz(self, path) -> None:
+    def save_npz(self, path, metadata: dict | None = None) -> None:
+        """The recorded signals, and ``header``: the run's metadata as JSON (default its
+        summary: status, controller, gains, lean, push, limits; the command adds the identified
+        parameters), as simulate's NPZ runs carry (simulation.io.load_run reads both)."""
+        import json
+
+        from ..output import json_clean
+
+        meta = {"format": "atlas-balance atlas run v1", **(metadata if metadata is not None else self.summary())}
+        meta.pop("frames", None)
         np.savez(path, t=self.t, q=self.q, qd=self.qd, back_bkx=self.back_bkx, ankle=self.ankle,
                  back_torque=self.back_torque, ankle_torque=self.ankle_torque, com_y=self.com_y,
                  foot_roll=self.foot_roll, foot_edges=np.array(self.foot_edges),
-                 status=np.array(self.status))
+                 status=np.array(self.status), header=np.array(json.dumps(json_clean(meta))))
 
 
 class AtlasBalance:

@@ -114,7 +114,7 @@ def run(args) -> int:
         }
     if args.out:
         with atomic_path(args.out) as tmp:
-            res.save_npz(tmp)
+            res.save_npz(tmp, summary)
     if args.plot:
         from ..plotting import close_figure
         from ..plotting.atlas_plots import plot_atlas_run
