@@ -110,8 +110,9 @@ def test_total_mass_matches_file(atlas_robot, atlas_urdf):
 
 
 def test_sign_mapping_pinned_against_forward_kinematics(atlas_robot):
-    """q1 = akx (foot flat), q2 = -back_bkx: checked against an independent FK of the URDF."""
-    ident = identify(atlas_robot, "right", "zero")
+    """q1 = akx (foot flat), q2 = -back_bkx: checked against an independent FK of the URDF (at
+    the zero posture exactly: no swing-leg lift)."""
+    ident = identify(atlas_robot, "right", "zero", lift=0.0)
     pr = ident.planar
     akx, bkx = 0.05, 0.1
     poses = atlas_robot.forward_kinematics({"r_leg_akx": akx, "back_bkx": bkx})

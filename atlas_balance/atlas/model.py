@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..identification.reduce import WAIST_JOINT, posture_angles, stance_names
+from ..identification.reduce import SWING_LIFT, WAIST_JOINT, posture_angles, stance_names
 from ..identification.urdf import RobotModel, UrdfError, load_urdf
 
 
@@ -87,7 +87,7 @@ def _with_free_root(text: str, root: str) -> str:
 
 
 def build_model(urdf: str | Path | RobotModel, stance: str = "right", posture="zero",
-                lift: float = 0.5, physics_dt: float = 0.001, robot: RobotModel | None = None,
+                lift: float = SWING_LIFT, physics_dt: float = 0.001, robot: RobotModel | None = None,
                 keep_visual: bool = False) -> AtlasModel:
     """Compile the single-support model. ``posture`` as in
     :func:`atlas_balance.identification.posture_angles`; ``lift`` bends the swing leg [rad]."""

@@ -27,7 +27,7 @@ import numpy as np
 from ..controllers import check_controller, get as get_controller
 from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
-from ..identification.reduce import WAIST_JOINT, Identification, identify
+from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, identify
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..simulation import status as ST
 from .model import AtlasModel, build_model, import_mujoco, place, talus_reference
@@ -136,12 +136,13 @@ class AtlasResult:
 class AtlasBalance:
     """A compiled single-support model with its identification: run many balance trials."""
 
-    def __init__(self, urdf=None, stance="right", posture="zero", lift=0.5, physics_dt=0.001,
+    def __init__(self, urdf=None, stance="right", posture="zero", lift=SWING_LIFT, physics_dt=0.001,
                  control_rate=1000.0, model: AtlasModel | None = None, robot=None):
         if not (math.isfinite(control_rate) and control_rate > 0):
             raise AtlasSimError(f"control_rate={control_rate!r} must be > 0")
         self.am = model or build_model(urdf, stance, posture, lift, physics_dt, robot=robot)
-        self.ident: Identification = identify(self.am.robot, self.am.stance, self.am.posture)
+        # am.posture already holds the swing-leg lift: identify it as it is (lift 0 on top)
+        self.ident: Identification = identify(self.am.robot, self.am.stance, self.am.posture, lift=0.0)
         ctrl_dt = 1.0 / control_rate
         self.n_sub = int(round(ctrl_dt / self.am.model.opt.timestep))
         if self.n_sub < 1 or abs(self.n_sub * self.am.model.opt.timestep - ctrl_dt) > 1e-9:

@@ -6,6 +6,7 @@ import math
 
 from ..controllers import get as get_controller, names
 from ..identification import STANCES
+from ..identification.reduce import SWING_LIFT
 from .common import (
     UsageError, add_controller_args, atomic_path, check_suffix, controller_from_args, gains_from_args, print_json,
 )
@@ -22,7 +23,8 @@ def register(sub) -> None:
     p.add_argument("--duration", type=str, default="6", metavar="S", help="simulated time [s] (default 6)")
     p.add_argument("--stance", default="right", metavar="right|left")
     p.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE")
-    p.add_argument("--lift", type=float, default=0.5, metavar="RAD", help="swing-leg lift (default 0.5)")
+    p.add_argument("--lift", type=float, default=SWING_LIFT, metavar="RAD",
+                   help=f"swing-leg lift (default {SWING_LIFT}, as identify's)")
     p.add_argument("--limits", action="store_true",
                    help="also find the largest recoverable lean and push (3D and acrobot, bisection)")
     p.add_argument("--out", metavar="FILE.npz", help="save the recorded run")

@@ -34,7 +34,8 @@ def run(args) -> int:
     rows = [
         ("status", s["status"], ""),
         ("reach time (sigma ~ 0)", f"{pd.reach_time:.3f}", "s"),
-        ("settle time (|q| <= 1 mrad)", f"{pd.settle_time:.3f}", "s"),
+        (f"settle time (into |q| <= {s['settle_band']['angle']:g} rad, |qd| <= {s['settle_band']['rate']:g} rad/s)",
+         f"{pd.settle_time:.3f}", "s"),
         ("first waist motion", "into the fall" if ex.first_waist_motion_sign(pd) > 0 else "away", ""),
         ("max |q2|", f"{pd.max_abs_q2:.3f}", "rad"),
         ("max |tau2|", f"{pd.max_abs_tau2:.2f}", "N m"),

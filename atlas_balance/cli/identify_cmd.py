@@ -10,6 +10,9 @@ from ..identification import STANCES, identify, load_urdf
 from .common import UsageError, atomic_path, print_json
 
 
+from ..identification.reduce import FIT_Q1, FIT_Q2, SWING_LIFT
+
+
 def register(sub) -> None:
     p = sub.add_parser("identify", help="acrobot parameters of a URDF robot standing on one foot")
     p.add_argument("--urdf", required=True, metavar="PATH", help="robot description (URDF)")
@@ -17,8 +20,9 @@ def register(sub) -> None:
     p.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE",
                    help="frozen posture: every joint at zero (default), arms down, or a TOML/JSON "
                         "file of joint angles [rad]")
-    p.add_argument("--lift", type=float, default=0.0, metavar="RAD",
-                   help="bend the swing leg by this much (hip -lift, knee 2 lift, ankle -lift; default 0)")
+    p.add_argument("--lift", type=float, default=SWING_LIFT, metavar="RAD",
+                   help=f"bend the swing leg by this much (hip -lift, knee 2 lift, ankle -lift; default {SWING_LIFT}, "
+                        "as the 3D loop of `atlas`)")
     p.add_argument("--out", metavar="FILE.toml|FILE.json", help="write the parameters (usable with --params)")
     p.add_argument("--measure", action="store_true",
                    help="also measure Kg1, Kg2 and the fast-move slope on the 3D simulation (MuJoCo)")
@@ -100,11 +104,12 @@ def run(args) -> int:
         return 0
     p = ident.params
     print(f"robot {args.urdf} on the {args.stance} foot, posture {args.posture}"
-          + (f", swing leg lifted {args.lift} rad" if args.lift else ""))
+          + f", swing leg lifted {args.lift:g} rad")
     print(f"  L1 {p.L1:.4f} m   m1 {p.m1:.3f} kg   Lc1 {p.Lc1:.4f} m   Ic1 {p.Ic1:.4f} kg m^2")
     print(f"  m2 {p.m2:.3f} kg   Lc2 {p.Lc2:.4f} m   Ic2 {p.Ic2:.4f} kg m^2   total mass {ident.total_mass:.3f} kg")
     print(f"  M12/M11 at q2=0 {ident.M12_M11:.4f} (multibody {ident.M12_M11_exact:.4f})")
-    print(f"  Kg1 {ident.Kg1:.1f}  Kg2 {ident.Kg2:.1f} N m/rad (acrobot fit; multibody "
+    print(f"  Kg1 {ident.Kg1:.1f}  Kg2 {ident.Kg2:.1f} N m/rad (acrobot fit over the whole box q1 in "
+          f"[{FIT_Q1[0]:g}, {FIT_Q1[1]:g}], q2 in [{FIT_Q2[0]:g}, {FIT_Q2[1]:g}] rad; multibody "
           f"{ident.Kg1_exact:.1f}, {ident.Kg2_exact:.1f})")
     w = ident.waist_limits
     print(f"  back_bkx limits [{w['lower']}, {w['upper']}] rad, effort {w['effort']} N m")
@@ -112,6 +117,9 @@ def run(args) -> int:
           f"  (COM {ident.com_offset_at_posture:+.4f} m beside the ankle at the posture)")
     print(f"  COM leaves the foot at q1 = {ident.com_exit_lean[0]:+.4f} / {ident.com_exit_lean[1]:+.4f} rad")
     if args.measure:
+        n = out["measured"]["static"]["n_poses"]
+        print(f"  measured in MuJoCo (the computed Kg are fitted on the same {n} poses as the measured "
+              "ones, those with the COM over the foot, so they differ from the whole-box fit above):")
         for k, row in out["measured"]["comparison"].items():
             print(f"  {k:<26} computed {row['computed']:10.4g}  measured {row['measured']:10.4g}"
                   f"  diff {row['rel_diff'] * 100:+.1f} %")

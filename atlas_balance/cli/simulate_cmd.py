@@ -62,7 +62,11 @@ def run(args) -> int:
         for key, unit in (("settle_time", "s"), ("reach_time", "s"), ("max_abs_q2", "rad"), ("max_abs_tau2", "N m")):
             v = getattr(result, key)
             shown = "-" if (key in ("settle_time", "reach_time") and summary[key] is None) else f"{v:.4g}"
-            print(f"{key:<13} {shown} {unit}")
+            note = ""
+            if key == "settle_time":
+                b = summary["settle_band"]
+                note = f"  (into |q| <= {b['angle']:g} rad, |qd| <= {b['rate']:g} rad/s, held {b['hold']:g} s)"
+            print(f"{key:<13} {shown} {unit}{note}")
         print("final_state   " + ", ".join(f"{v:.4g}" for v in result.final_state) + "  (q1, q2, q1d, q2d)")
         if args.out:
             print(f"saved         {args.out}")

@@ -46,6 +46,9 @@ FIT_Q1 = (-0.08, 0.08)
 FIT_Q2 = (-0.5, 0.5)
 
 WAIST_JOINT = "back_bkx"
+#: swing-leg lift [rad] of identify and of the 3D loop, the same default for both (hip -lift,
+#: knee 2 lift, ankle -lift): the 3D robot stands with its swing foot clear of the ground
+SWING_LIFT = 0.5
 STANCES = ("right", "left")
 POSTURE_PRESETS = ("zero", "arms-down")
 
@@ -399,7 +402,7 @@ def identify_planar(pr: PlanarRobot, stance: str, posture: dict, waist_limits: d
 
 
 def identify(robot: RobotModel, stance: str = "right", posture: str | dict = "zero",
-             lift: float = 0.0, g: float = GRAVITY) -> Identification:
+             lift: float = SWING_LIFT, g: float = GRAVITY) -> Identification:
     """Reduce ``robot`` standing on ``stance`` foot at ``posture`` to the acrobot (see module doc).
 
     The total mass includes the stance foot (it stays on the ground and is in neither link).

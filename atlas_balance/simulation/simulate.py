@@ -193,6 +193,8 @@ class SimulationResult:
             "upright": self.upright,
             "settled": self.settled,
             "settle_time": num(self.settle_time),
+            "settle_band": {"angle": self.options.get("settle_angle_tol"), "rate": self.options.get("settle_rate_tol"),
+                            "hold": self.options.get("settle_hold")},
             "reach_time": num(self.reach_time) if ctrl.get("has_sigma") else None,
             "max_abs_q2": num(self.max_abs_q2),
             "max_abs_tau2": num(self.max_abs_tau2),
