@@ -12,12 +12,16 @@ from .common import (
 )
 
 
+DEFAULT_LEAN = 0.01  # rad: recovered by sliding-pd on Atlas v5 (docs/atlas.md)
+
+
 def register(sub) -> None:
     p = sub.add_parser("atlas", help="3D single-support balance of the URDF robot (MuJoCo)")
     p.add_argument("--urdf", required=True, metavar="PATH", help="robot description (URDF)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--lean", type=str, default=None, metavar="RAD",
-                   help="initial lean from the balanced pose [rad] (+ = to the robot's left)")
+                   help=f"initial lean from the balanced pose [rad] (+ = to the robot's left; default {DEFAULT_LEAN} "
+                        "unless --push is given)")
     g.add_argument("--push", type=str, default=None, metavar="N*S",
                    help="lateral impulse on the torso [N s] over 0.05 s (+ = toward the left)")
     p.add_argument("--duration", type=str, default="6", metavar="S", help="simulated time [s] (default 6)")
@@ -78,7 +82,8 @@ def run(args) -> int:
     gains = gains_from_args(args.controller, args)
     if args.stance not in STANCES:
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
-    lean = _number("lean", args.lean) if args.lean is not None else 0.0
+    # with neither --lean nor --push, a lean the robot recovers (from upright "balanced" would say nothing)
+    lean = _number("lean", args.lean) if args.lean is not None else (DEFAULT_LEAN if args.push is None else 0.0)
     push = _number("push", args.push) if args.push is not None else 0.0
     duration = _number("duration", args.duration)
     if duration <= 0 or duration > 600:

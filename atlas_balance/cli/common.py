@@ -43,6 +43,21 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"atlas-balance: error: {message}\n")
 
 
+def stderr_progress(label: str, quiet: bool = False):
+    """A progress callable printing time-stamped lines on stderr (None when ``quiet``): long
+    commands report where they are by default."""
+    if quiet:
+        return None
+    import time
+
+    start = time.perf_counter()
+
+    def say(msg):
+        print(f"[{label} {time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    return say
+
+
 def finite_float(text: str) -> float:
     try:
         v = float(text)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import math
 
 from .common import (
@@ -40,7 +42,8 @@ def register(sub) -> None:
     p.add_argument("--plot", metavar="FILE.png", default=None, help="save the figure (default compare.png)")
     p.add_argument("--no-plot", action="store_true", help="do not write the figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--verbose", action="store_true", help="report progress on stderr")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (progress is shown by default)")
+    p.add_argument("--verbose", action="store_true", help=argparse.SUPPRESS)  # progress is now the default
     p.set_defaults(func=run)
 
 
@@ -94,7 +97,7 @@ def run(args) -> int:
     settings = _settings(args)
     res = compare_controllers(params, limits, controllers, reference_lean=ref, duration=duration, slice_spec=spec,
                               physical_area=args.physical_area, n_rays=rays, refine_rays=refine, limit_settings=settings,
-                              progress=_progress if args.verbose else None)
+                              progress=None if args.quiet else _progress)
     if plot is not None:
         from ..plotting import close_figure
         from ..plotting.compare_plots import plot_comparison

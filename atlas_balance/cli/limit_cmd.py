@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import math
 
-from .common import UsageError, add_params_arg, nonneg_float_or_inf, params_from_args, print_json
+from .common import (
+    UsageError, add_params_arg, nonneg_float_or_inf, params_from_args, print_json, stderr_progress,
+)
 
 
 def add_physical_limit_args(p) -> None:
@@ -41,6 +43,7 @@ def register(sub) -> None:
                    help="instead of the lean at rest: is this initial state recoverable, and by what "
                         "margin (largest recoverable multiple of it)?")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
 
@@ -114,7 +117,7 @@ def run(args) -> int:
             print(f"max scale     {_fmt(out.get('max_scale'), '.4f')}  (largest s with s*x0 recoverable)")
         return 0
 
-    res = physical_limit(params, limits, settings)
+    res = physical_limit(params, limits, settings, progress=stderr_progress("limit", args.quiet))
     if args.json:
         print_json(res.to_json())  # without the optimal trajectories
         return 0

@@ -16,7 +16,8 @@ from ..controllers import names
 from ..errors import InputError
 from ..simulation import SimulationOptions
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_suffix, finite_float,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_suffix,
+    finite_float, stderr_progress,
     controller_from_args, params_from_args, positive_int, print_json,
 )
 
@@ -177,5 +178,9 @@ def _limit_boundary(params, result, args):
     except TypeError as exc:
         raise UsageError(f"--limit-overlay: {exc}") from None
     box = tuple((float(v.min()), float(v.max())) for v in result.values)  # rays end at the plot edge
+    say = stderr_progress("roa --limit-overlay", args.quiet)
+    if say is not None:
+        say(f"optimal-control limit along {args.limit_rays} rays (+ refinement), NLP solves: about 10-30 s per ray")
     return limit_boundary_on_slice(params, axes=tuple(result.axes), fixed=result.fixed, limits=limits,
-                                   n_rays=args.limit_rays, box=box, refine=4)
+                                   n_rays=args.limit_rays, box=box, refine=4,
+                                   progress=None if say is None else (lambda d, n: say(f"  ray {d}/{n}")))

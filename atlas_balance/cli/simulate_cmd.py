@@ -15,10 +15,12 @@ from .common import (
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="simulate one run of the acrobot")
     add_params_arg(p)
-    for name, help_ in (("q1", "initial lean [rad]"), ("q2", "initial waist angle [rad]"),
-                        ("q1d", "initial lean rate [rad/s]"), ("q2d", "initial waist rate [rad/s]")):
-        p.add_argument(f"--{name}", type=finite_float, default=0.0, help=help_)
-    p.add_argument("--duration", type=finite_float, default=5.0, metavar="S")
+    for name, default, help_ in (
+            ("q1", 0.05, "initial lean [rad] (default 0.05: the note's example, leaning left at rest)"),
+            ("q2", 0.0, "initial waist angle [rad] (default 0)"), ("q1d", 0.0, "initial lean rate [rad/s] (default 0)"),
+            ("q2d", 0.0, "initial waist rate [rad/s] (default 0)")):
+        p.add_argument(f"--{name}", type=finite_float, default=default, help=help_)
+    p.add_argument("--duration", type=finite_float, default=5.0, metavar="S", help="simulated time [s] (default 5)")
     add_rate_args(p)
     add_limit_args(p)
     p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",

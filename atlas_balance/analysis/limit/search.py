@@ -196,17 +196,25 @@ class PhysicalLimit:
         return out
 
 
+def _replays(params, solutions, limits, progress):
+    if progress is not None:
+        progress("replaying the optimal torques in the package's simulator")
+    return {key: replay(params, solutions[key], limits) for key in solutions}
+
+
 def physical_limit(
     params: AcrobotParams,
     limits: Limits | None = None,
     settings: LimitSettings | None = None,
     gravity=None,
     verify: bool = True,
+    progress=None,
 ) -> PhysicalLimit:
     """Largest lean at rest in each direction (q1 with q2 = q1_dot = q2_dot = 0) from which the
     robot can be brought to rest upright, next to the linear capture bound |b4| q2_max / Kg1
     (with ``gravity``, default the fitted model; the tangent model's bound too), with the solver
-    status and (verify=True) the replay check of each direction.
+    status and (verify=True) the replay check of each direction. ``progress(message)`` is
+    told where the search is (the command line prints it on stderr).
     """
     from ..capture import capture_constants, capture_lean_bound
 
@@ -214,8 +222,12 @@ def physical_limit(
     settings = settings or LimitSettings()
     out = {}
     for key, sign in (("positive", 1.0), ("negative", -1.0)):
+        if progress is not None:
+            progress(f"largest lean toward {'+' if sign > 0 else '-'}q1 (NLP solves, ~10-60 s)")
         sol = max_recoverable_scale(params, (sign, 0.0, 0.0, 0.0), limits, settings)
         out[key] = sol
+        if progress is not None:
+            progress(f"  {key}: {sol.scale:.5f} rad" if sol.success else f"  {key}: no solution")
     from ...model.gravity import linearized_gravity_model
 
     cb = capture_lean_bound(params, limits.q2_max, gravity)
@@ -226,5 +238,5 @@ def physical_limit(
         max_lean_negative=-out["negative"].scale if out["negative"].success else None,
         capture_bound=cb, capture_bound_tangent=cbt, capture_constants=k, limits=limits,
         settings=settings, bounds=effective_bounds(limits, settings), solutions=out,
-        replays={key: replay(params, out[key], limits) for key in out} if verify else None,
+        replays=_replays(params, out, limits, progress) if verify else None,
     )
