@@ -59,5 +59,5 @@ def test_the_readme_library_example_prints_what_it_says():
     with contextlib.redirect_stdout(buf):
         exec(compile(block, "README.md", "exec"), {})
     printed = buf.getvalue().split()
-    status, settle, tau = promised.split()
+    status, settle, tau = (w.rstrip(".") for w in promised.split())
     assert printed[0] == status and printed[1].startswith(settle) and printed[2].startswith(tau)

@@ -26,6 +26,7 @@ class Claim:
     rule: str  # acceptance rule
     passed: bool
     detail: str = ""
+    unit: str = ""  # of ``measured`` ("-": a pure number)
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -37,6 +38,16 @@ class Claim:
 
 def _within(x, lo, hi) -> bool:
     return bool(np.isfinite(x) and lo <= x <= hi)
+
+
+#: the unit of each claim's measured value
+UNITS = {
+    "ratio_q2_0": "-", "ratio_q2_1.5": "-", "fit_Kg1": "N m/rad", "fit_Kg2": "N m/rad", "fit_band": "N m",
+    "oscillation_slope": "rad/rad", "oscillation_slope_coriolis": "rad/rad", "sliding_reach": "s",
+    "sliding_converge": "s", "lean_into_fall": "sign", "sliding_balanced": "", "pd_indistinguishable": "rad",
+    "dh_dt": "relative", "switching_recovers": "", "switching_state1": "rad", "switching_state2": "rad",
+    "switching_state3": "rad",
+}
 
 
 def reproduce(params: AcrobotParams | None = None) -> list[Claim]:
@@ -111,13 +122,17 @@ def reproduce(params: AcrobotParams | None = None) -> list[Claim]:
         claims.append(Claim(f"switching_{label.replace(' ', '')}", f"Fig 8 {label} at about (q1, q2) = ({q1n}, {q2n})",
                             f"({q1n}, {q2n})", f"({got[0]:.3f}, {got[1]:.3f})", "both within 0.05 rad",
                             bool(err <= 0.05)))
+    for c in claims:
+        c.unit = UNITS.get(c.key, "")
     return claims
 
 
 def claims_table(claims: list[Claim]) -> str:
-    rows = [("claim", "note", "measured", "pass")]
+    rows = [("claim", "note", "measured [unit]", "pass")]
     for c in claims:
         m = c.measured if isinstance(c.measured, str) else f"{c.measured:.4g}"
+        if c.unit and c.unit != "-":
+            m = f"{m} {c.unit}"
         rows.append((c.key, c.expected, m, "PASS" if c.passed else "FAIL"))
     widths = [max(len(r[i]) for r in rows) for i in range(4)]
     lines = ["  ".join(r[i].ljust(widths[i]) for i in range(4)) for r in rows]

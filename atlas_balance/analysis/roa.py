@@ -40,10 +40,14 @@ def _float(text: str, what: str) -> float:
     return v
 
 
+#: the state's rates are spelt q1d, q2d in grids and q1_dot, q2_dot in runs: both are accepted
+AXIS_ALIASES = {"q1_dot": "q1d", "q2_dot": "q2d"}
+
+
 def _axis_name(name: str, what: str) -> str:
-    name = name.strip()
+    name = AXIS_ALIASES.get(name.strip(), name.strip())
     if name not in AXES:
-        raise RoaError(f"{what}: unknown axis {name!r} (axes are {', '.join(AXES)})")
+        raise RoaError(f"{what}: unknown axis {name!r} (axes are {', '.join(AXES)}; q1_dot, q2_dot also accepted)")
     return name
 
 

@@ -36,8 +36,24 @@ class UsageError(InputError):
 USER_ERRORS = (InputError,)
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Every flag's help ends with its default, unless the help already states it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if ("default" in text or action.default in (None, argparse.SUPPRESS, False)
+                or not action.option_strings or text == argparse.SUPPRESS):
+            return text
+        return f"{text} (default: {action.default})"
+
+
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse that exits 2 with one line (its default also exits 2, with a usage block)."""
+    """argparse that exits 2 with one line (its default also exits 2, with a usage block) and
+    shows every flag's default in --help."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(2, f"atlas-balance: error: {message}\n")

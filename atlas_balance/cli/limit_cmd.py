@@ -78,8 +78,8 @@ def _fmt(v, spec=".5f"):
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
 
 
-def _lim(v):
-    return "none" if not math.isfinite(v) else f"{v:g}"
+def _lim(v, unit):
+    return "free" if not math.isfinite(v) else f"{v:g} {unit}"
 
 
 def run(args) -> int:
@@ -125,8 +125,8 @@ def run(args) -> int:
     print(f"max_lean_positive  {_fmt(res.max_lean_positive)} rad   (trajectory optimisation)")
     print(f"max_lean_negative  {_fmt(res.max_lean_negative)} rad")
     print(f"capture_bound      {_fmt(res.capture_bound)} rad   (linear, |b4| q2_max / Kg1)")
-    print(f"limits             tau_max {_lim(limits.tau_max)} N m, q2 {_lim(limits.q2_max)} rad, "
-          f"q2_dot {_lim(limits.q2d_max)} rad/s")
+    print(f"limits             tau_max {_lim(limits.tau_max, 'N m')}, |q2| {_lim(limits.q2_max, 'rad')}, "
+          f"|q2_dot| {_lim(limits.q2d_max, 'rad/s')} (free: the optimiser's caps below)")
     print(f"imposed bounds     tau {b['tau_max']:g} N m, |q2| {b['q2_max']:g} rad, |q2_dot| {b['q2d_max']:g} rad/s,"
           f" |q1| {b['q1_max']:.4g} rad")
     print(f"horizon            {settings.horizon:g} s, {settings.n_intervals} ZOH intervals of "
