@@ -295,3 +295,22 @@ def test_sliding_defaults_scale_with_the_robot():
     assert g.kp == pytest.approx(2000.0 * big.b / (1.0 / 3.0))
     assert g.kv == pytest.approx(60.0 * big.b / (1.0 / 3.0))
     assert make_controller("sliding-pd", big, kp=5.0).gains.kp == 5.0  # explicit gains win
+
+
+def test_explicit_gains_far_from_the_robots_defaults_warn(seed_params):
+    """The trap of the old README example: the 1 kg example's gains on an identified 170 kg
+    robot fall over from 0.01 rad; building them is a GainScaleWarning, the registry's defaults
+    are not."""
+    import warnings
+
+    from atlas_balance.controllers import SlidingModePD
+    from atlas_balance.controllers.sliding_mode import GainScaleWarning
+
+    atlas_like = seed_params.__class__(m1=46.4, m2=125.5, L1=1.08, Lc1=0.62, Lc2=0.30, Ic1=4.4, Ic2=14.1, robot="atlas")
+    with pytest.warns(GainScaleWarning, match="sigma_lin=10"):
+        SlidingModePD(atlas_like, SlidingModeGains(lam=4.0, uhat=100.0, sigma_lin=10.0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", GainScaleWarning)
+        make_controller("sliding-pd", atlas_like)
+        make_controller("sliding-pd", seed_params, sigma_lin=12.0)
+        SlidingModePD(seed_params, SlidingModeGains())

@@ -104,6 +104,32 @@ def atlas_defaults(params, servo: bool = True) -> dict:
 #: The note's example passes within 1.6 % of b4(0) (demo, fitted gravity model): untouched.
 B4_GUARD = 0.005
 
+class GainScaleWarning(UserWarning):
+    """Explicit gains far from this robot's defaults: probably tuned for another robot."""
+
+
+FAR_OFF = 30.0  # a gain more than this factor from the robot's default is reported
+
+
+def warn_if_far_off(params, gains, servo: bool) -> None:
+    """Warn when sigma_lin (or, through the PD servo, kp or kv) is more than FAR_OFF times from
+    the robot's default (docs/gains.md): the 1 kg example's gains on a 170 kg robot fall over."""
+    rule = atlas_defaults if getattr(params, "robot", "acrobot") == "atlas" else model_defaults
+    ref = rule(params, servo)
+    far = []
+    for k in ("sigma_lin", "kp", "kv"):
+        if k in ref and ref[k] > 0:
+            v = float(getattr(gains, k))
+            if not (ref[k] / FAR_OFF <= v <= ref[k] * FAR_OFF):
+                far.append(f"{k}={v:g} (this robot's default {ref[k]:.4g})")
+    if far:
+        import warnings
+
+        warnings.warn(f"sliding-mode gains far from this robot's defaults: {', '.join(far)}; gains tuned for "
+                      "another robot? make_controller(name, params) scales them (docs/gains.md)",
+                      GainScaleWarning, stacklevel=4)
+
+
 # gains vector layout (SlidingModeTorque.gain_layout)
 GAIN_LAYOUT = ("lam", "uhat", "sigma_lin", "use_sgn", "u_max", "v_max", "kp", "kv")
 G_LAM, G_UHAT, G_SIGMA_LIN, G_USE_SGN, G_U_MAX, G_V_MAX, G_KP, G_KV = range(8)
@@ -198,6 +224,8 @@ class SlidingModeTorque(KernelController):
     stateful = False
 
     def __init__(self, params, gains: SlidingModeGains | None = None, gravity=None):
+        if gains is not None:
+            warn_if_far_off(params, gains, servo=self.name == "sliding-pd")
         super().__init__(params, gains or SlidingModeGains.for_model(params), gravity)
 
 
