@@ -1,23 +1,24 @@
-"""The note's commands as a user runs them: reproduce, figures, demo (subprocesses)."""
+"""The note's commands as a user runs them: reproduce, figures, demo. Through the CLI's main()
+in this process (cli_helpers.run_main), except what needs a real process: the README's main job
+(`demo`) via ``python -m atlas_balance``, ``--help`` of the installed entry point, and one bad
+command line (exit status and the single stderr line across the process boundary, nothing else
+printed at import)."""
 
 from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from cli_helpers import entry_point, error_line, run_main, run_subprocess
 from figcheck import assert_png_size, close_all, legend_texts, no_new_pyplot_figures
 
-
-def run_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
+from atlas_balance.cli import SUBCOMMANDS
 
 
 def test_reproduce_json_all_pass():
-    r = run_cli("reproduce", "--json")
+    r = run_main("reproduce", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["all_passed"] is True
@@ -28,7 +29,7 @@ def test_reproduce_json_all_pass():
 
 
 def test_reproduce_table():
-    r = run_cli("reproduce")
+    r = run_main("reproduce")
     assert r.returncode == 0
     assert "17/17 claims reproduced" in r.stdout
     assert "FAIL" not in r.stdout
@@ -36,7 +37,7 @@ def test_reproduce_table():
 
 def test_figures_writes_figs_5_to_16(tmp_path):
     out = tmp_path / "figs"
-    r = run_cli("figures", "--out", str(out))
+    r = run_main("figures", "--out", out)
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in out.glob("*.png"))
     numbers = sorted(int(n[3:5]) for n in names)
@@ -177,14 +178,13 @@ def test_save_figures_writes_and_closes(note_runs, tmp_path):
 
 
 def test_figures_bad_params_exit_2(tmp_path):
-    r = run_cli("figures", "--out", str(tmp_path), "--params", "no-such-preset")
-    assert r.returncode == 2
-    assert "no-such-preset" in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    error_line(run_main("figures", "--out", tmp_path, "--params", "no-such-preset"), "no-such-preset")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_demo(tmp_path):
-    r = run_cli("demo", cwd=tmp_path)
+    """The README's first command, as a process: `atlas-balance demo` from an empty folder."""
+    r = run_subprocess("demo", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "balanced" in r.stdout and "into the fall" in r.stdout
     out = tmp_path / "atlas-balance-output"
@@ -197,13 +197,42 @@ def test_demo(tmp_path):
     assert header.startswith("# ") and json.loads(header[2:])["gains"]["lam"] == 4.0
 
 
+def test_bad_input_across_the_process_boundary(tmp_path):
+    """`python -m atlas_balance`: the exit status 2 reaches the shell and the one error line is
+    all of stderr (no warning or log line printed on import)."""
+    r = run_subprocess("simulate", "--q1", "nan", "--out", "run.csv", cwd=tmp_path, timeout=120)
+    error_line(r, "nan")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_entry_point_help():
+    """The installed `atlas-balance` script (pyproject's [project.scripts]) starts and lists
+    every command."""
+    r = subprocess.run([*entry_point(), "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("usage: atlas-balance")
+    for cmd in SUBCOMMANDS:
+        assert cmd in r.stdout, cmd
+
+
 def test_no_command_prints_help_and_exits_2():
-    r = run_cli()
+    r = run_main()
     assert r.returncode == 2
-    assert "demo" in r.stdout
+    assert r.stdout.startswith("usage: atlas-balance") and "demo" in r.stdout
 
 
-@pytest.mark.parametrize("cmd", ["reproduce", "figures", "demo", "simulate"])
+@pytest.mark.parametrize("cmd", SUBCOMMANDS)
 def test_help(cmd):
-    r = run_cli(cmd, "--help")
-    assert r.returncode == 0 and "usage" in r.stdout
+    """`atlas-balance COMMAND --help` exits 0 and lists every flag the command accepts."""
+    import argparse
+
+    from atlas_balance.cli import build_parser
+
+    r = run_main(cmd, "--help")
+    assert r.returncode == 0 and r.stderr == ""
+    assert r.stdout.startswith(f"usage: atlas-balance {cmd}")
+    (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    flags = [f for action in sub.choices[cmd]._actions for f in action.option_strings if f.startswith("--")]
+    assert len(flags) >= 2  # --help and at least one of its own
+    missing = [f for f in flags if f not in r.stdout]
+    assert not missing, missing

@@ -1,28 +1,24 @@
-"""`atlas-balance simulate` run as a subprocess: JSON output, saved runs, and bad inputs (each
-exit 2 with one stderr line naming the value, never a traceback)."""
+"""`atlas-balance simulate` through the CLI's main() in this process (cli_helpers.run_main): JSON
+output, saved runs, and bad inputs (each exit 2 with one stderr line naming the value, never a
+traceback). The same through a real ``python -m atlas_balance`` process: test_cli_note."""
 
 from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cli_helpers import error_line, run_main
 
 from atlas_balance.simulation.io import load_run
 
 GOOD_TOML = "[acrobot]\nm1 = 1.0\nm2 = 1.0\nL1 = 1.0\nLc1 = 0.5\nLc2 = 0.5\nIc1 = 0.0833\nIc2 = 0.0833\n"
 
 
-def run_cli(*args, cwd=None, timeout=120):
-    return subprocess.run(
-        [sys.executable, "-m", "atlas_balance", "simulate", *args],
-        capture_output=True, text=True, cwd=cwd, timeout=timeout,
-    )
+def run_cli(*args, cwd=None):
+    return run_main("simulate", *args, cwd=cwd)
 
 
 @pytest.fixture(scope="module")
@@ -57,27 +53,11 @@ BAD = {
 }
 
 
-@pytest.fixture(scope="module")
-def bad_runs(workdir):
-    with ThreadPoolExecutor(max_workers=2) as pool:
-        futures = {}
-        for k, (args, _) in BAD.items():
-            short = [] if "--duration" in args else ["--duration", "0.01"]  # fail fast if accepted
-            futures[k] = pool.submit(run_cli, *args, *short, cwd=workdir)
-        return {k: f.result() for k, f in futures.items()}
-
-
 @pytest.mark.parametrize("case", sorted(BAD))
-def test_bad_input_exits_2_with_one_line(bad_runs, case):
-    proc = bad_runs[case]
-    _, needle = BAD[case]
-    assert proc.returncode == 2, (proc.stdout, proc.stderr)
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1, proc.stderr
-    assert "Traceback" not in proc.stderr
-    assert lines[0].startswith("atlas-balance: error:")
-    assert needle in lines[0], lines[0]
-    assert proc.stdout == ""
+def test_bad_input_exits_2_with_one_line(workdir, case):
+    args, needle = BAD[case]
+    short = [] if "--duration" in args else ["--duration", "0.01"]  # fail fast if accepted
+    error_line(run_cli(*args, *short, cwd=workdir), needle)
 
 
 @pytest.fixture(scope="module")
@@ -130,9 +110,7 @@ def test_failing_write_leaves_no_file(workdir):
     target = workdir / "missing" / "run.csv"
     before = set(workdir.iterdir())
     proc = run_cli("--duration", "0.05", "--out", str(target), cwd=workdir)
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "missing" in lines[0] and "Traceback" not in proc.stderr
+    error_line(proc, "missing")
     assert not target.exists() and not target.parent.exists()
     assert set(workdir.iterdir()) == before
 
@@ -156,8 +134,7 @@ def test_a_diverged_run_is_printed_not_a_traceback(workdir):
 def test_non_utf8_params_file_exits_2(workdir):
     (workdir / "binary.toml").write_bytes(b"\xff\xfe\x00m1 = 1\n")
     proc = run_cli("--params", "binary.toml", "--duration", "0.01", cwd=workdir)
-    assert proc.returncode == 2 and "Traceback" not in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and "binary.toml" in proc.stderr
+    error_line(proc, "binary.toml")
 
 
 def test_output_file_has_default_permissions(workdir):

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
 import sys
 from dataclasses import replace
 
 import numpy as np
 import pytest
+from cli_helpers import error_line, run_main
 
 from atlas_balance import AcrobotParams, forward_dynamics, make_controller
 from atlas_balance.analysis.capture import capture_constants, capture_lean_bound
@@ -176,11 +176,6 @@ def test_inside_boundary_star_polygon():
     assert not inside_boundary(b, 0.11, 0.0)
 
 
-def _cli(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True, text=True,
-                          timeout=timeout)
-
-
 @pytest.mark.parametrize("args, word", [
     (["--q2-limit", "-1"], "-1"),
     (["--q2-limit", "0"], "--q2-limit"),
@@ -193,16 +188,12 @@ def _cli(*args, timeout=120):
     (["--params", "nope.yaml"], "nope.yaml"),
 ])
 def test_limit_cli_bad_input(args, word):
-    r = _cli("limit", *args)
-    assert r.returncode == 2
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and word in lines[0], r.stderr
-    assert "Traceback" not in r.stderr
+    error_line(run_main("limit", *args), word)
 
 
 def test_limit_cli_json():
     pytest.importorskip("casadi")
-    r = _cli("limit", "--q2-limit", "0.6", "--intervals", "30", "--step", "0.01", "--json")
+    r = run_main("limit", "--q2-limit", "0.6", "--intervals", "30", "--step", "0.01", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     for key in ("max_lean_positive", "max_lean_negative", "capture_bound", "horizon", "bounds", "replay"):

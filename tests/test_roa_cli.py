@@ -1,34 +1,27 @@
-"""``atlas-balance roa`` as a subprocess: outputs, bad input (one line, exit 2), workers and
-a Dask cluster giving the same NPZ, an unreachable scheduler failing fast."""
+"""``atlas-balance roa``: outputs and bad input (one line, exit 2) through the CLI's main() in
+this process (cli_helpers.run_main); as processes, where the boundary is the point: an
+unreachable scheduler failing fast with one line (Dask's logging goes to the real stderr), and
+worker processes and a Dask cluster giving the same NPZ (slow)."""
 
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
-
-from atlas_balance.cli import main
 
 import numpy as np
 import pytest
+from cli_helpers import error_line, run_main, run_subprocess
 from figcheck import png_shape
 
 GRID = "q1=-0.1:0.1:5,q1d=-0.5:0.5:4"
 FAST = ["--duration", "1.5", "--control-rate", "250", "--quiet"]
 
 
-def roa(*args, timeout=120):
-    return subprocess.run([sys.executable, "-m", "atlas_balance", "roa", *args], capture_output=True,
-                          text=True, timeout=timeout)
+def roa(*args):
+    return run_main("roa", *args)
 
 
-def _one_line_error(p, *words):
-    assert p.returncode == 2, (p.returncode, p.stderr)
-    lines = p.stderr.strip().splitlines()
-    assert len(lines) == 1, p.stderr
-    assert "Traceback" not in p.stderr
-    for w in words:
-        assert w in lines[0], (w, lines[0])
+def roa_process(*args, timeout=120):
+    return run_subprocess("roa", *args, timeout=timeout)
 
 
 def test_grid_outputs(tmp_path):
@@ -63,13 +56,10 @@ def test_samples_text_output(tmp_path):
         assert np.all(d["q1d"] == 0) and np.all(np.abs(d["q2d"]) <= 0.3)
 
 
-SUBPROCESS_BAD = [
+BAD = [
     (["--grid", "q1=-0.1:0.1"], ["q1=-0.1:0.1"]),
     (["--grid", "q1=0.2:0.1:5,q1d=-1:1:5"], ["0.2", "0.1"]),
     (["--grid", GRID, "--q2-limit", "-1"], ["-1"]),
-]
-
-IN_PROCESS_BAD = [
     (["--grid", "q1=-0.1:0.1:81"], ["exactly two"]),
     (["--grid", "q9=-0.1:0.1:5,q1d=-1:1:5"], ["q9"]),
     (["--grid", "q1=-0.1:0.1:1,q1d=-1:1:5"], ["N=1"]),
@@ -90,31 +80,16 @@ IN_PROCESS_BAD = [
 ]
 
 
-@pytest.mark.parametrize("args, words", SUBPROCESS_BAD)
-def test_bad_input_subprocess_one_line_exit_2(args, words):
-    _one_line_error(roa(*args, "--quiet"), *words)
-
-
-@pytest.mark.parametrize("args, words", IN_PROCESS_BAD)
-def test_bad_input_one_line_exit_2(capsys, args, words):
-    with pytest.raises(SystemExit) as exc:  # argparse errors exit from the parser
-        raise SystemExit(main(["roa", *args, "--quiet", "--duration", args_duration(args)]))
-    err = capsys.readouterr().err
-    _one_line_error(_P(exc.value.code, err), *words)
-
-
-def args_duration(args):
-    return args[args.index("--duration") + 1] if "--duration" in args else "0.1"
-
-
-class _P:
-    def __init__(self, code, stderr):
-        self.returncode, self.stderr = code, stderr
+@pytest.mark.parametrize("args, words", BAD)
+def test_bad_input_one_line_exit_2(tmp_path, args, words):
+    duration = [] if "--duration" in args else ["--duration", "0.1"]  # fail fast if accepted
+    error_line(run_main("roa", *args, "--quiet", *duration, cwd=tmp_path), *words)
+    assert list(tmp_path.iterdir()) == []  # refused before any output
 
 
 def test_unreachable_dask_scheduler_fails_fast():
-    p = roa("--grid", GRID, *FAST, "--dask-scheduler", "tcp://127.0.0.1:9", timeout=60)
-    _one_line_error(p, "tcp://127.0.0.1:9", "cannot reach")
+    p = roa_process("--grid", GRID, *FAST, "--dask-scheduler", "tcp://127.0.0.1:9", timeout=60)
+    error_line(p, "tcp://127.0.0.1:9", "cannot reach")
 
 
 def _npz(path):
@@ -122,16 +97,17 @@ def _npz(path):
         return {k: d[k] for k in d.files}
 
 
+@pytest.mark.slow  # worker processes and a Dask cluster, each a new process importing the package
 def test_workers_and_dask_give_the_same_result(tmp_path):
     distributed = pytest.importorskip("distributed", reason="Dask extra not installed")
     ref, loc, dsk = tmp_path / "ref.npz", tmp_path / "loc.npz", tmp_path / "dask.npz"
     base = ["--grid", GRID, "--controller", "sliding-pd", *FAST, "--tau-max", "60"]
-    assert roa(*base, "--out", str(ref)).returncode == 0
-    p = roa(*base, "--workers", "2", "--chunk-size", "6", "--out", str(loc))
+    assert roa_process(*base, "--out", str(ref)).returncode == 0
+    p = roa_process(*base, "--workers", "2", "--chunk-size", "6", "--out", str(loc))
     assert p.returncode == 0, p.stderr
     with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False, protocol="tcp",
                                   host="127.0.0.1", scheduler_port=0, dashboard_address=None) as cluster:
-        p = roa(*base, "--dask-scheduler", cluster.scheduler_address, "--chunk-size", "5", "--out", str(dsk), "--json")
+        p = roa_process(*base, "--dask-scheduler", cluster.scheduler_address, "--chunk-size", "5", "--out", str(dsk), "--json")
     assert p.returncode == 0, p.stderr
     assert json.loads(p.stdout)["backend"] == "dask"
     a, b, c = _npz(ref), _npz(loc), _npz(dsk)
