@@ -130,6 +130,7 @@ def test_progress_bar_hidden_unless_terminal():
     assert "10/10" in loud.getvalue() and "100.0%" in loud.getvalue()
 
 
+@pytest.mark.slow  # starts worker processes
 def test_local_processes_bit_identical(seed_params):
     ctrl = make_controller("sliding-pd", seed_params)
     x0 = _states(12)
@@ -139,6 +140,7 @@ def test_local_processes_bit_identical(seed_params):
     _assert_batches_equal(a, b)
 
 
+@pytest.mark.slow  # a Dask cluster
 def test_dask_local_cluster_bit_identical(seed_params):
     distributed = pytest.importorskip("distributed", reason="Dask extra not installed")
     ctrl = make_controller("switching", seed_params)

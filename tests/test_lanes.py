@@ -99,6 +99,7 @@ def test_rk4_on_scalars_equals_general_step(seed_params):
         assert got == (*s, tau)
 
 
+@pytest.mark.slow  # compiles run_lanes afresh (no cache: its LLVM IR is inspected), ~10 s
 def test_lane_loop_is_vectorised(seed_params):
     """The reason run_lanes exists: its physics loop compiles to SIMD arithmetic on doubles.
     (A libm call or a branch left in rk4_scalar would silently make it scalar again.)"""

@@ -111,7 +111,7 @@ def test_subclass_that_overrides_call_runs_its_own_call(seed_params):
     assert r.status == "fell" and r.max_abs_tau2 == 0.0
 
 
-@pytest.mark.parametrize("workers", [1, 2])
+@pytest.mark.parametrize("workers", [1, pytest.param(2, marks=pytest.mark.slow)])  # 2: worker processes
 def test_batch_runs_a_user_controller_in_process_and_in_worker_processes(seed_params, workers):
     lqr = make_controller("lqr", seed_params)
     X = np.array([[0.01, 0, 0, 0], [-0.01, 0, 0.05, 0], [0.2, 0, 0, 0], [0.0, 0.05, 0, 0]])

@@ -103,6 +103,7 @@ def test_samples_are_seeded(seed_params):
     assert a.summary()["area"] == pytest.approx(a.success_fraction * 0.1 * 0.4)
 
 
+@pytest.mark.slow  # starts worker processes
 def test_workers_equal_single_process(seed_params):
     ctrl = make_controller("sliding-torque", seed_params)
     a = roa_grid(seed_params, ctrl, "q1=-0.1:0.1:4,q1d=-0.5:0.5:4", 1.0, FAST)
