@@ -1,5 +1,10 @@
 """Shared fixtures. Data from ../shared/ (beside the repository) is for tests only and never
-copied into the project; tests that need it skip with a reason when it is absent."""
+copied into the project; tests that need it skip with a reason when it is absent.
+
+Session-scoped fixtures hold read-only objects (frozen parameters, the parsed Atlas URDF, the
+MuJoCo module): built once for the whole run, never modified by a test. Tests of the command
+line run it in this process (cli_helpers.run_main) unless the process boundary is the point.
+Slow tests (``@pytest.mark.slow``) are deselected by default: ``python -m pytest -q -m slow``."""
 
 from __future__ import annotations
 
@@ -14,9 +19,9 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("ATLAS_BALANCE_SHARED", REPO.parent / "shared"))
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
 def seed_params() -> AcrobotParams:
-    return AcrobotParams.seed_example()
+    return AcrobotParams.seed_example()  # frozen: safe to share
 
 
 @pytest.fixture(scope="session")
@@ -34,6 +39,14 @@ def atlas_urdf(shared_dir) -> Path:
     return p
 
 
-@pytest.fixture
+@pytest.fixture(scope="session")
+def atlas_robot(atlas_urdf):
+    """The Atlas URDF parsed once (identification and model building only read it)."""
+    from atlas_balance.identification import load_urdf
+
+    return load_urdf(atlas_urdf)
+
+
+@pytest.fixture(scope="session")
 def mujoco():
     return pytest.importorskip("mujoco", reason="MuJoCo extra not installed (pip install atlas-balance[mujoco])")

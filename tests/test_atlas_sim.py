@@ -11,12 +11,10 @@ LIMIT = 0.523599
 
 
 @pytest.fixture(scope="module")
-def ab(atlas_urdf):
-    pytest.importorskip("mujoco", reason="MuJoCo extra not installed (pip install atlas-balance[mujoco])")
-    urdf = atlas_urdf
+def ab(atlas_urdf, atlas_robot, mujoco):
     from atlas_balance.atlas import AtlasBalance
 
-    return AtlasBalance(urdf)
+    return AtlasBalance(atlas_urdf, robot=atlas_robot)
 
 
 @pytest.fixture(scope="module")

@@ -93,11 +93,6 @@ def test_synthetic_matches_mujoco_dynamics(mujoco):
         np.testing.assert_allclose(pr.mass_matrix(q[0], q[1]), M, rtol=1e-10)
 
 
-@pytest.fixture
-def atlas_robot(atlas_urdf):
-    return load_urdf(atlas_urdf)
-
-
 def test_total_mass_matches_file(atlas_robot, atlas_urdf):
     import xml.etree.ElementTree as ET
 
@@ -176,7 +171,7 @@ def test_urdf_errors():
         load_urdf("/nonexistent/robot.urdf")
 
 
-def test_computed_matches_measured_on_3d_simulation(atlas_urdf, mujoco):
+def test_computed_matches_measured_on_3d_simulation(atlas_urdf, atlas_robot, mujoco):
     """Static gravity grid and fast waist moves on the MuJoCo robot vs the reduction.
 
     Tolerances: Kg1, Kg2 and the equilibrium slope within 8 % (the poses lie along the g = 0
@@ -186,7 +181,7 @@ def test_computed_matches_measured_on_3d_simulation(atlas_urdf, mujoco):
     from atlas_balance.atlas import AtlasBalance
     from atlas_balance.atlas.experiments import compare, fast_moves, static_gravity_grid
 
-    ab = AtlasBalance(atlas_urdf)
+    ab = AtlasBalance(atlas_urdf, robot=atlas_robot)  # its own model: static_gravity_grid re-tunes servos
     assert float(np.sum(ab.am.model.body_mass)) == pytest.approx(174.308, abs=1e-3)
     static = static_gravity_grid(ab)
     moves = fast_moves(ab, reversals=8)
