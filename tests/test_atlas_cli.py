@@ -114,7 +114,13 @@ def test_atlas_json(atlas_urdf, mujoco, tmp_path, capsys):
     assert d["max_abs_ankle_torque"] == 0.0
     assert d["max_abs_back_bkx"] < 0.5236
     assert d["status"] in ("balanced", "unsettled")
-    assert npz.stat().st_size > 0
+    with np.load(npz) as run:  # the recorded run: 1.5 s from the requested lean, as summarised
+        n = len(run["t"])
+        assert run["t"][-1] == pytest.approx(1.5, abs=0.02) and run["q"].shape == (n, 2)
+        assert run["q"][0, 0] == pytest.approx(0.005, abs=2e-3)
+        assert str(run["status"]) == d["status"]
+        assert np.max(np.abs(run["back_torque"])) == pytest.approx(d["max_abs_back_torque"])
+        assert np.all(run["ankle_torque"] == 0.0)
     assert_png_size(png, 8, 9, _savefig_dpi())  # decoded: plot_atlas_run's three panels
 
 

@@ -60,7 +60,19 @@ def test_one_interface(seed_params, name):
     assert set(c.internals) == {"sigma", "D", "h", "g", "g_dot", "u", "phase", "b4"}
     d = c.describe()
     assert d["controller"] == name and d["model_params"] == seed_params.to_dict()
-    assert isinstance(c.stateful, bool)
+    # reset restarts a run: after any history, reset and the same measurements give the same
+    # commands as a fresh controller's; a controller declared stateless ignores its history
+    fresh = make_controller(name, seed_params)
+    fresh.reset(0.0, [0.05, 0.0], [0.0, 0.0], 1e-3)
+    first = fresh(0.0, np.array([0.05, 0.0]), np.array([0.0, 0.0]))
+    rng = np.random.default_rng(7)
+    for k in range(1, 300):
+        c(k * 1e-3, rng.uniform(-0.3, 0.3, 2), rng.uniform(-2.0, 2.0, 2))
+    q, qd = np.array([0.04, 0.1]), np.array([0.2, -0.1])
+    if not c.stateful:
+        assert c(0.3, q, qd) == make_controller(name, seed_params)(0.3, q, qd), name
+    c.reset(0.0, [0.05, 0.0], [0.0, 0.0], 1e-3)
+    assert c(0.0, np.array([0.05, 0.0]), np.array([0.0, 0.0])) == first, name
 
 
 def test_passive_commands_nothing(seed_params):
@@ -281,7 +293,10 @@ def test_switching_starts_by_leaning_into_the_fall(seed_params):
 
 
 def test_sliding_defaults_scale_with_the_robot():
-    """for_model reproduces the example's defaults and scales sigma_lin with M11, kp/kv with b."""
+    """for_model reproduces the example's defaults and keeps what docs/gains.md says stays:
+    lam and uhat; sigma_lin per unit of M11 (sigma is an inertia times rad/s^3); the PD servo's
+    natural frequency sqrt(kp/b) ~ 77.5 rad/s and damping ratio kv/(2 sqrt(kp b)) ~ 1.16 on the
+    link-2 inertia b, for a robot 60 times heavier as for the note's example."""
     from atlas_balance import AcrobotParams
     from atlas_balance.controllers import make_controller
     from atlas_balance.controllers.sliding_mode import SlidingModeGains
@@ -289,9 +304,13 @@ def test_sliding_defaults_scale_with_the_robot():
     ex = AcrobotParams.seed_example()
     assert SlidingModeGains.for_model(ex) == SlidingModeGains()
     big = AcrobotParams(m1=46.4, m2=125.5, L1=1.08, Lc1=0.612, Lc2=0.249, Ic1=4.82, Ic2=10.9)
-    g = make_controller("sliding-pd", big).gains
-    m11 = big.a + big.b + 2 * big.c
-    assert g.sigma_lin == pytest.approx(10.0 * m11 / (8.0 / 3.0))
-    assert g.kp == pytest.approx(2000.0 * big.b / (1.0 / 3.0))
-    assert g.kv == pytest.approx(60.0 * big.b / (1.0 / 3.0))
+
+    def invariants(p, g):
+        m11 = p.a + p.b + 2 * p.c
+        return (g.lam, g.uhat, g.sigma_lin / m11, math.sqrt(g.kp / p.b), g.kv / (2 * math.sqrt(g.kp * p.b)))
+
+    small, large = invariants(ex, SlidingModeGains()), invariants(big, make_controller("sliding-pd", big).gains)
+    assert large == pytest.approx(small, rel=1e-12)
+    assert small[3] == pytest.approx(77.5, abs=0.1) and small[4] == pytest.approx(1.16, abs=0.005)
+    assert make_controller("sliding-pd", big).gains.kp > 50 * SlidingModeGains().kp  # really rescaled
     assert make_controller("sliding-pd", big, kp=5.0).gains.kp == 5.0  # explicit gains win

@@ -18,8 +18,8 @@ from atlas_balance.analysis.limit import (
     LimitError, Limits, LimitSettings, OptionalDependencyError, SliceBoundary, casadi_dynamics,
     effective_bounds, inside_boundary, max_recoverable_scale, replay,
 )
+from atlas_balance.controllers import names
 from atlas_balance.errors import InputError
-from atlas_balance.model.gravity import fit_gravity_model
 from atlas_balance.simulation import SimulationOptions
 
 # a coarse discretisation that keeps each solve to a few seconds: 3 s horizon, 60 intervals of
@@ -53,20 +53,55 @@ def test_casadi_dynamics_match_forward_dynamics(seed_params):
         np.testing.assert_allclose(got[2:], want, rtol=1e-12, atol=1e-12)
 
 
-def test_capture_bound_equals_its_formula(seed_params):
+def test_capture_bound_numbers_of_the_docs(seed_params):
+    """docs/capture-bound.md's table for the note's example, fitted and tangent gravity models."""
+    from atlas_balance import linearized_gravity_model
+
+    for gravity, row in ((None, (19.307, 4.720, 2.691, -1.313, 0.0408)),
+                         (linearized_gravity_model(seed_params), (19.62, 4.905, 2.712, -1.226, 0.0375))):
+        k = capture_constants(seed_params, gravity)
+        kg1, kg2, omega, b4, bound = row
+        assert k["Kg1"] == pytest.approx(kg1, abs=5e-3) and k["Kg2"] == pytest.approx(kg2, abs=5e-3)
+        assert k["omega"] == pytest.approx(omega, abs=5e-4) and k["b4"] == pytest.approx(b4, abs=5e-4)
+        assert k["M11"] == pytest.approx(8 / 3) and k["M12"] == pytest.approx(5 / 6)
+        assert capture_lean_bound(seed_params, 0.6, gravity) == pytest.approx(bound, abs=5e-4)
+        # linear in the waist range
+        assert capture_lean_bound(seed_params, 0.3, gravity) == pytest.approx(capture_lean_bound(seed_params, 0.6, gravity) / 2)
+    assert math.isinf(capture_lean_bound(seed_params, math.inf))
+
+
+@pytest.mark.parametrize("q2max", [0.3, 0.6])
+def test_capture_bound_separates_leans_the_linearised_robot_recovers(seed_params, q2max):
+    """The bound against the plant itself, not its formula: the linearised acrobot (A, B of
+    linearize_upright, checked against finite differences in test_controllers) with a stiff
+    waist servo that moves the waist at once to -sgn(b4 q1) q2max (into the fall) and holds it.
+    From a lean at rest just inside the bound (tangent gravity model, the linearisation's) the
+    body is carried back through upright; just outside it keeps falling the way it leaned."""
+    from scipy.linalg import expm
+
+    from atlas_balance import linearized_gravity_model
+    from atlas_balance.controllers import linearize_upright
+
     p = seed_params
-    gm = fit_gravity_model(p).model
-    m11 = p.a + p.b + 2 * p.c
-    m12 = p.b + p.c
-    b4 = gm.Kg2 - gm.Kg1 * m12 / m11
-    for q2max in (0.3, 0.6, 1.0):
-        assert capture_lean_bound(p, q2max) == pytest.approx(abs(b4) * q2max / gm.Kg1, rel=1e-12)
-    k = capture_constants(p)
-    assert k["omega"] == pytest.approx(math.sqrt(gm.Kg1 / m11))
-    # |D + h/omega| < |b4| q2max / omega^2 at rest: M11 q1 < |b4| q2max M11/Kg1
-    assert abs(b4) * 0.6 / k["omega"] ** 2 / m11 == pytest.approx(capture_lean_bound(p, 0.6))
-    assert math.isinf(capture_lean_bound(p, math.inf))
-    assert capture_lean_bound(p, 0.6) == pytest.approx(0.0408, abs=5e-4)
+    bound = capture_lean_bound(p, q2max, linearized_gravity_model(p))
+    b4 = capture_constants(p, linearized_gravity_model(p))["b4"]
+    A, B = linearize_upright(p)
+    wn = 300.0  # rad/s, the servo: ~100 times the unstable mode's rate
+    kp, kv = p.b * wn**2, 2 * p.b * wn
+    T = 3.0
+    for sign in (1.0, -1.0):
+        q2c = -np.sign(b4 * sign) * q2max
+        # x' = A x + B (kp (q2c - q2) - kv q2_dot), exactly (matrix exponential, input as a state)
+        Z = np.zeros((5, 5))
+        Z[:4, :4] = A - B @ np.array([[0.0, kp, 0.0, kv]])
+        Z[:4, 4] = B[:, 0] * kp * q2c
+        for factor, recovers in ((0.95, True), (1.03, False)):  # the servo's lag costs ~1.5 %
+            x = expm(Z * T) @ np.array([factor * bound * sign, 0.0, 0.0, 0.0, 1.0])
+            q1_end = x[0] * sign  # > 0: still leaning the first way
+            if recovers:
+                assert q1_end < 0, (sign, factor, x)
+            else:
+                assert q1_end > factor * bound, (sign, factor, x)
 
 
 @pytest.mark.parametrize("q2max", [0.3, 0.6])
@@ -124,10 +159,12 @@ def test_no_controller_beats_the_physical_limit(seed_params, limit_06):
     b = limit_06["bounds"]
     opts = SimulationOptions(q2_limit=0.6, tau_max=b["tau_max"], q2d_limit=b["q2d_max"])
     best = limit_06["max_lean_positive"]
-    for name in ("none", "lqr", "sliding-torque", "sliding-pd", "switching"):
+    leans = {}
+    for name in names():  # every registered balance controller, present and future
         ctrl = make_controller(name, seed_params)
-        lean = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0, n_bisect=10)
-        assert lean <= best, name
+        leans[name] = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0, n_bisect=10)
+        assert leans[name] <= best, name
+    assert max(leans.values()) > 0.4 * best, leans  # not vacuous: the best come within reach of it
 
 
 # a tiny problem (10 intervals of 0.1 s, RK4 step 20 ms): built in well under a second

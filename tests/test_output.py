@@ -187,7 +187,8 @@ def test_check_output_path_accepts_good_paths_and_writes_nothing(tmp_path, monke
     existing.write_text("keep")
     assert check_output_path(str(existing)) == existing
     monkeypatch.chdir(tmp_path)
-    assert check_output_path("here.png", "--plot") is not None  # a bare name: the current folder
+    here = check_output_path("here.png", "--plot")  # a bare name: the current folder
+    assert here.resolve() == (tmp_path / "here.png").resolve()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["old.csv"]
     assert existing.read_text() == "keep"
     with pytest.raises(OutputPathError, match=r"^'.*nope/x.csv': output folder"):

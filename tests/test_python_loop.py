@@ -177,12 +177,19 @@ from atlas_balance.errors import InputError as InputErrorType  # noqa: E402
 
 
 def test_built_in_controllers_pickle_and_run_after(seed_params):
-    c = make_controller("sliding-pd", seed_params)
-    c.reset(0.0, (0.01, 0.0), (0.0, 0.0), 1e-3)
-    a = c(0.0, (0.01, 0.0), (0.0, 0.0))
-    d = pickle.loads(pickle.dumps(c))
-    d.reset(0.0, (0.01, 0.0), (0.0, 0.0), 1e-3)
-    assert d(0.0, (0.01, 0.0), (0.0, 0.0)) == a
+    """What a worker process gets: the unpickled controller (gains, model, compiled law) runs
+    the same closed loop, number for number, after the original ran a different one."""
+    x0 = (0.05, 0.0, 0.0, 0.0)
+    for name in names(balance=None):
+        c = make_controller(name, seed_params, **({"lam": 3.0} if name.startswith("sliding") else {}))
+        ref = simulate(seed_params, c, x0, 1.0)
+        d = pickle.loads(pickle.dumps(c))
+        simulate(seed_params, c, (-0.02, 0.1, 0.0, 0.3), 0.5)  # the original moves on
+        got = simulate(seed_params, d, x0, 1.0)
+        assert got.status == ref.status, name
+        np.testing.assert_array_equal(got.q, ref.q)
+        np.testing.assert_array_equal(got.tau2, ref.tau2)
+        assert got.controller == ref.controller
 
 
 def test_the_ankle_command_reaches_the_plant_only_when_the_ankle_is_actuated(seed_params):

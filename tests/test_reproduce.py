@@ -24,24 +24,43 @@ def test_every_claim_passes(claims):
     assert len(claims) == 17
 
 
-@pytest.mark.parametrize(
-    "key, lo, hi",
-    [
-        ("ratio_q2_0", 0.3124, 0.3126),  # (1/3 + 1/2) / (4/3 + 1/3 + 1) = 0.3125 exactly
-        ("ratio_q2_1.5", 0.20, 0.22),
-        ("fit_Kg1", -20.0 * 1.05, -20.0 * 0.95),
-        ("fit_Kg2", -4.8 * 1.05, -4.8 * 0.95),
-        ("oscillation_slope", -0.30, -0.26),
-        ("sliding_reach", 0.15, 0.45),
-        ("sliding_converge", 2.5, 4.5),
-    ],
-)
-def test_claim_values(claims, key, lo, hi):
-    assert lo <= claims[key].measured <= hi
+# the measured values the README states ("What the note's claims look like here"), to its
+# rounding: much tighter than the claims' own acceptance rules (test_every_claim_passes), so a
+# drift that still passes a rule fails here
+README_VALUES = [
+    ("ratio_q2_0", 0.3125, 1e-12),
+    ("ratio_q2_1.5", 0.212, 5e-4),
+    ("fit_Kg1", -19.3, 0.05),
+    ("fit_Kg2", -4.72, 5e-3),
+    ("oscillation_slope", -0.287, 5e-4),
+    ("sliding_reach", 0.275, 1.5e-3),
+    ("sliding_converge", 3.0, 0.05),
+    ("pd_indistinguishable", 0.0054, 5e-5),
+]
 
 
-def test_ratio_closed_form(claims):
-    assert claims["ratio_q2_0"].measured == pytest.approx((1 / 3 + 0.5) / (8 / 3), rel=1e-12)
+@pytest.mark.parametrize("key, value, tol", README_VALUES, ids=[k for k, _, _ in README_VALUES])
+def test_claim_values_are_the_readmes(claims, key, value, tol):
+    assert claims[key].measured == pytest.approx(value, abs=tol)
+
+
+def test_claims_measure_what_they_name(claims):
+    """Each measured value against its own independent computation: the inertia ratio from the
+    mass matrix, the fit against the tangent slopes it must lie under (sin x < x on the fit box),
+    the reach and settle times of the torque law's run, dh/dt = -g(1) to well under its rule."""
+    from atlas_balance import mass_matrix
+
+    p = AcrobotParams.seed_example()
+    for key, q2 in (("ratio_q2_0", 0.0), ("ratio_q2_1.5", 1.5)):
+        M = mass_matrix(p, [0.0, q2])
+        assert claims[key].measured == pytest.approx(M[0, 1] / M[0, 0], rel=1e-12)
+    assert p.d + p.e < claims["fit_Kg1"].measured < 0.95 * (p.d + p.e)
+    assert p.e < claims["fit_Kg2"].measured < 0.9 * p.e
+    torque, _ = ex.sliding_mode_runs(p)
+    assert claims["sliding_reach"].measured == torque.reach_time
+    assert claims["sliding_converge"].measured == torque.settle_time
+    assert 0 < claims["dh_dt"].measured < 1e-4
+    assert claims["lean_into_fall"].measured == 1.0
 
 
 def test_oscillation_slope_lies_in_the_inertia_ratio_range():
