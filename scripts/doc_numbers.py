@@ -182,24 +182,32 @@ def measure_compare() -> dict:
 
 
 def measure_atlas() -> dict:
-    """3D recovery limits of sliding-pd on Atlas v5 (about 10 min)."""
+    """3D recovery limits on Atlas v5 (docs/atlas.md tables, README): bisection over 6 s runs,
+    sliding-pd, sliding-torque and LQR in the zero posture, sliding-pd and LQR arms down
+    (about 5 min)."""
     if not URDF.is_file():
         print(f"numbers: {URDF} absent: Atlas numbers skipped", file=sys.stderr)
         return {}
     from atlas_balance.atlas.sim import AtlasBalance, recovery_limits
     from atlas_balance.identification import load_urdf
 
-    ab = AtlasBalance(robot=load_urdf(URDF))
+    robot = load_urdf(URDF)
     out = {}
-    for kind, spec in (("lean", ".4f"), ("push", ".2f")):
-        lim = recovery_limits(ab, "sliding-pd", kind, 6.0)
-        src = f"atlas-balance atlas --urdf atlas_v5.urdf --limits (sliding-pd, {kind})"
-        for k in ("3d_left", "3d_right", "acrobot_left", "acrobot_right"):
-            out[f"atlas.{kind}.{k}"] = _entry(lim[k], spec, src)
-        out[f"atlas.{kind}.resolution"] = _entry(lim["resolution"], ".2g", src)
-    r = ab.run("sliding-pd", lean=out["atlas.lean.3d_left"]["value"], duration=6.0)
-    out["atlas.waist_swing_per_lean"] = _entry(float(abs(r.back_bkx).max()) / out["atlas.lean.3d_left"]["value"], ".0f",
-                                              "max |back_bkx| / lean at the largest recovered lean")
+    for posture, controllers in (("zero", ("sliding-pd", "sliding-torque", "lqr")), ("arms-down", ("sliding-pd", "lqr"))):
+        ab = AtlasBalance(robot=robot, posture=posture)
+        for name in controllers:
+            pre = "atlas" if (posture, name) == ("zero", "sliding-pd") else f"atlas.{posture}.{name}"
+            for kind, spec in (("lean", ".4f"), ("push", ".2f")):
+                lim = recovery_limits(ab, name, kind, 6.0)
+                src = f"atlas-balance atlas --urdf atlas_v5.urdf --posture {posture} --controller {name} --limits"
+                for k in ("3d_left", "3d_right", "acrobot_left", "acrobot_right"):
+                    out[f"{pre}.{kind}.{k}"] = _entry(lim[k], spec, src)
+                out[f"{pre}.{kind}.resolution"] = _entry(lim["resolution"], ".2g", src)
+            if pre == "atlas":
+                lean = out["atlas.lean.3d_left"]["value"]
+                r = ab.run("sliding-pd", lean=lean, duration=6.0)
+                out["atlas.waist_swing_per_lean"] = _entry(float(abs(r.back_bkx).max()) / lean, ".0f",
+                                                          "max |back_bkx| / lean at the largest recovered lean")
     return out
 
 
