@@ -2,6 +2,20 @@
 
 Each returns plain results (SimulationResult and numbers); plotting lives in
 :mod:`atlas_balance.plotting.figures`.
+
+The runs are the note's for the note's example and *scaled to the model* for any other robot
+(``figures --params``), so that a figure of an identified Atlas shows the same experiment
+rather than the example's numbers applied to a 174 kg robot:
+
+* controllers: :func:`~atlas_balance.controllers.make_controller`, i.e. the registry's default
+  gains for the robot kind (``params.robot``; docs/gains.md), never the example's gains;
+* the start of Figs 8-16 (:func:`figure_start`): the note's lean 0.05 rad for the note's
+  example; for another model half the linear capture bound |b4| q2_max / Kg1 at the note's
+  waist range q2_max = 0.6 rad (:mod:`.capture`), a lean its controllers can be expected to
+  recover (Atlas v5 arms-down: 0.015 rad);
+* the square wave of Figs 6-7 (:func:`oscillation_gains`): amplitude, hold gain and torque
+  limit scaled by the waist inertia felt with the ankle free, b_eff = det M(0) / M11(0), so the
+  waist swings through the same angles (x1 for the example).
 """
 
 from __future__ import annotations
@@ -12,14 +26,19 @@ import numpy as np
 
 from ..controllers import (
     Oscillation, OscillationGains, SlidingModeGains, SlidingModePD, SlidingModeTorque, Switching,
-    SwitchingGains,
+    SwitchingGains, make_controller,
 )
+from ..controllers.sliding_mode import effective_waist_inertia
 from ..model.dynamics import angular_momentum, displacement, gravity_load, inertia_ratio
 from ..model.params import AcrobotParams
 from ..simulation import SimulationOptions, SimulationResult, simulate
 
 #: the note's initial condition for Figs 8-16: leaning 0.05 rad left, at rest
 NOTE_X0 = (0.05, 0.0, 0.0, 0.0)
+#: the note's "about +/- 0.6 rad" waist range: the q2_max of the start lean of other models
+NOTE_WAIST_RANGE = 0.6  # rad
+#: start lean of a model other than the note's example, as a fraction of its capture bound
+START_CAPTURE_FRACTION = 0.5
 #: oscillation experiment (Figs 6, 7): torque limit and the drifting start (q1_dot != 0)
 OSCILLATION_TAU_MAX = 10.0  # N m; the square wave runs at 9 N m, "near saturation"
 OSCILLATION_X0 = (0.0, 0.0, 0.05, 0.0)
@@ -42,12 +61,45 @@ def fit_fast_move_slope(t, q1, q2) -> float:
     return float(coef[0])
 
 
+def is_note_example(params: AcrobotParams) -> bool:
+    """Whether ``params`` is the note's example acrobot (the same constants)."""
+    return params.to_dict() == AcrobotParams.seed_example().to_dict()
+
+
+def figure_start(params: AcrobotParams) -> tuple[float, float, float, float]:
+    """The start (q1, q2, q1_dot, q2_dot) of Figs 8-16 for ``params``: the note's NOTE_X0 for
+    the note's example, else at rest leaning START_CAPTURE_FRACTION of the linear capture
+    bound |b4| q2_max / Kg1 with q2_max = NOTE_WAIST_RANGE (see the module docstring)."""
+    if is_note_example(params):
+        return NOTE_X0
+    from .capture import capture_lean_bound
+
+    return (START_CAPTURE_FRACTION * capture_lean_bound(params, NOTE_WAIST_RANGE), 0.0, 0.0, 0.0)
+
+
+def oscillation_scale(params: AcrobotParams) -> float:
+    """b_eff(params) / b_eff(note's example): the factor on the square wave's torques (1 for
+    the example)."""
+    return effective_waist_inertia(params) / effective_waist_inertia(AcrobotParams.seed_example())
+
+
+def oscillation_gains(params: AcrobotParams) -> OscillationGains:
+    """The note's square wave (9 N m, 100 ms, hold 10 N m/rad) scaled by :func:`oscillation_scale`."""
+    k = oscillation_scale(params)
+    g = OscillationGains()
+    return OscillationGains(amplitude=g.amplitude * k, half_period=g.half_period, kp_hold=g.kp_hold * k,
+                            kd_hold=g.kd_hold * k)
+
+
 def oscillation_experiment(params: AcrobotParams, coriolis: bool = True,
                            gains: OscillationGains | None = None) -> OscillationExperiment:
-    """Figs 6 (coriolis=False) and 7 (coriolis=True): square-wave waist torque, q1 vs q2."""
-    controller = Oscillation(params, gains)
+    """Figs 6 (coriolis=False) and 7 (coriolis=True): square-wave waist torque, q1 vs q2. Without
+    ``gains``, the note's square wave scaled to the model (:func:`oscillation_gains`), with the
+    torque limit OSCILLATION_TAU_MAX scaled alike."""
+    k = oscillation_scale(params)
+    controller = Oscillation(params, gains or oscillation_gains(params))
     res = simulate(params, controller, OSCILLATION_X0, OSCILLATION_DURATION,
-                   SimulationOptions(tau_max=OSCILLATION_TAU_MAX, coriolis=coriolis))
+                   SimulationOptions(tau_max=OSCILLATION_TAU_MAX * k, coriolis=coriolis))
     q1, q2 = res.q[:, 0], res.q[:, 1]
     slope = fit_fast_move_slope(res.t, q1, q2)
     ratios = -inertia_ratio(params, q2)
@@ -60,18 +112,28 @@ def oscillation_experiment(params: AcrobotParams, coriolis: bool = True,
 
 
 def sliding_mode_runs(params: AcrobotParams, gains: SlidingModeGains | None = None,
-                      x0=NOTE_X0, duration: float = 6.0, options: SimulationOptions | None = None):
-    """Figs 9-13 (torque) and 14-16 (PD interface) from the same start: (torque, pd) results."""
+                      x0=None, duration: float = 6.0, options: SimulationOptions | None = None):
+    """Figs 9-13 (torque) and 14-16 (PD interface) from the same start (default
+    :func:`figure_start`): (torque, pd) results. Without ``gains``, each controller has the
+    registry's default gains for the robot (``make_controller``)."""
     options = options or SimulationOptions(settle_angle_tol=1e-3, settle_rate_tol=5e-3)
-    torque = simulate(params, SlidingModeTorque(params, gains), x0, duration, options)
-    pd = simulate(params, SlidingModePD(params, gains), x0, duration, options)
+    x0 = figure_start(params) if x0 is None else x0
+    if gains is None:
+        ctrl_t, ctrl_p = make_controller("sliding-torque", params), make_controller("sliding-pd", params)
+    else:
+        ctrl_t, ctrl_p = SlidingModeTorque(params, gains), SlidingModePD(params, gains)
+    torque = simulate(params, ctrl_t, x0, duration, options)
+    pd = simulate(params, ctrl_p, x0, duration, options)
     return torque, pd
 
 
-def switching_run(params: AcrobotParams, gains: SwitchingGains | None = None, x0=NOTE_X0,
+def switching_run(params: AcrobotParams, gains: SwitchingGains | None = None, x0=None,
                   duration: float = 6.0) -> SimulationResult:
-    """Fig 8: the switching strategy from the note's start."""
-    return simulate(params, Switching(params, gains), x0, duration)
+    """Fig 8: the switching strategy from :func:`figure_start` (default), with the registry's
+    default gains for the robot unless ``gains`` are given."""
+    x0 = figure_start(params) if x0 is None else x0
+    ctrl = make_controller("switching", params) if gains is None else Switching(params, gains)
+    return simulate(params, ctrl, x0, duration)
 
 
 def phase_states(result: SimulationResult) -> list[dict]:
