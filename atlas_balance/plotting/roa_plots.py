@@ -1,5 +1,8 @@
 """ROA map: statuses of a 2-D slice (or random samples) coloured, with the linear capture bound
-(analysis/capture.py) drawn over it as the physical limit."""
+(analysis/capture.py) drawn over it as the physical limit when the waist range is finite.
+
+The title names the controller, the limits the runs had and their duration, so that maps of
+different controllers or limits cannot be mistaken for one another."""
 
 from __future__ import annotations
 
@@ -20,15 +23,17 @@ STATUS_COLOURS = {
 }
 LABELS = {"q1": "q1 [rad]", "q2": "q2 [rad]", "q1d": "q1_dot [rad/s]", "q2d": "q2_dot [rad/s]"}
 AXES = ("q1", "q2", "q1d", "q2d")
-NOTE_Q2_LIMIT = 0.6  # the note's "about +/- 0.6 rad" waist range
+NOTE_Q2_LIMIT = 0.6  # the note's "about +/- 0.6 rad" waist range (not drawn: a bound needs a limit)
 
 
 def _capture_overlay(ax, params, axes, fixed, q2_limit, xlim, ylim, n=201):
-    """Contour capture_margin = 0 on the slice; returns the legend label or None."""
+    """Contour capture_margin = 0 on the slice for the finite waist limit ``q2_limit``; returns
+    the legend label, or None (no finite limit: there is no capture bound to draw)."""
     from ..analysis.capture import capture_margin
 
-    q2max = q2_limit if (q2_limit is not None and math.isfinite(q2_limit)) else NOTE_Q2_LIMIT
-    given = q2_limit is not None and math.isfinite(q2_limit)
+    if q2_limit is None or not math.isfinite(q2_limit):
+        return None
+    q2max = float(q2_limit)
     a = np.linspace(*xlim, n)
     b = np.linspace(*ylim, n)
     A, B = np.meshgrid(a, b, indexing="ij")
@@ -41,19 +46,67 @@ def _capture_overlay(ax, params, axes, fixed, q2_limit, xlim, ylim, n=201):
     if not (np.nanmin(m) < 0 < np.nanmax(m)):
         return None
     ax.contour(A, B, m, levels=[0.0], colors="k", linewidths=1.5, linestyles="--")
-    src = f"q2 limit {q2max:g} rad" if given else f"note's waist range +/-{q2max:g} rad (no --q2-limit given)"
-    return f"linear capture bound |D + h/omega| = |b4| q2_max/omega^2 ({src})"
+    return (f"linear capture bound for the q2 limit {q2max:g} rad: "
+            f"|D + h/omega| = |b4| q2_max/omega^2")
+
+
+def _limit_text(value, unit: str) -> str:
+    v = float(value) if value is not None else math.inf
+    return "no limit" if not math.isfinite(v) else f"<= {v:g} {unit}"
+
+
+def _run_conditions(result, limits, duration) -> tuple[dict, float]:
+    """The limits {tau_max, q2_limit, q2d_limit} and the duration of the runs: the given ones
+    (``limits`` a mapping or an object with those attributes, e.g. SimulationOptions; a
+    :class:`~atlas_balance.analysis.limit.Limits`' q2_max/q2d_max count too), else what the
+    result's batch recorded."""
+    opts = dict(getattr(getattr(result, "batch", None), "options", None) or {})
+    got = {k: opts.get(k, math.inf) for k in ("tau_max", "q2_limit", "q2d_limit")}
+    if limits is not None:
+        src = dict(limits) if isinstance(limits, dict) else {
+            k: getattr(limits, k) for k in ("tau_max", "q2_limit", "q2d_limit", "q2_max", "q2d_max")
+            if hasattr(limits, k)}
+        src.setdefault("q2_limit", src.get("q2_max", math.inf))
+        src.setdefault("q2d_limit", src.get("q2d_max", math.inf))
+        got = {k: src.get(k, math.inf) for k in ("tau_max", "q2_limit", "q2d_limit")}
+    if duration is None:
+        duration = getattr(getattr(result, "batch", None), "duration", math.nan)
+    return {k: (math.inf if v is None else float(v)) for k, v in got.items()}, float(duration)
+
+
+def roa_title(result, controller=None, limits=None, duration=None) -> str:
+    """"ROA of <controller>: success 24.0 % (q2=0, q2d=0)" and a second line with the limits
+    and the duration of the runs (see :func:`plot_roa`)."""
+    lim, dur = _run_conditions(result, limits, duration)
+    name = controller if isinstance(controller, str) else (
+        getattr(controller, "name", None) if controller is not None else None)
+    name = name or (result.meta.get("controller") if getattr(result, "meta", None) else None) or "unnamed controller"
+    fx = ", ".join(f"{k}={v:g}" for k, v in result.fixed.items())
+    line1 = f"ROA of {name}: success {100 * result.success_fraction:.1f}%" + (f" ({fx})" if fx else "")
+    line2 = (f"|tau2| {_limit_text(lim['tau_max'], 'N m')}, |q2| {_limit_text(lim['q2_limit'], 'rad')}, "
+             f"|q2_dot| {_limit_text(lim['q2d_limit'], 'rad/s')}; "
+             + (f"{dur:g} s runs" if math.isfinite(dur) else "run length not given"))
+    return f"{line1}\n{line2}"
 
 
 def plot_roa(result, path, params, q2_limit: float | None = None, title: str | None = None,
-             limit_boundary=None, *, ax=None):
+             limit_boundary=None, *, ax=None, controller=None, limits=None, duration=None):
     """The ROA map of a :class:`~atlas_balance.analysis.roa.RoaResult`: statuses coloured, the
-    linear capture bound and (``limit_boundary``, a
-    :class:`~atlas_balance.analysis.limit.SliceBoundary`) the optimal-control limit drawn over
-    them, the legend below the axes. Saved to ``path`` unless it is None. Returns the figure."""
+    linear capture bound (only for a finite waist limit: ``q2_limit``, else the runs' own
+    q2 limit) and (``limit_boundary``, a :class:`~atlas_balance.analysis.limit.SliceBoundary`)
+    the optimal-control limit drawn over them, the legend below the axes. Saved to ``path``
+    unless it is None. Returns the figure.
+
+    The title (unless ``title``) names ``controller`` (a name or an object with ``name``;
+    default the result's ``meta["controller"]``), the limits (``limits``: a mapping or object
+    with tau_max, q2_limit, q2d_limit; default the limits the batch ran with) and the run
+    length ``duration`` [s] (default the batch's)."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
+    run_limits, _ = _run_conditions(result, limits, duration)
+    if q2_limit is None:
+        q2_limit = run_limits["q2_limit"]
     own = ax is None
     fig, ax = _mpl.axes(ax, figsize=(7.0, 6.4))
     cmap = ListedColormap([STATUS_COLOURS[s] for s in STATUS_NAMES])
@@ -92,14 +145,13 @@ def plot_roa(result, path, params, q2_limit: float | None = None, title: str | N
             p = pts[ok]
             p = np.vstack([p, p[:1]])
             ax.plot(p[:, 0], p[:, 1], "b-o", ms=3, lw=1.2)
-            handles.append(Line2D([], [], color="b", marker="o", label="optimal-control limit (analysis/limit)"))
+            handles.append(Line2D([], [], color="b", marker="o",
+                                  label=f"optimal-control limit: polygon through {int(ok.sum())} optimised rays"))
     ax.set_xlim(*xlim)
     ax.set_ylim(*ylim)
     ax.set_xlabel(LABELS[a0])
     ax.set_ylabel(LABELS[a1])
-    fx = ", ".join(f"{k}={v:g}" for k, v in result.fixed.items())
-    ax.set_title(title or f"Region of attraction: success {100 * result.success_fraction:.1f}%"
-                 + (f" ({fx})" if fx else ""))
+    ax.set_title(title or roa_title(result, controller, limits, duration), fontsize=10)
     ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=7,
               framealpha=0.85)
     if own:
