@@ -85,8 +85,9 @@ def plot_comparison(result, path=None, title: str | None = None, *, fig=None):
             ax.contour(A, B, ok.astype(float), levels=[0.5], colors=[colours[name]], linewidths=width[name],
                        zorder=3 + r / len(items))
     for name, ok in items:
+        extent = " (empty on this slice)" if not ok.any() else " (the whole slice)" if ok.all() else ""
         handles.append(Line2D([], [], color=colours[name], lw=min(width[name], 5.0),
-                              label=f"{name} ROA"))
+                              label=f"{name} ROA{extent}"))
     ax.set_xlabel(f"{a_name} [rad]")
     ax.set_ylabel(f"{b_name} [rad/s]" if b_name.endswith("d") else f"{b_name} [rad]")
     ax.set_title("standard slice (q2 = q2_dot = 0)")
