@@ -137,8 +137,8 @@ def test_atlas_video_png(atlas_urdf, mujoco, tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert png.stat().st_size > 1000
     assert str(png) in d["video"]
-    # decoded: 8 frames side by side, MuJoCo-rendered (320 x 400 each) or the stick-figure strip
-    size = {"MuJoCo-rendered": (400, 8 * 320), "stick-figure": (3 * _savefig_dpi(), 16 * _savefig_dpi())}
+    # decoded: 8 frames side by side, MuJoCo-rendered (640 x 480 each) or the stick-figure strip
+    size = {"MuJoCo-rendered": (480, 8 * 640), "stick-figure": (3 * _savefig_dpi(), 16 * _savefig_dpi())}
     kind = "MuJoCo-rendered" if "MuJoCo-rendered strip" in d["video"] else "stick-figure"
     h, w = png_shape(png)
     assert abs(h - size[kind][0]) <= 1 and abs(w - size[kind][1]) <= 1, (d["video"], h, w)

@@ -43,8 +43,9 @@ def test_figures_writes_figs_5_to_16(tmp_path):
     assert numbers == list(range(5, 17))
     for p in out.glob("*.png"):
         assert p.stat().st_size > 10_000  # a real plot, not an empty canvas
-        # decoded: the figure's size at save_figures' 110 dpi (Figs 9 and 14 are 4 panels high)
-        assert_png_size(p, 6.4, 6.4 if p.name.startswith(("fig09", "fig14")) else 4.4, 110)
+        # decoded: the figure's size at save_figures' 110 dpi (Figs 9 and 14 are 4 panels high,
+        # Fig 15 has the PD-minus-torque panel under the angles)
+        assert_png_size(p, 6.4, 6.4 if p.name.startswith(("fig09", "fig14", "fig15")) else 4.4, 110)
     assert not list(out.glob(".*"))  # no temporary files left behind
 
 
@@ -98,10 +99,12 @@ def test_time_plots_show_the_run(note_runs):
     np.testing.assert_array_equal(fig_accel(torque, 11, "x").axes[0].get_lines()[0].get_ydata(),
                                   torque.internals["u"])
     ax = fig_sigma(torque, 13, "sigma").axes[0]
-    sigma, reach = ax.get_lines()
+    sigma, reach, stays = ax.get_lines()
     np.testing.assert_array_equal(sigma.get_ydata(), torque.internals["sigma"])
     assert list(reach.get_xdata()) == [torque.reach_time] * 2
-    assert legend_texts(ax) == [f"reached at {torque.reach_time:.2f} s"]
+    # "reached" says what it means: first inside the 5 % band, and from when it stays there
+    assert legend_texts(ax)[2:] == [f"first inside the band at {torque.reach_time:.2f} s",
+                                    f"inside the band from {stays.get_xdata()[0]:.2f} s on"]
 
 
 def test_states_and_run_figure_panels(note_runs):
@@ -131,7 +134,9 @@ def test_switching_and_oscillation_figures(note_runs):
     run = ex.switching_run(params)
     ax = fig8_switching(params, run).axes[0]
     seen = [PHASE_NAMES[k] for k in range(len(PHASE_NAMES)) if np.any(run.internals["phase"] == k)]
-    assert legend_texts(ax) == ["g(1) = 0", *seen] and len(seen) >= 3
+    # the constant-g(1) contours are in the legend too, and where each phase starts
+    assert legend_texts(ax) == ["g(1) = 0", "g(1) = +1, +2 N m", "g(1) = -1, -2 N m", *seen,
+                                "phase starts"] and len(seen) >= 3
     exp = ex.oscillation_experiment(params, coriolis=True)
     ax = fig_oscillation(params, exp, 7).axes[0]
     assert ax.get_title() == "Fig 7: q1 vs q2, square-wave waist torque (with Coriolis)"

@@ -79,7 +79,8 @@ def test_compare_controllers_capture_area(seed_params, tmp_path):
     keys = ("lean_fraction_positive", "lean_fraction_negative", "area_fraction")
     assert heights == pytest.approx([getattr(r, k) or 0.0 for k in keys for r in res.rows])
     assert legend_texts(bx) == ["max lean +", "max lean -", "ROA area on slice"]
-    assert fig.get_suptitle() == "controllers vs physical limit: |q2| 0.6 rad, |tau2| none, |q2_dot| none"
+    # an infinite limit reads "no limit" (with the optimiser's cap, when the physical limit had one)
+    assert fig.get_suptitle() == "controllers vs physical limit: |q2| <= 0.6 rad, |tau2| no limit, |q2_dot| no limit"
     assert_png_size(out, 12, 5, 110)
     close_figure(fig)
     fig = plot_comparison(res, title="mine")  # no path: nothing written

@@ -123,21 +123,22 @@ def test_plots_grid_and_samples(seed_params, tmp_path):
     from atlas_balance.simulation.status import STATUS_NAMES
 
     present = [n for n in STATUS_NAMES if np.any(g.batch.status_code == STATUS_NAMES.index(n))]
-    fig = plot_roa(g, tmp_path / "g.png", seed_params, q2_limit=0.6)
+    fig = plot_roa(g, tmp_path / "g.png", seed_params, q2_limit=0.6, controller="sliding-pd")
     (ax,) = fig.axes
     (mesh,) = ax.collections[:1]
     # the map is the status codes, q1 along x and q1_dot along y
     np.testing.assert_array_equal(np.asarray(mesh.get_array()).reshape(5, 5), g.batch.status_code.reshape(5, 5).T)
     assert ax.get_xlabel() == "q1 [rad]" and ax.get_ylabel() == "q1_dot [rad/s]"
     assert ax.get_xlim() == (-0.1, 0.1) and ax.get_ylim() == (-0.5, 0.5)
-    assert ax.get_title() == f"Region of attraction: success {100 * g.success_fraction:.1f}%"
+    # the title names the controller, the limits and the run length (tests/test_figures_trust.py)
+    assert ax.get_title().startswith(f"ROA of sliding-pd: success {100 * g.success_fraction:.1f}%")
     labels = legend_texts(ax)
     assert labels[:-1] == present and "q2 limit 0.6 rad" in labels[-1]
     close_figure(fig)
     assert png_shape(tmp_path / "g.png")  # decodes (bbox_inches="tight": the size follows the legend)
-    # no --q2-limit: the bound uses the note's waist range and says so
+    # no waist limit: there is no capture bound to draw (the note's 0.6 rad does not apply)
     fig = plot_roa(g, None, seed_params, title="custom")
-    assert "note's waist range +/-0.6 rad" in legend_texts(fig.axes[0])[-1]
+    assert not any("capture bound" in t for t in legend_texts(fig.axes[0]))
     assert fig.axes[0].get_title() == "custom" and not (tmp_path / "None").exists()
     close_figure(fig)
     # samples: one dot per state at its (q1, q1_dot); q1_dot was not sampled: the second axis

@@ -105,7 +105,7 @@ def plot_identification(static: dict, moves: dict, path=None, *, fig=None):
     gmax = float(np.nanmax(np.abs(gm))) if gm.size and np.isfinite(gm).any() else 1.0
     gmax = gmax if gmax > 0 else 1.0
     sc = ax[0].scatter(q2, q1, c=gm, cmap="RdBu_r", vmin=-gmax, vmax=gmax, edgecolors="0.3", linewidths=0.4)
-    fig.colorbar(sc, ax=ax[0], label="measured g = -g(1) [N m] (white: 0)")
+    fig.colorbar(sc, ax=ax[0], label="measured g = -g(1) [N m]")
     qq = np.linspace(q2.min(), q2.max(), 50)
     ax[0].plot(qq, -static["Kg2"] / static["Kg1"] * qq, "k-", label="equilibrium, measured fit")
     cm = static["computed_multibody"]
@@ -119,8 +119,7 @@ def plot_identification(static: dict, moves: dict, path=None, *, fig=None):
     ax[1].plot(lim, lim, "k:")
     ax[1].set_xlabel("computed g [N m]")
     ax[1].set_ylabel("measured g [N m]")
-    ax[1].set_title(f"measured vs computed [N m/rad]: Kg1 {static['Kg1']:.0f} vs {cm['Kg1']:.0f}, "
-                    f"Kg2 {static['Kg2']:.0f} vs {cm['Kg2']:.0f}", fontsize=10)
+    ax[1].set_title(f"Kg1 {static['Kg1']:.0f} vs {cm['Kg1']:.0f}, Kg2 {static['Kg2']:.0f} vs {cm['Kg2']:.0f}")
     ax[2].plot(moves["q2"], moves["q1"], "-")
     ax[2].set_xlabel("q2 [rad]")
     ax[2].set_ylabel("q1 [rad]")

@@ -275,6 +275,8 @@ def fig_sigma(result, number: int, title: str, *, ax=None):
     frac = float(result.options.get("reach_fraction", 0.05))
     sigma0 = float(result.internals["sigma"][0]) if len(result.t) else float("nan")
     first, stay = reach_times(result, frac)
+    if np.isfinite(result.reach_time):
+        first = float(result.reach_time)  # the simulator's own (same definition)
     if np.isfinite(sigma0):
         band = frac * abs(sigma0)
         ax.axhspan(-band, band, color="tab:red", alpha=0.12, lw=0,
