@@ -344,6 +344,11 @@ def test_stick_gif_plays_in_real_time(tmp_path):
         assert im.info["duration"] == 100  # ms per frame = the 0.1 s between frames
     note = stick_animation(frames, parents, tmp_path / "f.gif", fps=20)
     assert "played at 2x real time" in note
+    # frames 5 ms apart (a 0.3 s run): every 4th kept, 20 ms each, still real time
+    fast = [(0.005 * k, x) for k, (_, x) in enumerate(frames[:24])]
+    assert "real time" in stick_animation(fast, parents, tmp_path / "q.gif")
+    with Image.open(tmp_path / "q.gif") as im:
+        assert im.info["duration"] == 20 and im.n_frames == 6
 
 
 _RENDER = r"""

@@ -19,7 +19,9 @@ import os
 
 import numpy as np
 
-from ..plotting.atlas_plots import STRIP_FRAMES, frame_rate, motion_spaced_indices, speed_text  # numpy only
+from ..plotting.atlas_plots import (  # numpy only
+    STRIP_FRAMES, frame_rate, gif_stride, motion_spaced_indices, speed_text,
+)
 from .model import build_model, import_mujoco
 
 #: headlight of the rendered scene (MuJoCo's default: ambient 0.1, diffuse 0.4)
@@ -92,6 +94,11 @@ def render_run(ab, qpos_frames, path, width: int = 640, height: int = 480, fps: 
     floor = vis.ids.get("floor_geom", -1)
     cam = mujoco.MjvCamera()
     cam.azimuth, cam.elevation, cam.distance = 180.0, -5.0, 3.6  # from the front, looking back
+    from pathlib import Path
+
+    path = Path(path)
+    if path.suffix.lower() != ".png":  # a video: frames no closer than a player honours
+        qpos_frames = list(qpos_frames)[:: gif_stride([t for t, _ in qpos_frames], fps, speed)]
     times = [float(t) for t, _ in qpos_frames]
     fps_out, speed_out = frame_rate(times, fps, speed)
     images, bodies = [], []
@@ -115,9 +122,6 @@ def render_run(ab, qpos_frames, path, width: int = 640, height: int = 480, fps: 
         img[paint] = backdrop[paint]
         images.append(img)
     renderer.close()
-    from pathlib import Path
-
-    path = Path(path)
     if path.suffix.lower() == ".png":
         idx = motion_spaced_indices(bodies, STRIP_FRAMES)
         tiles = [_stamp(images[i], [f"t = {times[i]:.2f} s"]) for i in idx]

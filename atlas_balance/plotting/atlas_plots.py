@@ -27,6 +27,17 @@ def frame_rate(times, fps: float | None = None, speed: float = 1.0) -> tuple[flo
     return float(fps), float(fps) * dt
 
 
+#: shortest GIF frame delay that players honour [s] (shorter delays are slowed or clamped)
+GIF_MIN_DELAY = 0.02
+
+
+def gif_stride(times, fps: float | None = None, speed: float = 1.0) -> int:
+    """Every how many frames a GIF keeps, so that its frame delay is at least GIF_MIN_DELAY
+    at the playback speed (1 unless the frames are closer than 20 ms of playback)."""
+    fps_out, _ = frame_rate(times, fps, speed)
+    return max(1, int(np.ceil(GIF_MIN_DELAY * fps_out - 1e-9)))
+
+
 def speed_text(speed: float) -> str:
     """"real time" or "played at 2x real time"."""
     return "real time" if abs(speed - 1.0) < 0.01 else f"played at {speed:.3g}x real time"
@@ -153,6 +164,9 @@ def stick_animation(frames, parents, path, foot_edges=None, fps: float | None = 
 
     path = Path(path)
     suffix = path.suffix.lower()
+    strip_frames = frames
+    if suffix in (".gif", ".mp4"):
+        frames = frames[:: gif_stride([f[0] for f in frames], fps, speed)]
     fps_out, speed_out = frame_rate([f[0] for f in frames], fps, speed)
     fig, ax = plt.subplots(figsize=(4, 5))
     allp = np.concatenate([f[1][1:] for f in frames])
@@ -200,6 +214,7 @@ def stick_animation(frames, parents, path, foot_edges=None, fps: float | None = 
         plt.close(fig)
         return f"stick-figure animation {path} (MP4, {speed_text(speed_out)})"
     plt.close(fig)
+    frames = strip_frames
     idx = strip_frame_indices(frames)
     n = len(idx)
     fig, axs = plt.subplots(1, n, figsize=(2 * n, 3), sharex=True, sharey=True)
