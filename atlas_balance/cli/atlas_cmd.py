@@ -127,7 +127,7 @@ def run(args) -> int:
         from ..plotting.atlas_plots import plot_atlas_run
 
         with atomic_path(args.plot) as tmp:
-            close_figure(plot_atlas_run(res, tmp, summary["acrobot_prediction"]))
+            close_figure(plot_atlas_run(res, tmp, summary["acrobot_prediction"], torque_limit=ab.am.waist_effort))
     if args.video:
         summary["video"] = _video(ab, frames, args.video)
     if args.json:

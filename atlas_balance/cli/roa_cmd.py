@@ -147,7 +147,8 @@ def run(args) -> int:
         from ..plotting.roa_plots import plot_roa
 
         with atomic_path(args.plot) as tmp:
-            close_figure(plot_roa(result, tmp, params, q2_limit=args.q2_limit, limit_boundary=boundary))
+            close_figure(plot_roa(result, tmp, params, q2_limit=args.q2_limit, limit_boundary=boundary,
+                                  controller=args.controller))
         summary["plot"] = args.plot
     if args.json:
         print_json(summary)
