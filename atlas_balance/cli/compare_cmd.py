@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 
 import math
 
@@ -43,7 +42,6 @@ def register(sub) -> None:
     p.add_argument("--no-plot", action="store_true", help="do not write the figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (progress is shown by default)")
-    p.add_argument("--verbose", action="store_true", help=argparse.SUPPRESS)  # progress is now the default
     p.set_defaults(func=run)
 
 
