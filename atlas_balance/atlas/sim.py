@@ -267,6 +267,7 @@ class AtlasBalance:
         step_into = ctrl.step_into if compiled else None
         plant = plant_vector(self.params, tau_max=am.waist_effort)
         cmdv, last, held, guard = np.zeros(N_CMD), np.zeros(N_CMD), 0, guard_command
+        _warm_up(rule.so, plant)  # compile (first run) or load the kernels before the clock starts
         t0 = time.perf_counter()
         c0 = time.process_time()
         k = 0
@@ -347,6 +348,16 @@ class AtlasBalance:
         if frames:
             out.extra["frames"] = frames
         return out
+
+
+def _warm_up(so, plant) -> None:
+    """Call the status rule and the command guard once on scratch data: their numba compile (or
+    cache load) is not counted in the run's real-time factor."""
+    scratch = ST.StatusTracker(so, 0.0, 0.0)
+    scratch.observe(0.0, 0.0, 0.0, 0.0, 0.0)
+    scratch.after_control(0, 0.0, math.nan)
+    scratch.finish()
+    guard_command(plant, np.zeros(N_CMD), np.zeros(N_CMD))
 
 
 def push_initial_velocity(ab: AtlasBalance, push: float) -> tuple[float, float]:
