@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import sys
 
-from .common import add_params_arg, params_from_args
+from .common import add_params_arg, check_output_folder, params_from_args
 
 
 def register(sub) -> None:
@@ -29,6 +29,7 @@ def run(args) -> int:
     from ..analysis import experiments as ex
     from ..plotting.figures import note_figures, save_figures
 
+    check_output_folder(args.out, "--out")  # before any work; its parent must exist
     params = params_from_args(args)
     if not ex.is_note_example(params):
         x0 = ex.figure_start(params)

@@ -16,12 +16,12 @@ from ..controllers import names
 from ..errors import InputError
 from ..simulation import SimulationOptions
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_suffix,
-    finite_float, stderr_progress,
-    controller_from_args, params_from_args, positive_int, print_json,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_output,
+    controller_from_args, finite_float, nonempty, params_from_args, positive_int, print_json,
+    stderr_progress,
 )
 
-_ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?[^\s/:]+(?::\d{1,5})?$")
+_ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?(?:[^\s/:\[\]]+|\[[0-9A-Fa-f:.]+\])(?::\d{1,5})?$")
 
 
 def register(sub) -> None:
@@ -35,7 +35,7 @@ def register(sub) -> None:
                       help="N random states, uniform in --box (seeded by --seed)")
     p.add_argument("--box", metavar='"A=LOW:HIGH,..."', default=None,
                    help='box for --samples (default "q1=-0.1:0.1,q1d=-0.5:0.5")')
-    p.add_argument("--fixed", default="", metavar='"q2=0,q2d=0"',
+    p.add_argument("--fixed", default=None, metavar='"q2=0,q2d=0"',
                    help="values of the axes not swept (default 0)")
     p.add_argument("--seed", type=int, default=0, help="seed of --samples and of sensor noise (default 0)")
     p.add_argument("--duration", type=str, default="3", metavar="S", help="seconds per run (default 3)")
@@ -46,9 +46,10 @@ def register(sub) -> None:
     p.add_argument("--workers", type=positive_int, default=1, metavar="N",
                    help="local processes (default 1: this process)")
     p.add_argument("--dask-scheduler", metavar="ADDRESS",
-                   help="send chunks to an existing Dask cluster, e.g. tcp://10.0.0.5:8786")
+                   help="send chunks to an existing Dask cluster, e.g. tcp://10.0.0.5:8786 or tcp://[::1]:8786")
     p.add_argument("--dask-timeout", type=finite_float, default=5.0, metavar="S",
-                   help="seconds to wait for the Dask scheduler (default 5)")
+                   help="seconds to wait for the Dask scheduler to connect, and for a lost scheduler or "
+                        "a cluster without workers during the sweep before giving up (default 5)")
     p.add_argument("--chunk-size", type=positive_int, default=None, metavar="N",
                    help="states per chunk (default 1024, smaller for many workers)")
     p.add_argument("--out", metavar="FILE.npz", help="save axes, status and per-run metrics")
@@ -74,13 +75,28 @@ def _duration(text: str) -> float:
     return v
 
 
+def _quiet_dask_logging() -> None:
+    """One line on failure: distributed would also log every lost connection, retry and
+    closing client on stderr (through the one handler it attaches to its loggers)."""
+    import logging
+
+    try:
+        import distributed  # noqa: F401  (sets up its loggers)
+    except ImportError:
+        return
+    for name in ("distributed", "distributed.client", "distributed.gc", "tornado", "tornado.application", "bokeh"):
+        for h in logging.getLogger(name).handlers:
+            h.setLevel(logging.CRITICAL + 1)
+
+
 def _dask_client(address: str, timeout: float):
     if not _ADDRESS.match(address.strip()):
         raise UsageError(f"--dask-scheduler {address!r} is not an address like tcp://HOST:PORT")
-    if not timeout > 0:
-        raise UsageError(f"--dask-timeout {timeout!r} must be > 0")
+    if not 0 < timeout <= 86400:
+        raise UsageError(f"--dask-timeout {timeout!r} must be > 0 and at most 86400 s")
     from ..simulation.executors import connect_dask
 
+    _quiet_dask_logging()
     try:
         return connect_dask(address.strip(), timeout=timeout)
     except InputError as exc:
@@ -94,25 +110,29 @@ def run(args) -> int:
 
     params = params_from_args(args)
     duration = _duration(args.duration)
-    check_suffix("--out", args.out or None, ".npz")
-    check_suffix("--plot", args.plot or None, ".png")
+    check_output("--out", args.out, ".npz")
+    check_output("--plot", args.plot, ".png")
     if args.seed < 0:
         raise UsageError(f"--seed {args.seed!r} must be >= 0")
     if args.fall_bound <= 0 or args.fall_bound > math.pi / 2:
         raise UsageError(f"--fall-bound {args.fall_bound!r} must be in (0, pi/2]")
-    fixed = R.parse_fixed(args.fixed)
+    fixed = R.parse_fixed(nonempty("--fixed", args.fixed))
+    if args.limit_overlay and (args.samples is not None or args.plot is None):
+        raise UsageError("--limit-overlay draws on the --plot of a --grid: give --plot and no --samples")
+    if args.limit_overlay and args.limit_rays < 3:
+        raise UsageError(f"--limit-rays {args.limit_rays!r} must be at least 3")
     if args.samples is None:
-        if args.box:
+        if args.box is not None:
             raise UsageError("--box goes with --samples (a grid takes --grid)")
-        axes = R.parse_grid(args.grid or "q1=-0.1:0.1:41,q1d=-0.5:0.5:41")
+        axes = R.parse_grid("q1=-0.1:0.1:41,q1d=-0.5:0.5:41" if args.grid is None else args.grid)
     else:
-        box = R.parse_box(args.box or "q1=-0.1:0.1,q1d=-0.5:0.5")
+        box = R.parse_box("q1=-0.1:0.1,q1d=-0.5:0.5" if args.box is None else args.box)
     _, controller = controller_from_args(args, params, names())
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, tau_max=args.tau_max,
         q2_limit=args.q2_limit, q2d_limit=args.q2d_limit, fall_bound=args.fall_bound, seed=args.seed,
     )
-    client = _dask_client(args.dask_scheduler, args.dask_timeout) if args.dask_scheduler else None
+    client = _dask_client(args.dask_scheduler, args.dask_timeout) if args.dask_scheduler is not None else None
     progress = None
     if not args.quiet and sys.stderr.isatty():
         from ..progress import ProgressBar
@@ -127,7 +147,9 @@ def run(args) -> int:
                                    fixed=fixed, seed=args.seed, **kw)
     finally:
         if client is not None:
-            client.close()
+            from ..simulation.executors import close_dask
+
+            close_dask(client)
     summary = result.summary()
     summary.update({"controller": args.controller, "duration": duration,
                     "limits": {"tau_max": args.tau_max, "q2_limit": args.q2_limit,

@@ -9,8 +9,8 @@ from dataclasses import replace
 
 from ..controllers import names
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_suffix,
-    controller_from_args, params_from_args, save_json,
+    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output,
+    controller_from_args, name_list, params_from_args, save_json,
 )
 from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
 
@@ -78,11 +78,11 @@ def run(args) -> int:
     for flag, v in (("--settle-angle-tol", args.settle_angle_tol), ("--settle-rate-tol", args.settle_rate_tol)):
         if not (math.isfinite(v) and v > 0):
             raise UsageError(f"{flag} {v!r} must be a finite number > 0")
-    check_suffix("--out", args.out or None, ".json")
-    check_suffix("--plot", args.plot or None, ".png")
+    check_output("--out", args.out, ".json")
+    check_output("--plot", args.plot, ".png")
     params = params_from_args(args)
     _, controller = controller_from_args(args, params, names())
-    factors = [f.strip() for f in args.factors.split(",") if f.strip()] if args.factors else None
+    factors = name_list("--factors", args.factors)
     levels = _parse_levels(args.levels)
     states = make_test_states(args.lean, args.samples, seed=args.seed)
     options = replace(limit_options(args), settle_angle_tol=args.settle_angle_tol,

@@ -150,6 +150,8 @@ class RobotModel:
 
 def load_urdf(path: str | Path) -> RobotModel:
     """Parse a URDF file. Raises :class:`UrdfError` with a one-line reason."""
+    if not str(path).strip():
+        raise UrdfError("URDF path is empty")
     path = Path(path)
     try:
         text = path.read_text()
@@ -189,6 +191,9 @@ def parse_urdf(text: str, source: str = "<string>") -> RobotModel:
                 raise UrdfError(f"URDF file {source!r}: link {name!r} inertial has no <inertia>")
             vals = {k: _floats(i.get(k, "0"), 1, f"link {name!r} inertia {k}")[0]
                     for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+            for k in ("ixx", "iyy", "izz"):
+                if vals[k] < 0:
+                    raise UrdfError(f"URDF file {source!r}: link {name!r} has a negative inertia {k}={vals[k]!r}")
             I = np.array([[vals["ixx"], vals["ixy"], vals["ixz"]],
                           [vals["ixy"], vals["iyy"], vals["iyz"]],
                           [vals["ixz"], vals["iyz"], vals["izz"]]])

@@ -13,7 +13,6 @@
 
 from __future__ import annotations
 
-import io
 import json
 from pathlib import Path
 from typing import NamedTuple
@@ -86,12 +85,11 @@ def save_result(result, path: str | Path) -> Path:
         with atomic_path(path) as tmp:
             np.savez_compressed(tmp, header=np.array(text), units=np.array(json.dumps(meta["units"])), **cols)
         return path
-    buf = io.StringIO()
-    buf.write(",".join(column_name(k) for k in cols) + "\n")
-    np.savetxt(buf, np.column_stack(list(cols.values())), delimiter=",", fmt="%.10g")
     with atomic_path(meta_path(path)) as tmp_meta, atomic_path(path) as tmp:
         Path(tmp_meta).write_text(text + "\n")
-        Path(tmp).write_text(buf.getvalue())
+        with open(tmp, "w") as fh:  # streamed: a long run's text is never held in memory
+            fh.write(",".join(column_name(k) for k in cols) + "\n")
+            np.savetxt(fh, np.column_stack(list(cols.values())), delimiter=",", fmt="%.10g")
     return path
 
 

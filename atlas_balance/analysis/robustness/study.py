@@ -20,6 +20,7 @@ from ...controllers.base import describe_controller
 from ...model.params import AcrobotParams
 from ...simulation.batch import BatchResult, simulate_batch
 from ...simulation.simulate import SimulationOptions
+from ...sizes import BYTES_PER_ROBUSTNESS_RUN, MAX_ROBUSTNESS_RUNS, check_size, count
 from .._controller import resolve_controller
 from .families import (
     FAMILIES, Condition, Family, RobustnessError, SensorNoise, StudyContext, family, first_below, levels_keys,
@@ -253,6 +254,8 @@ def make_test_states(lean: float = 0.03, n_sample: int = 8, seed: int = 0,
         raise RobustnessError(f"test lean {lean!r} must be in (0, pi/2) rad")
     if n_sample < 0:
         raise RobustnessError(f"number of sampled test states {n_sample!r} must be >= 0")
+    check_size(n_sample + 2, MAX_ROBUSTNESS_RUNS, f"a set of {count(n_sample + 2)} test states", BYTES_PER_ROBUSTNESS_RUN,
+               RobustnessError)
     rate_span = lean if rate_span is None else float(rate_span)
     if not (math.isfinite(rate_span) and rate_span >= 0):
         raise RobustnessError(f"test rate span {rate_span!r} must be a finite number >= 0")
@@ -358,6 +361,9 @@ def robustness_study(
         return f.check_levels(levels.get(f.name, levels.get(f.levels_key, f.default_levels)))
 
     total = 1 + sum(f.n_conditions(levels_of(f)) for f in chosen) + mc_samples
+    check_size(total * states.shape[0], MAX_ROBUSTNESS_RUNS,  # before any run (atlas_balance.sizes)
+               f"a study of {count(states.shape[0])} test states x {count(total)} conditions", BYTES_PER_ROBUSTNESS_RUN,
+               RobustnessError, "use fewer test states, levels or Monte Carlo samples")
     done = 0
 
     def tick(text):
