@@ -294,7 +294,8 @@ def test_long_recorded_run_within_the_cap_writes_a_streamed_csv(folder, capsys):
     rc, _, err = run(["simulate", "--duration", "20", "--control-rate", "200", "--out", "run.csv"], capsys)
     assert rc == 0, err
     lines = (folder / "run.csv").read_text().splitlines()
-    assert lines[0].startswith("# {") and len(lines) == 2 + 20 * 200 + 1
+    assert lines[0].startswith("t_s,q1_rad") and len(lines) == 1 + 20 * 200 + 1
+    assert (folder / "run.meta.json").is_file()
 
 
 # ------------------------------------------------------------------------- robots that cannot be simulated

@@ -33,15 +33,16 @@ def control_steps(duration: float, options, recorded: bool, record_every: int = 
     every ``record_every``-th step (atlas_balance.sizes: MAX_RECORDED_STEPS rows, about 400
     bytes each), a batch run none (MAX_RUN_STEPS keeps it a machine integer and finite in time)."""
     steps = duration * options.control_rate
-    what = (f"a recorded run of {count(steps / record_every)} rows (duration {duration:g} s at "
-            f"{options.control_rate:g} Hz" + (f", every {record_every}th step)" if record_every > 1 else ")"))
+    what = (f"a recorded run of {count(steps / record_every)} control steps (duration {duration:g} s at "
+            f"{options.control_rate:g} Hz" + (f", every {record_every}th step kept)" if record_every > 1 else ")"))
     if recorded:
         check_size(steps / record_every, MAX_RECORDED_STEPS, what, BYTES_PER_RECORDED_STEP, SimulationError,
                    "shorten the duration, lower the control rate or record every N-th step (record_every)")
-        check_size(steps, MAX_RUN_STEPS, f"a run of {count(steps)} control steps", 0, SimulationError,
-                   "shorten the duration or lower the control rate")
+        check_size(steps, MAX_RUN_STEPS, f"a run of {count(steps)} control steps (duration {duration:g} s at "
+                   f"{options.control_rate:g} Hz)", 0, SimulationError, "shorten the duration or lower the control rate")
     else:
-        check_size(steps, MAX_RUN_STEPS, what.replace("a recorded run", "a run"), 0, SimulationError,
+        check_size(steps, MAX_RUN_STEPS, f"a run of {count(steps)} control steps (duration {duration:g} s at "
+                   f"{options.control_rate:g} Hz)", 0, SimulationError,
                    "shorten the duration or lower the control rate")
     n_steps = int(round(steps))
     if n_steps < 1:
