@@ -328,18 +328,27 @@ def format_table(result: ComparisonResult) -> str:
     """Markdown table of a comparison (also what the terminal shows)."""
 
     def f(v, spec):
-        return "–" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
+        if v is None or (isinstance(v, float) and not math.isfinite(v)):
+            return "–"
+        text = format(v, spec)
+        return text[1:] if text.startswith("-") and float(text) == 0 else text  # never "-0.0000"
 
     p = result.physical
     lines = [
-        "| controller | max lean + [rad] | fraction | max lean − [rad] | fraction | ROA area | fraction "
+        "| controller | max lean + [rad] | fraction | max lean − [rad] | fraction | ROA area [rad²/s] | fraction "
         f"| settle time from q1 = {result.reference_lean:g} [s] |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
+    notes = []
     for r in result.rows:
+        mark = ""
+        if r.lean_gaps:
+            notes.append(f"¹ {r.controller} fails some smaller leans than its largest recovered one (the recoverable "
+                         "leans are not one interval around upright)")
+            mark = " ¹"
         lines.append(
-            f"| {r.controller} | {f(r.max_lean_positive, '.4f')} | {f(r.lean_fraction_positive, '.2f')} "
-            f"| {f(r.max_lean_negative, '.4f')} | {f(r.lean_fraction_negative, '.2f')} "
+            f"| {r.controller} | {f(r.max_lean_positive, '.4f')}{mark} | {f(r.lean_fraction_positive, '.2f')} "
+            f"| {f(r.max_lean_negative, '.4f')}{mark} | {f(r.lean_fraction_negative, '.2f')} "
             f"| {f(r.roa_area, '.4f')} | {f(r.area_fraction, '.2f')} "
             f"| {f(r.settle_time, '.2f') if r.settle_time is not None else r.reference_status} |"
         )
@@ -347,4 +356,4 @@ def format_table(result: ComparisonResult) -> str:
         f"| **physical limit** | {f(p.max_lean_positive, '.4f')} | 1 | {f(p.max_lean_negative, '.4f')} | 1 "
         f"| {f(p.area, '.4f')} | 1 | – |"
     )
-    return "\n".join(lines)
+    return "\n".join(lines + ([""] + sorted(set(notes)) if notes else []))
