@@ -226,7 +226,32 @@ def measure_identify_3d() -> dict:
     return {f"measure.{k}": _entry(100 * row["rel_diff"], "+.1f", src) for k, row in comp.items()}
 
 
-SLOW = (measure_identify_3d, measure_compare, measure_atlas)
+LIMIT_RUNS = (("q2_0.6", ["--q2-limit", "0.6"]), ("free", []), ("q2_0.6_rate_12", ["--q2-limit", "0.6", "--q2d-limit", "12"]))
+
+
+def measure_limit() -> dict:
+    """docs/physical-limit.md's table: the physical limit by trajectory optimisation and its
+    replay (about 1 min per run)."""
+    import subprocess
+
+    out = {}
+    for tag, extra in LIMIT_RUNS:
+        cmd = [sys.executable, "-m", "atlas_balance", "limit", "--json", "--quiet", *extra]
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+        if r.returncode != 0:
+            raise SystemExit(f"numbers: {' '.join(cmd)} failed: {r.stderr.strip()}")
+        d = json.loads(r.stdout)
+        src = ("atlas-balance limit " + " ".join(extra)).strip()
+        out[f"limit.{tag}.max_lean_positive"] = _entry(d["max_lean_positive"], ".5f", src)
+        out[f"limit.{tag}.max_lean_negative"] = _entry(d["max_lean_negative"], ".5f", src)
+        for side in ("positive", "negative"):
+            out[f"limit.{tag}.replay_error.{side}"] = _entry(d["replay"][side]["final_error"], ".0e", src)
+            out[f"limit.{tag}.iterations.{side}"] = _entry(d["solver"][side]["iterations"], "d", src)
+            out[f"limit.{tag}.max_tau.{side}"] = _entry(d["solver"][side]["max_abs_tau2"], ".0f", src)
+    return out
+
+
+SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit)
 
 
 # ------------------------------------------------------------------ text
