@@ -395,3 +395,12 @@ def test_more_bad_values(argv, needles, folder, capsys):
     assert_one_line_error(rc, err, *needles)
     assert contents(folder) == sorted(["notes.txt", *[f"d{e}" for e in (".npz", ".csv", ".png", ".json", ".toml",
                                                                          ".gif", ".mp4")]])
+
+
+def test_too_many_limit_rays_are_refused_before_the_nlp_is_built(folder, capsys):
+    """--limit-rays 100000 built casadi problems for minutes (and a SIGTERM cannot interrupt C
+    code): the count is checked first."""
+    rc, _, err = run(["roa", "--limit-rays", "100000", "--limit-overlay", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3",
+                      "--duration", "0.01", "--plot", "x.png"], capsys)
+    assert rc == 2 and "--limit-rays 100000" in err and "360" in err
+    assert not list(folder.iterdir())

@@ -119,8 +119,9 @@ def run(args) -> int:
     fixed = R.parse_fixed(nonempty("--fixed", args.fixed))
     if args.limit_overlay and (args.samples is not None or args.plot is None):
         raise UsageError("--limit-overlay draws on the --plot of a --grid: give --plot and no --samples")
-    if args.limit_overlay and args.limit_rays < 3:
-        raise UsageError(f"--limit-rays {args.limit_rays!r} must be at least 3")
+    if args.limit_overlay and not 3 <= args.limit_rays <= 360:
+        raise UsageError(f"--limit-rays {args.limit_rays!r} must be between 3 and 360 (each ray is an NLP solve of "
+                         "10-30 s)")
     if args.samples is None:
         if args.box is not None:
             raise UsageError("--box goes with --samples (a grid takes --grid)")
