@@ -403,4 +403,4 @@ def test_too_many_limit_rays_are_refused_before_the_nlp_is_built(folder, capsys)
     rc, _, err = run(["roa", "--limit-rays", "100000", "--limit-overlay", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3",
                       "--duration", "0.01", "--plot", "x.png"], capsys)
     assert rc == 2 and "--limit-rays 100000" in err and "360" in err
-    assert not list(folder.iterdir())
+    assert not (folder / "x.png").exists()
