@@ -45,7 +45,7 @@ class AtlasSimError(InputError):
 
 
 @dataclass
-class AtlasResult:
+class AtlasResult(ST.StatusFlags):
     """Signals at the control instants (n,) / (n, 2) and the run's status.
 
     q, qd: acrobot coordinates (q1 = lean from the balanced pose, q2 = waist), rad, rad/s;
@@ -75,14 +75,6 @@ class AtlasResult:
     sim_time: float
     settle_time: float = math.nan
     extra: dict = field(default_factory=dict)
-
-    @property
-    def upright(self) -> bool:
-        return ST.upright(self.status)
-
-    @property
-    def settled(self) -> bool:
-        return ST.settled(self.status)
 
     @property
     def real_time_factor(self) -> float:

@@ -167,7 +167,7 @@ class SimulationOptions:
 
 
 @dataclass
-class SimulationResult:
+class SimulationResult(ST.StatusFlags):
     """Recorded run: signals at the control instants and a status.
 
     t (n,), q (n, 2), qd (n, 2), tau2 (n,) [N m, the servo torque at each control instant],
@@ -200,14 +200,6 @@ class SimulationResult:
     @property
     def final_state(self) -> np.ndarray:
         return np.concatenate([self.q[-1], self.qd[-1]])
-
-    @property
-    def upright(self) -> bool:
-        return ST.upright(self.status)
-
-    @property
-    def settled(self) -> bool:
-        return ST.settled(self.status)
 
     def summary(self) -> dict:
         def num(v):

@@ -85,6 +85,18 @@ def settled(status) -> np.ndarray | bool:
     return np.asarray(status).astype(str) == "balanced" if np.ndim(status) else str(status) == "balanced"
 
 
+class StatusFlags:
+    """``upright`` and ``settled`` of a result that has a ``status`` (the two questions above)."""
+
+    @property
+    def upright(self) -> bool:
+        return upright(self.status)
+
+    @property
+    def settled(self) -> bool:
+        return settled(self.status)
+
+
 @njit(cache=True, error_model="numpy", inline="always")
 def start(acc, i, t0, q2):
     """Reset the accumulators acc[i] (float64[:, N_ACC], a row per run in progress). (Rows of one
