@@ -114,7 +114,19 @@ def test_atlas_json(atlas_urdf, mujoco, tmp_path, capsys):
     assert d["max_abs_ankle_torque"] == 0.0
     assert d["max_abs_back_bkx"] < 0.5236
     assert d["status"] in ("balanced", "unsettled")
-    assert npz.stat().st_size > 0
+    from atlas_balance import load_run
+
+    meta, cols = load_run(npz)  # the same metadata as simulate's runs
+    assert meta["controller"] == "lqr" and meta["lean"] == 0.005 and meta["status"] == d["status"]
+    assert meta["gains"]["R"] == 0.1 and meta["identified_params"]["robot"] == "atlas"
+    assert cols["q"].shape == (len(cols["t"]), 2)
+    with np.load(npz) as run:  # the recorded run: 1.5 s from the requested lean, as summarised
+        n = len(run["t"])
+        assert run["t"][-1] == pytest.approx(1.5, abs=0.02) and run["q"].shape == (n, 2)
+        assert run["q"][0, 0] == pytest.approx(0.005, abs=2e-3)
+        assert str(run["status"]) == d["status"]
+        assert np.max(np.abs(run["back_torque"])) == pytest.approx(d["max_abs_back_torque"])
+        assert np.all(run["ankle_torque"] == 0.0)
     assert_png_size(png, 8, 9, _savefig_dpi())  # decoded: plot_atlas_run's three panels
 
 
@@ -137,8 +149,8 @@ def test_atlas_video_png(atlas_urdf, mujoco, tmp_path, capsys):
     d = json.loads(capsys.readouterr().out)
     assert png.stat().st_size > 1000
     assert str(png) in d["video"]
-    # decoded: 8 frames side by side, MuJoCo-rendered (320 x 400 each) or the stick-figure strip
-    size = {"MuJoCo-rendered": (400, 8 * 320), "stick-figure": (3 * _savefig_dpi(), 16 * _savefig_dpi())}
+    # decoded: 8 frames side by side, MuJoCo-rendered (640 x 480 each) or the stick-figure strip
+    size = {"MuJoCo-rendered": (480, 8 * 640), "stick-figure": (3 * _savefig_dpi(), 16 * _savefig_dpi())}
     kind = "MuJoCo-rendered" if "MuJoCo-rendered strip" in d["video"] else "stick-figure"
     h, w = png_shape(png)
     assert abs(h - size[kind][0]) <= 1 and abs(w - size[kind][1]) <= 1, (d["video"], h, w)

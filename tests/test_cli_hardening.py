@@ -5,7 +5,6 @@ status 2, one line on stderr naming the bad value, no traceback, no file left be
 
 from __future__ import annotations
 
-import os
 
 import pytest
 
@@ -295,7 +294,8 @@ def test_long_recorded_run_within_the_cap_writes_a_streamed_csv(folder, capsys):
     rc, _, err = run(["simulate", "--duration", "20", "--control-rate", "200", "--out", "run.csv"], capsys)
     assert rc == 0, err
     lines = (folder / "run.csv").read_text().splitlines()
-    assert lines[0].startswith("# {") and len(lines) == 2 + 20 * 200 + 1
+    assert lines[0].startswith("t_s,q1_rad") and len(lines) == 1 + 20 * 200 + 1
+    assert (folder / "run.meta.json").is_file()
 
 
 # ------------------------------------------------------------------------- robots that cannot be simulated
@@ -400,9 +400,8 @@ def test_more_bad_values(argv, needles, folder, capsys):
 @pytest.mark.parametrize("argv,needles", [
     (["roa", "--seed", "99999999999999999999", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--duration", "0.01"],
      ("seed=99999999999999999999", "2**62")),  # was: a numba OverflowError traceback
-    (["roa", "--limit-overlay", "--plot", "x.png", "--limit-rays", "100000"], ("--limit-rays", "360")),
 ])
-def test_values_that_overflowed_or_ran_for_ever(argv, needles, folder, capsys):
+def test_seed_beyond_64_bits_is_refused(argv, needles, folder, capsys):
     rc, _, err = run(argv, capsys)
     assert_one_line_error(rc, err, *needles)
 
@@ -415,3 +414,12 @@ def test_library_seed_check(seed_params):
         SimulationOptions(seed=2**64)
     with pytest.raises(SimulationError, match="seed"):
         ab.simulate_batch(seed_params, ab.make_controller("none", seed_params), [(0.01, 0, 0, 0)], 0.01, seed=2**63)
+
+
+def test_too_many_limit_rays_are_refused_before_the_nlp_is_built(folder, capsys):
+    """--limit-rays 100000 built casadi problems for minutes (and a SIGTERM cannot interrupt C
+    code): the count is checked first."""
+    rc, _, err = run(["roa", "--limit-rays", "100000", "--limit-overlay", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3",
+                      "--duration", "0.01", "--plot", "x.png"], capsys)
+    assert rc == 2 and "--limit-rays 100000" in err and "360" in err
+    assert not (folder / "x.png").exists()

@@ -1,23 +1,24 @@
-"""The note's commands as a user runs them: reproduce, figures, demo (subprocesses)."""
+"""The note's commands as a user runs them: reproduce, figures, demo. Through the CLI's main()
+in this process (cli_helpers.run_main), except what needs a real process: the README's main job
+(`demo`) via ``python -m atlas_balance``, ``--help`` of the installed entry point, and one bad
+command line (exit status and the single stderr line across the process boundary, nothing else
+printed at import)."""
 
 from __future__ import annotations
 
 import json
 import subprocess
-import sys
 
 import numpy as np
 import pytest
+from cli_helpers import entry_point, error_line, run_main, run_subprocess
 from figcheck import assert_png_size, close_all, legend_texts, no_new_pyplot_figures
 
-
-def run_cli(*args, cwd=None):
-    return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True,
-                          text=True, cwd=cwd, timeout=600)
+from atlas_balance.cli import SUBCOMMANDS
 
 
 def test_reproduce_json_all_pass():
-    r = run_cli("reproduce", "--json")
+    r = run_main("reproduce", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     assert out["all_passed"] is True
@@ -28,7 +29,7 @@ def test_reproduce_json_all_pass():
 
 
 def test_reproduce_table():
-    r = run_cli("reproduce")
+    r = run_main("reproduce")
     assert r.returncode == 0
     assert "17/17 claims reproduced" in r.stdout
     assert "FAIL" not in r.stdout
@@ -36,15 +37,16 @@ def test_reproduce_table():
 
 def test_figures_writes_figs_5_to_16(tmp_path):
     out = tmp_path / "figs"
-    r = run_cli("figures", "--out", str(out))
+    r = run_main("figures", "--out", out)
     assert r.returncode == 0, r.stderr
     names = sorted(p.name for p in out.glob("*.png"))
     numbers = sorted(int(n[3:5]) for n in names)
     assert numbers == list(range(5, 17))
     for p in out.glob("*.png"):
         assert p.stat().st_size > 10_000  # a real plot, not an empty canvas
-        # decoded: the figure's size at save_figures' 110 dpi (Figs 9 and 14 are 4 panels high)
-        assert_png_size(p, 6.4, 6.4 if p.name.startswith(("fig09", "fig14")) else 4.4, 110)
+        # decoded: the figure's size at save_figures' 110 dpi (Figs 9 and 14 are 4 panels high,
+        # Fig 15 has the PD-minus-torque panel under the angles)
+        assert_png_size(p, 6.4, 6.4 if p.name.startswith(("fig09", "fig14", "fig15")) else 4.4, 110)
     assert not list(out.glob(".*"))  # no temporary files left behind
 
 
@@ -98,10 +100,12 @@ def test_time_plots_show_the_run(note_runs):
     np.testing.assert_array_equal(fig_accel(torque, 11, "x").axes[0].get_lines()[0].get_ydata(),
                                   torque.internals["u"])
     ax = fig_sigma(torque, 13, "sigma").axes[0]
-    sigma, reach = ax.get_lines()
+    sigma, reach, stays = ax.get_lines()
     np.testing.assert_array_equal(sigma.get_ydata(), torque.internals["sigma"])
     assert list(reach.get_xdata()) == [torque.reach_time] * 2
-    assert legend_texts(ax) == [f"reached at {torque.reach_time:.2f} s"]
+    # "reached" says what it means: first inside the 5 % band, and from when it stays there
+    assert legend_texts(ax)[2:] == [f"first inside the band at {torque.reach_time:.2f} s",
+                                    f"inside the band from {stays.get_xdata()[0]:.2f} s on"]
 
 
 def test_states_and_run_figure_panels(note_runs):
@@ -131,7 +135,9 @@ def test_switching_and_oscillation_figures(note_runs):
     run = ex.switching_run(params)
     ax = fig8_switching(params, run).axes[0]
     seen = [PHASE_NAMES[k] for k in range(len(PHASE_NAMES)) if np.any(run.internals["phase"] == k)]
-    assert legend_texts(ax) == ["g(1) = 0", *seen] and len(seen) >= 3
+    # the constant-g(1) contours are in the legend too, and where each phase starts
+    assert legend_texts(ax) == ["g(1) = 0", "g(1) = +1, +2 N m", "g(1) = -1, -2 N m", *seen,
+                                "phase starts"] and len(seen) >= 3
     exp = ex.oscillation_experiment(params, coriolis=True)
     ax = fig_oscillation(params, exp, 7).axes[0]
     assert ax.get_title() == "Fig 7: q1 vs q2, square-wave waist torque (with Coriolis)"
@@ -177,14 +183,13 @@ def test_save_figures_writes_and_closes(note_runs, tmp_path):
 
 
 def test_figures_bad_params_exit_2(tmp_path):
-    r = run_cli("figures", "--out", str(tmp_path), "--params", "no-such-preset")
-    assert r.returncode == 2
-    assert "no-such-preset" in r.stderr and "Traceback" not in r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+    error_line(run_main("figures", "--out", tmp_path, "--params", "no-such-preset"), "no-such-preset")
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_demo(tmp_path):
-    r = run_cli("demo", cwd=tmp_path)
+    """The README's first command, as a process: `atlas-balance demo` from an empty folder."""
+    r = run_subprocess("demo", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     assert "balanced" in r.stdout and "into the fall" in r.stdout
     out = tmp_path / "atlas-balance-output"
@@ -194,16 +199,46 @@ def test_demo(tmp_path):
     assert 0.15 < summary["run"]["reach_time"] < 0.45
     assert len(list(out.glob("fig*.png"))) == 12
     header = (out / "demo_sliding_pd_run.csv").read_text().splitlines()[0]
-    assert header.startswith("# ") and json.loads(header[2:])["gains"]["lam"] == 4.0
+    assert header.startswith("t_s,q1_rad,q2_rad,q1_dot_rad_per_s")
+    assert json.loads((out / "demo_sliding_pd_run.meta.json").read_text())["gains"]["lam"] == 4.0
+
+
+def test_bad_input_across_the_process_boundary(tmp_path):
+    """`python -m atlas_balance`: the exit status 2 reaches the shell and the one error line is
+    all of stderr (no warning or log line printed on import)."""
+    r = run_subprocess("simulate", "--q1", "nan", "--out", "run.csv", cwd=tmp_path, timeout=120)
+    error_line(r, "nan")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_entry_point_help():
+    """The installed `atlas-balance` script (pyproject's [project.scripts]) starts and lists
+    every command."""
+    r = subprocess.run([*entry_point(), "--help"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("usage: atlas-balance")
+    for cmd in SUBCOMMANDS:
+        assert cmd in r.stdout, cmd
 
 
 def test_no_command_prints_help_and_exits_2():
-    r = run_cli()
+    r = run_main()
     assert r.returncode == 2
-    assert "demo" in r.stdout
+    assert r.stdout.startswith("usage: atlas-balance") and "demo" in r.stdout
 
 
-@pytest.mark.parametrize("cmd", ["reproduce", "figures", "demo", "simulate"])
+@pytest.mark.parametrize("cmd", SUBCOMMANDS)
 def test_help(cmd):
-    r = run_cli(cmd, "--help")
-    assert r.returncode == 0 and "usage" in r.stdout
+    """`atlas-balance COMMAND --help` exits 0 and lists every flag the command accepts."""
+    import argparse
+
+    from atlas_balance.cli import build_parser
+
+    r = run_main(cmd, "--help")
+    assert r.returncode == 0 and r.stderr == ""
+    assert r.stdout.startswith(f"usage: atlas-balance {cmd}")
+    (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    flags = [f for action in sub.choices[cmd]._actions for f in action.option_strings if f.startswith("--")]
+    assert len(flags) >= 2  # --help and at least one of its own
+    missing = [f for f in flags if f not in r.stdout]
+    assert not missing, missing

@@ -28,7 +28,7 @@ def _looped_run_one(ctrl, plant, so, sensor, x0, n_steps, seed=0):
     dummy_t, dummy_x, dummy_o = np.zeros(1), np.zeros((1, 4)), np.zeros((1, SK.N_OUT))
     for i in range(len(x0)):
         s = x0[i].copy()
-        SK.run_one(*_kernel(ctrl), plant, so, sensor, s, 0.0, n_steps, False,
+        SK.run_one(*_kernel(ctrl), plant, so, sensor, s, 0.0, n_steps, 0,
                    dummy_t, dummy_x, dummy_t, dummy_o, seed + i, res[i])
         final[i] = s
     return final, res
@@ -99,6 +99,7 @@ def test_rk4_on_scalars_equals_general_step(seed_params):
         assert got == (*s, tau)
 
 
+@pytest.mark.slow  # compiles run_lanes afresh (no cache: its LLVM IR is inspected), ~10 s
 def test_lane_loop_is_vectorised(seed_params):
     """The reason run_lanes exists: its physics loop compiles to SIMD arithmetic on doubles.
     (A libm call or a branch left in rk4_scalar would silently make it scalar again.)"""

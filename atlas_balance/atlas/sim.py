@@ -27,7 +27,7 @@ import numpy as np
 from ..controllers import check_controller, get as get_controller
 from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
-from ..identification.reduce import WAIST_JOINT, Identification, identify
+from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, identify
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..simulation import status as ST
 from .model import AtlasModel, build_model, import_mujoco, place, talus_reference
@@ -45,7 +45,7 @@ class AtlasSimError(InputError):
 
 
 @dataclass
-class AtlasResult:
+class AtlasResult(ST.StatusFlags):
     """Signals at the control instants (n,) / (n, 2) and the run's status.
 
     q, qd: acrobot coordinates (q1 = lean from the balanced pose, q2 = waist), rad, rad/s;
@@ -75,14 +75,6 @@ class AtlasResult:
     sim_time: float
     settle_time: float = math.nan
     extra: dict = field(default_factory=dict)
-
-    @property
-    def upright(self) -> bool:
-        return ST.upright(self.status)
-
-    @property
-    def settled(self) -> bool:
-        return ST.settled(self.status)
 
     @property
     def real_time_factor(self) -> float:
@@ -117,22 +109,32 @@ class AtlasResult:
             **self.extra,
         }
 
-    def save_npz(self, path) -> None:
+    def save_npz(self, path, metadata: dict | None = None) -> None:
+        """The recorded signals, and ``header``: the run's metadata as JSON (default its
+        summary: status, controller, gains, lean, push, limits; the command adds the identified
+        parameters), as simulate's NPZ runs carry (simulation.io.load_run reads both)."""
+        import json
+
+        from ..output import json_clean
+
+        meta = {"format": "atlas-balance atlas run v1", **(metadata if metadata is not None else self.summary())}
+        meta.pop("frames", None)
         np.savez(path, t=self.t, q=self.q, qd=self.qd, back_bkx=self.back_bkx, ankle=self.ankle,
                  back_torque=self.back_torque, ankle_torque=self.ankle_torque, com_y=self.com_y,
                  foot_roll=self.foot_roll, foot_edges=np.array(self.foot_edges),
-                 status=np.array(self.status))
+                 status=np.array(self.status), header=np.array(json.dumps(json_clean(meta))))
 
 
 class AtlasBalance:
     """A compiled single-support model with its identification: run many balance trials."""
 
-    def __init__(self, urdf=None, stance="right", posture="zero", lift=0.5, physics_dt=0.001,
+    def __init__(self, urdf=None, stance="right", posture="zero", lift=SWING_LIFT, physics_dt=0.001,
                  control_rate=1000.0, model: AtlasModel | None = None, robot=None):
         if not (math.isfinite(control_rate) and control_rate > 0):
             raise AtlasSimError(f"control_rate={control_rate!r} must be > 0")
         self.am = model or build_model(urdf, stance, posture, lift, physics_dt, robot=robot)
-        self.ident: Identification = identify(self.am.robot, self.am.stance, self.am.posture)
+        # am.posture already holds the swing-leg lift: identify it as it is (lift 0 on top)
+        self.ident: Identification = identify(self.am.robot, self.am.stance, self.am.posture, lift=0.0)
         ctrl_dt = 1.0 / control_rate
         self.n_sub = int(round(ctrl_dt / self.am.model.opt.timestep))
         if self.n_sub < 1 or abs(self.n_sub * self.am.model.opt.timestep - ctrl_dt) > 1e-9:
@@ -257,6 +259,7 @@ class AtlasBalance:
         step_into = ctrl.step_into if compiled else None
         plant = plant_vector(self.params, tau_max=am.waist_effort)
         cmdv, last, held, guard = np.zeros(N_CMD), np.zeros(N_CMD), 0, guard_command
+        _warm_up(rule.so, plant)  # compile (first run) or load the kernels before the clock starts
         t0 = time.perf_counter()
         c0 = time.process_time()
         k = 0
@@ -337,6 +340,16 @@ class AtlasBalance:
         if frames:
             out.extra["frames"] = frames
         return out
+
+
+def _warm_up(so, plant) -> None:
+    """Call the status rule and the command guard once on scratch data: their numba compile (or
+    cache load) is not counted in the run's real-time factor."""
+    scratch = ST.StatusTracker(so, 0.0, 0.0)
+    scratch.observe(0.0, 0.0, 0.0, 0.0, 0.0)
+    scratch.after_control(0, 0.0, math.nan)
+    scratch.finish()
+    guard_command(plant, np.zeros(N_CMD), np.zeros(N_CMD))
 
 
 def push_initial_velocity(ab: AtlasBalance, push: float) -> tuple[float, float]:

@@ -7,9 +7,13 @@ from pathlib import Path
 
 from ..controllers import get as get_controller, names
 from ..identification import STANCES
+from ..identification.reduce import SWING_LIFT
 from .common import (
     UsageError, add_controller_args, atomic_path, check_output, controller_from_args, gains_from_args, print_json,
 )
+
+
+DEFAULT_LEAN = 0.01  # rad: recovered by sliding-pd on Atlas v5 (docs/atlas.md)
 
 
 def register(sub) -> None:
@@ -17,13 +21,15 @@ def register(sub) -> None:
     p.add_argument("--urdf", required=True, metavar="PATH", help="robot description (URDF)")
     g = p.add_mutually_exclusive_group()
     g.add_argument("--lean", type=str, default=None, metavar="RAD",
-                   help="initial lean from the balanced pose [rad] (+ = to the robot's left)")
+                   help=f"initial lean from the balanced pose [rad] (+ = to the robot's left; default {DEFAULT_LEAN} "
+                        "unless --push is given)")
     g.add_argument("--push", type=str, default=None, metavar="N*S",
                    help="lateral impulse on the torso [N s] over 0.05 s (+ = toward the left)")
     p.add_argument("--duration", type=str, default="6", metavar="S", help="simulated time [s] (default 6)")
     p.add_argument("--stance", default="right", metavar="right|left")
     p.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE")
-    p.add_argument("--lift", type=float, default=0.5, metavar="RAD", help="swing-leg lift (default 0.5)")
+    p.add_argument("--lift", type=float, default=SWING_LIFT, metavar="RAD",
+                   help=f"swing-leg lift (default {SWING_LIFT}, as identify's)")
     p.add_argument("--limits", action="store_true",
                    help="also find the largest recoverable lean and push (3D and acrobot, bisection)")
     p.add_argument("--out", metavar="FILE.npz", help="save the recorded run")
@@ -80,7 +86,8 @@ def run(args) -> int:
     gains = gains_from_args(args.controller, args)
     if args.stance not in STANCES:
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
-    lean = _number("lean", args.lean) if args.lean is not None else 0.0
+    # with neither --lean nor --push, a lean the robot recovers (from upright "balanced" would say nothing)
+    lean = _number("lean", args.lean) if args.lean is not None else (DEFAULT_LEAN if args.push is None else 0.0)
     push = _number("push", args.push) if args.push is not None else 0.0
     duration = _number("duration", args.duration)
     if duration <= 0 or duration > 600:
@@ -121,13 +128,13 @@ def run(args) -> int:
         }
     if args.out:
         with atomic_path(args.out) as tmp:
-            res.save_npz(tmp)
+            res.save_npz(tmp, summary)
     if args.plot:
         from ..plotting import close_figure
         from ..plotting.atlas_plots import plot_atlas_run
 
         with atomic_path(args.plot) as tmp:
-            close_figure(plot_atlas_run(res, tmp, summary["acrobot_prediction"]))
+            close_figure(plot_atlas_run(res, tmp, summary["acrobot_prediction"], torque_limit=ab.am.waist_effort))
     if args.video:
         summary["video"] = _video(ab, frames, args.video)
     if args.json:

@@ -37,11 +37,42 @@ class UsageError(InputError):
 USER_ERRORS = (InputError,)
 
 
+class DefaultsHelpFormatter(argparse.HelpFormatter):
+    """Every flag's help ends with its default, unless the help already states it."""
+
+    def _get_help_string(self, action):
+        text = action.help or ""
+        if ("default" in text or action.default in (None, argparse.SUPPRESS, False)
+                or not action.option_strings or text == argparse.SUPPRESS):
+            return text
+        return f"{text} (default: {action.default})"
+
+
 class ArgumentParser(argparse.ArgumentParser):
-    """argparse that exits 2 with one line (its default also exits 2, with a usage block)."""
+    """argparse that exits 2 with one line (its default also exits 2, with a usage block) and
+    shows every flag's default in --help."""
+
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("formatter_class", DefaultsHelpFormatter)
+        super().__init__(*args, **kwargs)
 
     def error(self, message):
         self.exit(2, f"atlas-balance: error: {message}\n")
+
+
+def stderr_progress(label: str, quiet: bool = False):
+    """A progress callable printing time-stamped lines on stderr (None when ``quiet``): long
+    commands report where they are by default."""
+    if quiet:
+        return None
+    import time
+
+    start = time.perf_counter()
+
+    def say(msg):
+        print(f"[{label} {time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
+
+    return say
 
 
 def finite_float(text: str) -> float:
@@ -229,37 +260,45 @@ def gains_from_args(name: str, args) -> dict:
     return given
 
 
-def load_factory(path: str):
+def load_factory(path: str, flag: str = "--controller"):
     """The object named by ``module:attr`` (a controller class or factory)."""
     import importlib
 
     module, _, attr = path.partition(":")
     if not module or not attr:
-        raise UsageError(f"--controller {path!r}: an import path must look like package.module:Factory")
+        raise UsageError(f"{flag} {path!r}: an import path must look like package.module:Factory")
     try:
         mod = importlib.import_module(module)
     except ImportError as exc:
-        raise UsageError(f"--controller {path!r}: cannot import {module!r} ({exc})") from None
+        raise UsageError(f"{flag} {path!r}: cannot import {module!r} ({exc})") from None
     obj = getattr(mod, attr, None)
     if obj is None:
-        raise UsageError(f"--controller {path!r}: module {module!r} has no {attr!r}")
+        raise UsageError(f"{flag} {path!r}: module {module!r} has no {attr!r}")
     return obj
+
+
+def factory_controller(path: str, params, flag: str = "--controller"):
+    """The controller ``factory(params)`` of the import path ``module:factory``, checked to have
+    the controller interface."""
+    from ..controllers import check_controller
+
+    factory = load_factory(path, flag)
+    try:
+        ctrl = factory(params)
+    except TypeError as exc:
+        raise UsageError(f"{flag} {path!r}: calling it with the params failed ({exc})") from None
+    check_controller(ctrl)
+    return ctrl
 
 
 def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "controller"):
     """(name, controller object) from --controller and the gain flags."""
-    from ..controllers import check_controller, get
+    from ..controllers import get
 
     name = getattr(args, attr)
     if ":" in name:
         gains_from_args(name, args)
-        factory = load_factory(name)
-        try:
-            ctrl = factory(params)
-        except TypeError as exc:
-            raise UsageError(f"--controller {name!r}: calling it with the params failed ({exc})") from None
-        check_controller(ctrl)
-        return name, ctrl
+        return name, factory_controller(name, params)
     spec = get(name, choices)
     return name, spec.make(params, **gains_from_args(name, args))
 

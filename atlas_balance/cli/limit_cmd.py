@@ -5,7 +5,9 @@ from __future__ import annotations
 
 import math
 
-from .common import UsageError, add_params_arg, nonneg_float_or_inf, params_from_args, print_json
+from .common import (
+    UsageError, add_params_arg, nonneg_float_or_inf, params_from_args, print_json, stderr_progress,
+)
 
 
 def add_physical_limit_args(p) -> None:
@@ -41,6 +43,7 @@ def register(sub) -> None:
                    help="instead of the lean at rest: is this initial state recoverable, and by what "
                         "margin (largest recoverable multiple of it)?")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
 
@@ -75,8 +78,8 @@ def _fmt(v, spec=".5f"):
     return "-" if v is None or (isinstance(v, float) and not math.isfinite(v)) else format(v, spec)
 
 
-def _lim(v):
-    return "none" if not math.isfinite(v) else f"{v:g}"
+def _lim(v, unit):
+    return "free" if not math.isfinite(v) else f"{v:g} {unit}"
 
 
 def run(args) -> int:
@@ -114,7 +117,7 @@ def run(args) -> int:
             print(f"max scale     {_fmt(out.get('max_scale'), '.4f')}  (largest s with s*x0 recoverable)")
         return 0
 
-    res = physical_limit(params, limits, settings)
+    res = physical_limit(params, limits, settings, progress=stderr_progress("limit", args.quiet))
     if args.json:
         print_json(res.to_json())  # without the optimal trajectories
         return 0
@@ -122,8 +125,8 @@ def run(args) -> int:
     print(f"max_lean_positive  {_fmt(res.max_lean_positive)} rad   (trajectory optimisation)")
     print(f"max_lean_negative  {_fmt(res.max_lean_negative)} rad")
     print(f"capture_bound      {_fmt(res.capture_bound)} rad   (linear, |b4| q2_max / Kg1)")
-    print(f"limits             tau_max {_lim(limits.tau_max)} N m, q2 {_lim(limits.q2_max)} rad, "
-          f"q2_dot {_lim(limits.q2d_max)} rad/s")
+    print(f"limits             tau_max {_lim(limits.tau_max, 'N m')}, |q2| {_lim(limits.q2_max, 'rad')}, "
+          f"|q2_dot| {_lim(limits.q2d_max, 'rad/s')} (free: the optimiser's caps below)")
     print(f"imposed bounds     tau {b['tau_max']:g} N m, |q2| {b['q2_max']:g} rad, |q2_dot| {b['q2d_max']:g} rad/s,"
           f" |q1| {b['q1_max']:.4g} rad")
     print(f"horizon            {settings.horizon:g} s, {settings.n_intervals} ZOH intervals of "

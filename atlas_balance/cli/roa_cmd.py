@@ -18,6 +18,7 @@ from ..simulation import SimulationOptions
 from .common import (
     UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_output,
     controller_from_args, finite_float, nonempty, params_from_args, positive_int, print_json,
+    stderr_progress,
 )
 
 _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?(?:[^\s/:\[\]]+|\[[0-9A-Fa-f:.]+\])(?::\d{1,5})?$")
@@ -118,8 +119,9 @@ def run(args) -> int:
     fixed = R.parse_fixed(nonempty("--fixed", args.fixed))
     if args.limit_overlay and (args.samples is not None or args.plot is None):
         raise UsageError("--limit-overlay draws on the --plot of a --grid: give --plot and no --samples")
-    if args.limit_overlay and not 3 <= args.limit_rays <= 360:  # one trajectory optimisation each
-        raise UsageError(f"--limit-rays {args.limit_rays!r} must be in [3, 360]")
+    if args.limit_overlay and not 3 <= args.limit_rays <= 360:
+        raise UsageError(f"--limit-rays {args.limit_rays!r} must be between 3 and 360 (each ray is an NLP solve of "
+                         "10-30 s)")
     if args.samples is None:
         if args.box is not None:
             raise UsageError("--box goes with --samples (a grid takes --grid)")
@@ -168,7 +170,8 @@ def run(args) -> int:
         from ..plotting.roa_plots import plot_roa
 
         with atomic_path(args.plot) as tmp:
-            close_figure(plot_roa(result, tmp, params, q2_limit=args.q2_limit, limit_boundary=boundary))
+            close_figure(plot_roa(result, tmp, params, q2_limit=args.q2_limit, limit_boundary=boundary,
+                                  controller=args.controller))
         summary["plot"] = args.plot
     if args.json:
         print_json(summary)
@@ -199,5 +202,9 @@ def _limit_boundary(params, result, args):
     except TypeError as exc:
         raise UsageError(f"--limit-overlay: {exc}") from None
     box = tuple((float(v.min()), float(v.max())) for v in result.values)  # rays end at the plot edge
+    say = stderr_progress("roa --limit-overlay", args.quiet)
+    if say is not None:
+        say(f"optimal-control limit along {args.limit_rays} rays (+ refinement), NLP solves: about 10-30 s per ray")
     return limit_boundary_on_slice(params, axes=tuple(result.axes), fixed=result.fixed, limits=limits,
-                                   n_rays=args.limit_rays, box=box, refine=4)
+                                   n_rays=args.limit_rays, box=box, refine=4,
+                                   progress=None if say is None else (lambda d, n: say(f"  ray {d}/{n}")))

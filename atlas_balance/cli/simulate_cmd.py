@@ -9,16 +9,18 @@ from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
     UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_output,
-    controller_from_args, finite_float, params_from_args, print_json,
+    controller_from_args, finite_float, params_from_args, positive_int, print_json,
 )
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="simulate one run of the acrobot")
     add_params_arg(p)
-    for name, help_ in (("q1", "initial lean [rad]"), ("q2", "initial waist angle [rad]"),
-                        ("q1d", "initial lean rate [rad/s]"), ("q2d", "initial waist rate [rad/s]")):
-        p.add_argument(f"--{name}", type=finite_float, default=0.0, help=help_)
-    p.add_argument("--duration", type=finite_float, default=5.0, metavar="S")
+    for name, default, help_ in (
+            ("q1", 0.05, "initial lean [rad] (default 0.05: the note's example, leaning left at rest)"),
+            ("q2", 0.0, "initial waist angle [rad] (default 0)"), ("q1d", 0.0, "initial lean rate [rad/s] (default 0)"),
+            ("q2d", 0.0, "initial waist rate [rad/s] (default 0)")):
+        p.add_argument(f"--{name}", type=finite_float, default=default, help=help_)
+    p.add_argument("--duration", type=finite_float, default=5.0, metavar="S", help="simulated time [s] (default 5)")
     add_rate_args(p)
     add_limit_args(p)
     p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",
@@ -26,6 +28,8 @@ def register(sub) -> None:
     p.add_argument("--integrator", choices=("rk4", "scipy"), default="rk4",
                    help="fixed-step RK4, or scipy's adaptive DOP853 as an accuracy reference")
     p.add_argument("--out", metavar="FILE.csv|FILE.npz", help="save the recorded run")
+    p.add_argument("--record-every", type=positive_int, default=1, metavar="N",
+                   help="record every N-th control tick and the last (default 1: all; status and metrics use all)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     add_controller_args(p, names(balance=None))
     p.set_defaults(func=run)
@@ -48,7 +52,7 @@ def run(args) -> int:
         tau_max=args.tau_max, q2_limit=args.q2_limit, q2d_limit=args.q2d_limit,
         fall_bound=args.fall_bound,
     )
-    result = simulate(params, controller, x0, duration, options)
+    result = simulate(params, controller, x0, duration, options, record_every=args.record_every)
     if args.out:
         save_result(result, args.out)
     summary = result.summary()
@@ -60,7 +64,11 @@ def run(args) -> int:
         for key, unit in (("settle_time", "s"), ("reach_time", "s"), ("max_abs_q2", "rad"), ("max_abs_tau2", "N m")):
             v = getattr(result, key)
             shown = "-" if (key in ("settle_time", "reach_time") and summary[key] is None) else f"{v:.4g}"
-            print(f"{key:<13} {shown} {unit}")
+            note = ""
+            if key == "settle_time":
+                b = summary["settle_band"]
+                note = f"  (into |q| <= {b['angle']:g} rad, |qd| <= {b['rate']:g} rad/s, held {b['hold']:g} s)"
+            print(f"{key:<13} {shown} {unit}{note}")
         print("final_state   " + ", ".join(f"{v:.4g}" for v in result.final_state) + "  (q1, q2, q1d, q2d)")
         if args.out:
             print(f"saved         {args.out}")

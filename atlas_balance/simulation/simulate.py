@@ -29,18 +29,21 @@ MAX_SUBSTEPS = 10_000  # integrator steps per control period
 MAX_SEED = 2**62  # run i of a batch uses seed + i, a 64-bit integer in the compiled loops
 
 
-def control_steps(duration: float, options, recorded: bool) -> int:
+def control_steps(duration: float, options, recorded: bool, record_every: int = 1) -> int:
     """Control periods of a run, checked before anything is allocated: a recorded run keeps
-    every step (atlas_balance.sizes: MAX_RECORDED_STEPS, about 400 bytes each), a batch run
-    none (MAX_RUN_STEPS keeps it a machine integer and finite in time)."""
+    every ``record_every``-th step (atlas_balance.sizes: MAX_RECORDED_STEPS rows, about 400
+    bytes each), a batch run none (MAX_RUN_STEPS keeps it a machine integer and finite in time)."""
     steps = duration * options.control_rate
-    what = (f"a recorded run of {count(steps)} control steps (duration {duration:g} s at "
-            f"{options.control_rate:g} Hz)")
+    what = (f"a recorded run of {count(steps / record_every)} control steps (duration {duration:g} s at "
+            f"{options.control_rate:g} Hz" + (f", every {record_every}th step kept)" if record_every > 1 else ")"))
     if recorded:
-        check_size(steps, MAX_RECORDED_STEPS, what, BYTES_PER_RECORDED_STEP, SimulationError,
-                   "shorten the duration or lower the control rate")
+        check_size(steps / record_every, MAX_RECORDED_STEPS, what, BYTES_PER_RECORDED_STEP, SimulationError,
+                   "shorten the duration, lower the control rate or record every N-th step (record_every)")
+        check_size(steps, MAX_RUN_STEPS, f"a run of {count(steps)} control steps (duration {duration:g} s at "
+                   f"{options.control_rate:g} Hz)", 0, SimulationError, "shorten the duration or lower the control rate")
     else:
-        check_size(steps, MAX_RUN_STEPS, what.replace("a recorded run", "a run"), 0, SimulationError,
+        check_size(steps, MAX_RUN_STEPS, f"a run of {count(steps)} control steps (duration {duration:g} s at "
+                   f"{options.control_rate:g} Hz)", 0, SimulationError,
                    "shorten the duration or lower the control rate")
     n_steps = int(round(steps))
     if n_steps < 1:
@@ -167,7 +170,7 @@ class SimulationOptions:
 
 
 @dataclass
-class SimulationResult:
+class SimulationResult(ST.StatusFlags):
     """Recorded run: signals at the control instants and a status.
 
     t (n,), q (n, 2), qd (n, 2), tau2 (n,) [N m, the servo torque at each control instant],
@@ -201,14 +204,6 @@ class SimulationResult:
     def final_state(self) -> np.ndarray:
         return np.concatenate([self.q[-1], self.qd[-1]])
 
-    @property
-    def upright(self) -> bool:
-        return ST.upright(self.status)
-
-    @property
-    def settled(self) -> bool:
-        return ST.settled(self.status)
-
     def summary(self) -> dict:
         def num(v):
             v = float(v)
@@ -221,6 +216,8 @@ class SimulationResult:
             "upright": self.upright,
             "settled": self.settled,
             "settle_time": num(self.settle_time),
+            "settle_band": {"angle": self.options.get("settle_angle_tol"), "rate": self.options.get("settle_rate_tol"),
+                            "hold": self.options.get("settle_hold")},
             "reach_time": num(self.reach_time) if ctrl.get("has_sigma") else None,
             "max_abs_q2": num(self.max_abs_q2),
             "max_abs_tau2": num(self.max_abs_tau2),
@@ -248,6 +245,12 @@ def _check_state(x0) -> np.ndarray:
     return x
 
 
+def _check_record_every(v) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise SimulationError(f"record_every={v!r} must be a whole number >= 1")
+    return int(v)
+
+
 def _check_duration(duration) -> float:
     try:
         d = float(duration)
@@ -265,6 +268,7 @@ def simulate(
     duration: float,
     options: SimulationOptions | None = None,
     plant_params: AcrobotParams | None = None,
+    record_every: int = 1,
     **option_overrides,
 ) -> SimulationResult:
     """Simulate the acrobot under ``controller`` from x0 = (q1, q2, q1_dot, q2_dot).
@@ -274,7 +278,9 @@ def simulate(
     Python loop (:func:`.loop.run_python`) with the same tick and status rule. ``params``
     describe the plant; the controller carries its own model (which may differ, e.g. in
     robustness studies; ``plant_params`` overrides the plant if given). Options are a
-    :class:`SimulationOptions` or keyword overrides of its fields.
+    :class:`SimulationOptions` or keyword overrides of its fields. ``record_every`` N keeps every
+    N-th control tick and the last one (decimated recording: an hour at 1 kHz is 1.2 GB at
+    N = 1, 12 MB at N = 100); the status and metrics always see every tick.
     """
     if options is None:
         options = SimulationOptions(**option_overrides)
@@ -284,15 +290,16 @@ def simulate(
     x = _check_state(x0)
     duration = _check_duration(duration)
     plant_p = plant_params or params
-    n_steps = control_steps(duration, options, recorded=True)
-    n = n_steps + 1
+    every = _check_record_every(record_every)
+    n_steps = control_steps(duration, options, recorded=True, record_every=every)
+    n = SK.recorded_rows(n_steps + 1, every)
     rec_t = np.zeros(n)
     rec_x = np.zeros((n, 4))
     rec_tau = np.zeros(n)
     rec_out = np.zeros((n, N_OUT))
     res = np.zeros(ST.N_RES)
     s = x.copy()
-    args = (options.plant(plant_p), options.option_vector(), options.sensor_vector(), s, 0.0, n_steps, True,
+    args = (options.plant(plant_p), options.option_vector(), options.sensor_vector(), s, 0.0, n_steps, every,
             rec_t, rec_x, rec_tau, rec_out, int(options.seed), res)
     kernel = compiled_kernel(controller)
     if kernel is not None and options.integrator == "rk4":
@@ -300,7 +307,7 @@ def simulate(
         SK.run_one(*law.functions, cm, gains, *args)
     else:
         run_python(controller, *args, physics=rk4_physics if options.integrator == "rk4" else scipy_physics)
-    m = int(res[ST.R_STEPS]) + 1
+    m = SK.recorded_rows(int(res[ST.R_STEPS]) + 1, every)
     status = STATUS_NAMES[int(res[ST.R_STATUS])]
     out = rec_out[:m]
     internals = {name: out[:, OUT_SIGMA + i].copy() for i, name in enumerate(INTERNAL_NAMES)}
