@@ -38,6 +38,8 @@ FOOT_TIP_BOUND = 0.05  # rad of stance-foot roll
 PELVIS_DROP = 0.3  # m: the pelvis this far below its start counts as fallen
 JOINT_MARGIN = 1e-3  # rad: back_bkx this close to its range counts as at the limit
 PUSH_DURATION = 0.05  # s
+#: how the controller measures q1 (AtlasBalance.run): the talus roll, the pelvis IMU, the ankle angle
+LEAN_SOURCES = ("talus", "imu", "ankle")
 
 
 class AtlasSimError(InputError):
@@ -145,9 +147,10 @@ class AtlasBalance:
         self.R_ref = talus_reference(self.am)
         pr = self.ident.planar
         self.theta0 = self.ident.posture_offset
-        self.waist_gravity = float(pr.waist_gravity(self.theta0, 0.0))
+        self.waist_gravity = self.ident.waist_gravity_ff  # the static waist gravity torque at the balanced pose
         self.ankle_post = self.am.posture.get(self.am.names["ankle"], 0.0)
         self.waist_post = self.am.posture.get(WAIST_JOINT, 0.0)
+        self.terms = robot_terms(self.ident)
 
     @property
     def params(self):
@@ -188,7 +191,8 @@ class AtlasBalance:
     def run(self, controller="sliding-pd", lean: float = 0.0, push: float = 0.0,
             duration: float = 5.0, gains: dict | None = None, settle: float = 0.3,
             gravity_ff: bool = True, settle_hold: float = 0.5, angle_tol: float = 0.01,
-            rate_tol: float = 0.05, waist_tol: float = 0.05, record_frames: int = 0) -> AtlasResult:
+            rate_tol: float = 0.05, waist_tol: float = 0.05, record_frames: int = 0,
+            lean_source: str = "talus") -> AtlasResult:
         """One run of ``controller`` (a registered name or any controller object). The status
         is the package's one rule (simulation.status) with this robot's parameters: fall bound
         FALL_BOUND on q1, the URDF waist range, the settle band |q1| <= angle_tol,
@@ -196,8 +200,15 @@ class AtlasBalance:
         equilibrium line g = 0: the 3D robot's small model errors move the rest pose there),
         rates <= rate_tol for ``settle_hold`` s; and the 3D plant's faults: ``fell`` when the
         pelvis drops PELVIS_DROP or the lifted foot touches the ground, ``foot_tipped`` when the
-        stance foot rolls FOOT_TIP_BOUND onto its edge."""
+        stance foot rolls FOOT_TIP_BOUND onto its edge.
+
+        ``lean_source`` is how the controller measures q1 (the status always uses the talus):
+        ``talus`` (the talus's absolute roll, default), ``imu`` (the pelvis orientation and
+        body rate, as the ROS node reads /imu/data) or ``ankle`` (the stance ankle angle with
+        the foot assumed flat): atlas_balance.ros.mapping."""
         mujoco = import_mujoco()
+        if lean_source not in LEAN_SOURCES:
+            raise AtlasSimError(f"lean_source={lean_source!r} must be one of {', '.join(LEAN_SOURCES)}")
         for nm, v in (("lean", lean), ("push", push), ("duration", duration), ("settle", settle)):
             if not math.isfinite(v):
                 raise AtlasSimError(f"{nm}={v!r} is not finite")
@@ -233,7 +244,6 @@ class AtlasBalance:
         mujoco.mj_step1(m, d)
         q = self.measure(d)
         rule = ST.StatusTracker(self.options_vector(angle_tol, waist_tol, rate_tol, settle_hold), 0.0, q[1])
-        ctrl.reset(0.0, q[:2], q[2:], self.control_dt)
         lo, hi = am.waist_range
         push_force = push / PUSH_DURATION
         # "none" is zero control: no waist torque at all, not even the feed-forward
@@ -280,23 +290,23 @@ class AtlasBalance:
             if frame_every and k % frame_every == 0:
                 frames.append((t, xpos.copy(), qpos.copy()))
             # the plant's own faults, then the one status rule
-            fault, why = ST.NO_FAULT, ""
-            if float(xpos[root, 2]) < root_z0 - PELVIS_DROP:
-                fault, why = ST.STATUS_FELL, f"the pelvis dropped {PELVIS_DROP} m"
-            elif abs(foot_roll) >= FOOT_TIP_BOUND:
-                fault, why = ST.STATUS_FOOT_TIPPED, f"the stance foot rolled {foot_roll:+.3f} rad (tipping on its edge)"
-            elif k % 10 == 0 and d.ncon and np.isin(d.contact.geom[: d.ncon], swing_list).any():
-                fault, why = ST.STATUS_FELL, "the lifted foot touched the ground"
+            fault, why = plant_fault(d, xpos, root, root_z0, foot_roll, k, swing_list)
+            if lean_source != "talus":  # the controller measures the lean as the ROS node does
+                q1m, q1dm = measured_lean(self, d, lean_source)
+            else:
+                q1m, q1dm = q1, q1d
             status = observe(t, q1, q2, q1d, q2d, fault)
             if status >= 0:
                 message = why if status == fault else {
                     ST.STATUS_FELL: f"|q1| reached {FALL_BOUND} rad",
                     ST.STATUS_JOINT_LIMIT: "back_bkx reached its position limit",
                 }.get(status, ST.MESSAGES[STATUSES[status]])
+            if k == 0:
+                ctrl.reset(0.0, (q1m, q2), (q1dm, q2d), self.control_dt)
             if compiled:  # the same compiled law as ctrl(t, q, qd), without building a Command
-                cmdv[:] = step_into(t, q1, q2, q1d, q2d)[:N_CMD]
+                cmdv[:] = step_into(t, q1m, q2, q1dm, q2d)[:N_CMD]
             else:
-                ctrl(t, (q1, q2), (q1d, q2d)).to_vector(cmdv)
+                ctrl(t, (q1m, q2), (q1dm, q2d)).to_vector(cmdv)
             held += guard(plant, cmdv, last)  # the one command guard: non-finite held, all bounded
             tau_ff, q2r, q2dr, kp, kv = cmdv[:5].tolist()
             after_control(k, t, math.nan)  # (the 3D run reports no reaching time)
@@ -340,6 +350,31 @@ class AtlasBalance:
         if frames:
             out.extra["frames"] = frames
         return out
+
+
+def plant_fault(d, xpos, root, root_z0, foot_roll, k, swing_list) -> tuple[int, str]:
+    """The 3D plant's own faults (simulation.status codes) and why: the pelvis dropped, the
+    stance foot tipping, the lifted foot on the ground (checked every 10th tick)."""
+    if float(xpos[root, 2]) < root_z0 - PELVIS_DROP:
+        return ST.STATUS_FELL, f"the pelvis dropped {PELVIS_DROP} m"
+    if abs(foot_roll) >= FOOT_TIP_BOUND:
+        return ST.STATUS_FOOT_TIPPED, f"the stance foot rolled {foot_roll:+.3f} rad (tipping on its edge)"
+    if k % 10 == 0 and d.ncon and np.isin(d.contact.geom[: d.ncon], swing_list).any():
+        return ST.STATUS_FELL, "the lifted foot touched the ground"
+    return ST.NO_FAULT, ""
+
+
+def measured_lean(ab: "AtlasBalance", d, lean_source: str) -> tuple[float, float]:
+    """(q1, q1_dot) as the ROS controller node measures them from what the simulator publishes
+    (atlas_balance.ros.mapping): the pelvis IMU, or the stance ankle angle with the foot flat."""
+    from ..ros.mapping import lean_from_ankle, lean_from_imu
+
+    ids = ab.am.ids
+    if lean_source == "imu":
+        theta, thd = lean_from_imu(d.xquat[ids["root"]].tolist(), d.qvel[3:6].tolist(), ab.terms.imu_reference)
+    else:
+        theta, thd = lean_from_ankle(ab.terms, float(d.qpos[ids["ankle_qpos"]]), float(d.qvel[ids["ankle_dof"]]))
+    return theta - ab.theta0, thd
 
 
 def _warm_up(so, plant) -> None:
@@ -417,3 +452,113 @@ def recovery_limits(ab: AtlasBalance, controller: str, kind: str = "lean", durat
     out["unit"] = "rad" if kind == "lean" else "N s"
     out["resolution"] = hi / 2**iterations
     return out
+
+
+def robot_terms(ident: Identification):
+    """The RobotTerms a params file written by ``identify`` for this identification holds."""
+    from ..model.params import RobotTerms
+
+    w = ident.waist_limits
+    return RobotTerms(stance=ident.stance, posture=dict(ident.posture), posture_offset=ident.posture_offset,
+                      waist_gravity_ff=ident.waist_gravity_ff, waist_lower=w["lower"], waist_upper=w["upper"],
+                      waist_effort=w["effort"], waist_velocity=w["velocity"], imu_link=ident.imu_link,
+                      imu_reference=ident.imu_reference)
+
+
+class AtlasStepper:
+    """The 3D loop of :meth:`AtlasBalance.run` one control period at a time, for a simulator
+    driven from outside (the ROS simulator node): the same placement, settling, ankle release,
+    waist servo (joint-space set-points written each period, force-limited by MuJoCo to the URDF
+    effort), push, faults and status rule. Between :meth:`observe` (status of the current
+    state) and :meth:`step` (apply a back_bkx command and advance one period) the caller reads
+    the state (``data``) and decides the command."""
+
+    def __init__(self, ab: AtlasBalance, lean: float = 0.0, push: float = 0.0, settle: float = 0.3,
+                 settle_hold: float = 0.5, angle_tol: float = 0.01, rate_tol: float = 0.05, waist_tol: float = 0.05):
+        mujoco = import_mujoco()
+        for nm, v in (("lean", lean), ("push", push)):
+            if not math.isfinite(v):
+                raise AtlasSimError(f"{nm}={v!r} is not finite")
+        if abs(lean) >= FALL_BOUND:
+            raise AtlasSimError(f"lean={lean!r} must satisfy |lean| < {FALL_BOUND} rad")
+        self.ab, self.mj = ab, mujoco
+        am, m, ids = ab.am, ab.am.model, ab.am.ids
+        self.m, self.ids = m, ids
+        d = self.data = am.new_data()
+        ankle0 = ab.ankle_post + ab.theta0 + lean
+        place(am, d, ankle0, ab.waist_post)
+        wa, aa = ids["waist_act"], ids["ankle_act"]
+        kp_h, kv_h = 2.0e4, 1.0e3
+        m.actuator_biasprm[wa, 1:3] = (-kp_h, -kv_h)
+        d.ctrl[wa] = kp_h * ab.waist_post - ab.waist_gravity
+        m.actuator_gainprm[aa, 0] = 2.0e4
+        m.actuator_biasprm[aa, 1:3] = (-2.0e4, -1.0e3)
+        d.ctrl[aa] = ankle0
+        for _ in range(int(round(settle / m.opt.timestep))):
+            mujoco.mj_step(m, d)
+        m.actuator_gainprm[aa, 0] = 0.0
+        m.actuator_biasprm[aa, :] = 0.0
+        d.ctrl[aa] = 0.0
+        d.time = 0.0
+        # the servo holds the posture until the first command: the passive command (no torque)
+        m.actuator_biasprm[wa, 1:3] = 0.0
+        d.ctrl[wa] = 0.0
+        mujoco.mj_step1(m, d)
+        self.root_z0 = float(d.xpos[ids["root"], 2])
+        self.swing = list(ids["swing_geoms"])
+        self.rule = ST.StatusTracker(ab.options_vector(angle_tol, waist_tol, rate_tol, settle_hold), 0.0,
+                                     ab.measure(d)[1])
+        self.push_force = push / PUSH_DURATION
+        self.k = 0
+        self.status, self.message = -1, ""
+        self.max_abs = {"q1": 0.0, "q2": 0.0, "back_torque": 0.0}
+
+    @property
+    def t(self) -> float:
+        return self.k * self.ab.control_dt
+
+    def state(self) -> tuple[float, float, float, float]:
+        """The true acrobot state (talus roll), as the status rule sees it."""
+        return self.ab.measure(self.data)
+
+    def observe(self) -> int:
+        """The status of the current state (>= 0: the run ends here)."""
+        d, ids = self.data, self.ids
+        q = self.state()
+        r_f = d.xmat[ids["foot"]]
+        foot_roll = math.atan2(float(r_f[7]), float(r_f[8]))
+        fault, why = plant_fault(d, d.xpos, ids["root"], self.root_z0, foot_roll, self.k, self.swing)
+        self.status = self.rule.observe(self.t, *q, fault)
+        self.max_abs["q1"] = max(self.max_abs["q1"], abs(q[0]))
+        self.max_abs["q2"] = max(self.max_abs["q2"], abs(q[1]))
+        if self.status >= 0:
+            self.message = why if self.status == fault else {
+                ST.STATUS_FELL: f"|q1| reached {FALL_BOUND} rad",
+                ST.STATUS_JOINT_LIMIT: "back_bkx reached its position limit",
+            }.get(self.status, ST.MESSAGES[STATUSES[self.status]])
+        return self.status
+
+    def step(self, position: float, velocity: float, effort: float, stiffness: float, damping: float) -> None:
+        """Apply back_bkx's command (URDF sign: tau = effort + stiffness (position - q) +
+        damping (velocity - q_dot), force-limited by MuJoCo) and advance one control period."""
+        m, d, wa, mj = self.m, self.data, self.ids["waist_act"], self.mj
+        self.rule.after_control(self.k, self.t, math.nan)
+        m.actuator_biasprm[wa, 1] = -stiffness
+        m.actuator_biasprm[wa, 2] = -damping
+        d.ctrl[wa] = effort + stiffness * position + damping * velocity
+        if self.push_force != 0.0:
+            d.xfrc_applied[self.ids["utorso"], 1] = self.push_force if self.t < PUSH_DURATION else 0.0
+        mj.mj_step2(m, d)
+        self.max_abs["back_torque"] = max(self.max_abs["back_torque"], abs(float(d.actuator_force[wa])))
+        for _ in range(self.ab.n_sub - 1):
+            mj.mj_step(m, d)
+        mj.mj_step1(m, d)
+        self.k += 1
+
+    def finish(self) -> dict:
+        res = self.rule.finish()
+        name = STATUSES[int(res[ST.R_STATUS])]
+        self.m.actuator_biasprm[self.ids["waist_act"], :] = 0.0
+        return {"status": name, "message": self.message or ST.MESSAGES[name], "settle_time": float(res[ST.R_SETTLE]),
+                "upright": bool(ST.upright(name)), "settled": bool(ST.settled(name)),
+                "duration": self.t, **{f"max_abs_{k}": v for k, v in self.max_abs.items()}}

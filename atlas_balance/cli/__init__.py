@@ -29,7 +29,7 @@ from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values
 
 # subcommand modules, in the order shown by --help
 SUBCOMMANDS = ("demo", "simulate", "reproduce", "figures", "roa", "limit", "compare", "tune",
-               "robustness", "identify", "atlas")
+               "robustness", "identify", "atlas", "ros")
 
 
 def build_parser() -> ArgumentParser:

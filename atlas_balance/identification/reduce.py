@@ -350,6 +350,14 @@ class Identification:
     posture: dict
     fit_box: dict
     planar: PlanarRobot = field(repr=False, default=None)
+    #: static waist gravity torque at the balanced pose [N m, acrobot tau2 sense]: what the waist
+    #: must supply to hold the upper body there (the acrobot has none at its upright); fed forward
+    #: by the 3D loop and by the ROS controller node
+    waist_gravity_ff: float = 0.0
+    #: the IMU link (the URDF root, the pelvis) and its world orientation (w, x, y, z) at the
+    #: posture with the stance foot flat: the zero of the IMU lean (atlas_balance.ros.mapping)
+    imu_link: str = ""
+    imu_reference: tuple = (1.0, 0.0, 0.0, 0.0)
 
     def equilibrium_line(self) -> dict:
         """g = 0 in URDF joint angles: back_bkx = slope (ankle - theta0) (zero-posture joints)."""
@@ -369,6 +377,8 @@ class Identification:
             "com_exit_lean": list(self.com_exit_lean), "foot_y": list(self.foot_y),
             "neglected": self.neglected, "stance": self.stance, "posture": self.posture,
             "fit_box": self.fit_box, "equilibrium_line": self.equilibrium_line(),
+            "waist_gravity_ff": self.waist_gravity_ff, "imu_link": self.imu_link,
+            "imu_reference": list(self.imu_reference),
         }
 
 
@@ -424,6 +434,7 @@ def identify_planar(pr: PlanarRobot, stance: str, posture: dict, waist_limits: d
         com_offset_at_posture=yc, com_height=r, com_exit_lean=exit_, foot_y=fy,
         neglected=neglected, stance=stance, posture=dict(posture),
         fit_box={"q1": list(FIT_Q1), "q2": list(FIT_Q2)}, planar=pr,
+        waist_gravity_ff=float(pr.waist_gravity(th0, 0.0)),
     )
 
 
@@ -441,7 +452,41 @@ def identify(robot: RobotModel, stance: str = "right", posture: str | dict = "ze
     limits = {"lower": w.lower, "upper": w.upper, "effort": w.effort, "velocity": w.velocity}
     ident = identify_planar(pr, stance, q, limits, g)
     ident.total_mass = robot.total_mass
+    ident.imu_link = robot.root
+    ident.imu_reference = root_reference_quaternion(robot, q, names["foot"])
     return ident
+
+
+def root_reference_quaternion(robot: RobotModel, posture: dict, foot: str) -> tuple:
+    """World orientation (w, x, y, z) of the root link (the pelvis, where the IMU sits) with
+    every joint at ``posture`` and the stance ``foot`` flat (its frame aligned with the world's,
+    as the 3D loop places it): the orientation at which the IMU lean is zero."""
+    poses = robot.forward_kinematics(posture)
+    R_foot = poses[foot][0]
+    R_root = poses[robot.root][0]
+    return _quaternion(R_foot.T @ R_root)
+
+
+def _quaternion(R) -> tuple:
+    """(w, x, y, z), w >= 0, of a rotation matrix (Shepperd's method)."""
+    R = np.asarray(R, float)
+    tr = R[0, 0] + R[1, 1] + R[2, 2]
+    if tr > 0:
+        s = 2.0 * math.sqrt(1.0 + tr)
+        q = (0.25 * s, (R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s)
+    elif R[0, 0] > R[1, 1] and R[0, 0] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[0, 0] - R[1, 1] - R[2, 2])
+        q = ((R[2, 1] - R[1, 2]) / s, 0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s)
+    elif R[1, 1] > R[2, 2]:
+        s = 2.0 * math.sqrt(1.0 + R[1, 1] - R[0, 0] - R[2, 2])
+        q = ((R[0, 2] - R[2, 0]) / s, (R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + R[2, 2] - R[0, 0] - R[1, 1])
+        q = ((R[1, 0] - R[0, 1]) / s, (R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s)
+    q = np.array(q) / np.linalg.norm(q)
+    if q[0] < 0:
+        q = -q
+    return tuple(float(v) for v in q)
 
 
 def bodies_from_mujoco(model, data, exclude=()) -> tuple[Bodies, list]:

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from ..errors import InputError
@@ -244,3 +244,114 @@ def load_params(spec: str) -> AcrobotParams:
 
 
 FIELD_DOCS = _FIELD_DOCS
+
+
+@dataclass(frozen=True)
+class RobotTerms:
+    """What a params file written by ``identify`` knows beyond the seven mass properties, for
+    driving the real robot's joints (its ``[identification]`` table; every entry takes its
+    neutral value when absent, so the note's example and a hand-written file work too):
+
+    stance: the stance foot (right | left); posture: {joint: rad}, the frozen posture's joint
+    angles (the zero of back_bkx and of the ankle roll); posture_offset: theta0 [rad], the lean of
+    the balanced pose from the posture (errata 11); waist_gravity_ff: N m, the static waist
+    gravity torque at the balanced pose in the acrobot's tau2 sense (34.3 for Atlas v5);
+    waist_limits: back_bkx's URDF range [rad] (lower, upper), effort [N m], velocity [rad/s]
+    (inf: none); imu_link, imu_reference: the IMU's link and its world orientation (w, x, y, z)
+    at the posture with the foot flat (the zero of the IMU lean).
+    """
+
+    stance: str = "right"
+    posture: dict = field(default_factory=dict)
+    posture_offset: float = 0.0
+    waist_gravity_ff: float = 0.0
+    waist_lower: float = -math.inf
+    waist_upper: float = math.inf
+    waist_effort: float = math.inf
+    waist_velocity: float = math.inf
+    imu_link: str = "pelvis"
+    imu_reference: tuple = (1.0, 0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        if self.stance not in ("right", "left"):
+            raise ParameterError(f"identification stance={self.stance!r} must be right or left")
+        for name in ("posture_offset", "waist_gravity_ff"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ParameterError(f"identification {name}={v!r} must be a finite number")
+        for k, v in self.posture.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ParameterError(f"identification posture {k}={v!r} must be a finite angle")
+        if not self.waist_lower < self.waist_upper:
+            raise ParameterError(f"identification waist_limits lower={self.waist_lower!r} must be below "
+                                 f"upper={self.waist_upper!r}")
+        for name in ("waist_effort", "waist_velocity"):
+            if not getattr(self, name) > 0:
+                raise ParameterError(f"identification waist_limits {name[6:]}={getattr(self, name)!r} must be > 0")
+        q = self.imu_reference
+        try:
+            q = tuple(float(v) for v in q)
+        except (TypeError, ValueError):
+            raise ParameterError(f"identification imu_reference={self.imu_reference!r} must be 4 numbers") from None
+        if len(q) != 4 or not all(math.isfinite(v) for v in q) or abs(math.sqrt(sum(v * v for v in q)) - 1) > 1e-6:
+            raise ParameterError(f"identification imu_reference={self.imu_reference!r} must be a unit quaternion "
+                                 "(w, x, y, z)")
+        object.__setattr__(self, "imu_reference", q)
+
+    @property
+    def ankle_joint(self) -> str:
+        return ("r" if self.stance == "right" else "l") + "_leg_akx"
+
+    @property
+    def ankle_posture(self) -> float:
+        return float(self.posture.get(self.ankle_joint, 0.0))
+
+    @property
+    def waist_posture(self) -> float:
+        return float(self.posture.get("back_bkx", 0.0))
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_mapping(cls, data: dict, source: str = "parameters") -> "RobotTerms":
+        ident = data.get("identification", {}) if isinstance(data, dict) else {}
+        if not isinstance(ident, dict):
+            raise ParameterError(f"{source}: [identification] must be a table")
+        kw = {}
+        for k in ("stance", "posture_offset", "waist_gravity_ff", "imu_link", "imu_reference"):
+            if k in ident:
+                kw[k] = ident[k]
+        if "posture" in ident:
+            if not isinstance(ident["posture"], dict):
+                raise ParameterError(f"{source}: identification posture must be a table of joint angles")
+            kw["posture"] = dict(ident["posture"])
+        lim = ident.get("waist_limits", {})
+        if not isinstance(lim, dict):
+            raise ParameterError(f"{source}: identification waist_limits must be a table")
+        for k in ("lower", "upper", "effort", "velocity"):
+            if k in lim:
+                v = lim[k]
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v):
+                    raise ParameterError(f"{source}: identification waist_limits {k}={v!r} is not a number")
+                kw[f"waist_{k}"] = float(v)
+        try:
+            return cls(**kw)
+        except ParameterError as exc:
+            raise ParameterError(f"{source}: {exc}") from None
+
+
+def load_robot_terms(spec: str) -> RobotTerms:
+    """The :class:`RobotTerms` of ``seed-example`` (all neutral) or of a TOML/JSON params file."""
+    if spec in ("seed-example", "seed_example", "seed"):
+        return RobotTerms()
+    p = Path(spec)
+    AcrobotParams.from_file(p)  # the same checks (and messages) as --params everywhere
+    text = p.read_text(encoding="utf-8")
+    if p.suffix.lower() == ".json":
+        data = json.loads(text)
+    else:
+        import tomllib
+
+        data = tomllib.loads(text)
+    return RobotTerms.from_mapping(data, source=f"parameters file {str(p)!r}")

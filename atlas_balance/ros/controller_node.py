@@ -1,0 +1,279 @@
+"""The controller node (rclpy): a thin shell over atlas_balance.ros.logic and .mapping.
+
+Lifecycle node ``atlas_balance_controller``: subscriptions to /joint_states and /imu/data
+(best-effort, keep-last 1), a lifecycle publisher of /back_bkx_controller/commands (reliable,
+keep-last 1), commanding nothing until active. Each accepted (paired, validated, fresh) state
+is answered once (event-driven) or the latest one on a timer (``rate``); the watchdog timer runs
+on the steady clock and publishes holds; a steady 1 Hz timer logs rate, latency and status.
+
+Every command carries, in ``layout.dim[0].label``, the stamp of the state it answers
+(``stamp=SEC.NANOSEC``, or ``hold`` for a hold): ros2_control's forward command controller reads
+only ``data``; the simulator uses the label to pair commands with states (lockstep, latency).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from ..model.kernels import N_CMD, guard_command, plant_vector
+from ..model.params import AcrobotParams, RobotTerms
+from . import logic as L
+from .mapping import WaistCommand, hold_command, waist_command
+
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
+NODE_NAME = "atlas_balance_controller"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The node's settings (validated by the command before rclpy starts)."""
+
+    lean_source: str = "imu"
+    rate: float | None = None  # Hz: timer mode; None: event-driven
+    period: float | None = None  # s: declared control period (None: from the first two stamps)
+    timeout: float = 0.02  # s: watchdog, steady clock
+    max_age: float | None = None  # s: a state older than this (node clock) is stale (None: = timeout)
+    pair_tolerance: float = 0.0  # s: joint_states/imu stamps this close are a pair
+    hold_damping: float = 0.0  # N m s/rad
+    use_sim_time: bool = False
+    inactive: bool = False
+    duration: float | None = None  # s of steady time, then the node stops (None: until stopped)
+    joint_states_topic: str = "/joint_states"
+    imu_topic: str = "/imu/data"
+    command_topic: str = "/back_bkx_controller/commands"
+    feed_forward: bool = True
+
+
+def stamp_label(stamp: int | None) -> str:
+    if stamp is None:
+        return "hold"
+    return f"stamp={stamp // L.NS}.{stamp % L.NS:09d}"
+
+
+def parse_label(label: str) -> int | None:
+    if not label.startswith("stamp="):
+        return None
+    sec, _, ns = label[6:].partition(".")
+    return int(sec) * L.NS + int(ns)
+
+
+class ControllerNode(LifecycleNode):
+    def __init__(self, controller, params: AcrobotParams, terms: RobotTerms, cfg: ControllerConfig, name: str):
+        super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", value=cfg.use_sim_time)])
+        self.ctrl, self.terms, self.cfg, self.ctrl_name = controller, terms, cfg, name
+        for pname, value in (("joint_states_topic", cfg.joint_states_topic), ("imu_topic", cfg.imu_topic),
+                             ("command_topic", cfg.command_topic), ("timeout", cfg.timeout),
+                             ("lean_source", cfg.lean_source), ("hold_damping", cfg.hold_damping)):
+            self.declare_parameter(pname, value)
+        self.plant = plant_vector(params, tau_max=terms.waist_effort)
+        self.cmdv, self.last = np.zeros(N_CMD), np.zeros(N_CMD)
+        self.pairer = L.StampPairer(int(round(cfg.pair_tolerance * L.NS)), need_imu=cfg.lean_source == "imu")
+        self.watchdog = L.Watchdog(cfg.timeout)
+        self.max_age = cfg.max_age if cfg.max_age is not None else cfg.timeout
+        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
+        self.stats = L.LoopStats()
+        self.totals = {"commands": 0, "holds": 0, "states": 0, "rejected": 0, "resets": 0}
+        self.active = False
+        self.armed = False
+        self.first_stamp: int | None = None  # waiting for the period (no --period)
+        self.period = cfg.period if cfg.rate is None else 1.0 / cfg.rate
+        self.last_used = -1
+        self.last_bkx = math.nan
+        self.pending = None  # latest pair (timer mode)
+        self.arrival = 0.0
+        self.last_state = None
+        self.warned: dict[str, float] = {}
+        self.t_report = time.monotonic()
+        self.pub = None
+
+    # --- lifecycle ------------------------------------------------------------------
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        c = self.cfg
+        self.pub = self.create_lifecycle_publisher(Float64MultiArray, c.command_topic, COMMAND_QOS)
+        self.create_subscription(JointState, c.joint_states_topic, self.on_joints, STATE_QOS)
+        if c.lean_source == "imu":
+            self.create_subscription(Imu, c.imu_topic, self.on_imu, STATE_QOS)
+        self.create_timer(c.timeout / 2, self.on_watchdog, clock=self.steady)
+        self.create_timer(1.0, self.on_report, clock=self.steady)
+        if c.rate is not None:
+            self.create_timer(1.0 / c.rate, self.on_timer)  # the node clock: sim time with use_sim_time
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self.active = True
+        self.armed = False
+        self.get_logger().info(f"active: {self.ctrl_name}, lean source {self.cfg.lean_source}, "
+                               + (f"timer {self.cfg.rate:g} Hz" if self.cfg.rate else "event-driven"))
+        return super().on_activate(state)
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self.active = False
+        return super().on_deactivate(state)
+
+    # --- inputs ---------------------------------------------------------------------
+    def _now_ns(self) -> int:
+        return self.get_clock().now().nanoseconds
+
+    def _reject(self, reason: str) -> None:
+        self.watchdog.rejected(reason)
+        self.stats.rejected += 1
+        self.totals["rejected"] += 1
+        self._hold(reason)
+
+    def on_joints(self, msg: JointState) -> None:
+        self.arrival = time.monotonic()
+        stamp = L.stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        try:
+            s = L.joint_sample(self.terms, stamp, msg.name, msg.position, msg.velocity)
+        except L.Rejected as exc:
+            names = list(msg.name)
+            if "back_bkx" in names and len(msg.position) == len(names):
+                v = msg.position[names.index("back_bkx")]
+                if math.isfinite(v):
+                    self.last_bkx = float(v)
+            return self._reject(exc.reason)
+        self.last_bkx = s.bkx
+        self._offer(self.pairer.add_joints(s))
+
+    def on_imu(self, msg: Imu) -> None:
+        self.arrival = time.monotonic()
+        stamp = L.stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        o, w = msg.orientation, msg.angular_velocity
+        try:
+            s = L.imu_sample(stamp, (o.w, o.x, o.y, o.z), (w.x, w.y, w.z))
+        except L.Rejected as exc:
+            return self._reject(exc.reason)
+        self._offer(self.pairer.add_imu(s))
+
+    def _offer(self, pair) -> None:
+        if pair is None:
+            return
+        joints, imu = pair
+        stamp = max(joints.stamp, imu.stamp) if imu is not None else joints.stamp
+        why = L.stale_reason(stamp, self._now_ns(), self.max_age, self.last_used)
+        if why is not None:
+            return self._reject(why)
+        try:
+            x = L.measured_state(self.terms, joints, imu, self.cfg.lean_source)
+        except L.Rejected as exc:
+            return self._reject(exc.reason)
+        self.watchdog.fresh(time.monotonic())
+        self.stats.states += 1
+        self.totals["states"] += 1
+        if self.cfg.rate is None:
+            self._control(stamp, x)
+        else:
+            self.pending = (stamp, x)
+
+    def on_timer(self) -> None:
+        if self.pending is not None:
+            stamp, x = self.pending
+            self.pending = None
+            self._control(stamp, x)
+
+    # --- outputs --------------------------------------------------------------------
+    def _publish(self, cmd: WaistCommand, stamp: int | None) -> None:
+        msg = Float64MultiArray()
+        msg.layout.dim = [MultiArrayDimension(label=stamp_label(stamp), size=5, stride=5)]
+        msg.data = cmd.to_list()
+        self.pub.publish(msg)
+
+    def _control(self, stamp: int, x) -> None:
+        if not self.active:
+            return
+        self.last_used = stamp
+        t = stamp / L.NS
+        q, qd = (x[0], x[1]), (x[2], x[3])
+        if not self.armed:
+            if self.period is None:  # the period from the first two stamps
+                if self.first_stamp is None:
+                    self.first_stamp = stamp
+                    return self._hold("measuring the control period from the state stamps", warn=False)
+                self.period = (stamp - self.first_stamp) / L.NS
+                self.get_logger().info(f"control period {self.period * 1e3:.3f} ms (from the state stamps)")
+            self.ctrl.reset(t, q, qd, self.period)
+            self.last[:] = 0.0
+            self.armed = True
+            self.totals["resets"] += 1
+        self.ctrl(t, q, qd).to_vector(self.cmdv)
+        guard_command(self.plant, self.cmdv, self.last)  # non-finite held, every entry bounded
+        tau_ff, q2r, q2dr, kp, kv = self.cmdv[:5].tolist()
+        cmd = waist_command(self.terms, tau_ff, q2r, q2dr, kp, kv, self.cfg.feed_forward)
+        self._publish(cmd, stamp)
+        self.last_state = x
+        self.stats.commands += 1
+        self.totals["commands"] += 1
+        self.stats.latencies.append(time.monotonic() - self.arrival)
+
+    def _hold(self, reason: str, warn: bool = True) -> None:
+        if not self.active:
+            return
+        if self.armed:
+            self.armed = False  # the controller restarts from the measured state when states resume
+        self._publish(hold_command(self.last_bkx, self.cfg.hold_damping, self.terms), None)
+        self.stats.holds += 1
+        self.totals["holds"] += 1
+        now = time.monotonic()
+        if warn and now - self.warned.get(reason, -math.inf) > 1.0:
+            self.warned[reason] = now
+            self.get_logger().warning(f"holding back_bkx: {reason}")
+
+    def on_watchdog(self) -> None:
+        reason = self.watchdog.check(time.monotonic())
+        if reason is not None and self.active:
+            if reason == "no state received yet":
+                return  # nothing measured to hold yet: the robot's own hold is in force
+            self.watchdog.reason = None  # a rejection holds once; staleness again on the next check
+            self._hold(reason)
+
+    def on_report(self) -> None:
+        now = time.monotonic()
+        r = self.stats.report(now - self.t_report)
+        self.t_report = now
+        status = "inactive" if not self.active else ("running" if self.armed else "holding")
+        x = self.last_state
+        internals = getattr(self.ctrl, "internals", None) or {}
+        sigma = internals.get("sigma") if hasattr(internals, "get") else None
+        extra = f" q1 {x[0]:+.4f} q2 {x[1]:+.4f}" if x is not None else ""
+        if sigma is not None and math.isfinite(sigma):
+            extra += f" sigma {sigma:+.3g}"
+        drift = f", joint/imu stamps drifted apart {self.pairer.drifted}x" if self.pairer.drifted else ""
+        self.get_logger().info(
+            f"{status}: {r['rate_hz']:.0f} commands/s, {r['holds']} holds, {r['rejected']} rejected, "
+            f"latency p50 {r['latency_p50_ms']:.3f} ms max {r['latency_max_ms']:.3f} ms{extra}{drift}")
+
+
+def run_controller(controller, params, terms, cfg: ControllerConfig, name: str) -> dict:
+    """Spin the node until SIGINT/SIGTERM (or ``cfg.duration``); returns its totals."""
+    rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = ControllerNode(controller, params, terms, cfg, name)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    try:
+        node.trigger_configure()
+        if not cfg.inactive:
+            node.trigger_activate()
+        end = time.monotonic() + cfg.duration if cfg.duration else math.inf
+        while rclpy.ok() and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.1)
+    finally:
+        totals = dict(node.totals)
+        ex.shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return totals

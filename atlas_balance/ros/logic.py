@@ -1,0 +1,238 @@
+"""The controller node's decisions, as plain code testable without rclpy: message validation,
+pairing of /joint_states with /imu/data by stamp, the watchdog, and the loop statistics.
+
+Stamps are integer nanoseconds (``sec * 10**9 + nanosec`` of a ``builtin_interfaces/Time``), so
+equality of stamps is exact.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, field
+
+from ..model.params import RobotTerms
+from .mapping import WAIST_JOINT, acrobot_state, lean_from_ankle, lean_from_imu
+
+NS = 1_000_000_000
+#: a quaternion whose norm differs from 1 by more than this is rejected
+QUAT_TOL = 1e-3
+#: |rate| beyond this [rad/s] is not a measurement (back_bkx's URDF limit is 12 rad/s)
+MAX_RATE = 100.0
+
+
+def stamp_ns(sec: int, nanosec: int) -> int:
+    return int(sec) * NS + int(nanosec)
+
+
+@dataclass(frozen=True)
+class JointSample:
+    """The joints the controller needs, from one /joint_states message."""
+
+    stamp: int
+    bkx: float
+    bkx_dot: float
+    akx: float
+    akx_dot: float
+
+
+@dataclass(frozen=True)
+class ImuSample:
+    stamp: int
+    quat: tuple  # (w, x, y, z)
+    omega: tuple  # body frame, rad/s
+
+
+class Rejected(Exception):
+    """A message that must not reach the controller; ``reason`` names why (the warning)."""
+
+    def __init__(self, reason: str):
+        super().__init__(reason)
+        self.reason = reason
+
+
+def _angle(name, v):
+    if not math.isfinite(v):
+        raise Rejected(f"{name} position {v!r} is not finite")
+    if abs(v) > math.pi:
+        raise Rejected(f"{name} position {v!r} is beyond +-pi")
+    return float(v)
+
+
+def _rate(name, v):
+    if not math.isfinite(v):
+        raise Rejected(f"{name} velocity {v!r} is not finite")
+    if abs(v) > MAX_RATE:
+        raise Rejected(f"{name} velocity {v!r} is beyond +-{MAX_RATE:g} rad/s")
+    return float(v)
+
+
+def joint_sample(terms: RobotTerms, stamp: int, names, positions, velocities) -> JointSample:
+    """Validate a JointState's content: the stance ankle roll and back_bkx present with a finite
+    position within +-pi and a finite velocity (within +-MAX_RATE); Rejected otherwise."""
+    names = list(names)
+    want = (terms.ankle_joint, WAIST_JOINT)
+    missing = [n for n in want if n not in names]
+    if missing:
+        raise Rejected(f"/joint_states lacks {', '.join(missing)}")
+    if len(positions) != len(names):
+        raise Rejected(f"/joint_states has {len(names)} names but {len(positions)} positions")
+    if len(velocities) != len(names):
+        raise Rejected(f"/joint_states has {len(names)} names but {len(velocities)} velocities "
+                       "(the controller needs the joint rates)")
+    i, j = names.index(terms.ankle_joint), names.index(WAIST_JOINT)
+    return JointSample(stamp, _angle(WAIST_JOINT, positions[j]), _rate(WAIST_JOINT, velocities[j]),
+                       _angle(terms.ankle_joint, positions[i]), _rate(terms.ankle_joint, velocities[i]))
+
+
+def imu_sample(stamp: int, quat_wxyz, omega) -> ImuSample:
+    """Validate an Imu's orientation (finite, unit within QUAT_TOL) and angular velocity."""
+    q = tuple(float(v) for v in quat_wxyz)
+    if not all(math.isfinite(v) for v in q):
+        raise Rejected(f"/imu/data orientation {q!r} is not finite")
+    n = math.sqrt(sum(v * v for v in q))
+    if abs(n - 1.0) > QUAT_TOL:
+        raise Rejected(f"/imu/data orientation has norm {n:.6g}, not a unit quaternion")
+    w = tuple(float(v) for v in omega)
+    for v in w:
+        _rate("/imu/data angular_velocity", v)
+    return ImuSample(stamp, tuple(v / n for v in q), w)
+
+
+def measured_state(terms: RobotTerms, joints: JointSample, imu: ImuSample | None, lean_source: str):
+    """(q1, q2, q1_dot, q2_dot) of a validated pair; the lean from the IMU or the ankle."""
+    if lean_source == "imu":
+        if imu is None:
+            raise Rejected("no /imu/data for the imu lean source")
+        theta, theta_dot = lean_from_imu(imu.quat, imu.omega, terms.imu_reference)
+    else:
+        theta, theta_dot = lean_from_ankle(terms, joints.akx, joints.akx_dot)
+    if not abs(theta) <= math.pi / 2:
+        raise Rejected(f"lean {theta!r} rad is beyond +-pi/2")
+    return acrobot_state(terms, joints.bkx, joints.bkx_dot, theta, theta_dot)
+
+
+class StampPairer:
+    """The latest /joint_states and /imu/data with equal stamps (within ``tolerance`` ns).
+
+    ``add_joints``/``add_imu`` return the pair (joints, imu) when the new message completes one
+    newer than the last pair handed out, else None; with ``need_imu`` False (the ankle lean
+    source) every new JointState is a pair on its own. ``drift`` is the last stamp difference
+    seen between the two latest messages [ns] and ``drifted`` counts the times they were more
+    than the tolerance apart with no partner to come (the newer one of a stream overtaken)."""
+
+    def __init__(self, tolerance_ns: int = 0, need_imu: bool = True):
+        self.tol = int(tolerance_ns)
+        self.need_imu = need_imu
+        self.joints: JointSample | None = None
+        self.imu: ImuSample | None = None
+        self.last_pair = -1
+        self.drift = 0
+        self.drifted = 0
+
+    def _try(self):
+        j, m = self.joints, self.imu
+        if j is None:
+            return None
+        if not self.need_imu:
+            if j.stamp > self.last_pair:
+                self.last_pair = j.stamp
+                return j, m
+            return None
+        if m is None:
+            return None
+        self.drift = j.stamp - m.stamp
+        if abs(self.drift) <= self.tol:
+            stamp = max(j.stamp, m.stamp)
+            if stamp > self.last_pair:
+                self.last_pair = stamp
+                return j, m
+        return None
+
+    def add_joints(self, s: JointSample):
+        if self.imu is not None and self.need_imu and s.stamp - self.imu.stamp > self.tol and self.joints is not None \
+                and self.joints.stamp - self.imu.stamp > self.tol:
+            self.drifted += 1  # a second JointState beyond the last Imu: they drift apart
+        self.joints = s
+        return self._try()
+
+    def add_imu(self, s: ImuSample):
+        if self.joints is not None and s.stamp - self.joints.stamp > self.tol and self.imu is not None \
+                and self.imu.stamp - self.joints.stamp > self.tol:
+            self.drifted += 1
+        self.imu = s
+        return self._try()
+
+
+@dataclass
+class Watchdog:
+    """When no fresh state has arrived within ``timeout`` seconds of the steady clock, the node
+    holds. ``fresh(now)`` records a state accepted at steady time ``now``; ``check(now)`` returns
+    the reason to hold (or None): 'no state yet', 'no fresh state for X ms'. ``rejected(reason)``
+    records the reason a message was refused, which holds until the next fresh state."""
+
+    timeout: float = 0.02
+    last_fresh: float = -math.inf
+    reason: str | None = None
+
+    def fresh(self, now: float) -> None:
+        self.last_fresh = now
+        self.reason = None
+
+    def rejected(self, reason: str) -> None:
+        self.reason = reason
+
+    def check(self, now: float) -> str | None:
+        if self.reason is not None:
+            return self.reason
+        if self.last_fresh == -math.inf:
+            return "no state received yet"
+        age = now - self.last_fresh
+        if age > self.timeout:
+            return f"no fresh state for {age * 1e3:.0f} ms (timeout {self.timeout * 1e3:g} ms)"
+        return None
+
+
+def stale_reason(stamp_ns_: int, now_ns: int, max_age: float, last_stamp: int) -> str | None:
+    """Why a state with header stamp ``stamp_ns_`` is stale at node time ``now_ns``: older than
+    ``max_age`` seconds, or not newer than the last state used (None: fresh)."""
+    if stamp_ns_ <= last_stamp:
+        return f"state stamp {stamp_ns_ / NS:.6f} s is not newer than the last one ({last_stamp / NS:.6f} s)"
+    age = (now_ns - stamp_ns_) / NS
+    if age > max_age:
+        return f"state is {age * 1e3:.1f} ms old (older than {max_age * 1e3:g} ms)"
+    return None
+
+
+@dataclass
+class LoopStats:
+    """Counts and times of the node's loop since the last report (the 1 Hz log)."""
+
+    commands: int = 0
+    holds: int = 0
+    states: int = 0
+    rejected: int = 0
+    latencies: list = field(default_factory=list)  # s: state stamp -> command sent, node clock
+
+    def report(self, elapsed: float) -> dict:
+        lat = sorted(self.latencies)
+        def pct(p):
+            return lat[min(len(lat) - 1, int(p * len(lat)))] if lat else math.nan
+        out = {"rate_hz": self.commands / elapsed if elapsed > 0 else math.nan, "holds": self.holds,
+               "states": self.states, "rejected": self.rejected,
+               "latency_p50_ms": pct(0.5) * 1e3, "latency_max_ms": (lat[-1] if lat else math.nan) * 1e3}
+        self.commands = self.holds = self.states = self.rejected = 0
+        self.latencies.clear()
+        return out
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def percentiles(values, ps=(0.5, 0.99)) -> dict:
+    """{'p50': .., 'p99': .., 'max': ..} of ``values`` (nearest-rank), NaN when empty."""
+    v = sorted(values)
+    out = {}
+    for p in ps:
+        out[f"p{int(round(p * 100))}"] = v[min(len(v) - 1, max(0, math.ceil(p * len(v)) - 1))] if v else math.nan
+    out["max"] = v[-1] if v else math.nan
+    return out

@@ -1,0 +1,180 @@
+"""The simulator node (rclpy): publishes /clock, /joint_states (every joint) and /imu/data
+(pelvis), applies /back_bkx_controller/commands; a thin shell over ros.plants.
+
+* ``lockstep``: after publishing the state of tick k it waits for the command answering it (the
+  command's ``layout.dim[0].label`` carries the answered stamp), re-publishing the state every
+  ``resend`` seconds (a lost best-effort message does not stall the loop), and gives up after
+  ``give_up`` seconds without an answer; deterministic in sim time.
+* otherwise: the wall clock at the control rate, holding the last command it has; a tick whose
+  state's answer had not arrived by the next tick counts as a missed period.
+
+The latency of a command is the wall time from publishing the state it answers to receiving
+it (the controller's computation and both DDS hops).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import rclpy
+from builtin_interfaces.msg import Time
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray
+
+from . import logic as L
+from .controller_node import COMMAND_QOS, parse_label
+from .mapping import WaistCommand
+
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
+# the simulator keeps every command it has not read yet (a hold arriving just after an answer
+# must not replace it); depth is no part of QoS compatibility
+COMMAND_SUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=16)
+NODE_NAME = "atlas_balance_sim"
+
+
+class SimNode(Node):
+    def __init__(self, plant, command_topic="/back_bkx_controller/commands", joint_states_topic="/joint_states",
+                 imu_topic="/imu/data"):
+        super().__init__(NODE_NAME)
+        self.plant = plant
+        self.pub_js = self.create_publisher(JointState, joint_states_topic, STATE_QOS)
+        self.pub_imu = self.create_publisher(Imu, imu_topic, STATE_QOS)
+        self.pub_clock = self.create_publisher(Clock, "/clock", 10)
+        self.create_subscription(Float64MultiArray, command_topic, self.on_command, COMMAND_SUB_QOS)
+        self.latest: WaistCommand | None = None
+        self.latest_answers: int | None = None
+        self.answers: dict[int, WaistCommand] = {}
+        self.sent_at: dict[int, float] = {}
+        self.latencies: list[float] = []
+        self.received = 0
+        self.holds_received = 0
+        self.last_kind = None
+        self.sent = 0
+
+    def on_command(self, msg: Float64MultiArray) -> None:
+        now = time.perf_counter()
+        self.received += 1
+        try:
+            cmd = WaistCommand.from_list(msg.data)
+        except ValueError as exc:
+            self.get_logger().warning(f"ignored a command: {exc}")
+            return
+        label = msg.layout.dim[0].label if msg.layout.dim else ""
+        stamp = parse_label(label)
+        self.latest = cmd
+        self.latest_answers = stamp
+        self.last_kind = "hold" if stamp is None else "command"
+        if stamp is None:
+            self.holds_received += 1
+            return
+        self.answers[stamp] = cmd
+        t0 = self.sent_at.pop(stamp, None)
+        if t0 is not None:
+            self.latencies.append(now - t0)
+
+    def publish_state(self, stamp_ns: int) -> None:
+        names, pos, vel, eff, quat, omega = self.plant.messages()
+        st = Time(sec=stamp_ns // L.NS, nanosec=stamp_ns % L.NS)
+        self.pub_clock.publish(Clock(clock=st))
+        js = JointState()
+        js.header.stamp = st
+        js.header.frame_id = ""
+        js.name, js.position, js.velocity, js.effort = names, pos, vel, eff
+        imu = Imu()
+        imu.header.stamp = st
+        imu.header.frame_id = "pelvis"
+        imu.orientation.w, imu.orientation.x, imu.orientation.y, imu.orientation.z = quat
+        imu.angular_velocity.x, imu.angular_velocity.y, imu.angular_velocity.z = omega
+        imu.linear_acceleration_covariance[0] = -1.0  # no accelerometer data
+        self.sent_at.setdefault(stamp_ns, time.perf_counter())
+        self.pub_js.publish(js)
+        self.pub_imu.publish(imu)
+        self.sent += 1
+
+
+class NoAnswer(RuntimeError):
+    pass
+
+
+def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up: float = 10.0,
+            wait_for_controller: float = 20.0, after: float = 0.0) -> dict:
+    """Run ``plant`` for ``duration`` s of sim time over ROS; returns the run's report."""
+    rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    node = SimNode(plant)
+    ex = SingleThreadedExecutor()
+    ex.add_node(node)
+    dt = plant.dt
+    n = int(round(duration / dt))
+    missed = 0
+    resent = 0
+    wall0 = time.perf_counter()
+    try:
+        # wait until the controller subscribes (discovery), so the first state is not lost
+        end = time.monotonic() + wait_for_controller
+        while node.pub_js.get_subscription_count() == 0 and time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+        if node.pub_js.get_subscription_count() == 0:
+            raise NoAnswer(f"no subscriber of /joint_states within {wait_for_controller:g} s")
+        t_start = time.perf_counter()
+        for k in range(n + 1):
+            stamp = int(round(k * dt * L.NS))
+            status = plant.observe()
+            if lockstep:
+                node.publish_state(stamp)
+                t_sent = last = time.monotonic()
+                while stamp not in node.answers:
+                    ex.spin_once(timeout_sec=resend / 4)
+                    now = time.monotonic()
+                    if stamp in node.answers:
+                        break
+                    if now - t_sent > give_up:
+                        raise NoAnswer(f"no command answered the state at t = {k * dt:.3f} s within {give_up:g} s")
+                    if now - last > resend:
+                        node.publish_state(stamp)
+                        resent += 1
+                        last = now
+                cmd = node.answers.pop(stamp)
+                node.answers.clear()
+            else:
+                # wall clock: tick k at t_start + k dt; the command in force is the latest one
+                target = t_start + k * dt
+                while True:
+                    left = target - time.perf_counter()
+                    if left <= 0:
+                        break
+                    ex.spin_once(timeout_sec=min(left, dt))
+                ex.spin_once(timeout_sec=0)
+                if k > 0 and (node.latest_answers is None or node.latest_answers < int(round((k - 1) * dt * L.NS))):
+                    missed += 1
+                node.publish_state(stamp)
+                cmd = node.latest
+            if status >= 0 or k == n:
+                break
+            plant.step(cmd)
+        wall = time.perf_counter() - t_start
+        # let the controller's last commands (or holds) arrive
+        end = time.monotonic() + after
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.01)
+    finally:
+        summary = plant.finish()
+        ex.shutdown()
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    lat = L.percentiles(node.latencies, (0.5, 0.99))
+    summary.update({
+        "mode": "lockstep" if lockstep else "wall-clock",
+        "states_sent": node.sent, "states_resent": resent, "commands_received": node.received,
+        "holds_received": node.holds_received, "last_message": node.last_kind,
+        "latency_ms": {k: v * 1e3 for k, v in lat.items()},
+        "missed_periods": missed, "wall_time": wall,
+        "rate_hz": (summary["duration"] / dt) / wall if wall > 0 else math.nan,
+        "startup_s": t_start - wall0,
+    })
+    return summary
