@@ -1,0 +1,314 @@
+"""The ROS nodes' pure logic, without rclpy: the joint/IMU mapping and its signs (mathematics
+first: inverses, yaw invariance, the rate as the derivative of the angle, the servo identity
+between back_bkx's command and the acrobot's), validation, holds, stamp pairing, watchdog, and
+the command line's checks before any node starts."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from atlas_balance.model.params import ParameterError, RobotTerms, load_robot_terms
+from atlas_balance.ros import logic as L
+from atlas_balance.ros import mapping as M
+
+from cli_helpers import run_main
+
+angle = st.floats(-1.4, 1.4)
+rate = st.floats(-5.0, 5.0)
+TERMS = RobotTerms(stance="right", posture={"r_leg_akx": 0.03, "back_bkx": -0.02}, posture_offset=-0.0971,
+                   waist_gravity_ff=34.3, waist_lower=-0.5236, waist_upper=0.5236, waist_effort=300.0,
+                   waist_velocity=12.0)
+
+
+def unit_quaternions():
+    return st.tuples(*[st.floats(-1, 1)] * 4).filter(lambda v: sum(x * x for x in v) > 0.1).map(
+        lambda v: tuple(x / math.sqrt(sum(y * y for y in v)) for x in v))
+
+
+def qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+# ------------------------------------------------------------------ mapping: mathematics
+
+
+@settings(max_examples=200, deadline=None)
+@given(theta=angle, heading=st.floats(-3.1, 3.1), ref=unit_quaternions())
+def test_imu_lean_inverts_the_lean_quaternion_for_any_heading_and_reference(theta, heading, ref):
+    q = M.lean_quaternion(theta, ref, heading)
+    got, _ = M.lean_from_imu(q, (0.0, 0.0, 0.0), ref)
+    assert got == pytest.approx(theta, abs=1e-9)
+
+
+@settings(max_examples=100, deadline=None)
+@given(theta=angle, thd=rate, heading=st.floats(-3.1, 3.1), ref=unit_quaternions())
+def test_imu_rate_is_the_derivative_of_the_imu_lean(theta, thd, heading, ref):
+    """Body rate from two orientations a short time apart (omega_b = 2 vec(q^* q')/dt): the
+    rate lean_from_imu reads from it is d theta/dt, the same sign as the angle."""
+    dt = 1e-6
+    q0 = M.lean_quaternion(theta, ref, heading)
+    q1 = M.lean_quaternion(theta + thd * dt, ref, heading)
+    conj = (q0[0], -q0[1], -q0[2], -q0[3])
+    d = qmul(conj, q1)
+    omega_b = tuple(2 * v / dt for v in d[1:])
+    _, got = M.lean_from_imu(q0, omega_b, ref)
+    assert got == pytest.approx(thd, abs=1e-4)
+
+
+def test_a_left_lean_is_a_rotation_about_minus_x():
+    """Leaning left (+theta) turns the pelvis's up axis toward +y (docs/conventions.md)."""
+    R = M.quat_matrix(*M.lean_quaternion(0.1))
+    up = (R[0][2], R[1][2], R[2][2])
+    assert up[1] == pytest.approx(math.sin(0.1))
+
+
+@settings(max_examples=200, deadline=None)
+@given(q1=angle, q2=angle, q1d=rate, q2d=rate)
+def test_joint_angles_and_acrobot_state_are_inverse(q1, q2, q1d, q2d):
+    j = M.joint_angles(TERMS, q1, q2, q1d, q2d)
+    akx, akxd = j["r_leg_akx"]
+    bkx, bkxd = j["back_bkx"]
+    theta, thd = M.lean_from_ankle(TERMS, akx, akxd)
+    x = M.acrobot_state(TERMS, bkx, bkxd, theta, thd)
+    assert x == pytest.approx((q1, q2, q1d, q2d), abs=1e-12)
+
+
+def test_signs_of_the_joint_mapping():
+    """docs/atlas.md: theta = akx - akx_posture, q1 = theta - theta0, q2 = -(bkx - bkx_posture):
+    a positive ankle angle (foot flat) leans the robot left, a positive back_bkx bends it right."""
+    t = RobotTerms()
+    assert M.acrobot_state(t, 0.1, 0.2, *M.lean_from_ankle(t, 0.05, 0.3)) == (0.05, -0.1, 0.3, -0.2)
+    x = M.acrobot_state(TERMS, TERMS.waist_posture, 0.0, TERMS.posture_offset, 0.0)
+    assert x == (0.0, 0.0, 0.0, 0.0)  # the balanced pose is the acrobot's upright
+
+
+@settings(max_examples=200, deadline=None)
+@given(q2=st.floats(-0.4, 0.4), q2d=rate, tau_ff=st.floats(-200, 200), q2r=st.floats(-0.4, 0.4),
+       q2dr=st.floats(-10, 10), kp=st.floats(0, 2e4), kv=st.floats(0, 1e3))
+def test_back_bkx_servo_applies_the_acrobot_servo(q2, q2d, tau_ff, q2r, q2dr, kp, kv):
+    """tau_bkx = effort + stiffness (position - bkx) + damping (velocity - bkx_dot) equals
+    -(tau2 + feed-forward) with tau2 the acrobot servo's torque: the sign enters both sides."""
+    terms = RobotTerms(posture={"back_bkx": -0.02}, waist_gravity_ff=34.3)  # no limits
+    c = M.waist_command(terms, tau_ff, q2r, q2dr, kp, kv)
+    bkx, bkxd = terms.waist_posture - q2, -q2d
+    tau_bkx = c.effort + c.stiffness * (c.position - bkx) + c.damping * (c.velocity - bkxd)
+    tau2 = tau_ff + kp * (q2r - q2) + kv * (q2dr - q2d)
+    assert tau_bkx == pytest.approx(-(tau2 + 34.3), rel=1e-9, abs=1e-6)
+    back = M.acrobot_command(terms, c)
+    assert back == pytest.approx((tau_ff, q2r, q2dr, kp, kv), rel=1e-12, abs=1e-9)
+
+
+@settings(max_examples=200, deadline=None)
+@given(tau_ff=st.floats(-1e6, 1e6), q2r=st.floats(-10, 10), q2dr=st.floats(-1e3, 1e3),
+       kp=st.floats(-1e5, 1e5), kv=st.floats(-1e4, 1e4))
+def test_the_command_never_leaves_the_urdf_limits(tau_ff, q2r, q2dr, kp, kv):
+    c = M.waist_command(TERMS, tau_ff, q2r, q2dr, kp, kv)
+    assert TERMS.waist_lower <= c.position <= TERMS.waist_upper
+    assert abs(c.effort) <= TERMS.waist_effort
+    assert abs(c.velocity) <= TERMS.waist_velocity
+    assert c.stiffness >= 0 and c.damping >= 0
+    assert all(math.isfinite(v) for v in c.to_list())
+
+
+def test_hold_is_measured_position_no_velocity_no_effort_damping_only():
+    h = M.hold_command(0.2, 668.0, TERMS)
+    assert h.to_list() == [0.2, 0.0, 0.0, 0.0, 668.0]
+    assert M.hold_command(2.0, 1.0, TERMS).position == TERMS.waist_upper  # clipped to the range
+    assert M.hold_command(math.nan, 1.0, TERMS).position == TERMS.waist_posture  # never NaN
+
+
+# ------------------------------------------------------------------ validation
+
+
+def test_joint_state_validation():
+    names = ["l_leg_akx", "r_leg_akx", "back_bkx"]
+    s = L.joint_sample(TERMS, 5, names, [0.0, 0.1, -0.2], [0.0, 0.3, 0.4])
+    assert (s.akx, s.akx_dot, s.bkx, s.bkx_dot) == (0.1, 0.3, -0.2, 0.4)
+    bad = [
+        (["r_leg_akx"], [0.1], [0.0], "lacks back_bkx"),
+        (names, [0.0, math.nan, 0.0], [0.0] * 3, "not finite"),
+        (names, [0.0, 0.0, 3.2], [0.0] * 3, r"beyond \+-pi"),
+        (names, [0.0, 0.0, 0.0], [0.0, math.inf, 0.0], "not finite"),
+        (names, [0.0, 0.0, 0.0], [], "velocities"),
+        (names, [0.0, 0.0], [0.0] * 3, "positions"),
+    ]
+    for n, p, v, why in bad:
+        with pytest.raises(L.Rejected, match=why):
+            L.joint_sample(TERMS, 5, n, p, v)
+
+
+def test_imu_validation():
+    assert L.imu_sample(1, (1.0, 0.0, 0.0, 0.0), (0.1, 0.0, 0.0)).quat == (1.0, 0.0, 0.0, 0.0)
+    with pytest.raises(L.Rejected, match="not a unit quaternion"):
+        L.imu_sample(1, (0.9, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    with pytest.raises(L.Rejected, match="not finite"):
+        L.imu_sample(1, (math.nan, 0.0, 0.0, 1.0), (0.0, 0.0, 0.0))
+    with pytest.raises(L.Rejected, match="not finite"):
+        L.imu_sample(1, (1.0, 0.0, 0.0, 0.0), (0.0, math.nan, 0.0))
+
+
+def test_measured_state_from_either_source_agrees_on_a_flat_foot():
+    t = TERMS
+    j = M.joint_angles(t, 0.02, 0.1, 0.3, -0.2)
+    names = list(j)
+    js = L.joint_sample(t, 7, names, [j[n][0] for n in names], [j[n][1] for n in names])
+    theta = 0.02 + t.posture_offset
+    imu = L.imu_sample(7, M.lean_quaternion(theta, t.imu_reference), (-0.3, 0.0, 0.0))
+    a = L.measured_state(t, js, imu, "imu")
+    b = L.measured_state(t, js, None, "ankle")
+    assert a == pytest.approx(b, abs=1e-12)
+    assert b == pytest.approx((0.02, 0.1, 0.3, -0.2), abs=1e-12)
+    with pytest.raises(L.Rejected, match="no /imu/data"):
+        L.measured_state(t, js, None, "imu")
+
+
+# ------------------------------------------------------------------ pairing, watchdog, staleness
+
+
+def _j(stamp):
+    return L.JointSample(stamp, 0.0, 0.0, 0.0, 0.0)
+
+
+def _i(stamp):
+    return L.ImuSample(stamp, (1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+
+
+def test_pairing_by_stamp():
+    p = L.StampPairer()
+    assert p.add_joints(_j(10)) is None  # waits for its Imu
+    pair = p.add_imu(_i(10))
+    assert pair is not None and pair[0].stamp == pair[1].stamp == 10
+    assert p.add_imu(_i(10)) is None  # the same pair is handed out once
+    assert p.add_imu(_i(20)) is None and p.add_joints(_j(20)) is not None  # either order
+    assert p.add_joints(_j(30)) is None and p.add_joints(_j(40)) is None and p.add_imu(_i(40)) is not None
+    assert p.drifted == 1  # a JointState overtook its Imu
+    q = L.StampPairer(tolerance_ns=5)
+    q.add_joints(_j(100))
+    assert q.add_imu(_i(103)) is not None
+    ankle = L.StampPairer(need_imu=False)
+    assert ankle.add_joints(_j(1)) is not None and ankle.add_joints(_j(1)) is None
+
+
+def test_watchdog_and_staleness():
+    w = L.Watchdog(timeout=0.02)
+    assert w.check(0.0) == "no state received yet"
+    w.fresh(1.0)
+    assert w.check(1.019) is None
+    assert "no fresh state for 21 ms" in w.check(1.021)
+    w.rejected("back_bkx position nan is not finite")
+    assert "not finite" in w.check(1.0)
+    w.fresh(1.1)
+    assert w.check(1.1) is None
+    ns = L.NS
+    assert L.stale_reason(2 * ns, 2 * ns + 10**6, 0.02, -1) is None
+    assert "ms old" in L.stale_reason(2 * ns, 3 * ns, 0.02, -1)
+    assert "not newer" in L.stale_reason(2 * ns, 2 * ns, 0.02, 2 * ns)
+
+
+def test_percentiles_nearest_rank():
+    p = L.percentiles(list(range(1, 101)))
+    assert (p["p50"], p["p99"], p["max"]) == (50, 99, 100)
+    assert math.isnan(L.percentiles([])["p50"])
+
+
+# ------------------------------------------------------------------ params file terms
+
+
+def test_robot_terms_neutral_without_identification(tmp_path):
+    assert load_robot_terms("seed-example") == RobotTerms()
+    f = tmp_path / "p.toml"
+    f.write_text("[acrobot]\nm1 = 1\nm2 = 1\nL1 = 1\nLc1 = 0.5\nLc2 = 0.5\nIc1 = 0.1\nIc2 = 0.1\n")
+    t = load_robot_terms(str(f))
+    assert (t.posture_offset, t.waist_gravity_ff, t.waist_posture) == (0.0, 0.0, 0.0)
+    f.write_text(f.read_text() + "[identification]\nposture_offset = 0.1\nimu_reference = [0.9, 0, 0, 0]\n")
+    with pytest.raises(ParameterError, match="unit quaternion"):
+        load_robot_terms(str(f))
+
+
+def test_identify_writes_the_feed_forward_and_posture_the_node_reads(atlas_urdf, tmp_path):
+    out = tmp_path / "v5.toml"
+    r = run_main("identify", "--urdf", atlas_urdf, "--out", out)
+    assert r.returncode == 0, r.stderr
+    t = load_robot_terms(str(out))
+    assert t.waist_gravity_ff == pytest.approx(34.3, abs=0.05)  # docs/atlas.md: 34.3 N m for v5
+    assert t.posture_offset == pytest.approx(-0.0971, abs=1e-3)
+    assert t.posture["l_leg_kny"] == pytest.approx(1.0)  # the swing-leg lift
+    assert (t.waist_lower, t.waist_upper, t.waist_effort) == (-0.523599, 0.523599, 300.0)
+    assert t.imu_link == "pelvis" and t.imu_reference == pytest.approx((1.0, 0.0, 0.0, 0.0))
+
+
+# ------------------------------------------------------------------ the command line, before any node
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["controller", "--params", "seed-example", "--rate", "-5"], "--rate"),
+    (["controller", "--params", "seed-example", "--rate", "100", "--period", "0.01"], "--period"),
+    (["controller", "--params", "seed-example", "--lean-source", "foot"], "--lean-source"),
+    (["controller", "--params", "seed-example", "--timeout", "0"], "--timeout"),
+    (["controller", "--params", "seed-example", "--timeout", "nan"], "--timeout"),
+    (["controller", "--params", "seed-example", "--imu-topic", "imu data"], "--imu-topic"),
+    (["controller", "--params", "nope.toml"], "nope.toml"),
+    (["controller", "--params", "seed-example", "--controller", "nope"], "nope"),
+    (["controller", "--params", "seed-example", "--stance", "middle"], "middle"),
+    (["sim", "--params", "seed-example", "--push", "3"], "--push"),
+    (["sim", "--params", "seed-example", "--lean", "0.5"], "--lean"),
+    (["sim", "--params", "seed-example", "--duration", "-1"], "--duration"),
+    (["sim", "--params", "seed-example", "--out", "x.csv"], "--out"),
+    (["demo", "--lean-source", "x"], "--lean-source"),
+    (["demo", "--domain-id", "999"], "--domain-id"),
+])
+def test_bad_parameters_exit_2_with_one_line(argv, word):
+    r = run_main("ros", *argv)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and word in lines[0] and "Traceback" not in r.stderr
+
+
+def test_without_the_wheels_the_command_says_how_to_install(monkeypatch):
+    import atlas_balance.ros as R
+
+    monkeypatch.setattr(R, "find_rclpy", lambda: None)
+    r = run_main("ros", "controller", "--params", "seed-example")
+    assert r.returncode == 2
+    assert r.stderr.strip() == f"atlas-balance: error: this needs the ROS 2 Python wheels (rclpy): install them with {R.INSTALL_LINE}"
+
+
+def test_library_path_of_the_wheels(tmp_path, monkeypatch):
+    """The folders the bootstrapper would add; a process that lacks them is re-executed with
+    them (here: a library caller gets the variable to set instead)."""
+    import atlas_balance.ros as R
+
+    site = tmp_path / "lib" / "python3.11" / "site-packages"
+    (site / "ros_rcl.libs").mkdir(parents=True)
+    (site / "numpy.libs").mkdir()
+    dirs = R.library_dirs(site)
+    assert str((site / "ros_rcl.libs").resolve()) in dirs and str((tmp_path / "lib").resolve()) in dirs
+    assert not any("numpy.libs" in d for d in dirs)
+    env = R.ros_environment(site, {"LD_LIBRARY_PATH": "/x"})
+    assert env["LD_LIBRARY_PATH"].split(":")[-1] == "/x" and not R.missing_library_dirs(site, env)
+    iso = R.isolated_environment(42, {"ROS_LOCALHOST_ONLY": "1"})
+    assert iso["ROS_DOMAIN_ID"] == "42" and iso["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert "ROS_LOCALHOST_ONLY" not in iso
+    monkeypatch.setattr(R, "find_rclpy", lambda: site)
+    monkeypatch.setenv("LD_LIBRARY_PATH", "")
+    monkeypatch.setattr(R, "_is_our_process", lambda: False)
+    with pytest.raises(R.RosMissingError, match="LD_LIBRARY_PATH="):
+        R.ensure_ros_environment()
+
+
+def test_rclpy_is_imported_only_by_the_node_modules():
+    import subprocess
+    import sys
+
+    code = ("import sys, atlas_balance.ros, atlas_balance.ros.mapping, atlas_balance.ros.logic, "
+            "atlas_balance.ros.plants, atlas_balance.cli.ros_cmd; print('rclpy' in sys.modules)")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.stdout.strip() == "False", r.stderr
