@@ -1,0 +1,94 @@
+"""A stand-in robot and command recorder for the ROS tests (run as its own process, on the
+test's domain): ``listen S`` records every command for S seconds; ``feed`` publishes
+/joint_states and /imu/data at 200 Hz with wall-clock stamps through phases (good states, one
+NaN state, one stale state, silence) and records the commands arriving in each phase. Prints
+one JSON object."""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+from std_msgs.msg import Float64MultiArray
+
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
+CMD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
+
+
+class Probe(Node):
+    def __init__(self):
+        super().__init__("atlas_balance_probe")
+        self.phase = "start"
+        self.log = []
+        self.create_subscription(Float64MultiArray, "/back_bkx_controller/commands", self.on_cmd, CMD_QOS)
+        self.js = self.create_publisher(JointState, "/joint_states", STATE_QOS)
+        self.imu = self.create_publisher(Imu, "/imu/data", STATE_QOS)
+
+    def on_cmd(self, msg):
+        label = msg.layout.dim[0].label if msg.layout.dim else ""
+        self.log.append({"t": time.monotonic(), "phase": self.phase, "label": label, "data": list(msg.data)})
+
+    def state(self, stamp_ns, bkx=0.0, lean=0.0):
+        sec, ns = divmod(stamp_ns, 10**9)
+        j = JointState()
+        j.header.stamp.sec, j.header.stamp.nanosec = sec, ns
+        j.name = ["r_leg_akx", "back_bkx"]
+        j.position = [lean, bkx]
+        j.velocity = [0.0, 0.0]
+        i = Imu()
+        i.header.stamp = j.header.stamp
+        i.orientation.w, i.orientation.x = math.cos(-lean / 2), math.sin(-lean / 2)
+        self.js.publish(j)
+        self.imu.publish(i)
+
+
+def spin_for(node, seconds, every=None, publish=None):
+    end = time.monotonic() + seconds
+    nxt = time.monotonic()
+    while time.monotonic() < end:
+        if publish is not None and time.monotonic() >= nxt:
+            publish()
+            nxt += every
+        rclpy.spin_once(node, timeout_sec=0.002)
+
+
+def main():
+    rclpy.init()
+    node = Probe()
+    mode = sys.argv[1]
+    if mode == "listen":
+        spin_for(node, float(sys.argv[2]))
+    else:
+        # wait until the controller is there (its subscription and its command publisher)
+        end = time.monotonic() + 60
+        while (node.js.get_subscription_count() == 0 or node.count_publishers("/back_bkx_controller/commands") == 0) \
+                and time.monotonic() < end:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
+        node.phase = "good"
+        spin_for(node, 1.0, 0.005, good)
+        node.phase = "nan"
+        node.state(time.time_ns(), math.nan, 0.005)
+        spin_for(node, 0.1)
+        node.phase = "good2"
+        spin_for(node, 0.5, 0.005, good)
+        node.phase = "stale"
+        node.state(time.time_ns() - 10**9, 0.01, 0.005)
+        spin_for(node, 0.1)
+        node.phase = "good3"
+        spin_for(node, 0.5, 0.005, good)
+        node.phase = "silence"
+        spin_for(node, 1.0)
+    print(json.dumps({"commands": node.log}))
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    main()

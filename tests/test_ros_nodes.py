@@ -1,0 +1,167 @@
+"""Both nodes as real processes over a real DDS bus (loopback, each test on its own ROS domain):
+lockstep equality with the in-process run on the acrobot; the 3D Atlas balancing from 0.01 rad;
+the watchdog (the simulator killed mid-run, NaN and stale states); bad parameters of a real
+process. Skipped, with the reason, without the ROS 2 wheels (CI has them: the ``ros`` extra is in
+``[test]``)."""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import atlas_balance as ab
+from atlas_balance.ros import find_rclpy, isolated_environment
+
+pytestmark = pytest.mark.skipif(find_rclpy() is None,
+                                reason="the ROS 2 wheels are not installed (pip install 'atlas-balance[ros]')")
+
+HERE = Path(__file__).resolve().parent
+PY = [sys.executable, "-m", "atlas_balance", "ros"]
+_rng = random.Random(os.getpid())
+
+
+def ros_env():
+    """A domain of its own for each test (1..200), discovery on this machine only."""
+    env = isolated_environment(_rng.randint(1, 200))
+    env["PYTHONPATH"] = os.pathsep.join([str(HERE.parent)] + [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p])
+    return env
+
+
+def stop(proc, sig=signal.SIGTERM, timeout=20):
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        return proc.communicate()
+
+
+def test_lockstep_over_ros_equals_the_in_process_run(tmp_path):
+    out = tmp_path / "run.npz"
+    r = subprocess.run(PY + ["demo", "--lockstep", "--duration", "0.5", "--out", str(out), "--json"],
+                       env=ros_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    p = ab.AcrobotParams.seed_example()
+    ref = ab.simulate(p, ab.make_controller("sliding-pd", p), x0=(0.05, 0, 0, 0), duration=0.5)
+    run = np.load(out)
+    assert rep["status"] == ref.status
+    assert run["q"].shape == ref.q.shape
+    assert np.max(np.abs(run["q"] - ref.q)) <= 1e-9 and np.max(np.abs(run["qd"] - ref.qd)) <= 1e-9
+    assert rep["holds_received"] == 0 and rep["commands_received"] >= 501
+    assert rep["latency_ms"]["p50"] > 0
+
+
+@pytest.mark.slow
+def test_3d_atlas_balances_from_a_lean_over_ros(atlas_urdf, mujoco, tmp_path):
+    """Lockstep over ROS with the pelvis IMU, against the in-process 3D loop measuring q1 the
+    same way: the same status and trajectories within 1e-6 rad."""
+    out = tmp_path / "atlas.npz"
+    r = subprocess.run(PY + ["demo", "--urdf", str(atlas_urdf), "--lockstep", "--lean", "0.01", "--duration", "6",
+                             "--out", str(out), "--json"], env=ros_env(), capture_output=True, text=True, timeout=900)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["status"] == "balanced", rep
+    from atlas_balance.atlas.sim import AtlasBalance
+
+    ref = AtlasBalance(atlas_urdf).run("sliding-pd", lean=0.01, duration=6.0, lean_source="imu")
+    assert ref.status == "balanced"
+    run = np.load(out)
+    n = min(len(ref.t), len(run["t"]))
+    assert np.max(np.abs(run["q"][:n] - ref.q[:n])) < 1e-6
+
+
+def test_watchdog_holds_when_the_simulator_dies():
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--use-sim-time", "--period", "0.001",
+                                  "--timeout", "0.05"], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    sim = subprocess.Popen(PY + ["sim", "--params", "seed-example", "--duration", "60"], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    probe = None
+    try:
+        probe = subprocess.Popen([sys.executable, str(HERE / "ros_probe.py"), "listen", "60"], env=env,
+                                 stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # wait for the loop to run: the controller logs once a second
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            time.sleep(1.0)
+            if sim.poll() is not None:
+                break
+            if _running(ctrl):
+                break
+        time.sleep(1.0)
+        sim.kill()  # mid-run, no goodbye
+        sim.communicate()
+        time.sleep(1.0)
+        p_out, _ = stop(probe, signal.SIGINT)
+    finally:
+        if sim.poll() is None:
+            sim.kill()
+        c_out, c_err = stop(ctrl)
+    cmds = json.loads(p_out)["commands"] if p_out.strip().startswith("{") else _lines_json(p_out)
+    assert any(c["label"].startswith("stamp=") for c in cmds), "the loop never ran"
+    tail = cmds[-5:]
+    assert tail and all(c["label"] == "hold" for c in tail)
+    for c in tail:
+        pos, vel, eff, kp, kv = c["data"]
+        assert (vel, eff, kp) == (0.0, 0.0, 0.0) and kv > 0
+    assert "holding back_bkx: no fresh state" in c_err
+
+
+def _lines_json(text):
+    raise AssertionError(f"the probe printed no JSON: {text[-500:]!r}")
+
+
+def _running(ctrl) -> bool:
+    """Whether the controller has logged a 'running' report (non-blocking read of stderr)."""
+    import select
+
+    r, _, _ = select.select([ctrl.stderr], [], [], 0)
+    if r:
+        line = ctrl.stderr.readline()
+        _running.seen = getattr(_running, "seen", "") + line
+    return "running:" in getattr(_running, "seen", "")
+
+
+def test_nan_and_stale_states_are_answered_with_holds_and_a_warning():
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--period", "0.005", "--timeout", "0.2"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(HERE / "ros_probe.py"), "feed"], env=env, capture_output=True,
+                               text=True, timeout=180)
+    finally:
+        _, c_err = stop(ctrl)
+    assert probe.returncode == 0, probe.stderr
+    cmds = json.loads(probe.stdout)["commands"]
+    by = {}
+    for c in cmds:
+        by.setdefault(c["phase"], []).append(c)
+    assert any(c["label"].startswith("stamp=") for c in by.get("good", [])), "no command for good states"
+    for phase, warning in (("nan", "back_bkx position nan is not finite"), ("stale", "ms old")):
+        holds = [c for c in by.get(phase, []) if c["label"] == "hold"]
+        assert holds, f"no hold after the {phase} state"
+        assert holds[0]["data"][1:4] == [0.0, 0.0, 0.0] and holds[0]["data"][4] > 0
+        assert holds[0]["data"][0] == pytest.approx(0.01)  # the last measured back_bkx
+        assert warning in c_err
+    # good states again: the controller resumes (reset from the measured state)
+    assert any(c["label"].startswith("stamp=") for c in by.get("good3", []))
+    silence = by.get("silence", [])
+    assert silence and silence[-1]["label"] == "hold" and "no fresh state" in c_err
+
+
+def test_bad_parameters_of_a_real_process_exit_2_with_one_line():
+    r = subprocess.run(PY + ["controller", "--params", "seed-example", "--rate", "0"], env=ros_env(),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == ["atlas-balance: error: --rate '0' must be > 0"]
