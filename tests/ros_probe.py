@@ -48,10 +48,13 @@ class Probe(Node):
         self.imu.publish(i)
 
 
+STOP = []
+
+
 def spin_for(node, seconds, every=None, publish=None):
     end = time.monotonic() + seconds
     nxt = time.monotonic()
-    while time.monotonic() < end:
+    while time.monotonic() < end and not STOP:
         if publish is not None and time.monotonic() >= nxt:
             publish()
             nxt += every
@@ -59,7 +62,11 @@ def spin_for(node, seconds, every=None, publish=None):
 
 
 def main():
-    rclpy.init()
+    import signal
+
+    rclpy.init(signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    for sig in (signal.SIGINT, signal.SIGTERM):  # stop listening, print what was recorded
+        signal.signal(sig, lambda *_: STOP.append(1))
     node = Probe()
     mode = sys.argv[1]
     if mode == "listen":

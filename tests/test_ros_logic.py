@@ -208,9 +208,11 @@ def test_watchdog_and_staleness():
     w.fresh(1.1)
     assert w.check(1.1) is None
     ns = L.NS
-    assert L.stale_reason(2 * ns, 2 * ns + 10**6, 0.02, -1) is None
-    assert "ms old" in L.stale_reason(2 * ns, 3 * ns, 0.02, -1)
-    assert "not newer" in L.stale_reason(2 * ns, 2 * ns, 0.02, 2 * ns)
+    assert L.stamp_check(2 * ns, 2 * ns + 10**6, 0.02, -1) is None
+    assert "ms old" in L.stamp_check(2 * ns, 3 * ns, 0.02, -1)
+    assert L.stamp_check(2 * ns, 2 * ns, 0.02, 2 * ns) == L.REPEAT  # answered again, not a second call
+    assert "older than the last one" in L.stamp_check(ns, 2 * ns, 0.02, 2 * ns)
+    assert L.stamp_check(3 * ns, 2 * ns, 0.02, 2 * ns) is None  # ahead of the node clock (sim time): fresh
 
 
 def test_percentiles_nearest_rank():

@@ -148,7 +148,7 @@ def test_nan_and_stale_states_are_answered_with_holds_and_a_warning():
     for c in cmds:
         by.setdefault(c["phase"], []).append(c)
     assert any(c["label"].startswith("stamp=") for c in by.get("good", [])), "no command for good states"
-    for phase, warning in (("nan", "back_bkx position nan is not finite"), ("stale", "ms old")):
+    for phase, warning in (("nan", "back_bkx position nan is not finite"), ("stale", "older than")):
         holds = [c for c in by.get(phase, []) if c["label"] == "hold"]
         assert holds, f"no hold after the {phase} state"
         assert holds[0]["data"][1:4] == [0.0, 0.0, 0.0] and holds[0]["data"][4] > 0

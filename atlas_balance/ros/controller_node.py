@@ -96,6 +96,7 @@ class ControllerNode(LifecycleNode):
         self.pending = None  # latest pair (timer mode)
         self.arrival = 0.0
         self.last_state = None
+        self.last_cmd: WaistCommand | None = None
         self.warned: dict[str, float] = {}
         self.t_report = time.monotonic()
         self.pub = None
@@ -147,7 +148,8 @@ class ControllerNode(LifecycleNode):
                     self.last_bkx = float(v)
             return self._reject(exc.reason)
         self.last_bkx = s.bkx
-        self._offer(self.pairer.add_joints(s))
+        if self._stamp_ok(stamp):
+            self._offer(self.pairer.add_joints(s))
 
     def on_imu(self, msg: Imu) -> None:
         self.arrival = time.monotonic()
@@ -157,16 +159,27 @@ class ControllerNode(LifecycleNode):
             s = L.imu_sample(stamp, (o.w, o.x, o.y, o.z), (w.x, w.y, w.z))
         except L.Rejected as exc:
             return self._reject(exc.reason)
-        self._offer(self.pairer.add_imu(s))
+        if self._stamp_ok(stamp):
+            self._offer(self.pairer.add_imu(s))
+
+    def _stamp_ok(self, stamp: int) -> bool:
+        """Fresh: pair it. A repeat of the state answered last: the same answer again. Stale: hold."""
+        why = L.stamp_check(stamp, self._now_ns(), self.max_age, self.last_used)
+        if why is None:
+            return True
+        if why == L.REPEAT:  # a re-sent state (its answer lost): alive, and answered the same way
+            if self.last_cmd is not None and self.active:
+                self.watchdog.fresh(time.monotonic())
+                self._publish(self.last_cmd, stamp)
+        else:
+            self._reject(why)
+        return False
 
     def _offer(self, pair) -> None:
         if pair is None:
             return
         joints, imu = pair
         stamp = max(joints.stamp, imu.stamp) if imu is not None else joints.stamp
-        why = L.stale_reason(stamp, self._now_ns(), self.max_age, self.last_used)
-        if why is not None:
-            return self._reject(why)
         try:
             x = L.measured_state(self.terms, joints, imu, self.cfg.lean_source)
         except L.Rejected as exc:
@@ -214,6 +227,7 @@ class ControllerNode(LifecycleNode):
         tau_ff, q2r, q2dr, kp, kv = self.cmdv[:5].tolist()
         cmd = waist_command(self.terms, tau_ff, q2r, q2dr, kp, kv, self.cfg.feed_forward)
         self._publish(cmd, stamp)
+        self.last_cmd = cmd
         self.last_state = x
         self.stats.commands += 1
         self.totals["commands"] += 1
@@ -222,14 +236,16 @@ class ControllerNode(LifecycleNode):
     def _hold(self, reason: str, warn: bool = True) -> None:
         if not self.active:
             return
+        self.last_cmd = None  # a repeat of an answered state after a hold is not answered again
         if self.armed:
             self.armed = False  # the controller restarts from the measured state when states resume
         self._publish(hold_command(self.last_bkx, self.cfg.hold_damping, self.terms), None)
         self.stats.holds += 1
         self.totals["holds"] += 1
         now = time.monotonic()
-        if warn and now - self.warned.get(reason, -math.inf) > 1.0:
-            self.warned[reason] = now
+        key = reason.split(" for ")[0].split(" position ")[0]  # one warning a second per kind of reason
+        if warn and now - self.warned.get(key, -math.inf) > 1.0:
+            self.warned[key] = now
             self.get_logger().warning(f"holding back_bkx: {reason}")
 
     def on_watchdog(self) -> None:

@@ -192,12 +192,20 @@ class Watchdog:
         return None
 
 
-def stale_reason(stamp_ns_: int, now_ns: int, max_age: float, last_stamp: int) -> str | None:
-    """Why a state with header stamp ``stamp_ns_`` is stale at node time ``now_ns``: older than
-    ``max_age`` seconds, or not newer than the last state used (None: fresh)."""
-    if stamp_ns_ <= last_stamp:
-        return f"state stamp {stamp_ns_ / NS:.6f} s is not newer than the last one ({last_stamp / NS:.6f} s)"
-    age = (now_ns - stamp_ns_) / NS
+#: stamp_check's answer for a state already answered (a simulator's re-sent state)
+REPEAT = "repeat"
+
+
+def stamp_check(stamp: int, now_ns: int, max_age: float, last_used: int) -> str | None:
+    """What to do with a state stamped ``stamp`` [ns] arriving at node time ``now_ns``: None
+    (fresh: use it), REPEAT (the stamp of the state answered last: answer it again, without
+    calling the controller twice), or why it is stale (hold): older than the last state used
+    (out of order), or older than ``max_age`` seconds by the node clock."""
+    if stamp == last_used:
+        return REPEAT
+    if stamp < last_used:
+        return f"state stamp {stamp / NS:.6f} s is older than the last one used ({last_used / NS:.6f} s)"
+    age = (now_ns - stamp) / NS
     if age > max_age:
         return f"state is {age * 1e3:.1f} ms old (older than {max_age * 1e3:g} ms)"
     return None
