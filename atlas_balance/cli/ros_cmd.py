@@ -54,6 +54,9 @@ def register(sub) -> None:
                                                             "activates the node")
     c.add_argument("--no-feed-forward", action="store_true", help="leave out the params file's waist gravity feed-forward")
     c.add_argument("--duration", type=str, default=None, metavar="S", help="stop after this long (default: run until stopped)")
+    c.add_argument("--io", default="waitset", metavar="waitset|executor|single",
+                   help="how the states are waited for: rclpy's wait set alone (default, fastest), an executor of "
+                        "the io node, or one executor for everything (benchmarks/bench_ros.py)")
     c.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
     c.add_argument("--imu-topic", default="/imu/data", metavar="TOPIC")
     c.add_argument("--command-topic", default="/back_bkx_controller/commands", metavar="TOPIC")
@@ -75,6 +78,9 @@ def register(sub) -> None:
     _sim_args(d)
     d.add_argument("--lean-source", default="imu", metavar="imu|ankle")
     d.add_argument("--domain-id", type=int, default=None, metavar="N", help="ROS domain (default: a random one in 1..200)")
+    d.add_argument("--timeout", type=str, default=None, metavar="S",
+                   help="the controller's watchdog timeout (default 0.02 s; 1 s with --lockstep, where sim time "
+                        "stops while the simulator waits)")
     d.add_argument("--json", action="store_true", help="print the report as one JSON object")
     add_controller_args(d, names())
     d.set_defaults(func=run_demo_cmd)
@@ -95,6 +101,9 @@ def _sim_args(s) -> None:
     s.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE")
     s.add_argument("--lift", type=float, default=SWING_LIFT, metavar="RAD")
     s.add_argument("--out", metavar="FILE.npz", help="save the simulated trajectory (t, q, qd)")
+    s.add_argument("--io", default="waitset", metavar="waitset|executor",
+                   help="how commands are waited for (and, in demo, the controller's states; executor: rclpy's "
+                        "plain executors everywhere)")
 
 
 def _no_node(p) -> int:
@@ -134,6 +143,8 @@ def controller_setup(args):
 
     if args.lean_source not in LEAN_SOURCES:
         raise UsageError(f"--lean-source {args.lean_source!r} must be imu or ankle")
+    if args.io not in ("waitset", "executor", "single"):
+        raise UsageError(f"--io {args.io!r} must be waitset, executor or single")
     rate = _num("--rate", args.rate, positive=True)
     if rate is not None and rate > 10000:
         raise UsageError(f"--rate {args.rate!r} must be at most 10000 Hz")
@@ -189,7 +200,7 @@ def run_controller_cmd(args) -> int:
     ensure_ros_environment()
     from ..ros.controller_node import run_controller
 
-    totals = run_controller(*setup)
+    totals = run_controller(*setup, io=args.io)
     print_json({"controller": setup[4], **totals})
     return 0
 
@@ -201,6 +212,8 @@ def sim_setup(args):
     """(plant factory, duration, lockstep, resend) with every flag checked."""
     if args.stance not in STANCES:
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
+    if args.io not in ("waitset", "executor"):
+        raise UsageError(f"--io {args.io!r} must be waitset or executor")
     duration = _num("--duration", args.duration, positive=True)
     if duration > 600:
         raise UsageError(f"--duration {args.duration!r} must be in (0, 600] s")
@@ -266,7 +279,7 @@ def run_sim_cmd(args) -> int:
 
     plant = make()
     try:
-        summary = run_sim(plant, duration, lockstep, resend=resend, after=0.3)
+        summary = run_sim(plant, duration, lockstep, resend=resend, after=0.3, io=args.io)
     except NoAnswer as exc:
         raise UsageError(f"the controller did not answer: {exc}") from None
     summary.update({"lean": lean, "push": push, "plant": type(plant).__name__})
@@ -303,6 +316,9 @@ def run_demo_cmd(args) -> int:
     if args.domain_id is not None and not 0 <= args.domain_id <= 200:
         raise UsageError(f"--domain-id {args.domain_id!r} must be in 0..200")
     sim_setup(args)  # every simulator flag checked here, before any process starts
+    timeout = _num("--timeout", args.timeout, positive=True)
+    if timeout is not None and timeout > 10:
+        raise UsageError(f"--timeout {args.timeout!r} must be at most 10 s")
     gains = gains_from_args(args.controller, args)
     if ":" not in args.controller:
         get_controller(args.controller, names())
@@ -319,12 +335,15 @@ def run_demo_cmd(args) -> int:
         else:
             params_file = args.params or "seed-example"
         ctrl_cmd = py + ["controller", "--params", params_file, "--controller", args.controller,
-                         "--lean-source", args.lean_source, "--use-sim-time", "--period", "0.001"]
-        if args.lockstep:
+                         "--lean-source", args.lean_source, "--use-sim-time", "--period", "0.001",
+                         "--io", "single" if args.io == "executor" else "waitset"]
+        if timeout is not None:
+            ctrl_cmd += ["--timeout", str(timeout)]
+        elif args.lockstep:
             ctrl_cmd += ["--timeout", "1.0"]  # sim time stops while the simulator waits: no hold meanwhile
         for k, v in gains.items():
             ctrl_cmd += [f"{gain_flag(k)}={','.join(map(str, v)) if isinstance(v, tuple) else v}"]
-        sim_cmd = py + ["sim", "--json", "--duration", args.duration, "--resend", args.resend]
+        sim_cmd = py + ["sim", "--json", "--duration", args.duration, "--resend", args.resend, "--io", args.io]
         sim_cmd += ["--urdf", args.urdf, "--stance", args.stance, "--posture", args.posture, "--lift", str(args.lift)] \
             if args.urdf else ["--params", params_file]
         for flag in ("lean", "push", "out"):

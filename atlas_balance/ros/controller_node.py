@@ -31,6 +31,7 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..model.params import AcrobotParams, RobotTerms
 from . import logic as L
+from .fastio import SubscriptionWaiter
 from .mapping import WaistCommand, hold_command, waist_command
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
@@ -100,16 +101,21 @@ class ControllerNode(LifecycleNode):
         self.warned: dict[str, float] = {}
         self.t_report = time.monotonic()
         self.pub = None
+        self.io = None
+        self.hot = []
 
     # --- lifecycle ------------------------------------------------------------------
     def on_configure(self, state) -> TransitionCallbackReturn:
+        """The hot path lives on a plain node of its own (``io``: the two state subscriptions and
+        the command publisher, nothing else), so it can be waited on apart from this node's
+        services (fastio); what it publishes is gated by this node's lifecycle state."""
         c = self.cfg
-        self.pub = self.create_lifecycle_publisher(Float64MultiArray, c.command_topic, COMMAND_QOS)
-        self.create_subscription(JointState, c.joint_states_topic, self.on_joints, STATE_QOS)
+        self.io = rclpy.create_node(NODE_NAME + "_io", context=self.context, start_parameter_services=False,
+                                    enable_rosout=False)
+        self.pub = self.io.create_publisher(Float64MultiArray, c.command_topic, COMMAND_QOS)
+        self.hot = [self.io.create_subscription(JointState, c.joint_states_topic, self.on_joints, STATE_QOS)]
         if c.lean_source == "imu":
-            self.create_subscription(Imu, c.imu_topic, self.on_imu, STATE_QOS)
-        self.create_timer(c.timeout / 2, self.on_watchdog, clock=self.steady)
-        self.create_timer(1.0, self.on_report, clock=self.steady)
+            self.hot.append(self.io.create_subscription(Imu, c.imu_topic, self.on_imu, STATE_QOS))
         if c.rate is not None:
             self.create_timer(1.0 / c.rate, self.on_timer)  # the node clock: sim time with use_sim_time
         return TransitionCallbackReturn.SUCCESS
@@ -273,22 +279,64 @@ class ControllerNode(LifecycleNode):
             f"latency p50 {r['latency_p50_ms']:.3f} ms max {r['latency_max_ms']:.3f} ms{extra}{drift}")
 
 
-def run_controller(controller, params, terms, cfg: ControllerConfig, name: str) -> dict:
-    """Spin the node until SIGINT/SIGTERM (or ``cfg.duration``); returns its totals."""
+#: how often the lifecycle node's own executor (services, /clock, the --rate timer) is spun [s]
+SLOW_SPIN = 0.002
+IO_PATHS = ("waitset", "executor", "single")
+
+
+def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, io: str = "waitset") -> dict:
+    """Spin the node until SIGINT/SIGTERM (or ``cfg.duration``); returns its totals.
+
+    ``io``: how the state subscriptions are waited on: ``waitset`` (fastio, the default),
+    ``executor`` (a SingleThreadedExecutor of the io node alone) or ``single`` (one executor for
+    everything: rclpy's plain way, the slowest; benchmarks/bench_ros.py compares them). The
+    watchdog and the 1 Hz report are checked by this loop on the steady clock in every case."""
     rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = ControllerNode(controller, params, terms, cfg, name)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
+    fast = None
     try:
         node.trigger_configure()
+        if io == "waitset":
+            fast = SubscriptionWaiter(node.context, node.hot)
+            wait = fast.spin_once
+        elif io == "executor":
+            io_ex = SingleThreadedExecutor()
+            io_ex.add_node(node.io)
+            wait = io_ex.spin_once
+        else:
+            ex.add_node(node.io)
+            wait = None
         if not cfg.inactive:
             node.trigger_activate()
         end = time.monotonic() + cfg.duration if cfg.duration else math.inf
-        while rclpy.ok() and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.1)
+        next_dog = next_slow = next_report = time.monotonic()
+        dog = cfg.timeout / 2
+        while rclpy.ok():
+            now = time.monotonic()
+            if now >= end:
+                break
+            if wait is None:
+                ex.spin_once(timeout_sec=min(dog, 0.01))
+            else:
+                wait(min(dog, SLOW_SPIN))
+                if now >= next_slow:
+                    ex.spin_once(timeout_sec=0)
+                    next_slow = now + SLOW_SPIN
+            now = time.monotonic()
+            if now >= next_dog:
+                node.on_watchdog()
+                next_dog = now + dog
+            if now >= next_report:
+                if next_report > 0 and now > node.t_report + 0.5:
+                    node.on_report()
+                next_report = now + 1.0
     finally:
         totals = dict(node.totals)
         ex.shutdown()
+        if getattr(node, "io", None) is not None:
+            node.io.destroy_node()
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

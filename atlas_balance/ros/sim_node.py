@@ -27,7 +27,8 @@ from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
 from . import logic as L
-from .controller_node import COMMAND_QOS, parse_label
+from .controller_node import parse_label
+from .fastio import SubscriptionWaiter
 from .mapping import WaistCommand
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
@@ -40,12 +41,12 @@ NODE_NAME = "atlas_balance_sim"
 class SimNode(Node):
     def __init__(self, plant, command_topic="/back_bkx_controller/commands", joint_states_topic="/joint_states",
                  imu_topic="/imu/data"):
-        super().__init__(NODE_NAME)
+        super().__init__(NODE_NAME, start_parameter_services=False)
         self.plant = plant
         self.pub_js = self.create_publisher(JointState, joint_states_topic, STATE_QOS)
         self.pub_imu = self.create_publisher(Imu, imu_topic, STATE_QOS)
         self.pub_clock = self.create_publisher(Clock, "/clock", 10)
-        self.create_subscription(Float64MultiArray, command_topic, self.on_command, COMMAND_SUB_QOS)
+        self.cmd_sub = self.create_subscription(Float64MultiArray, command_topic, self.on_command, COMMAND_SUB_QOS)
         self.latest: WaistCommand | None = None
         self.latest_answers: int | None = None
         self.answers: dict[int, WaistCommand] = {}
@@ -102,12 +103,17 @@ class NoAnswer(RuntimeError):
 
 
 def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up: float = 10.0,
-            wait_for_controller: float = 20.0, after: float = 0.0) -> dict:
-    """Run ``plant`` for ``duration`` s of sim time over ROS; returns the run's report."""
+            wait_for_controller: float = 20.0, after: float = 0.0, io: str = "waitset") -> dict:
+    """Run ``plant`` for ``duration`` s of sim time over ROS; returns the run's report. ``io``:
+    ``waitset`` (fastio) or ``executor`` (rclpy's SingleThreadedExecutor) for the commands."""
     rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = SimNode(plant)
     ex = SingleThreadedExecutor()
-    ex.add_node(node)
+    if io == "waitset":
+        spin = SubscriptionWaiter(node.context, [node.cmd_sub]).spin_once
+    else:
+        ex.add_node(node)
+        spin = ex.spin_once
     dt = plant.dt
     n = int(round(duration / dt))
     missed = 0
@@ -117,7 +123,7 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
         # wait until the controller subscribes (discovery), so the first state is not lost
         end = time.monotonic() + wait_for_controller
         while node.pub_js.get_subscription_count() == 0 and time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
+            time.sleep(0.01)
         if node.pub_js.get_subscription_count() == 0:
             raise NoAnswer(f"no subscriber of /joint_states within {wait_for_controller:g} s")
         t_start = time.perf_counter()
@@ -128,7 +134,7 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
                 node.publish_state(stamp)
                 t_sent = last = time.monotonic()
                 while stamp not in node.answers:
-                    ex.spin_once(timeout_sec=resend / 4)
+                    spin(resend / 4)
                     now = time.monotonic()
                     if stamp in node.answers:
                         break
@@ -147,8 +153,8 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
                     left = target - time.perf_counter()
                     if left <= 0:
                         break
-                    ex.spin_once(timeout_sec=min(left, dt))
-                ex.spin_once(timeout_sec=0)
+                    spin(min(left, dt))
+                spin(0.0)
                 if k > 0 and (node.latest_answers is None or node.latest_answers < int(round((k - 1) * dt * L.NS))):
                     missed += 1
                 node.publish_state(stamp)
@@ -160,7 +166,7 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
         # let the controller's last commands (or holds) arrive
         end = time.monotonic() + after
         while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.01)
+            spin(0.01)
     finally:
         summary = plant.finish()
         ex.shutdown()
@@ -175,6 +181,6 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
         "latency_ms": {k: v * 1e3 for k, v in lat.items()},
         "missed_periods": missed, "wall_time": wall,
         "rate_hz": (summary["duration"] / dt) / wall if wall > 0 else math.nan,
-        "startup_s": t_start - wall0,
+        "startup_s": t_start - wall0, "io": io,
     })
     return summary
