@@ -48,7 +48,7 @@ def stop(proc, sig=signal.SIGTERM, timeout=20):
 
 def test_lockstep_over_ros_equals_the_in_process_run(tmp_path):
     out = tmp_path / "run.npz"
-    r = subprocess.run(PY + ["demo", "--lockstep", "--duration", "0.5", "--out", str(out), "--json"],
+    r = subprocess.run(PY + ["demo", "--lockstep", "--lean", "0.05", "--duration", "0.5", "--out", str(out), "--json"],
                        env=ros_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)

@@ -23,7 +23,7 @@ from .common import (
 )
 
 LEAN_SOURCES = ("imu", "ankle")
-DEMO_LEAN = {"acrobot": 0.05, "atlas": 0.01}  # rad: recovered by sliding-pd (README, docs/atlas.md)
+DEMO_LEAN = {"acrobot": 0.02, "atlas": 0.01}  # rad: recovered by sliding-pd also with a few ms of delay (docs/ros2.md)
 
 
 def register(sub) -> None:
@@ -54,9 +54,9 @@ def register(sub) -> None:
                                                             "activates the node")
     c.add_argument("--no-feed-forward", action="store_true", help="leave out the params file's waist gravity feed-forward")
     c.add_argument("--duration", type=str, default=None, metavar="S", help="stop after this long (default: run until stopped)")
-    c.add_argument("--io", default="waitset", metavar="waitset|executor|single",
-                   help="how the states are waited for: rclpy's wait set alone (default, fastest), an executor of "
-                        "the io node, or one executor for everything (benchmarks/bench_ros.py)")
+    c.add_argument("--io", default="waitset", metavar="waitset|executor",
+                   help="how the states are waited for: rclpy's wait set alone (default, fastest) or rclpy's "
+                        "executor (benchmarks/bench_ros.py)")
     c.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
     c.add_argument("--imu-topic", default="/imu/data", metavar="TOPIC")
     c.add_argument("--command-topic", default="/back_bkx_controller/commands", metavar="TOPIC")
@@ -90,7 +90,7 @@ def register(sub) -> None:
 def _sim_args(s) -> None:
     g = s.add_mutually_exclusive_group()
     g.add_argument("--lean", type=str, default=None, metavar="RAD",
-                   help="initial lean [rad] (+ = left; default 0.05 on the acrobot, 0.01 on the Atlas)")
+                   help="initial lean [rad] (+ = left; default 0.02 on the acrobot, 0.01 on the Atlas)")
     g.add_argument("--push", type=str, default=None, metavar="N*S", help="lateral impulse on the torso [N s] (3D only)")
     s.add_argument("--duration", type=str, default="4", metavar="S", help="simulated time [s] (default 4)")
     s.add_argument("--lockstep", action="store_true",
@@ -143,8 +143,8 @@ def controller_setup(args):
 
     if args.lean_source not in LEAN_SOURCES:
         raise UsageError(f"--lean-source {args.lean_source!r} must be imu or ankle")
-    if args.io not in ("waitset", "executor", "single"):
-        raise UsageError(f"--io {args.io!r} must be waitset, executor or single")
+    if args.io not in ("waitset", "executor"):
+        raise UsageError(f"--io {args.io!r} must be waitset or executor")
     rate = _num("--rate", args.rate, positive=True)
     if rate is not None and rate > 10000:
         raise UsageError(f"--rate {args.rate!r} must be at most 10000 Hz")
@@ -336,7 +336,7 @@ def run_demo_cmd(args) -> int:
             params_file = args.params or "seed-example"
         ctrl_cmd = py + ["controller", "--params", params_file, "--controller", args.controller,
                          "--lean-source", args.lean_source, "--use-sim-time", "--period", "0.001",
-                         "--io", "single" if args.io == "executor" else "waitset"]
+                         "--io", args.io]
         if timeout is not None:
             ctrl_cmd += ["--timeout", str(timeout)]
         elif args.lockstep:

@@ -25,6 +25,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock as Clock_
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
@@ -74,7 +75,11 @@ def parse_label(label: str) -> int | None:
 
 class ControllerNode(LifecycleNode):
     def __init__(self, controller, params: AcrobotParams, terms: RobotTerms, cfg: ControllerConfig, name: str):
-        super().__init__(NODE_NAME, parameter_overrides=[Parameter("use_sim_time", value=cfg.use_sim_time)])
+        # use_sim_time is honoured by this node's own /clock subscription on the hot path (see
+        # on_configure), not by rclpy's TimeSource, whose executor wake-up per clock message costs
+        # ~0.4 ms of CPU at 1 kHz (benchmarks/bench_ros.py); the parameter says which clock is used
+        super().__init__(NODE_NAME, start_parameter_services=True)
+        self.declare_parameter("sim_time", cfg.use_sim_time)
         self.ctrl, self.terms, self.cfg, self.ctrl_name = controller, terms, cfg, name
         for pname, value in (("joint_states_topic", cfg.joint_states_topic), ("imu_topic", cfg.imu_topic),
                              ("command_topic", cfg.command_topic), ("timeout", cfg.timeout),
@@ -87,7 +92,8 @@ class ControllerNode(LifecycleNode):
         self.max_age = cfg.max_age if cfg.max_age is not None else cfg.timeout
         self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.stats = L.LoopStats()
-        self.totals = {"commands": 0, "holds": 0, "states": 0, "rejected": 0, "resets": 0}
+        self.totals = {"commands": 0, "holds": 0, "states": 0, "rejected": 0, "resets": 0, "catch_up": 0}
+        self.last_done = -1
         self.active = False
         self.armed = False
         self.first_stamp: int | None = None  # waiting for the period (no --period)
@@ -103,6 +109,7 @@ class ControllerNode(LifecycleNode):
         self.pub = None
         self.io = None
         self.hot = []
+        self.sim_ns = 0
 
     # --- lifecycle ------------------------------------------------------------------
     def on_configure(self, state) -> TransitionCallbackReturn:
@@ -116,9 +123,12 @@ class ControllerNode(LifecycleNode):
         self.hot = [self.io.create_subscription(JointState, c.joint_states_topic, self.on_joints, STATE_QOS)]
         if c.lean_source == "imu":
             self.hot.append(self.io.create_subscription(Imu, c.imu_topic, self.on_imu, STATE_QOS))
-        if c.rate is not None:
-            self.create_timer(1.0 / c.rate, self.on_timer)  # the node clock: sim time with use_sim_time
+        if c.use_sim_time:
+            self.hot.append(self.io.create_subscription(Clock_, "/clock", self.on_clock, STATE_QOS))
         return TransitionCallbackReturn.SUCCESS
+
+    def on_clock(self, msg) -> None:
+        self.sim_ns = L.stamp_ns(msg.clock.sec, msg.clock.nanosec)
 
     def on_activate(self, state) -> TransitionCallbackReturn:
         self.active = True
@@ -133,7 +143,8 @@ class ControllerNode(LifecycleNode):
 
     # --- inputs ---------------------------------------------------------------------
     def _now_ns(self) -> int:
-        return self.get_clock().now().nanoseconds
+        """The node's time: /clock with use_sim_time (0 before the first), else the system clock."""
+        return self.sim_ns if self.cfg.use_sim_time else time.time_ns()
 
     def _reject(self, reason: str) -> None:
         self.watchdog.rejected(reason)
@@ -228,6 +239,19 @@ class ControllerNode(LifecycleNode):
             self.last[:] = 0.0
             self.armed = True
             self.totals["resets"] += 1
+        else:
+            # states not answered (lost, overwritten, or arrived while busy): the controller is
+            # called once per control period of the stamps, so its integrators keep time
+            gap = L.periods_between(self.last_done, stamp, self.period)
+            if gap > L.MAX_CATCH_UP:
+                self.get_logger().warning(f"{gap} control periods without a state: restarting the controller")
+                self.ctrl.reset(t, q, qd, self.period)
+                self.totals["resets"] += 1
+            else:
+                for i in range(gap - 1, 0, -1):
+                    self.ctrl(t - i * self.period, q, qd)
+                self.totals["catch_up"] += gap - 1
+        self.last_done = stamp
         self.ctrl(t, q, qd).to_vector(self.cmdv)
         guard_command(self.plant, self.cmdv, self.last)  # non-finite held, every entry bounded
         tau_ff, q2r, q2dr, kp, kv = self.cmdv[:5].tolist()
@@ -279,65 +303,75 @@ class ControllerNode(LifecycleNode):
             f"latency p50 {r['latency_p50_ms']:.3f} ms max {r['latency_max_ms']:.3f} ms{extra}{drift}")
 
 
-#: how often the lifecycle node's own executor (services, /clock, the --rate timer) is spun [s]
-SLOW_SPIN = 0.002
-IO_PATHS = ("waitset", "executor", "single")
+IO_PATHS = ("waitset", "executor")
 
 
 def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, io: str = "waitset") -> dict:
     """Spin the node until SIGINT/SIGTERM (or ``cfg.duration``); returns its totals.
 
-    ``io``: how the state subscriptions are waited on: ``waitset`` (fastio, the default),
-    ``executor`` (a SingleThreadedExecutor of the io node alone) or ``single`` (one executor for
-    everything: rclpy's plain way, the slowest; benchmarks/bench_ros.py compares them). The
-    watchdog and the 1 Hz report are checked by this loop on the steady clock in every case."""
+    The lifecycle node (its lifecycle and parameter services) is spun by an executor in a
+    background thread, idle unless a service is called; the hot path (states, /clock, commands)
+    by this loop, with ``io``: ``waitset`` (fastio, the default) or ``executor`` (a
+    SingleThreadedExecutor of the io node; benchmarks/bench_ros.py compares them). The watchdog,
+    the ``--rate`` timer (node time) and the 1 Hz report are checked by this loop."""
+    import threading
+
     rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     node = ControllerNode(controller, params, terms, cfg, name)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    fast = None
     try:
         node.trigger_configure()
         if io == "waitset":
-            fast = SubscriptionWaiter(node.context, node.hot)
-            wait = fast.spin_once
-        elif io == "executor":
+            wait = SubscriptionWaiter(node.context, node.hot).spin_once
+        else:
             io_ex = SingleThreadedExecutor()
             io_ex.add_node(node.io)
             wait = io_ex.spin_once
-        else:
-            ex.add_node(node.io)
-            wait = None
+        threading.Thread(target=_spin_services, args=(ex,), name="atlas-balance-services", daemon=True).start()
         if not cfg.inactive:
             node.trigger_activate()
         end = time.monotonic() + cfg.duration if cfg.duration else math.inf
-        next_dog = next_slow = next_report = time.monotonic()
         dog = cfg.timeout / 2
+        next_dog = time.monotonic()
+        next_report = next_dog + 1.0
+        period_ns = int(round(L.NS / cfg.rate)) if cfg.rate else 0
+        next_tick = None
         while rclpy.ok():
             now = time.monotonic()
             if now >= end:
                 break
-            if wait is None:
-                ex.spin_once(timeout_sec=min(dog, 0.01))
-            else:
-                wait(min(dog, SLOW_SPIN))
-                if now >= next_slow:
-                    ex.spin_once(timeout_sec=0)
-                    next_slow = now + SLOW_SPIN
+            timeout = min(dog, 0.01)
+            if period_ns:
+                t_ns = node._now_ns()
+                if next_tick is None:
+                    next_tick = t_ns + period_ns
+                elif t_ns >= next_tick:
+                    node.on_timer()
+                    next_tick += period_ns * max(1, (t_ns - next_tick) // period_ns + 1)
+                if not cfg.use_sim_time:
+                    timeout = max(0.0, min(timeout, (next_tick - time.time_ns()) / L.NS))
+            wait(timeout)
             now = time.monotonic()
             if now >= next_dog:
                 node.on_watchdog()
                 next_dog = now + dog
             if now >= next_report:
-                if next_report > 0 and now > node.t_report + 0.5:
-                    node.on_report()
+                node.on_report()
                 next_report = now + 1.0
     finally:
         totals = dict(node.totals)
-        ex.shutdown()
+        ex.shutdown(timeout_sec=1.0)
         if getattr(node, "io", None) is not None:
             node.io.destroy_node()
         node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
     return totals
+
+
+def _spin_services(ex) -> None:
+    try:
+        ex.spin()
+    except Exception:  # the context shut down under it at exit
+        pass

@@ -192,6 +192,19 @@ class Watchdog:
         return None
 
 
+#: at most this many control periods are caught up after unanswered states; more: the controller restarts
+MAX_CATCH_UP = 50
+
+
+def periods_between(last: int, stamp: int, period: float) -> int:
+    """Whole control periods from the state answered last (stamp ``last`` [ns]) to ``stamp``
+    (at least 1): the controller's calls owed, so a controller that integrates per call (the
+    sliding-pd set-points) keeps time when states went unanswered."""
+    if last < 0 or period <= 0:
+        return 1
+    return max(1, int(round((stamp - last) / (period * NS))))
+
+
 #: stamp_check's answer for a state already answered (a simulator's re-sent state)
 REPEAT = "repeat"
 
