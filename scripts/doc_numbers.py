@@ -251,7 +251,30 @@ def measure_limit() -> dict:
     return out
 
 
-SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit)
+def measure_ros() -> dict:
+    """docs/ros2.md: the three lean sources on one 3D motion and as the controller's input
+    (atlas.sim.lean_sources: four 6 s MuJoCo runs, about 15 s)."""
+    if not URDF.is_file():
+        print(f"numbers: {URDF} absent: ROS lean-source numbers skipped", file=sys.stderr)
+        return {}
+    from atlas_balance.atlas.sim import AtlasBalance, lean_sources
+
+    d = lean_sources(AtlasBalance(URDF), "sliding-pd", 0.01, 6.0)
+    src = "atlas_balance.atlas.sim.lean_sources(AtlasBalance(atlas_v5.urdf), 'sliding-pd', 0.01, 6.0)"
+    out = {}
+    for k in ("imu_minus_talus_max", "ankle_minus_talus_max", "foot_roll_max"):
+        out[f"ros.{k}"] = _entry(d[k] * 1e3, ".2f", src + " [mrad]")
+    for k in ("imu_minus_talus_rate_max", "ankle_minus_talus_rate_max"):
+        out[f"ros.{k}"] = _entry(d[k], ".3f", src + " [rad/s]")
+    out["ros.ankle_foot_roll_residual"] = _entry(d["ankle_minus_foot_roll_minus_talus_max"], ".0e", src + " [rad]")
+    for s in ("talus", "imu", "ankle"):
+        out[f"ros.status_{s}"] = _entry(d[f"status_{s}"], "", src)
+        t = d[f"settle_time_{s}"]
+        out[f"ros.settle_time_{s}"] = _entry(t if math.isfinite(t) else None, ".2f", src)
+    return out
+
+
+SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_ros)
 
 
 # ------------------------------------------------------------------ text

@@ -59,3 +59,16 @@ def test_nothing_outside_cli_imports_the_cli(path):
 @pytest.mark.parametrize("path", sorted((PACKAGE / "identification").glob("*.py")), ids=lambda p: p.name)
 def test_identification_does_not_import_atlas(path):
     assert not [n for n in _imports(path) if n.startswith("atlas_balance.atlas")]
+
+
+ROS_NODE_MODULES = {"ros/controller_node.py", "ros/sim_node.py", "ros/fastio.py"}
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_only_the_ros_node_modules_import_rclpy_or_ros_messages(path):
+    """rclpy and the ROS message packages are the ``ros`` extra: imported by the node modules
+    alone (the mapping, validation, watchdog and plants stay plain Python, testable without)."""
+    ros_pkgs = ("rclpy", "sensor_msgs", "std_msgs", "rosgraph_msgs", "builtin_interfaces", "lifecycle_msgs")
+    uses = {m for m in _imports(path) if m.split(".")[0] in ros_pkgs}
+    if str(path.relative_to(PACKAGE)) not in ROS_NODE_MODULES:
+        assert not uses, f"{path.relative_to(PACKAGE)} imports {sorted(uses)}"

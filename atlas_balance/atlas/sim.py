@@ -562,3 +562,51 @@ class AtlasStepper:
         return {"status": name, "message": self.message or ST.MESSAGES[name], "settle_time": float(res[ST.R_SETTLE]),
                 "upright": bool(ST.upright(name)), "settled": bool(ST.settled(name)),
                 "duration": self.t, **{f"max_abs_{k}": v for k, v in self.max_abs.items()}}
+
+
+def lean_sources(ab: AtlasBalance, controller="sliding-pd", lean: float = 0.01, duration: float = 6.0) -> dict:
+    """How the three ways of measuring q1 differ on one motion, and what each does as the
+    controller's input (docs/ros2.md). One run with the controller on the talus roll records, at
+    every control instant, q1 and its rate from the talus, the pelvis IMU and the ankle angle
+    (foot assumed flat) and the stance foot's roll; then one run per source with the
+    controller on it (``AtlasBalance.run(lean_source=...)``) gives its status."""
+    ctrl, _ = ab.controller(controller)
+    st = AtlasStepper(ab, lean=lean)
+    n = int(round(duration / ab.control_dt))
+    rows = []
+    from ..ros.mapping import waist_command
+
+    ctrl.reset(0.0, st.state()[:2], st.state()[2:], ab.control_dt)
+    cmdv, last = np.zeros(N_CMD), np.zeros(N_CMD)
+    plant = plant_vector(ab.params, tau_max=ab.am.waist_effort)
+    for k in range(n + 1):
+        q = st.state()
+        d = st.data
+        imu = measured_lean(ab, d, "imu")
+        ank = measured_lean(ab, d, "ankle")
+        r_f = d.xmat[ab.am.ids["foot"]]
+        rows.append((q[0], q[2], imu[0], imu[1], ank[0], ank[1], math.atan2(float(r_f[7]), float(r_f[8]))))
+        if st.observe() >= 0 or k == n:
+            break
+        ctrl(st.t, q[:2], q[2:]).to_vector(cmdv)
+        guard_command(plant, cmdv, last)
+        tau_ff, q2r, q2dr, kp, kv = cmdv[:5].tolist()
+        st.step(*waist_command(ab.terms, tau_ff, q2r, q2dr, kp, kv).to_list())
+    base = st.finish()
+    r = np.array(rows)
+    out = {"controller": describe_controller(ctrl)["controller"], "lean": lean, "duration": duration,
+           "talus_run_status": base["status"],
+           "imu_minus_talus_max": float(np.max(np.abs(r[:, 2] - r[:, 0]))),
+           "imu_minus_talus_rate_max": float(np.max(np.abs(r[:, 3] - r[:, 1]))),
+           "ankle_minus_talus_max": float(np.max(np.abs(r[:, 4] - r[:, 0]))),
+           "ankle_minus_talus_rate_max": float(np.max(np.abs(r[:, 5] - r[:, 1]))),
+           "foot_roll_max": float(np.max(np.abs(r[:, 6]))),
+           # the ankle source misses the foot's roll on its contact: talus lean = ankle angle -
+           # foot roll (about +x), so this residual is rounding only
+           "ankle_minus_foot_roll_minus_talus_max": float(np.max(np.abs(r[:, 4] - r[:, 6] - r[:, 0]))),
+           "max_abs_q1": float(np.max(np.abs(r[:, 0])))}
+    for src in LEAN_SOURCES:
+        res = ab.run(controller, lean=lean, duration=duration, lean_source=src)
+        out[f"status_{src}"] = res.status
+        out[f"settle_time_{src}"] = float(res.settle_time)
+    return out
