@@ -274,12 +274,19 @@ def test_bad_parameters_exit_2_with_one_line(argv, word):
     assert len(lines) == 1 and word in lines[0] and "Traceback" not in r.stderr
 
 
-def test_without_the_wheels_the_command_says_how_to_install(monkeypatch):
+@pytest.mark.parametrize("node", ["controller --params seed-example", "sim --params seed-example", "demo"])
+def test_without_the_wheels_the_command_says_how_to_install(node):
+    """A process in which rclpy cannot be imported (as without the wheels): exit 2, the install
+    line, no traceback, for every node (each is checked up to its first rclpy import)."""
+    import subprocess
+    import sys
+
     import atlas_balance.ros as R
 
-    monkeypatch.setattr(R, "find_rclpy", lambda: None)
-    r = run_main("ros", "controller", "--params", "seed-example")
-    assert r.returncode == 2
+    code = ("import sys; sys.modules['rclpy'] = None; from atlas_balance.cli import main; "
+            f"sys.exit(main({node.split()!r}))").replace("main([", "main(['ros', ")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
     assert r.stderr.strip() == f"atlas-balance: error: this needs the ROS 2 Python wheels (rclpy): install them with {R.INSTALL_LINE}"
 
 

@@ -139,7 +139,7 @@ def _controller(args, params):
 def controller_setup(args):
     """Everything the controller node needs, checked (UsageError) before rclpy starts."""
     from ..model.params import load_params, load_robot_terms
-    from ..ros.controller_node import ControllerConfig
+    from ..ros.logic import ControllerConfig
 
     if args.lean_source not in LEAN_SOURCES:
         raise UsageError(f"--lean-source {args.lean_source!r} must be imu or ankle")

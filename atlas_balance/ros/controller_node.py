@@ -15,8 +15,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
-
 import numpy as np
 
 import rclpy
@@ -32,32 +30,13 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..model.params import AcrobotParams, RobotTerms
 from . import logic as L
+from .logic import ControllerConfig
 from .fastio import SubscriptionWaiter
 from .mapping import WaistCommand, hold_command, waist_command
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
 NODE_NAME = "atlas_balance_controller"
-
-
-@dataclass(frozen=True)
-class ControllerConfig:
-    """The node's settings (validated by the command before rclpy starts)."""
-
-    lean_source: str = "imu"
-    rate: float | None = None  # Hz: timer mode; None: event-driven
-    period: float | None = None  # s: declared control period (None: from the first two stamps)
-    timeout: float = 0.02  # s: watchdog, steady clock
-    max_age: float | None = None  # s: a state older than this (node clock) is stale (None: = timeout)
-    pair_tolerance: float = 0.0  # s: joint_states/imu stamps this close are a pair
-    hold_damping: float = 0.0  # N m s/rad
-    use_sim_time: bool = False
-    inactive: bool = False
-    duration: float | None = None  # s of steady time, then the node stops (None: until stopped)
-    joint_states_topic: str = "/joint_states"
-    imu_topic: str = "/imu/data"
-    command_topic: str = "/back_bkx_controller/commands"
-    feed_forward: bool = True
 
 
 def stamp_label(stamp: int | None) -> str:

@@ -20,6 +20,26 @@ QUAT_TOL = 1e-3
 MAX_RATE = 100.0
 
 
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The node's settings (validated by the command before rclpy starts)."""
+
+    lean_source: str = "imu"
+    rate: float | None = None  # Hz: timer mode; None: event-driven
+    period: float | None = None  # s: declared control period (None: from the first two stamps)
+    timeout: float = 0.02  # s: watchdog, steady clock
+    max_age: float | None = None  # s: a state older than this (node clock) is stale (None: = timeout)
+    pair_tolerance: float = 0.0  # s: joint_states/imu stamps this close are a pair
+    hold_damping: float = 0.0  # N m s/rad
+    use_sim_time: bool = False
+    inactive: bool = False
+    duration: float | None = None  # s of steady time, then the node stops (None: until stopped)
+    joint_states_topic: str = "/joint_states"
+    imu_topic: str = "/imu/data"
+    command_topic: str = "/back_bkx_controller/commands"
+    feed_forward: bool = True
+
+
 def stamp_ns(sec: int, nanosec: int) -> int:
     return int(sec) * NS + int(nanosec)
 
