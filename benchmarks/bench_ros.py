@@ -122,8 +122,9 @@ def main(argv=None) -> int:
             if best is None or key > best["rate_hz"]:
                 best = d
         runs[f"{'lockstep' if lockstep else 'wall-clock'} {io}"] = {
-            k2: best[k2] for k2 in ("status", "rate_hz", "latency_ms", "missed_periods", "states_sent",
-                                    "commands_received", "holds_received", "wall_time")}
+            k2: best.get(k2) for k2 in ("status", "rate_hz", "latency_ms", "missed_periods", "states_sent",
+                                        "commands_received", "holds_received", "wall_time", "cpu_ms_per_period",
+                                        "controller_cpu_ms_per_command")}
     out["loops"] = runs
     if args.json:
         print(json.dumps(out, indent=1))
@@ -134,12 +135,13 @@ def main(argv=None) -> int:
     print(f"\nloops on the note's acrobot, {args.duration:g} s simulated, best of {args.repeat} "
           "(rate = control periods per wall second; target 1000 Hz):")
     print(f"  {'loop':<22} {'rate Hz':>8} {'/1000':>6} {'p50 ms':>7} {'p99 ms':>7} {'max ms':>7} {'missed':>7} "
-          f"{'holds':>6}  status   p99/30 ms")
+          f"{'holds':>6}  status   p99/30 ms  CPU ms/period sim, controller")
     for k, r in runs.items():
         lat = r["latency_ms"]
         print(f"  {k:<22} {r['rate_hz']:8.0f} {r['rate_hz'] / 1000:6.2f} {lat['p50']:7.2f} {lat['p99']:7.2f} "
               f"{lat['max']:7.1f} {r['missed_periods']:7d} {r['holds_received']:6d}  {r['status']:<8} "
-              f"{lat['p99'] / 1e3 / ROBUSTNESS_DELAY_OK:6.2f}")
+              f"{lat['p99'] / 1e3 / ROBUSTNESS_DELAY_OK:6.2f}     {r['cpu_ms_per_period']:.2f}, "
+              f"{r['controller_cpu_ms_per_command'] or float('nan'):.2f}")
     return 0
 
 

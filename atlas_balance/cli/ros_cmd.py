@@ -394,5 +394,12 @@ def run_pair(ctrl_cmd, sim_cmd, env, timeout: float = 600.0) -> dict:
                          + (f"; controller: {cline}" if cline else ""))
     report = json.loads(sim.stdout)
     report["controller_exit"] = ctrl.returncode
+    mark = "atlas-balance ros controller totals: "
+    totals = [ln[len(mark):] for ln in c_err.splitlines() if ln.startswith(mark)]
+    if totals:
+        t = json.loads(totals[-1])
+        report["controller_totals"] = t
+        report["controller_cpu_ms_per_command"] = t["cpu_s"] / max(1, t["commands"] + t["holds"]) * 1e3
+    c_err = "\n".join(ln for ln in c_err.splitlines() if not ln.startswith(mark))
     report["controller_log_tail"] = [ln for ln in c_err.strip().splitlines() if ln][-3:]
     return report

@@ -13,7 +13,9 @@ only ``data``; the simulator uses the label to pair commands with states (lockst
 
 from __future__ import annotations
 
+import json
 import math
+import sys
 import time
 import numpy as np
 
@@ -311,6 +313,7 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
         if not cfg.inactive:
             node.trigger_activate()
         end = time.monotonic() + cfg.duration if cfg.duration else math.inf
+        c0 = time.process_time()
         dog = cfg.timeout / 2
         next_dog = time.monotonic()
         next_report = next_dog + 1.0
@@ -340,6 +343,9 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
                 next_report = now + 1.0
     finally:
         totals = dict(node.totals)
+        totals["cpu_s"] = time.process_time() - c0 if "c0" in locals() else math.nan
+        # the last line, also when stopped by SIGTERM (how demo stops it): demo reads it
+        print("atlas-balance ros controller totals: " + json.dumps(totals), file=sys.stderr, flush=True)
         ex.shutdown(timeout_sec=1.0)
         if getattr(node, "io", None) is not None:
             node.io.destroy_node()

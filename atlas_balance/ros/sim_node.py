@@ -127,6 +127,7 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
         if node.pub_js.get_subscription_count() == 0:
             raise NoAnswer(f"no subscriber of /joint_states within {wait_for_controller:g} s")
         t_start = time.perf_counter()
+        c_start = time.process_time()
         for k in range(n + 1):
             stamp = int(round(k * dt * L.NS))
             status = plant.observe()
@@ -163,6 +164,7 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
                 break
             plant.step(cmd)
         wall = time.perf_counter() - t_start
+        cpu = time.process_time() - c_start
         # let the controller's last commands (or holds) arrive
         end = time.monotonic() + after
         while time.monotonic() < end:
@@ -180,6 +182,7 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
         "holds_received": node.holds_received, "last_message": node.last_kind,
         "latency_ms": {k: v * 1e3 for k, v in lat.items()},
         "missed_periods": missed, "wall_time": wall,
+        "cpu_ms_per_period": cpu / max(1, node.sent) * 1e3,  # this process, DDS threads included
         "rate_hz": (summary["duration"] / dt) / wall if wall > 0 else math.nan,
         "startup_s": t_start - wall0, "io": io,
     })
