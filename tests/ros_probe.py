@@ -78,6 +78,17 @@ def main():
                 and time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
         good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
+        if "--activate" in sys.argv:  # the controller was started --inactive: states, then activate it
+            node.phase = "inactive"
+            spin_for(node, 0.5, 0.005, good)
+            from lifecycle_msgs.msg import Transition
+            from lifecycle_msgs.srv import ChangeState
+
+            cli = node.create_client(ChangeState, "/atlas_balance_controller/change_state")
+            cli.wait_for_service(timeout_sec=30)
+            fut = cli.call_async(ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE)))
+            rclpy.spin_until_future_complete(node, fut, timeout_sec=30)
+            node.activated = bool(fut.result() and fut.result().success)
         node.phase = "good"
         spin_for(node, 1.0, 0.005, good)
         node.phase = "nan"
@@ -92,7 +103,7 @@ def main():
         spin_for(node, 0.5, 0.005, good)
         node.phase = "silence"
         spin_for(node, 1.0)
-    print(json.dumps({"commands": node.log}))
+    print(json.dumps({"commands": node.log, "activated": getattr(node, "activated", None)}))
     node.destroy_node()
     rclpy.shutdown()
 

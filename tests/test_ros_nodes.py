@@ -160,6 +160,37 @@ def test_nan_and_stale_states_are_answered_with_holds_and_a_warning():
     assert silence and silence[-1]["label"] == "hold" and "no fresh state" in c_err
 
 
+def _feed(ctrl_args, *probe_args):
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example"] + ctrl_args,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(HERE / "ros_probe.py"), "feed", *probe_args], env=env,
+                               capture_output=True, text=True, timeout=180)
+    finally:
+        _, c_err = stop(ctrl)
+    assert probe.returncode == 0, probe.stderr
+    out = json.loads(probe.stdout)
+    by = {}
+    for c in out["commands"]:
+        by.setdefault(c["phase"], []).append(c)
+    return out, by, c_err
+
+
+def test_inactive_node_commands_nothing_until_a_lifecycle_manager_activates_it():
+    out, by, _ = _feed(["--inactive", "--period", "0.005", "--timeout", "0.2"], "--activate")
+    assert out["activated"] is True
+    assert by.get("inactive", []) == []  # states arrived, nothing was commanded
+    assert any(c["label"].startswith("stamp=") for c in by.get("good", []))
+
+
+def test_timer_mode_commands_at_its_rate():
+    """--rate 50 on the wall clock while states come at 200 Hz: about 50 commands a second."""
+    _, by, _ = _feed(["--rate", "50", "--timeout", "0.2"])
+    n = sum(c["label"].startswith("stamp=") for c in by.get("good", []))  # the 1 s phase
+    assert 25 <= n <= 60, n
+
+
 def test_bad_parameters_of_a_real_process_exit_2_with_one_line():
     r = subprocess.run(PY + ["controller", "--params", "seed-example", "--rate", "0"], env=ros_env(),
                        capture_output=True, text=True, timeout=120)
