@@ -38,6 +38,9 @@ def register(sub) -> None:
                    help="animation of the run (MuJoCo offscreen rendering when OpenGL/EGL works, "
                         "else a stick figure)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--lean-source", default="talus", metavar="talus|imu|ankle",
+                   help="how the controller measures q1: the talus roll (default), the pelvis IMU or the stance "
+                        "ankle angle with the foot flat, as the ROS node can (docs/ros2.md)")
     add_controller_args(p, names())
     p.set_defaults(func=run)
 
@@ -86,6 +89,10 @@ def run(args) -> int:
     gains = gains_from_args(args.controller, args)
     if args.stance not in STANCES:
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
+    from ..atlas.sim import LEAN_SOURCES
+
+    if args.lean_source not in LEAN_SOURCES:
+        raise UsageError(f"--lean-source {args.lean_source!r} must be one of {', '.join(LEAN_SOURCES)}")
     # with neither --lean nor --push, a lean the robot recovers (from upright "balanced" would say nothing)
     lean = _number("lean", args.lean) if args.lean is not None else (DEFAULT_LEAN if args.push is None else 0.0)
     push = _number("push", args.push) if args.push is not None else 0.0
@@ -116,7 +123,7 @@ def run(args) -> int:
     ab = AtlasBalance(robot=robot, stance=args.stance, posture=args.posture, lift=args.lift)
     ctrl = controller_from_args(args, ab.params, names())[1] if ":" in args.controller else args.controller
     res = ab.run(ctrl, lean=lean, push=push, duration=duration, gains=gains,
-                 record_frames=60 if args.video else 0)
+                 record_frames=60 if args.video else 0, lean_source=args.lean_source)
     summary = res.summary()
     frames = summary.pop("frames", None)
     summary["acrobot_prediction"] = acrobot_prediction(ab, ctrl, lean, push, duration, gains=gains)
