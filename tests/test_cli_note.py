@@ -234,11 +234,16 @@ def test_help(cmd):
 
     from atlas_balance.cli import build_parser
 
-    r = run_main(cmd, "--help")
-    assert r.returncode == 0 and r.stderr == ""
-    assert r.stdout.startswith(f"usage: atlas-balance {cmd}")
     (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
-    flags = [f for action in sub.choices[cmd]._actions for f in action.option_strings if f.startswith("--")]
-    assert len(flags) >= 2  # --help and at least one of its own
-    missing = [f for f in flags if f not in r.stdout]
-    assert not missing, missing
+    parser = sub.choices[cmd]
+    nested = [a for a in parser._actions if isinstance(a, argparse._SubParsersAction)]
+    # a command made of sub-commands (`ros controller|sim|demo`): each of them
+    cases = [((cmd, name), p) for name, p in nested[0].choices.items()] if nested else [((cmd,), parser)]
+    for argv, p in cases:
+        r = run_main(*argv, "--help")
+        assert r.returncode == 0 and r.stderr == ""
+        assert r.stdout.startswith(f"usage: atlas-balance {' '.join(argv)}")
+        flags = [f for action in p._actions for f in action.option_strings if f.startswith("--")]
+        assert len(flags) >= 2  # --help and at least one of its own
+        missing = [f for f in flags if f not in r.stdout]
+        assert not missing, (argv, missing)

@@ -321,3 +321,33 @@ def test_rclpy_is_imported_only_by_the_node_modules():
             "atlas_balance.ros.plants, atlas_balance.cli.ros_cmd; print('rclpy' in sys.modules)")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.stdout.strip() == "False", r.stderr
+
+
+def test_atlas_lean_source_is_checked_before_any_work(atlas_urdf):
+    r = run_main("atlas", "--urdf", atlas_urdf, "--lean-source", "foot")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == ["atlas-balance: error: --lean-source 'foot' must be one of talus, imu, ankle"]
+
+
+@pytest.fixture(scope="module")
+def atlas_balance_v5(atlas_robot, mujoco):
+    from atlas_balance.atlas.sim import AtlasBalance
+
+    return AtlasBalance(robot=atlas_robot)
+
+
+@pytest.mark.parametrize("lean", [-0.04, 0.0, 0.013, 0.05])
+def test_the_three_lean_sources_agree_on_the_rigid_placed_robot(atlas_balance_v5, lean):
+    """Placed (foot flat, every joint at its posture, before any contact force): the pelvis IMU
+    with identify's reference orientation (URDF kinematics), the ankle angle and the talus roll
+    (MuJoCo) give the same q1 = lean: the IMU mapping and its reference are right."""
+    from atlas_balance.atlas.model import place
+    from atlas_balance.atlas.sim import measured_lean
+
+    ab = atlas_balance_v5
+    d = ab.am.new_data()
+    place(ab.am, d, ab.ankle_post + ab.theta0 + lean, ab.waist_post)
+    talus = ab.measure(d)[0]
+    assert talus == pytest.approx(lean, abs=1e-9)
+    assert measured_lean(ab, d, "imu")[0] == pytest.approx(lean, abs=1e-9)
+    assert measured_lean(ab, d, "ankle")[0] == pytest.approx(lean, abs=1e-12)
