@@ -19,7 +19,7 @@ from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
 from .common import (
     UsageError, add_controller_args, atomic_path, check_output, controller_from_args, gain_flag, gains_from_args,
-    positive_float, print_json,
+    print_json,
 )
 
 LEAN_SOURCES = ("imu", "ankle")
@@ -50,10 +50,13 @@ def register(sub) -> None:
     c.add_argument("--hold-damping", type=str, default=None, metavar="NMS/RAD",
                    help="damping of a hold (default: the PD servo damping of the robot's default sliding-pd gains)")
     c.add_argument("--use-sim-time", action="store_true", help="the node clock is /clock")
-    c.add_argument("--inactive", action="store_true", help="stay inactive (configured, commanding nothing) until a lifecycle manager "
-                                                            "activates the node")
-    c.add_argument("--no-feed-forward", action="store_true", help="leave out the params file's waist gravity feed-forward")
-    c.add_argument("--duration", type=str, default=None, metavar="S", help="stop after this long (default: run until stopped)")
+    c.add_argument("--inactive", action="store_true",
+                   help="stay inactive (configured, commanding nothing) until a lifecycle manager "
+                        "activates the node")
+    c.add_argument("--no-feed-forward", action="store_true",
+                   help="leave out the params file's waist gravity feed-forward")
+    c.add_argument("--duration", type=str, default=None, metavar="S",
+                   help="stop after this long (default: run until stopped)")
     c.add_argument("--io", default="waitset", metavar="waitset|executor",
                    help="how the states are waited for: rclpy's wait set alone (default, fastest) or rclpy's "
                         "executor (benchmarks/bench_ros.py)")
@@ -77,7 +80,8 @@ def register(sub) -> None:
                    help="the acrobot's parameters (without --urdf; default seed-example)")
     _sim_args(d)
     d.add_argument("--lean-source", default="imu", metavar="imu|ankle")
-    d.add_argument("--domain-id", type=int, default=None, metavar="N", help="ROS domain (default: a random one in 1..200)")
+    d.add_argument("--domain-id", type=int, default=None, metavar="N",
+                   help="ROS domain (default: a random one in 1..200)")
     d.add_argument("--timeout", type=str, default=None, metavar="S",
                    help="the controller's watchdog timeout (default 0.02 s; 1 s with --lockstep, where sim time "
                         "stops while the simulator waits)")

@@ -20,10 +20,8 @@ import time
 import numpy as np
 
 import rclpy
-from rclpy.clock import Clock, ClockType
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from rclpy.parameter import Parameter
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as Clock_
 from sensor_msgs.msg import Imu, JointState
@@ -71,7 +69,6 @@ class ControllerNode(LifecycleNode):
         self.pairer = L.StampPairer(int(round(cfg.pair_tolerance * L.NS)), need_imu=cfg.lean_source == "imu")
         self.watchdog = L.Watchdog(cfg.timeout)
         self.max_age = cfg.max_age if cfg.max_age is not None else cfg.timeout
-        self.steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.stats = L.LoopStats()
         self.totals = {"commands": 0, "holds": 0, "states": 0, "rejected": 0, "resets": 0, "catch_up": 0}
         self.last_done = -1

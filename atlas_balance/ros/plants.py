@@ -68,7 +68,8 @@ class AcrobotPlant:
         self.cmd[:] = v
         self.rule.after_control(self.k, self.t, math.nan)
         self.rows.append((self.t, *self.s.tolist()))
-        self.rule.note_torque(advance(self.plant, self.cmd, self.s, self.so[ST.SO_PHYSICS_DT], int(self.so[ST.SO_N_SUB])))
+        so = self.so
+        self.rule.note_torque(advance(self.plant, self.cmd, self.s, so[ST.SO_PHYSICS_DT], int(so[ST.SO_N_SUB])))
         self.k += 1
 
     def finish(self) -> dict:
