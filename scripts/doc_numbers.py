@@ -803,8 +803,6 @@ def measure_bench_batch() -> dict:
     return out
 
 
-SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_tune, measure_robustness, measure_bench_batch,
-        measure_atlas_3d_extras, measure_ros)
 
 
 def derive(numbers: dict) -> dict:
@@ -852,6 +850,10 @@ def measure_ros() -> dict:
     return out
 
 
+
+
+SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_tune, measure_robustness, measure_bench_batch,
+        measure_atlas_3d_extras, measure_ros)
 
 
 # ------------------------------------------------------------------ text
