@@ -24,7 +24,7 @@ from atlas_balance.simulation import SimulationOptions
 
 # a coarse discretisation that keeps each solve to a few seconds: 3 s horizon, 60 intervals of
 # 50 ms, RK4 step 5 ms (the replay runs the simulator's kernel at the same step)
-FAST = LimitSettings(horizon=3.0, n_intervals=60, step=5e-3, replay_rate=200.0)
+FAST = LimitSettings(horizon=3.0, n_intervals=60, step=5e-3, replay_rate=200.0, fine_time=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -162,13 +162,13 @@ def test_no_controller_beats_the_physical_limit(seed_params, limit_06):
     leans = {}
     for name in names():  # every registered balance controller, present and future
         ctrl = make_controller(name, seed_params)
-        leans[name] = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0, n_bisect=10)
+        leans[name] = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0, resolution=1e-3)
         assert leans[name] <= best, name
     assert max(leans.values()) > 0.4 * best, leans  # not vacuous: the best come within reach of it
 
 
 # a tiny problem (10 intervals of 0.1 s, RK4 step 20 ms): built in well under a second
-TINY = LimitSettings(horizon=1.0, n_intervals=10, step=0.02, replay_rate=50.0)
+TINY = LimitSettings(horizon=1.0, n_intervals=10, step=0.02, replay_rate=50.0, fine_time=0.0)
 
 
 def test_nlp_is_built_once_per_problem(seed_params):

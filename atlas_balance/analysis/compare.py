@@ -33,7 +33,7 @@ from ..simulation import SimulationOptions, simulate
 from ._controller import resolve_controller
 from .capture import capture_constants, capture_lean_bound
 from .limit import (
-    STATE_NAMES, Limits, PhysicalLimit, SliceBoundary, inside_boundary, limit_boundary_on_slice, physical_limit,
+    STATE_NAMES, Limits, LimitSettings, PhysicalLimit, SliceBoundary, inside_boundary, limit_boundary_on_slice, physical_limit,
 )
 from .robustness import run_states
 
@@ -44,17 +44,26 @@ class CompareError(InputError):
     """A comparison setting that cannot be used."""
 
 
+LEAN_RESOLUTION = 1e-4  # rad: the bisection's bracket on the largest lean (issue 10 asks <= 0.2 mrad)
+
+
 def max_recoverable_lean(params, controller, sign, options, duration=8.0, q1_max=1.5,
-                         n_scan=24, n_bisect=16, q1_min=1e-3, details=False):
+                         n_scan=24, resolution=LEAN_RESOLUTION, q1_min=1e-3, details=False):
     """Largest |q1| at rest (q2 = rates = 0) in direction ``sign`` from which the controller
     balances: the largest balanced lean of a geometric scan of (q1_min, q1_max], refined by
-    bisection towards the next (failed) scanned lean. 0 if no scanned lean balances, q1_max if
-    all do. With ``details``, also returns whether some smaller scanned lean failed (the
-    recoverable leans then do not form one interval around 0)."""
+    bisection towards the next (failed) scanned lean until the bracket is at most
+    ``resolution`` rad (the balanced end is returned, so the value is a recovered lean and the
+    true edge lies within ``resolution`` above it). 0 if no scanned lean balances, q1_max if
+    all do. With ``details``, returns (value, gaps, bracket): whether some smaller scanned lean
+    failed (the recoverable leans then do not form one interval around 0) and the final bracket
+    width [rad] (0 where the scan decided: none or all balanced)."""
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise CompareError(f"resolution={resolution!r} must be a finite number > 0")
     scan = np.geomspace(q1_min, q1_max, n_scan)
     X = np.zeros((n_scan, 4))
     X[:, 0] = sign * scan
     ok = run_states(params, controller, X, duration, options).success
+    bracket = 0.0
     if not ok.any():
         value, gaps = 0.0, False
     elif ok.all():
@@ -66,15 +75,26 @@ def max_recoverable_lean(params, controller, sign, options, duration=8.0, q1_max
             value = float(q1_max)
         else:
             lo, hi = scan[i], scan[i + 1]
-            for _ in range(n_bisect):
+            while hi - lo > resolution:
                 mid = 0.5 * (lo + hi)
                 r = simulate(params, controller, [sign * mid, 0.0, 0.0, 0.0], duration, options)
                 if r.status == "balanced":
                     lo = mid
                 else:
                     hi = mid
-            value = float(lo)
-    return (value, gaps) if details else value
+            value, bracket = float(lo), float(hi - lo)
+    return (value, gaps, bracket) if details else value
+
+
+def same_rules_options(limits: Limits, bounds: dict, options: SimulationOptions | None = None) -> SimulationOptions:
+    """The simulator's options under the optimiser's rules: the bounds the NLP imposes
+    (:func:`.limit.effective_bounds`: the limits, and the stated caps where a limit is free) as
+    the waist's torque saturation, joint limit and rate limit, and its fall bound |q1| < q1_max;
+    the rest from ``options`` (default: the simulator's, 1 kHz)."""
+    base = options or SimulationOptions()
+    return SimulationOptions(**{**base.__dict__, "tau_max": bounds["tau_max"], "q2_limit": bounds["q2_max"],
+                                "q2d_limit": bounds["q2d_max"],
+                                "fall_bound": min(base.fall_bound, bounds["q1_max"])})
 
 
 def slice_grid(slice_spec=None):
@@ -104,7 +124,9 @@ class ControllerRow:
     unknown or 0),
     ``lean_gaps`` (some smaller scanned lean failed), the ROA on the slice (area [slice units],
     grid points, points outside the optimised polygon, fraction of the physical area), and the
-    run from the reference lean (settle time [s], None unless balanced; status; peak |q2|, |tau2|)."""
+    run from the reference lean (settle time [s], None unless balanced; status; peak |q2|, |tau2|).
+    ``lean_bracket`` [rad]: the wider final bisection bracket of the two leans (each true edge
+    lies within it above the reported lean; 0 where the scan decided)."""
 
     controller: str
     max_lean_positive: float
@@ -112,6 +134,7 @@ class ControllerRow:
     lean_fraction_positive: float | None
     lean_fraction_negative: float | None
     lean_gaps: bool
+    lean_bracket: float
     roa_area: float
     roa_points: int
     outside_physical_points: int
@@ -164,11 +187,15 @@ class ComparisonResult:
     physical_mask: np.ndarray
     boundary: SliceBoundary | None = None
     notes: list = field(default_factory=list)
+    resolution: float = LEAN_RESOLUTION
+    simulation_bounds: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         b = self.boundary
         return {
             "limits": self.limits.to_dict(),
+            "simulation_bounds": self.simulation_bounds,
+            "lean_resolution": self.resolution,
             "slice": {k: (list(v) if isinstance(v, tuple) else v) for k, v in self.slice.items()},
             "reference_lean": self.reference_lean,
             "duration": self.duration,
@@ -215,6 +242,9 @@ def compare_controllers(
     options: SimulationOptions | None = None,
     physical: PhysicalLimit | None = None,
     progress=None,
+    workers: int = 1,
+    symmetry: bool = True,
+    resolution: float = LEAN_RESOLUTION,
 ) -> ComparisonResult:
     """Compare ``controllers`` under ``limits`` (a :class:`.limit.Limits`).
 
@@ -223,10 +253,16 @@ def compare_controllers(
     or the object's ``name`` attribute, else what ``describe_controller`` records), or a mapping
     label -> controller object. Labels must differ.
 
-    The simulations use ``options`` (default: the simulator's defaults, 1 kHz) with the
-    limits' tau_max, q2_limit, q2d_limit. ``physical`` may pass a precomputed
-    :func:`.limit.physical_limit` result for the same limits. ``progress(message)`` is called
-    as the stages finish.
+    Same rules: the simulations use ``options`` (default: the simulator's defaults, 1 kHz)
+    with exactly the bounds the optimiser imposes (:func:`same_rules_options`: the limits,
+    and where a limit is free the optimiser's stated cap, e.g. 2000 N m, |q2| <= 3 rad,
+    100 rad/s), so a controller is never allowed what the physical limit was not. Leans are
+    bisected to ``resolution`` rad (default 0.1 mrad; each row states its final bracket).
+    ``physical`` may pass a precomputed :func:`.limit.physical_limit` result for the same
+    limits and settings. The NLP searches run on ``workers`` local processes; with
+    ``symmetry`` a model found symmetric under q -> -q has its negative lean and half its
+    boundary rays mirrored instead of solved (:func:`.limit.is_mirror_symmetric`).
+    ``progress(message)`` is called as the stages finish.
     """
 
     def say(msg):
@@ -240,13 +276,19 @@ def compare_controllers(
         raise CompareError(f"reference lean {reference_lean!r} must be in (0, pi/2) in magnitude")
     if not (math.isfinite(duration) and duration > 0):
         raise CompareError(f"duration={duration!r} must be a finite number > 0")
-    base = options or SimulationOptions()
-    opts = SimulationOptions(**{**base.__dict__, "tau_max": limits.tau_max, "q2_limit": limits.q2_max,
-                                "q2d_limit": limits.q2d_max})
+    if not (isinstance(workers, (int, np.integer)) and workers >= 1):
+        raise CompareError(f"workers={workers!r} must be a whole number >= 1")
+    if not (math.isfinite(resolution) and resolution > 0):
+        raise CompareError(f"resolution={resolution!r} must be a finite number > 0")
+    limit_settings = limit_settings or LimitSettings()
     ctrls = _controllers(params, controllers)
     notes = []
     if physical is None:
-        physical = physical_limit(params, limits, limit_settings)
+        physical = physical_limit(params, limits, limit_settings, progress=progress, symmetry=symmetry,
+                                  workers=workers)
+    elif physical.limits != limits:
+        raise CompareError(f"the precomputed physical limit is for {physical.limits}, not {limits}")
+    opts = same_rules_options(limits, physical.bounds, options)
     say(f"physical limit: lean {physical.max_lean_positive}, {physical.max_lean_negative}")
     lean_pos, lean_neg = physical.max_lean_positive, physical.max_lean_negative
     s, A, B = slice_grid(slice_spec)
@@ -258,11 +300,14 @@ def compare_controllers(
         boundary = limit_boundary_on_slice(
             params, s["axes"], {}, limits, n_rays=n_rays, settings=limit_settings,
             box=(s[s["axes"][0]], s[s["axes"][1]]),
-            progress=lambda j, n: say(f"boundary ray {j}/{n}"), refine=refine_rays,
+            progress=lambda j, n: say(f"boundary ray {j}/{n}"), refine=refine_rays, workers=workers,
+            symmetry=symmetry,
         )
         mask = inside_boundary(boundary, A, B)
+        n_mirror = int(np.sum(boundary.mirrored)) if boundary.mirrored is not None else 0
         notes.append(f"physical area: grid points inside the star polygon of {len(boundary.angles)} "
-                     f"optimised rays ({n_rays} uniform + adaptive refinement, clipped to the slice), "
+                     f"optimised rays ({n_rays} uniform + adaptive refinement, clipped to the slice"
+                     f"{f'; {n_mirror} of them mirror images' if n_mirror else ''}), "
                      f"united with the points some controller recovers (a run is itself an admissible "
                      f"torque history)")
     else:
@@ -277,8 +322,8 @@ def compare_controllers(
     roa = {}
     polygon_mask = mask.copy()
     for name, ctrl in ctrls.items():
-        lp, gp = max_recoverable_lean(params, ctrl, 1.0, opts, duration, details=True)
-        ln, gn = max_recoverable_lean(params, ctrl, -1.0, opts, duration, details=True)
+        lp, gp, bp = max_recoverable_lean(params, ctrl, 1.0, opts, duration, resolution=resolution, details=True)
+        ln, gn, bn = max_recoverable_lean(params, ctrl, -1.0, opts, duration, resolution=resolution, details=True)
         ln = -ln
         ok = run_states(params, ctrl, X, duration, opts).success.reshape(A.shape)
         roa[name] = ok
@@ -292,6 +337,7 @@ def compare_controllers(
             "lean_fraction_positive": (lp / lean_pos) if lean_pos else None,
             "lean_fraction_negative": (ln / lean_neg) if lean_neg else None,
             "lean_gaps": bool(gp or gn),
+            "lean_bracket": max(bp, bn),
             "roa_area": n_ok * cell,
             "roa_points": n_ok,
             "outside_physical_points": int((ok & ~polygon_mask).sum()),
@@ -320,7 +366,9 @@ def compare_controllers(
     return ComparisonResult(
         rows=rows, physical=phys, slice=s, limits=limits,
         reference_lean=float(reference_lean), duration=float(duration), grid_a=A, grid_b=B,
-        roa=roa, physical_mask=mask, boundary=boundary, notes=notes,
+        roa=roa, physical_mask=mask, boundary=boundary, notes=notes, resolution=float(resolution),
+        simulation_bounds={"tau_max": opts.tau_max, "q2_limit": opts.q2_limit, "q2d_limit": opts.q2d_limit,
+                           "fall_bound": opts.fall_bound},
     )
 
 
@@ -356,4 +404,9 @@ def format_table(result: ComparisonResult) -> str:
         f"| **physical limit** | {f(p.max_lean_positive, '.4f')} | 1 | {f(p.max_lean_negative, '.4f')} | 1 "
         f"| {f(p.area, '.4f')} | 1 | – |"
     )
-    return "\n".join(lines + ([""] + sorted(set(notes)) if notes else []))
+    sb = result.simulation_bounds
+    rules = [f"Leans at rest by bisection to {result.resolution * 1e3:g} mrad (widest final bracket "
+             f"{max([r.lean_bracket for r in result.rows] + [0.0]) * 1e3:.3g} mrad)"
+             + (f"; every run bounded as the optimiser: |tau2| <= {sb['tau_max']:g} N m, |q2| <= {sb['q2_limit']:g} rad, "
+                f"|q2_dot| <= {sb['q2d_limit']:g} rad/s." if sb else ".")]
+    return "\n".join(lines + [""] + sorted(set(notes)) + rules)

@@ -6,10 +6,11 @@ from __future__ import annotations
 import math
 
 from .common import (
+    stderr_progress,
     UsageError, add_params_arg, atomic_path, check_output, factory_controller, params_from_args,
     print_json,
 )
-from .limit_cmd import _settings, add_physical_limit_args, limits_from_args
+from .limit_cmd import _settings, add_discretisation_args, add_physical_limit_args, limits_from_args, workers_from_args
 
 
 def register(sub) -> None:
@@ -33,12 +34,7 @@ def register(sub) -> None:
     p.add_argument("--rays", type=str, default="16", metavar="N", help="number of boundary rays (default 16)")
     p.add_argument("--refine-rays", type=str, default="8", metavar="N",
                    help="extra adaptive boundary rays where the region is thin (default 8)")
-    p.add_argument("--horizon", type=str, default="3", metavar="S",
-                   help="physical limit: horizon of x(T) = 0 [s] (default 3)")
-    p.add_argument("--intervals", type=str, default="300", metavar="N",
-                   help="physical limit: zero-order-hold torque intervals (default 300)")
-    p.add_argument("--step", type=str, default="0.002", metavar="S",
-                   help="physical limit: RK4 step [s] (default 0.002)")
+    add_discretisation_args(p, "physical limit: ")
     p.add_argument("--plot", metavar="FILE.png", default=None, help="save the figure (default compare.png)")
     p.add_argument("--no-plot", action="store_true", help="do not write the figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -56,13 +52,6 @@ def _num(flag, text, kind=float, low=None, high=None):
     if (low is not None and v < low) or (high is not None and v > high):
         raise UsageError(f"{flag} {text!r} must be in [{low}, {high}]")
     return v
-
-
-def _progress(msg):
-    import sys
-    import time
-
-    print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
 
 
 def run(args) -> int:
@@ -94,9 +83,11 @@ def run(args) -> int:
     check_output("--plot", plot, ".png")
     spec = dict(STANDARD_SLICE, n=n)
     settings = _settings(args)
+    workers = workers_from_args(args)
     res = compare_controllers(params, limits, controllers, reference_lean=ref, duration=duration, slice_spec=spec,
                               physical_area=args.physical_area, n_rays=rays, refine_rays=refine, limit_settings=settings,
-                              progress=None if args.quiet else _progress)
+                              progress=None if args.quiet else stderr_progress("compare"), workers=workers,
+                              symmetry=not args.no_symmetry)
     if plot is not None:
         from ..plotting import close_figure
         from ..plotting.compare_plots import plot_comparison
@@ -117,8 +108,8 @@ def run(args) -> int:
     print(f"limits: |tau2| {fmt(lim.tau_max, 'N m')}, |q2| {fmt(lim.q2_max, 'rad')}, "
           f"|q2_dot| {fmt(lim.q2d_max, 'rad/s')}")
     b = p.bounds
-    print(f"physical limit (trajectory optimisation, horizon {p.horizon:g} s, bounds imposed: "
-          f"|tau2| <= {b['tau_max']:g} N m, |q2| <= {b['q2_max']:g} rad, "
+    print(f"physical limit (trajectory optimisation, horizon {p.horizon:g} s, bounds imposed on it and on every "
+          f"run: |tau2| <= {b['tau_max']:g} N m, |q2| <= {b['q2_max']:g} rad, "
           f"|q2_dot| <= {b['q2d_max']:g} rad/s); capture bound {fmt(p.capture_bound, 'rad')}")
     s = res.slice
     print(f"slice: q1 in [{s['q1'][0]:g}, {s['q1'][1]:g}] rad, q1_dot in [{s['q1d'][0]:g}, {s['q1d'][1]:g}] rad/s, "

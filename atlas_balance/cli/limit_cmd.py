@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+from ..errors import InputError
 from .common import (
     UsageError, add_params_arg, nonneg_float_or_inf, params_from_args, print_json, stderr_progress,
 )
@@ -29,22 +30,54 @@ def limits_from_args(args):
     return Limits(tau_max=args.tau_max, q2_max=args.q2_limit, q2d_max=args.q2d_limit)
 
 
+def add_discretisation_args(p, prefix: str = "") -> None:
+    """The optimiser's grid flags (defaults: the converged LimitSettings, docs/physical-limit.md)."""
+    from ..analysis.limit import LimitSettings
+
+    d = LimitSettings()
+    p.add_argument("--horizon", type=str, default=f"{d.horizon:g}", metavar="S",
+                   help=f"{prefix}horizon T of the terminal condition x(T) = 0 [s] (default {d.horizon:g})")
+    p.add_argument("--intervals", type=str, default=str(d.n_intervals), metavar="N",
+                   help=f"{prefix}number of equal zero-order-hold torque intervals of the horizon, the coarse "
+                        f"grid (default {d.n_intervals}: {d.interval * 1e3:g} ms)")
+    p.add_argument("--fine-time", type=str, default=f"{d.fine_time:g}", metavar="S",
+                   help=f"{prefix}the first S seconds get intervals of --fine-interval instead, where the optimal "
+                        f"torque switches (default {d.fine_time:g}; 0: uniform grid)")
+    p.add_argument("--fine-interval", type=str, default=None, metavar="S",
+                   help=f"{prefix}interval of the fine part [s] (default: one RK4 step)")
+    p.add_argument("--step", type=str, default=f"{d.step:g}", metavar="S",
+                   help=f"{prefix}RK4 step inside the NLP and in the replay [s] (default {d.step:g})")
+    p.add_argument("--workers", type=str, default="1", metavar="N",
+                   help="local worker processes for the independent NLP searches (default 1)")
+    p.add_argument("--no-symmetry", action="store_true",
+                   help="solve both directions even when the model is symmetric under q -> -q (default: "
+                        "check the symmetry and mirror)")
+
+
 def register(sub) -> None:
     p = sub.add_parser("limit", help="largest recoverable lean by trajectory optimisation (casadi/IPOPT)")
     add_params_arg(p)
     add_physical_limit_args(p)
-    p.add_argument("--horizon", type=str, default="3", metavar="S",
-                   help="horizon T of the terminal condition x(T) = 0 [s] (default 3)")
-    p.add_argument("--intervals", type=str, default="300", metavar="N",
-                   help="number of zero-order-hold torque intervals (default 300)")
-    p.add_argument("--step", type=str, default="0.002", metavar="S",
-                   help="RK4 step inside the NLP and in the replay [s] (default 0.002)")
+    add_discretisation_args(p)
     p.add_argument("--x0", type=str, default=None, metavar="Q1,Q2,Q1D,Q2D",
                    help="instead of the lean at rest: is this initial state recoverable, and by what "
                         "margin (largest recoverable multiple of it)?")
     p.add_argument("--json", action="store_true", help="print one JSON object")
-    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (progress is shown by default)")
     p.set_defaults(func=run)
+
+
+def workers_from_args(args) -> int:
+    from ..sizes import max_workers
+
+    try:
+        w = int(args.workers)
+    except ValueError:
+        raise UsageError(f"--workers {args.workers!r} is not a whole number") from None
+    if not 1 <= w <= max_workers():
+        raise UsageError(f"--workers {args.workers!r} must be in [1, {max_workers()}] (each worker holds its own "
+                         f"NLPs, about 1 GB)")
+    return w
 
 
 def _settings(args):
@@ -71,7 +104,32 @@ def _settings(args):
     k = T / n / h
     if abs(k - round(k)) > 1e-6:
         raise UsageError(f"--step {args.step!r} must divide the interval horizon/intervals = {T / n:g} s")
-    return LimitSettings(horizon=T, n_intervals=n, step=h, replay_rate=1.0 / h)
+    try:
+        ft = float(args.fine_time)
+    except ValueError:
+        raise UsageError(f"--fine-time {args.fine_time!r} is not a number") from None
+    if not (math.isfinite(ft) and 0 <= ft <= T):
+        raise UsageError(f"--fine-time {args.fine_time!r} must be in [0, horizon {T:g}] s")
+    k = ft / (T / n)
+    if abs(k - round(k)) > 1e-6:
+        raise UsageError(f"--fine-time {args.fine_time!r} must be a whole number of intervals {T / n:g} s")
+    fi = None
+    if args.fine_interval is not None:
+        try:
+            fi = float(args.fine_interval)
+        except ValueError:
+            raise UsageError(f"--fine-interval {args.fine_interval!r} is not a number") from None
+        if not (math.isfinite(fi) and h <= fi):
+            raise UsageError(f"--fine-interval {args.fine_interval!r} must be at least the step {h:g} s")
+        k = fi / h
+        if abs(k - round(k)) > 1e-6:
+            raise UsageError(f"--fine-interval {args.fine_interval!r} must be a whole number of steps {h:g} s")
+        if ft > 0 and abs(ft / fi - round(ft / fi)) > 1e-6:
+            raise UsageError(f"--fine-interval {args.fine_interval!r} must divide --fine-time {args.fine_time}")
+    try:
+        return LimitSettings(horizon=T, n_intervals=n, step=h, replay_rate=1.0 / h, fine_time=ft, fine_interval=fi)
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
 
 
 def _fmt(v, spec=".5f"):
@@ -117,7 +175,9 @@ def run(args) -> int:
             print(f"max scale     {_fmt(out.get('max_scale'), '.4f')}  (largest s with s*x0 recoverable)")
         return 0
 
-    res = physical_limit(params, limits, settings, progress=stderr_progress("limit", args.quiet))
+    workers = workers_from_args(args)
+    res = physical_limit(params, limits, settings, progress=stderr_progress("limit", args.quiet),
+                         symmetry=not args.no_symmetry, workers=workers)
     if args.json:
         print_json(res.to_json())  # without the optimal trajectories
         return 0
@@ -129,12 +189,13 @@ def run(args) -> int:
           f"|q2_dot| {_lim(limits.q2d_max, 'rad/s')} (free: the optimiser's caps below)")
     print(f"imposed bounds     tau {b['tau_max']:g} N m, |q2| {b['q2_max']:g} rad, |q2_dot| {b['q2d_max']:g} rad/s,"
           f" |q1| {b['q1_max']:.4g} rad")
-    print(f"horizon            {settings.horizon:g} s, {settings.n_intervals} ZOH intervals of "
-          f"{settings.interval * 1e3:g} ms, RK4 step {settings.step * 1e3:g} ms, x(T) = 0 "
-          f"(tol {settings.terminal_tol:g}), IPOPT tol {settings.ipopt_tol:g}")
+    grid = " + ".join(f"{c} x {h * 1e3:g} ms" for c, h, _ in settings.segments)
+    print(f"horizon            {settings.horizon:g} s, ZOH intervals {grid}, RK4 step {settings.step * 1e3:g} ms, "
+          f"x(T) = 0 (tol {settings.terminal_tol:g}), IPOPT tol {settings.ipopt_tol:g}")
     for key in ("positive", "negative"):
         s = res.solutions[key]
         rp = res.replays[key]
-        print(f"{key:<9} solver {s.return_status} ({s.iterations} it, {s.solve_seconds:.1f} s); "
+        how = "mirror image of positive" if s.extra.get("mirrored") else f"{s.return_status} ({s.iterations} it)"
+        print(f"{key:<9} solver {how}; "
               f"replay end error {rp.final_error:.2e}, within limits {rp.within_limits}")
     return 0

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -70,11 +70,20 @@ class LimitSettings:
     """Discretisation and solver settings of the physical-limit problem.
 
     horizon:      s, T of the terminal condition x(T) = 0.
-    n_intervals:  number of zero-order-hold torque intervals (interval T/n must be a whole
-                  number of replay control periods).
+    n_intervals:  number of equal zero-order-hold torque intervals the horizon is cut into (the
+                  coarse grid; interval T/n must be a whole number of replay control periods).
+    fine_time:    s, the first ``fine_time`` seconds of the horizon (a whole number of coarse
+                  intervals) are cut into intervals of ``fine_interval`` instead: the optimal
+                  torque switches early (bang-bang strokes of the waist) and is smooth late,
+                  so the grid is graded (0: uniform).
+    fine_interval: s, interval of the fine part (a whole number of RK4 steps; None: one RK4
+                  step, the finest the NLP's integrator can hold a torque).
     step:         s, the classical RK4 step inside the NLP *and* in the replay (the replay runs
-                  the simulator's kernel at control rate ``replay_rate`` with physics step
-                  ``step``), so that the replay integrates exactly the NLP's equations.
+                  the simulator's kernel with the NLP's steps), so that the replay integrates
+                  exactly the NLP's equations.
+    coarse_step:  s, the RK4 step on the coarse intervals (None: ``step``): after the early
+                  strokes the motion is slow (upright's fastest mode is 7.2 1/s), and a longer
+                  step there makes every IPOPT iteration cheaper.
     tau_cap:      N m, torque bound used when tau_max is inf (stated in the results).
     q2_cap:       rad, waist bound used when q2_max is inf (|q2| < pi: the trunk cannot pass
                   through the leg).
@@ -86,11 +95,17 @@ class LimitSettings:
                   (regularisation; small enough not to move the optimum measurably).
     replay_rate:  Hz, control rate of the replay (500 Hz with one 2 ms RK4 step per period: the
                   simulator's kernel run at the NLP's step).
+
+    The defaults are the converged discretisation of docs/physical-limit.md ("Convergence"):
+    2 ms intervals (one RK4 step each) for the first 0.1 s, then 20 ms intervals to T = 3 s.
     """
 
     horizon: float = 3.0
-    n_intervals: int = 300
+    n_intervals: int = 150
     step: float = 2e-3
+    fine_time: float = 0.1
+    fine_interval: float | None = None
+    coarse_step: float | None = None
     tau_cap: float = 2000.0
     q2_cap: float = 3.0
     q2d_cap: float = 100.0
@@ -111,8 +126,23 @@ class LimitSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and v >= 1):
                 raise LimitError(f"setting {name}={v!r} must be a whole number >= 1")
+        if self.coarse_step is not None:
+            v = float(self.coarse_step)
+            k = self.interval / v if math.isfinite(v) and v > 0 else math.nan
+            r = v / self.step if math.isfinite(v) and v > 0 else math.nan
+            if not (k == k and abs(k - round(k)) < 1e-6 and round(k) >= 1 and abs(r - round(r)) < 1e-6 and r >= 1):
+                raise LimitError(f"setting coarse_step={self.coarse_step!r} s must be a whole number of steps "
+                                 f"{self.step!r} s dividing the interval {self.interval!r} s (None: step)")
+        v = float(self.fine_time)
+        if not (math.isfinite(v) and v >= 0):
+            raise LimitError(f"setting fine_time={self.fine_time!r} must be a finite number >= 0 (0: uniform grid)")
+        if self.fine_interval is not None:
+            v = float(self.fine_interval)
+            if not (math.isfinite(v) and v > 0):
+                raise LimitError(f"setting fine_interval={self.fine_interval!r} must be a finite number > 0 "
+                                 "(None: one RK4 step)")
         check_size(self.n_intervals, MAX_NLP_INTERVALS, f"n_intervals={self.n_intervals}", 0, LimitError,
-                   "the NLP grows with every interval (default 300)")
+                   "the NLP grows with every interval (default 150)")
         check_size(self.horizon / self.step, MAX_NLP_STEPS,
                    f"horizon/step = {self.horizon:g}/{self.step:g} = {count(self.horizon / self.step)} RK4 steps", 0,
                    LimitError, "the NLP grows with every step (default 1500)")
@@ -129,20 +159,78 @@ class LimitSettings:
         r2 = 1.0 / self.replay_rate / self.step
         if abs(r2 - round(r2)) > 1e-6 or round(r2) < 1:
             raise LimitError(f"step={self.step!r} s must divide the replay period 1/{self.replay_rate!r} s")
+        if self.fine_time > 0:
+            k = self.fine_time / self.interval
+            if abs(k - round(k)) > 1e-6 or not 1 <= round(k) <= self.n_intervals:
+                raise LimitError(f"fine_time={self.fine_time!r} s must be a whole number of intervals "
+                                 f"horizon/n_intervals = {self.interval!r} s within the horizon")
+            hf = self.fine
+            for what, v in (("fine_interval", hf), ("fine_time", self.fine_time)):
+                k = v / hf if what == "fine_time" else v * self.replay_rate
+                if abs(k - round(k)) > 1e-6 or round(k) < 1:
+                    raise LimitError(f"{what}={v!r} s must be a whole number of "
+                                     + ("fine intervals" if what == "fine_time" else
+                                        f"replay periods 1/{self.replay_rate!r} s"))
+            check_size(self.n_total, MAX_NLP_INTERVALS, f"{self.n_total} intervals (fine and coarse)", 0,
+                       LimitError, "the NLP grows with every interval (default 435)")
 
     @property
     def interval(self) -> float:
+        """s, the coarse (uniform) interval horizon / n_intervals."""
         return self.horizon / self.n_intervals
 
     @property
     def substeps(self) -> int:
-        """RK4 steps per torque interval."""
-        return int(round(self.interval / self.step))
+        """RK4 steps per coarse torque interval (of ``coarse_step``, or ``step``)."""
+        return int(round(self.interval / (self.step if self.coarse_step is None else self.coarse_step)))
+
+    @property
+    def fine(self) -> float:
+        """s, the fine interval (``fine_interval``, or one RK4 step)."""
+        return float(self.step if self.fine_interval is None else self.fine_interval)
+
+    @property
+    def uniform(self) -> "LimitSettings":
+        """These settings on the uniform coarse grid alone (no fine part)."""
+        return replace(self, fine_time=0.0, fine_interval=None)
+
+    @property
+    def segments(self) -> tuple:
+        """The grid as ((count, interval [s], RK4 steps per interval), ...), earliest first."""
+        if self.fine_time <= 0:
+            return ((int(self.n_intervals), self.interval, self.substeps),)
+        nf = int(round(self.fine_time / self.fine))
+        nc = int(self.n_intervals) - int(round(self.fine_time / self.interval))
+        fine = (nf, self.fine, int(round(self.fine / self.step)))
+        return (fine,) + (((nc, self.interval, self.substeps),) if nc > 0 else ())
+
+    @property
+    def n_total(self) -> int:
+        """Number of torque intervals (fine and coarse)."""
+        return sum(seg[0] for seg in self.segments)
+
+    @property
+    def interval_lengths(self) -> np.ndarray:
+        """s, the length of every torque interval (n_total,)."""
+        return np.concatenate([np.full(n, h) for n, h, _ in self.segments])
+
+    @property
+    def node_times(self) -> np.ndarray:
+        """s, the n_total + 1 node times, 0 ... horizon."""
+        t = np.concatenate([[0.0], np.cumsum(self.interval_lengths)])
+        t[-1] = self.horizon
+        return t
+
+    @property
+    def finest_interval(self) -> float:
+        return min(h for _, h, _ in self.segments)
 
     def to_dict(self) -> dict:
         d = asdict(self)
         d["interval"] = self.interval
         d["substeps"] = self.substeps
+        d["segments"] = [{"count": n, "interval": h, "substeps": k} for n, h, k in self.segments]
+        d["n_total"] = self.n_total
         return d
 
 
@@ -177,16 +265,17 @@ def casadi_dynamics(params: AcrobotParams):
     return ca.Function("f", [x, tau], [xdot], ["x", "tau2"], ["xdot"])
 
 
-def _interval_function(params: AcrobotParams, settings: LimitSettings):
-    """F(x, tau) -> (x_next, X_sub (4, substeps)) : one held-torque interval, RK4 sub-steps."""
+def _interval_function(params: AcrobotParams, interval: float, substeps: int):
+    """F(x, tau) -> (x_next, X_sub (4, substeps)) : one held-torque interval of ``interval``
+    seconds, ``substeps`` classical RK4 steps."""
     ca = _casadi()
     f = casadi_dynamics(params)
     x = ca.SX.sym("x", 4)
     tau = ca.SX.sym("tau")
-    h = settings.interval / settings.substeps
+    h = interval / substeps
     xs = x
     subs = []
-    for _ in range(settings.substeps):
+    for _ in range(substeps):
         k1 = f(xs, tau)
         k2 = f(xs + 0.5 * h * k1, tau)
         k3 = f(xs + 0.5 * h * k2, tau)
@@ -291,7 +380,7 @@ def _problem_key(params: AcrobotParams, settings: LimitSettings) -> tuple:
     horizon / n_intervals, substeps RK4 steps each), the effort weight, and the extra IPOPT
     options (they may change which derivatives IPOPT needs). Bounds, caps, terminal tolerance,
     states and the objective's kind are solve-time inputs; ipopt_tol and max_iter key the solver."""
-    return (params.constants, float(settings.horizon), int(settings.n_intervals), settings.substeps,
+    return (params.constants, float(settings.horizon), settings.segments,
             float(settings.effort_weight), repr(sorted(_EXTRA_IPOPT.items())))
 
 
@@ -307,18 +396,26 @@ def _build_nlp(params: AcrobotParams, settings: LimitSettings) -> dict:
     Decision vector w = (s, X (4 x n+1, column-major), V (n)), tau_k = tau_scale V_k.
     Parameters p = (base (4), direction (4), w_max, tau_scale).
     Constraints g = (X_0 - base - s direction, X_{k+1} - F(X_k, tau_k), X_n, q2 and q2_dot at
-    every RK4 sub-step). Objective -w_max s + effort_weight mean(V^2).
+    every RK4 sub-step). Objective -w_max s + effort_weight mean(V^2) (mean over intervals,
+    weighted by their length on a graded grid). Each segment of the grid
+    (:attr:`LimitSettings.segments`) maps its own interval function over its nodes.
     """
     ca = _casadi()
-    n = settings.n_intervals
-    F = _interval_function(params, settings)
-    Fm = F.map(n, "serial")
+    n = settings.n_total
     s = ca.MX.sym("s")
     X = ca.MX.sym("X", 4, n + 1)
     V = ca.MX.sym("V", 1, n)
     P = ca.MX.sym("p", 10)
     base, direc, wmax, tau_s = P[0:4], P[4:8], P[8], P[9]
-    Xn, Xsub = Fm(X[:, :n], tau_s * V)
+    outs, subs, k0 = [], [], 0
+    for count_k, h_k, sub_k in settings.segments:
+        Fm = _interval_function(params, h_k, sub_k).map(count_k, "serial")
+        xn_k, xs_k = Fm(X[:, k0:k0 + count_k], tau_s * V[:, k0:k0 + count_k])
+        outs.append(xn_k)
+        subs.append(xs_k)
+        k0 += count_k
+    Xn, Xsub = ca.horzcat(*outs), ca.horzcat(*subs)
+    weights = settings.interval_lengths / settings.horizon
     g = ca.vertcat(
         X[:, 0] - base - s * direc,
         ca.vec(X[:, 1:] - Xn),
@@ -327,7 +424,7 @@ def _build_nlp(params: AcrobotParams, settings: LimitSettings) -> dict:
         ca.vec(Xsub[3, :]),
     )
     w = ca.vertcat(s, ca.vec(X), ca.vec(V))
-    f = -wmax * s + settings.effort_weight * ca.sumsqr(V) / n
+    f = -wmax * s + settings.effort_weight * ca.dot(ca.DM(weights).T, V * V)
     return {"x": w, "p": P, "f": f, "g": g}
 
 
@@ -362,6 +459,22 @@ def _builder(params: AcrobotParams, settings: LimitSettings):
     return solver
 
 
+def regrid(solution: LimitSolution, settings: LimitSettings):
+    """A solution's node states and held torques on the grid of ``settings`` (a warm start from
+    another discretisation, e.g. coarse-to-fine): states interpolated linearly in time, each
+    new interval's torque the old held torque at its midpoint. Returns (x (n+1, 4), tau (n,));
+    the solution's own arrays when the grids agree."""
+    t_new = settings.node_times
+    t_old = np.asarray(solution.t, dtype=float)
+    if t_old.shape == t_new.shape and np.allclose(t_old, t_new, rtol=0, atol=1e-12):
+        return solution.x, solution.tau
+    tn = t_new * (t_old[-1] / t_new[-1])  # a different horizon is stretched onto this one
+    x = np.column_stack([np.interp(tn, t_old, solution.x[:, i]) for i in range(4)])
+    mid = 0.5 * (tn[1:] + tn[:-1])
+    idx = np.clip(np.searchsorted(t_old, mid, side="right") - 1, 0, solution.tau.size - 1)
+    return x, solution.tau[idx]
+
+
 def _solve(params, base, direction, limits, settings, free_scale, s_max=None, guess=None):
     """Solve the NLP. With free_scale, maximise s in [0, s_max]; else s = 1 (feasibility)."""
     import time
@@ -369,7 +482,7 @@ def _solve(params, base, direction, limits, settings, free_scale, s_max=None, gu
     base = _check_vec("base state", base)
     direction = _check_vec("direction", direction)
     bnd = effective_bounds(limits, settings)
-    n, ns = settings.n_intervals, settings.substeps
+    n = settings.n_total
     solver = _builder(params, settings)
     tau_s = bnd["tau_max"]  # torque decision variables are normalised: tau = tau_s * v
 
@@ -378,7 +491,7 @@ def _solve(params, base, direction, limits, settings, free_scale, s_max=None, gu
     lbx = np.concatenate([[0.0 if free_scale else 1.0], np.tile(-xb, n + 1), -np.ones(n)])
     ubx = np.concatenate([[s_max if free_scale else 1.0], np.tile(xb, n + 1), np.ones(n)])
     tt = settings.terminal_tol
-    nsub = n * ns
+    nsub = sum(count_k * sub_k for count_k, _, sub_k in settings.segments)
     lbg = np.concatenate([np.zeros(4 + 4 * n), -tt * np.ones(4), -bnd["q2_max"] * np.ones(nsub),
                           -bnd["q2d_max"] * np.ones(nsub)])
     ubg = -lbg
@@ -388,7 +501,8 @@ def _solve(params, base, direction, limits, settings, free_scale, s_max=None, gu
     # initial guess: the given solution, or a state decaying from x0 to rest with no torque
     if guess is not None:
         s0 = guess.scale if free_scale else 1.0
-        Xg, Vg = guess.x.T, guess.tau / tau_s
+        xg, taug = regrid(guess, settings)
+        Xg, Vg = xg.T, taug / tau_s
     else:
         s0 = 0.5 * s_max if free_scale else 1.0
         Xg = np.outer(base + s0 * direction, np.linspace(1.0, 0.0, n + 1))
@@ -406,7 +520,7 @@ def _solve(params, base, direction, limits, settings, free_scale, s_max=None, gu
     xv = wv[1 : 1 + 4 * (n + 1)].reshape(4, n + 1, order="F").T
     tv = wv[1 + 4 * (n + 1) :] * tau_s
     return LimitSolution(
-        scale=sv, x0=base + sv * direction, t=np.linspace(0.0, settings.horizon, n + 1), x=xv,
+        scale=sv, x0=base + sv * direction, t=settings.node_times, x=xv,
         tau=tv, success=bool(ok), return_status=status, iterations=int(stats.get("iter_count", -1)),
         bounds=bnd, settings=settings.to_dict(), terminal_error=float(np.max(np.abs(xv[-1]))),
         solve_seconds=elapsed,

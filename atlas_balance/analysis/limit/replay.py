@@ -31,14 +31,42 @@ class ReplayResult:
     max_abs_tau2: float
     within_limits: bool
     ok: bool
+    feedback: bool = False
+    max_abs_correction: float = 0.0
 
     def to_json(self) -> dict:
         return {
             "final_state": self.final_state.tolist(), "final_error": self.final_error,
             "max_abs_q1": self.max_abs_q1, "max_abs_q2": self.max_abs_q2,
             "max_abs_q2d": self.max_abs_q2d, "max_abs_tau2": self.max_abs_tau2,
-            "within_limits": self.within_limits, "ok": self.ok,
+            "within_limits": self.within_limits, "ok": self.ok, "feedback": self.feedback,
+            "max_abs_correction": self.max_abs_correction,
         }
+
+
+def tracking_gain(params: AcrobotParams) -> np.ndarray:
+    """K (4,) of the replay's stabiliser: LQR about upright (Q = diag(1, 1, 0.1, 0.1),
+    R = 10 / tau_ref^2 with tau_ref = |d| + |e|, the gravity torque scale: gentle, so that the
+    500 Hz replay's discrete loop is well damped; ten times stiffer weights on the angles make it
+    diverge at the waist bound), acting on the deviation from the NLP's own trajectory."""
+    from ...controllers.lqr import linearize_upright, lqr_gain
+
+    a, b, c, d, e = params.constants
+    A, B = linearize_upright(params)
+    tref = abs(d) + abs(e)
+    Kmat, _ = lqr_gain(A, B, np.diag([1.0, 1.0, 0.1, 0.1]), np.array([[10.0 / tref ** 2]]))
+    return np.ravel(Kmat)
+
+
+def _substeps(settings: dict, lengths: np.ndarray) -> np.ndarray:
+    """RK4 steps of each interval, from the settings' segments (or its uniform step)."""
+    segs = settings.get("segments")
+    if segs:
+        out = np.concatenate([np.full(int(sg["count"]), int(sg["substeps"])) for sg in segs])
+        if out.size == lengths.size:
+            return out
+    step = float(settings.get("step", 1e-3))
+    return np.maximum(np.rint(lengths / step).astype(int), 1)
 
 
 def replay(
@@ -48,40 +76,63 @@ def replay(
     tol: float = 1e-2,
     limit_tol: float = 1e-3,
     plant_params: AcrobotParams | None = None,
+    feedback: bool = True,
 ) -> ReplayResult:
     """Replay ``solution.tau`` (zero-order hold on its intervals) from ``solution.x0`` with the
-    simulator's compiled RK4 (:func:`atlas_balance.model.kernels.advance`) at the simulator's
-    control rate and physics step, using the plant vector of :class:`SimulationOptions`.
+    simulator's compiled RK4 (:func:`atlas_balance.model.kernels.advance`) at the NLP's RK4
+    steps, using the plant vector of :class:`SimulationOptions` (states recorded at every step).
 
-    Upright is unstable, so an open-loop replay drifts from the NLP's nodes as exp(omega t)
-    times the integration mismatch; over the default 3 s horizon that stays far below ``tol``.
+    Upright is unstable (two unstable modes), so an open-loop replay drifts from the NLP's
+    trajectory as exp(7 t) times the NLP's own defects (its constraint tolerance): fine for a
+    solve converged to 1e-9, not for one IPOPT stopped at its acceptable level. With
+    ``feedback`` (default) the replay is closed loop: the held torque of each interval plus
+    a stabiliser on the deviation from the NLP's trajectory, tau = tau_k + K (x_ref - x)
+    (:func:`tracking_gain`; x_ref integrated by the same kernel from the interval's node under
+    tau_k), saturated at the imposed torque bound. The replayed run is then itself the
+    admissible torque history that is certified (its torques, angles and rates are checked
+    against the limits); ``max_abs_correction`` says how far it departs from the NLP's torques.
     """
     from ...model.kernels import CMD_WAIST, S_TAU_FF, advance, command_vector
     from ...simulation import SimulationOptions
 
     limits = limits or Limits()
     st = solution.settings
-    rate = float(st.get("replay_rate", 1000.0))
-    step = float(st.get("step", 1e-3))
-    nsub = int(round(1.0 / rate / step))
-    opts = SimulationOptions(control_rate=rate, physics_dt=step,
-                             tau_max=min(limits.tau_max, float(np.max(np.abs(solution.tau))) * 1.01 + 1e-9))
+    tau_bound = float(solution.bounds.get("tau_max", limits.tau_max)) if feedback else math.inf
+    # the NLP's RK4 steps: per interval its length over its sub-steps (graded grids differ by segment)
+    lengths = np.diff(np.asarray(solution.t, dtype=float))
+    subs = _substeps(st, lengths)
+    opts = SimulationOptions(tau_max=min(limits.tau_max, tau_bound,
+                                         float(np.max(np.abs(solution.tau))) * (1.5 if feedback else 1.01) + 1e-9))
     plant = opts.plant(plant_params or params)
-    per = int(round(float(st["interval"]) * rate))
     n = solution.tau.size
-    m = n * per
+    m = int(subs.sum())
     xs = np.zeros((m + 1, 4))
+    ts = np.zeros(m + 1)
     s = np.array(solution.x0, dtype=float)
     xs[0] = s
     cmd = command_vector()
+    ref_cmd = command_vector()
+    gain_k = tracking_gain(plant_params or params) if feedback else np.zeros(4)
     max_tau = 0.0
+    max_corr = 0.0
     k = 0
+    nodes = np.asarray(solution.x, dtype=float)
     for i in range(n):
-        cmd[CMD_WAIST + S_TAU_FF] = solution.tau[i]
-        for _ in range(per):
-            max_tau = max(max_tau, advance(plant, cmd, s, opts.step, nsub))
+        ref = nodes[i].copy()
+        ref_cmd[CMD_WAIST + S_TAU_FF] = solution.tau[i]
+        h = lengths[i] / subs[i]
+        for _ in range(subs[i]):
+            corr = float(gain_k @ (ref - s)) if feedback else 0.0
+            if not math.isfinite(corr):
+                corr = 0.0
+            cmd[CMD_WAIST + S_TAU_FF] = solution.tau[i] + corr
+            max_corr = max(max_corr, abs(corr))
+            max_tau = max(max_tau, advance(plant, cmd, s, h, 1))
+            if feedback:
+                advance(plant, ref_cmd, ref, h, 1)
             k += 1
             xs[k] = s
+            ts[k] = ts[k - 1] + h
     fin = xs[-1].copy()
     mq1, mq2, mq2d = (float(np.max(np.abs(xs[:, i]))) for i in (0, 1, 3))
 
@@ -92,7 +143,7 @@ def replay(
           and mq1 < limits.q1_max)
     err = float(np.max(np.abs(fin))) if np.all(np.isfinite(fin)) else math.inf
     return ReplayResult(
-        t=np.arange(m + 1) / rate, x=xs, final_state=fin, final_error=err, max_abs_q1=mq1,
+        t=ts, x=xs, final_state=fin, final_error=err, max_abs_q1=mq1,
         max_abs_q2=mq2, max_abs_q2d=mq2d, max_abs_tau2=max_tau, within_limits=bool(wl),
-        ok=bool(wl and err <= tol),
+        ok=bool(wl and err <= tol), feedback=bool(feedback), max_abs_correction=max_corr,
     )

@@ -15,6 +15,35 @@ from .problem import LimitError, Limits, LimitSettings, LimitSolution, _check_ve
 from .replay import replay
 
 
+def is_mirror_symmetric(params: AcrobotParams, n_states: int = 64, seed: int = 0, rtol: float = 1e-12) -> bool:
+    """Whether the NLP's dynamics are odd, f(-x, -tau) = -f(x, tau), checked (not assumed) on
+    ``n_states`` random states and torques with the NLP's own model (:func:`casadi_dynamics`).
+    The bounds are symmetric by construction (every limit and cap is a magnitude), so then a
+    solution from x0 mirrored (x -> -x, tau -> -tau) is a solution from -x0 with the same
+    scale and objective. The acrobot model here has no posture offset in its gravity terms, so
+    every model it can hold passes; the check is what makes mirroring safe if that changes."""
+    from .problem import casadi_dynamics
+
+    f = casadi_dynamics(params)
+    rng = np.random.default_rng(seed)
+    xs = rng.uniform([-1.2, -2.5, -5.0, -20.0], [1.2, 2.5, 5.0, 20.0], size=(n_states, 4))
+    taus = rng.uniform(-1.0, 1.0, n_states) * 10.0 * (abs(params.constants[3]) + abs(params.constants[4]))
+    for x, tau in zip(xs, taus):
+        a = np.asarray(f(x, tau)).ravel()
+        b = -np.asarray(f(-x, -tau)).ravel()
+        if not np.allclose(a, b, rtol=rtol, atol=rtol * (1.0 + np.max(np.abs(a)))):
+            return False
+    return True
+
+
+def mirror(solution: LimitSolution) -> LimitSolution:
+    """The mirror image x -> -x, tau -> -tau of a solution (same scale; the direction it
+    answers is the opposite one). ``extra["mirrored"]`` says it was not solved; valid only
+    when :func:`is_mirror_symmetric` holds, and checked like any other by :func:`replay`."""
+    return replace(solution, x0=-np.asarray(solution.x0), x=-np.asarray(solution.x), tau=-np.asarray(solution.tau),
+                   extra={**solution.extra, "mirrored": True})
+
+
 def _default_s_max(base, direction, limits):
     """Largest s keeping |q1(0)| below the fall bound and inside a generous box."""
     s_max = 1e3
@@ -55,6 +84,8 @@ def max_recoverable_scale(
     feasibility_max_iter: int = 300,
     try_s_max: bool = False,
     guess: LimitSolution | None = None,
+    coarse: bool = True,
+    progress=None,
 ) -> LimitSolution:
     """Largest s such that base + s * direction is physically recoverable.
 
@@ -67,6 +98,11 @@ def max_recoverable_scale(
     initialises the first feasibility solve. The solution carries the
     torque history; check it with :func:`replay`. ``success`` is False when no feasible start
     was found (then ``scale`` is 0) or the maximisation did not converge.
+
+    Coarse to fine: with a graded grid (``settings.fine_time`` > 0) the search above runs on
+    the uniform coarse grid alone (``coarse=True``, default; a much smaller NLP), and its
+    optimum, regridded, starts one maximisation on the graded grid. ``progress(message)``
+    hears about each stage.
     """
     limits = limits or Limits()
     settings = settings or LimitSettings()
@@ -80,6 +116,9 @@ def max_recoverable_scale(
         raise LimitError(f"s_max={s_max!r} must be a finite number > 0")
     if s_hint is None:
         s_hint = min(_capture_hint(params, base, direction, limits), 0.5 * s_max)
+    if coarse and settings.fine_time > 0:
+        return _coarse_to_fine(params, direction, limits, settings, base, s_max, s_hint, feasibility_max_iter,
+                               try_s_max, guess, progress)
     s_try = float(s_hint)
     if not (math.isfinite(s_try) and 0 < s_try <= s_max):
         raise LimitError(f"s_hint={s_hint!r} must be in (0, s_max]")
@@ -107,6 +146,43 @@ def max_recoverable_scale(
         return replace(feas, x0=base + s_try * direction, success=False,
                        extra={**feas.extra, "maximisation_status": best.return_status})
     return best
+
+
+def _coarse_to_fine(params, direction, limits, settings, base, s_max, s_hint, feasibility_max_iter, try_s_max,
+                    guess, progress):
+    """The search of :func:`max_recoverable_scale` on the uniform coarse grid, then one
+    maximisation on the graded grid from its regridded optimum; the whole search on the
+    graded grid if that fails."""
+    import time
+
+    t0 = time.perf_counter()
+    c = max_recoverable_scale(params, direction, limits, settings.uniform, base, s_max, s_hint, feasibility_max_iter,
+                              try_s_max, guess, coarse=False)
+    if progress is not None:
+        progress(f"  coarse grid ({settings.n_intervals} x {settings.interval * 1e3:g} ms): "
+                 f"{c.scale:.5f} ({time.perf_counter() - t0:.1f} s)" if c.success else "  coarse grid: no solution")
+    info = {"coarse_scale": c.scale if c.success else None, "coarse_status": c.return_status}
+    if c.success:
+        if c.extra.get("at_s_max"):
+            edge = _solve(params, base, s_max * direction, limits,
+                          replace(settings, max_iter=min(settings.max_iter, feasibility_max_iter)), False, guess=c)
+            if edge.success:
+                return replace(edge, scale=s_max, x0=base + s_max * direction,
+                               extra={**edge.extra, **info, "at_s_max": True})
+        else:
+            t1 = time.perf_counter()
+            best = _solve(params, base, direction, limits, settings, True, s_max, guess=c)
+            if progress is not None:
+                progress(f"  graded grid ({settings.n_total} intervals, {settings.fine * 1e3:g} ms for the first "
+                         f"{settings.fine_time:g} s): {best.scale:.5f}, {best.return_status} "
+                         f"({best.iterations} it, {time.perf_counter() - t1:.1f} s)")
+            if best.success and best.scale >= c.scale * (1 - 1e-9):
+                return replace(best, extra={**best.extra, **info, "start_scale": c.scale})
+    if progress is not None:
+        progress("  coarse-to-fine did not finish; the whole search on the graded grid")
+    sol = max_recoverable_scale(params, direction, limits, settings, base, s_max, s_hint, feasibility_max_iter,
+                                try_s_max, c if c.success else guess, coarse=False)
+    return replace(sol, extra={**sol.extra, **info})
 
 
 @dataclass(frozen=True)
@@ -167,6 +243,7 @@ class PhysicalLimit:
     bounds: dict
     solutions: dict
     replays: dict | None = None
+    mirrored: bool = False
 
     @property
     def horizon(self) -> float:
@@ -189,11 +266,18 @@ class PhysicalLimit:
             "terminal_tol": st.terminal_tol,
             "ipopt_tol": st.ipopt_tol,
             "solver": {key: sol.to_json() for key, sol in self.solutions.items()},
+            "negative_mirrored": self.mirrored,
         }
         if self.replays is not None:
             out["replay"] = {key: rp.to_json() for key, rp in self.replays.items()}
         out["settings"] = st.to_dict()
         return out
+
+
+def _lean_search(args):
+    """The largest lean at rest in one direction (a picklable call for :func:`.tasks.run_tasks`)."""
+    params, sign, limits, settings, progress = args
+    return max_recoverable_scale(params, (sign, 0.0, 0.0, 0.0), limits, settings, progress=progress)
 
 
 def _replays(params, solutions, limits, progress):
@@ -209,25 +293,42 @@ def physical_limit(
     gravity=None,
     verify: bool = True,
     progress=None,
+    symmetry: bool = True,
+    workers: int = 1,
 ) -> PhysicalLimit:
     """Largest lean at rest in each direction (q1 with q2 = q1_dot = q2_dot = 0) from which the
     robot can be brought to rest upright, next to the linear capture bound |b4| q2_max / Kg1
     (with ``gravity``, default the fitted model; the tangent model's bound too), with the solver
     status and (verify=True) the replay check of each direction. ``progress(message)`` is
     told where the search is (the command line prints it on stderr).
+
+    With ``symmetry`` (default) and a model that :func:`is_mirror_symmetric` finds odd, the
+    negative direction is the mirror image of the positive one's solution (one search instead
+    of two; ``extra["mirrored"]``); it is replayed like a solved one. Otherwise the two
+    searches run on ``workers`` local processes (:func:`.tasks.run_tasks`) when workers > 1.
     """
+    from .tasks import run_tasks
     from ..capture import capture_constants, capture_lean_bound
 
     limits = limits or Limits()
     settings = settings or LimitSettings()
-    out = {}
-    for key, sign in (("positive", 1.0), ("negative", -1.0)):
+    mirrored = bool(symmetry) and is_mirror_symmetric(params)
+    keys = ("positive",) if mirrored else ("positive", "negative")
+    if progress is not None:
+        progress(f"largest lean toward {' and '.join({'positive': '+q1', 'negative': '-q1'}[k] for k in keys)} "
+                 f"(NLP solves{', in worker processes' if workers > 1 else ''})")
+    calls = [(_lean_search, (params, 1.0 if key == "positive" else -1.0, limits, settings,
+                             progress if workers <= 1 else None)) for key in keys]
+    out = dict(zip(keys, run_tasks(calls, workers)))
+    for key in keys:
         if progress is not None:
-            progress(f"largest lean toward {'+' if sign > 0 else '-'}q1 (NLP solves, ~10-60 s)")
-        sol = max_recoverable_scale(params, (sign, 0.0, 0.0, 0.0), limits, settings)
-        out[key] = sol
-        if progress is not None:
+            sol = out[key]
             progress(f"  {key}: {sol.scale:.5f} rad" if sol.success else f"  {key}: no solution")
+    if mirrored:
+        out["negative"] = mirror(out["positive"])
+        if progress is not None:
+            progress("  negative: the mirror image of the positive solution (the model is symmetric under "
+                     "q -> -q, checked)")
     from ...model.gravity import linearized_gravity_model
 
     cb = capture_lean_bound(params, limits.q2_max, gravity)
@@ -238,5 +339,5 @@ def physical_limit(
         max_lean_negative=-out["negative"].scale if out["negative"].success else None,
         capture_bound=cb, capture_bound_tangent=cbt, capture_constants=k, limits=limits,
         settings=settings, bounds=effective_bounds(limits, settings), solutions=out,
-        replays=_replays(params, out, limits, progress) if verify else None,
+        replays=_replays(params, out, limits, progress) if verify else None, mirrored=mirrored,
     )

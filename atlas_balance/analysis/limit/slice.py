@@ -11,6 +11,7 @@ import numpy as np
 from ...model.params import AcrobotParams
 from .problem import LimitError, Limits, LimitSettings
 from .search import _capture_hint, _default_s_max, max_recoverable_scale
+from .tasks import run_tasks
 
 STATE_NAMES = ("q1", "q2", "q1d", "q2d")
 
@@ -28,7 +29,8 @@ class SliceBoundary:
     axes: the two slice axes; fixed: the fixed state variables; angles [rad] in the scaled
     slice; scales (sa, sb); radius: s of each ray (nan where the solve failed); points (m, 2):
     the boundary points in slice units (nan where failed); success; clipped: the ray reached
-    the box edge still recoverable."""
+    the box edge still recoverable; mirrored: the ray is the mirror image of the opposite one
+    (None: not recorded)."""
 
     axes: tuple
     fixed: dict
@@ -38,22 +40,51 @@ class SliceBoundary:
     points: np.ndarray
     success: np.ndarray
     clipped: np.ndarray
+    mirrored: np.ndarray | None = None
 
     def to_json(self) -> dict:
         return {"axes": list(self.axes), "fixed": dict(self.fixed), "angles": self.angles.tolist(),
                 "scales": list(self.scales), "radius": self.radius.tolist(), "points": self.points.tolist(),
-                "success": self.success.tolist(), "clipped": self.clipped.tolist()}
+                "success": self.success.tolist(), "clipped": self.clipped.tolist(),
+                "mirrored": None if self.mirrored is None else self.mirrored.tolist()}
 
 
 @dataclass(frozen=True)
 class _Ray:
-    """One boundary ray: angle theta, success, radius s, clipped, point (a, b) in slice units."""
+    """One boundary ray: angle theta, success, radius s, clipped, point (a, b) in slice units,
+    mirrored (the mirror image of the ray at theta - pi, not solved)."""
 
     theta: float
     success: bool
     radius: float
     clipped: bool
     point: tuple
+    mirrored: bool = False
+
+
+@dataclass(frozen=True)
+class RayTask:
+    """One boundary ray as a picklable task (:func:`solve_ray`; the rays are independent NLPs,
+    so they may run in worker processes): the ray's angle, direction and base state, its s_max
+    and starting scale, whether to try s_max first, and the problem (params, limits, settings)."""
+
+    theta: float
+    direction: tuple
+    base: tuple
+    s_max: float
+    s_hint: float
+    edge_first: bool
+    params: AcrobotParams
+    limits: Limits
+    settings: LimitSettings
+
+
+def solve_ray(task: RayTask):
+    """(theta, LimitSolution) of one ray: :func:`.search.max_recoverable_scale` along it."""
+    sol = max_recoverable_scale(task.params, np.array(task.direction), task.limits, task.settings,
+                                base=np.array(task.base), s_max=task.s_max, s_hint=task.s_hint,
+                                try_s_max=task.edge_first, feasibility_max_iter=150)
+    return task.theta, sol
 
 
 def limit_boundary_on_slice(
@@ -68,6 +99,9 @@ def limit_boundary_on_slice(
     progress=None,
     refine: int = 0,
     refine_ratio: float = 1.6,
+    workers: int = 1,
+    symmetry: bool = True,
+    refine_batch: int = 2,
 ) -> SliceBoundary:
     """Boundary of the physically recoverable set on a 2-D slice, along ``n_rays`` rays from the
     slice's origin (the fixed state with zeros on ``axes``).
@@ -77,11 +111,20 @@ def limit_boundary_on_slice(
     ``box`` = ((a_lo, a_hi), (b_lo, b_hi)) clips the rays to a region of interest (e.g. the
     plotted slice): a ray that is still recoverable at the box edge ends there, flagged in
     ``clipped`` (see :class:`SliceBoundary`).
-    With ``refine`` > 0, up to that many extra rays are added, each halving the angle between
-    the two neighbouring rays whose radii differ most (ratio > ``refine_ratio``): thin regions
-    such as the capture strip of a limited waist are otherwise cut by the polygon's chords.
-    About one to three NLP solves per ray.
+    With ``refine`` > 0, up to that many extra rays are added, in rounds of ``refine_batch``
+    new rays, each halving the angle between two neighbouring rays whose radii differ most
+    (ratio > ``refine_ratio``): thin regions such as the capture strip of a limited waist are
+    otherwise cut by the polygon's chords.
+
+    Symmetry: when the origin is upright (every fixed value 0), the box is symmetric about it,
+    n_rays is even and :func:`.search.is_mirror_symmetric` holds, the ray at theta + pi is the
+    mirror image of the ray at theta: half the rays are solved (refinement inserts mirror
+    pairs). ``workers`` > 1 solves the rays of each round in that many local processes; every
+    ray is an independent NLP (no warm start from a neighbour), so the answer is the same for
+    any number of workers. ``progress(done, total)`` counts solved rays.
     """
+    from .search import is_mirror_symmetric
+
     limits = limits or Limits()
     settings = settings or LimitSettings()
     if len(axes) != 2 or axes[0] == axes[1]:
@@ -89,6 +132,10 @@ def limit_boundary_on_slice(
     ia, ib = _slice_index(axes[0]), _slice_index(axes[1])
     if not (isinstance(n_rays, (int, np.integer)) and n_rays >= 3):
         raise LimitError(f"n_rays={n_rays!r} must be a whole number >= 3")
+    if not (isinstance(workers, (int, np.integer)) and workers >= 1):
+        raise LimitError(f"workers={workers!r} must be a whole number >= 1")
+    if not (isinstance(refine_batch, (int, np.integer)) and refine_batch >= 1):
+        raise LimitError(f"refine_batch={refine_batch!r} must be a whole number >= 1")
     fixed = dict(fixed or {})
     base = np.zeros(4)
     for k, v in fixed.items():
@@ -102,10 +149,17 @@ def limit_boundary_on_slice(
         box = tuple((float(lo), float(hi)) for lo, hi in box)
         if len(box) != 2 or any(not (lo < 0 < hi) for lo, hi in box):
             raise LimitError(f"box={box!r} must be two (low, high) ranges around 0")
-    state = {"prev": None, "done": 0}
-    total = n_rays + refine
+    mirrored = (bool(symmetry) and n_rays % 2 == 0 and not np.any(base != 0)
+                and (box is None or all(lo == -hi for lo, hi in box)) and is_mirror_symmetric(params))
+    total = (n_rays + refine) // 2 if mirrored else n_rays + refine
+    state = {"done": 0}
 
-    def ray(th):
+    def tick():
+        state["done"] += 1
+        if progress is not None:
+            progress(state["done"], total)
+
+    def task(th):
         d = np.zeros(4)
         d[ia] = scales[0] * math.cos(th)
         d[ib] = scales[1] * math.sin(th)
@@ -119,23 +173,39 @@ def limit_boundary_on_slice(
                     s_max = min(s_max, lo / d[i])
         hint = min(_capture_hint(params, base, d, limits), s_max)
         edge_first = (not math.isfinite(limits.q2_max)) or hint >= 0.7 * s_max
-        sol = max_recoverable_scale(params, d, limits, settings, base=base, s_max=s_max,
-                                    s_hint=min(hint, 0.5 * s_max), try_s_max=edge_first,
-                                    feasibility_max_iter=150, guess=state["prev"])
-        state["done"] += 1
-        if progress is not None:
-            progress(state["done"], total)
-        if not sol.success:
-            return _Ray(th, False, math.nan, False, (math.nan, math.nan))
-        state["prev"] = sol
-        clip = bool(sol.extra.get("at_s_max")) or sol.scale >= s_max * (1 - 1e-6)
-        return _Ray(th, True, sol.scale, clip, (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib]))
+        return RayTask(float(th), tuple(d), tuple(base), float(s_max), float(min(hint, 0.5 * s_max)), bool(edge_first),
+                       params, limits, settings)
 
-    rays = [ray(th) for th in 2 * np.pi * np.arange(n_rays) / n_rays]
-    for _ in range(refine):
-        # split the widest radius contrast between neighbouring rays (the chord of the star
+    def as_ray(task_, sol, theta=None, mirror_image=False):
+        th = task_.theta if theta is None else theta
+        if not sol.success:
+            return _Ray(th, False, math.nan, False, (math.nan, math.nan), mirror_image)
+        d = np.array(task_.direction) * (-1.0 if mirror_image else 1.0)
+        clip = bool(sol.extra.get("at_s_max")) or sol.scale >= task_.s_max * (1 - 1e-6)
+        return _Ray(th, True, sol.scale, clip, (base[ia] + sol.scale * d[ia], base[ib] + sol.scale * d[ib]),
+                    mirror_image)
+
+    def solve(thetas):
+        tasks = [task(th) for th in thetas]
+        sols = run_tasks([(solve_ray, t) for t in tasks], workers, tick)
+        rays = []
+        for t, (_, sol) in zip(tasks, sols):
+            rays.append(as_ray(t, sol))
+            if mirrored:
+                rays.append(as_ray(t, sol, (t.theta + math.pi) % (2 * math.pi), True))
+        return rays
+
+    thetas = 2 * np.pi * np.arange(n_rays) / n_rays
+    rays = solve(thetas[: n_rays // 2] if mirrored else thetas)
+    rays.sort(key=lambda r: r.theta)
+    added = 0
+    while added < refine:
+        # split the widest radius contrasts between neighbouring rays (the chord of the star
         # polygon cuts the region there); failed rays count as radius 0
-        best, worst = None, refine_ratio
+        want = min(refine_batch, refine - added)
+        if mirrored:
+            want = max(want // 2, 1)
+        gaps = []
         for j in range(len(rays)):
             r1, r2 = rays[j], rays[(j + 1) % len(rays)]
             gap = (r2.theta - r1.theta) % (2 * np.pi)
@@ -144,20 +214,29 @@ def limit_boundary_on_slice(
             a1 = r1.radius if r1.success else 0.0
             a2 = r2.radius if r2.success else 0.0
             ratio = max(a1, a2) / max(min(a1, a2), 1e-12)
-            if ratio > worst:
-                best, worst = j, ratio
-        if best is None:
+            if ratio > refine_ratio:
+                gaps.append((-ratio, j, (r1.theta + 0.5 * gap) % (2 * np.pi)))
+        gaps.sort()
+        new = []
+        for _, _, th in gaps:
+            if mirrored:
+                th = th % math.pi if th % math.pi < math.pi - 1e-12 else 0.0  # the representative in [0, pi)
+            if all(abs((th - o + math.pi) % (2 * math.pi) - math.pi) > 1e-9 for o in new):
+                new.append(th)
+            if len(new) == want:
+                break
+        if not new:
             break
-        r1 = rays[best]
-        th = r1.theta + 0.5 * ((rays[(best + 1) % len(rays)].theta - r1.theta) % (2 * np.pi))
-        rays.insert(best + 1, ray(th % (2 * np.pi)))
+        rays.extend(solve(new))
         rays.sort(key=lambda r: r.theta)
+        added += 2 * len(new) if mirrored else len(new)
     return SliceBoundary(
         axes=tuple(axes), fixed=fixed, angles=np.array([r.theta for r in rays]), scales=tuple(scales),
         radius=np.array([r.radius for r in rays], dtype=float),
         points=np.array([r.point for r in rays], dtype=float),
         success=np.array([r.success for r in rays], dtype=bool),
         clipped=np.array([r.clipped for r in rays], dtype=bool),
+        mirrored=np.array([r.mirrored for r in rays], dtype=bool),
     )
 
 
