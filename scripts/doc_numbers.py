@@ -10,6 +10,7 @@ the fast ones and checks that the text says what the JSON holds, so the text can
     python scripts/doc_numbers.py --all      # also the slow ones (compare: about 10 min; Atlas 3D
                                          #   recovery limits: about 10 min), needs ../shared/atlas
     python scripts/doc_numbers.py --all --write
+    python scripts/doc_numbers.py --only measure_limit,measure_compare --write   # just those
 
 Numbers whose measurement needs data from ../shared/ are skipped (with a word) when it is absent.
 """
@@ -173,7 +174,7 @@ def measure_compare() -> dict:
 
     out = {}
     for tag, extra in COMPARE_RUNS:
-        cmd = [sys.executable, "-m", "atlas_balance", "compare", "--json", "--no-plot", "--quiet", *extra]
+        cmd = [sys.executable, "-m", "atlas_balance", "compare", "--json", "--no-plot", "--quiet", "--workers", "2", *extra]
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
         if r.returncode != 0:
             raise SystemExit(f"numbers: {' '.join(cmd)} failed: {r.stderr.strip()}")
@@ -251,7 +252,48 @@ def measure_limit() -> dict:
     return out
 
 
-SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit)
+# docs/physical-limit.md's convergence table: |q2| <= 0.6 rad, toward +q1; label -> LimitSettings fields
+CONVERGENCE = (
+    ("uniform_50", {"n_intervals": 60, "fine_time": 0.0}),
+    ("uniform_20", {"n_intervals": 150, "fine_time": 0.0}),
+    ("uniform_10", {"n_intervals": 300, "fine_time": 0.0}),
+    ("graded_10", {"fine_interval": 0.01}),
+    ("graded_4", {"fine_interval": 0.004}),
+    ("graded_2", {}),
+    ("graded_2_0.2s", {"fine_time": 0.2}),
+)
+
+
+def measure_limit_convergence() -> dict:
+    """The limit as the optimiser's grid is refined (docs/physical-limit.md, "Convergence"):
+    one search toward +q1 per grid, |q2| <= 0.6 rad, with its replay and CPU time."""
+    from dataclasses import replace
+
+    import atlas_balance as ab
+    from atlas_balance.analysis.limit import LimitSettings, Limits, max_recoverable_scale, replay
+
+    p = ab.AcrobotParams.seed_example()
+    lim = Limits(q2_max=0.6)
+    out, leans = {}, {}
+    for label, kw in CONVERGENCE:
+        st = replace(LimitSettings(), **kw)
+        t = time.process_time()
+        sol = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, st)
+        cpu = time.process_time() - t
+        rp = replay(p, sol, lim)
+        src = f"max_recoverable_scale(seed, +q1, |q2| <= 0.6, LimitSettings(**{kw}))"
+        leans[label] = sol.scale
+        out[f"limit.convergence.{label}.lean"] = _entry(sol.scale, ".5f", src)
+        out[f"limit.convergence.{label}.n_total"] = _entry(st.n_total, "d", src)
+        out[f"limit.convergence.{label}.replay_ok"] = _entry("yes" if rp.ok else "no", "s", src)
+        out[f"limit.convergence.{label}.cpu"] = _entry(cpu, ".0f", src + " (CPU s, shared machine)")
+    ref = leans["graded_2"]
+    for label, v in leans.items():
+        out[f"limit.convergence.{label}.vs_default"] = _entry(100 * (v / ref - 1), "+.2f", "relative to graded_2 [%]")
+    return out
+
+
+SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_limit_convergence)
 
 
 # ------------------------------------------------------------------ text
@@ -276,11 +318,21 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--all", action="store_true", help="also the slow numbers (compare, Atlas 3D)")
     ap.add_argument("--write", action="store_true", help="write docs/numbers.json and the marked text")
+    ap.add_argument("--only", default=None, metavar="F,G",
+                    help="run only these measure functions (fast or slow), e.g. measure_limit,measure_compare")
     args = ap.parse_args(argv)
     old = json.loads(NUMBERS.read_text()) if NUMBERS.is_file() else {}
     new = dict(old)
     t0 = time.perf_counter()
-    for f in FAST + (SLOW if args.all else ()):
+    funcs = FAST + (SLOW if args.all else ())
+    if args.only:
+        want = [w.strip() for w in args.only.split(",") if w.strip()]
+        known = {f.__name__: f for f in FAST + SLOW}
+        bad = [w for w in want if w not in known]
+        if bad:
+            ap.error(f"--only: unknown measure function {bad[0]!r} (one of {', '.join(known)})")
+        funcs = tuple(known[w] for w in want)
+    for f in funcs:
         t = time.perf_counter()
         new.update(f())
         print(f"numbers: {f.__name__} {time.perf_counter() - t:.1f} s", file=sys.stderr)

@@ -13,16 +13,18 @@ import numpy as np
 import pytest
 from figcheck import assert_png_size, legend_texts
 
-from atlas_balance import make_controller
+from atlas_balance import AcrobotParams, make_controller
 from atlas_balance.analysis.capture import capture_lean_bound
 from atlas_balance.analysis.compare import (
     CompareError, compare_controllers, format_table, max_recoverable_lean, run_states,
 )
-from atlas_balance.analysis.limit import Limits
+from atlas_balance.analysis.limit import Limits, LimitSettings, effective_bounds
 from atlas_balance.simulation import SimulationOptions, simulate
 
-# what compare_controllers reads of a PhysicalLimit
-FAKE_PHYSICAL = SimpleNamespace(max_lean_positive=0.0373, max_lean_negative=-0.0373, bounds={}, horizon=3.0)
+# what compare_controllers reads of a PhysicalLimit (limits |q2| <= 0.6 with the optimiser's caps)
+FAKE_PHYSICAL = SimpleNamespace(max_lean_positive=0.0373, max_lean_negative=-0.0373, limits=Limits(q2_max=0.6),
+                                bounds=effective_bounds(Limits(q2_max=0.6), LimitSettings(), AcrobotParams.seed_example()),
+                                horizon=3.0)
 
 
 def test_max_recoverable_lean_is_an_edge(seed_params):
@@ -80,7 +82,8 @@ def test_compare_controllers_capture_area(seed_params, tmp_path):
     assert heights == pytest.approx([getattr(r, k) or 0.0 for k in keys for r in res.rows])
     assert legend_texts(bx) == ["max lean +", "max lean -", "ROA area on slice"]
     # an infinite limit reads "no limit" (with the optimiser's cap, when the physical limit had one)
-    assert fig.get_suptitle() == "controllers vs physical limit: |q2| <= 0.6 rad, |tau2| no limit, |q2_dot| no limit"
+    assert fig.get_suptitle() == ("controllers vs physical limit: |q2| <= 0.6 rad, |tau2| no limit (optimiser caps "
+                                  "1962 N m), |q2_dot| no limit (optimiser caps 100 rad/s)")
     assert_png_size(out, 12, 5, 110)
     close_figure(fig)
     fig = plot_comparison(res, title="mine")  # no path: nothing written
@@ -135,6 +138,10 @@ def test_compare_rejects_bad_settings(seed_params):
         compare_controllers(seed_params, Limits(), physical_area="guess", physical=FAKE_PHYSICAL)
     with pytest.raises(CompareError, match="reference lean"):
         compare_controllers(seed_params, Limits(), reference_lean=2.0, physical=FAKE_PHYSICAL)
+    with pytest.raises(CompareError, match="not Limits"):  # a physical limit for other limits
+        compare_controllers(seed_params, Limits(), physical=FAKE_PHYSICAL, physical_area="capture")
+    with pytest.raises(CompareError, match="workers"):
+        compare_controllers(seed_params, Limits(q2_max=0.6), physical=FAKE_PHYSICAL, workers=0)
 
 
 def _cli(*args, timeout=150, cwd=None):
@@ -161,7 +168,7 @@ def test_compare_cli_bad_input(args, word):
 
 
 MY_CONTROLLER = """
-from atlas_balance import make_controller
+from atlas_balance import AcrobotParams, make_controller
 
 
 class Forwarding:

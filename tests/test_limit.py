@@ -36,7 +36,7 @@ def limit_06():
     lim = Limits(q2_max=0.6)
     sol = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, FAST)
     return {"max_lean_positive": sol.scale if sol.success else None, "solutions": {"positive": sol},
-            "capture_bound": capture_lean_bound(p, 0.6), "bounds": effective_bounds(lim, FAST),
+            "capture_bound": capture_lean_bound(p, 0.6), "bounds": effective_bounds(lim, FAST, p),
             "horizon": FAST.horizon, "terminal_tol": FAST.terminal_tol}
 
 
@@ -187,7 +187,8 @@ def test_nlp_is_built_once_per_problem(seed_params):
     sol = max_recoverable_scale(seed_params, (1.0, 0.0, 0.0, 0.0), Limits(q2_max=0.5, q2d_max=12.0), TINY)
     assert sol.success and shared.success
     assert problem._BUILDS["problems"] - b0["problems"] == 1
-    assert problem._BUILDS["solvers"] - b0["solvers"] == 2  # max_iter 300 and 3000
+    # max_iter 300 (feasibility) and 3000, and the warm-started maximisation (problem.WARM_START)
+    assert problem._BUILDS["solvers"] - b0["solvers"] == 3
     problem._CACHE.clear()
     fresh = problem._solve(seed_params, np.zeros(4), x0, lim, TINY, False)
     assert fresh.iterations == shared.iterations

@@ -8,8 +8,9 @@ torque history brings the acrobot to rest upright:
 
 with the true nonlinear dynamics (eqs. 1-3, gravity sign of errata 1). The problem is solved by
 multiple shooting with casadi and IPOPT: the torque is piecewise constant (zero-order hold) on
-``n_intervals`` equal intervals of the horizon T, each integrated by ``substeps`` classical
-RK4 steps; the path limits are imposed at every RK4 sub-step. The largest lean is found in one
+a graded grid (``n_intervals`` equal intervals of the horizon T, the first ``fine_time``
+seconds cut into one-RK4-step intervals where the optimal torque switches), each interval
+integrated by classical RK4 steps; the path limits are imposed at every RK4 sub-step. The largest lean is found in one
 solve by making the scale s of x0 = base + s * direction a decision variable and maximising it.
 
 Every solution can be *replayed*: :func:`replay` integrates the same held torques with the
@@ -27,21 +28,24 @@ Modules:
   :func:`physical_limit` (:class:`PhysicalLimit`).
 * :mod:`.replay`: :func:`replay` (:class:`ReplayResult`).
 * :mod:`.slice`: :func:`limit_boundary_on_slice` (:class:`SliceBoundary`), :func:`inside_boundary`.
+* :mod:`.tasks`: :func:`~.tasks.run_tasks`, independent searches on local worker processes.
 
 Results are frozen dataclasses; their ``to_json()`` gives the JSON-ready dict of the reports.
 """
 
 from .problem import (
     LimitError, Limits, LimitSettings, LimitSolution, OptionalDependencyError, casadi_dynamics,
-    effective_bounds,
+    command_torque_bound, effective_bounds,
 )
 from .replay import ReplayResult, replay
-from .search import PhysicalLimit, Recoverability, max_recoverable_scale, physical_limit, recoverable
+from .search import (
+    PhysicalLimit, Recoverability, is_mirror_symmetric, max_recoverable_scale, mirror, physical_limit, recoverable,
+)
 from .slice import STATE_NAMES, SliceBoundary, inside_boundary, limit_boundary_on_slice
 
 __all__ = [
     "LimitError", "LimitSettings", "LimitSolution", "Limits", "OptionalDependencyError", "PhysicalLimit",
-    "Recoverability", "ReplayResult", "STATE_NAMES", "SliceBoundary", "casadi_dynamics", "effective_bounds",
-    "inside_boundary", "limit_boundary_on_slice", "max_recoverable_scale", "physical_limit", "recoverable",
+    "Recoverability", "ReplayResult", "STATE_NAMES", "SliceBoundary", "casadi_dynamics", "command_torque_bound", "effective_bounds",
+    "inside_boundary", "is_mirror_symmetric", "limit_boundary_on_slice", "mirror", "max_recoverable_scale", "physical_limit", "recoverable",
     "replay",
 ]

@@ -76,42 +76,43 @@ class LimitSettings:
                   intervals) are cut into intervals of ``fine_interval`` instead: the optimal
                   torque switches early (bang-bang strokes of the waist) and is smooth late,
                   so the grid is graded (0: uniform).
-    fine_interval: s, interval of the fine part (a whole number of RK4 steps; None: one RK4
-                  step, the finest the NLP's integrator can hold a torque).
+    fine_interval: s, interval of the fine part: a whole number of RK4 steps, or shorter than
+                  ``step``, and then one RK4 step of its own length (the stroke at 100 rad/s
+                  needs a finer integrator than the tail: at 2 ms steps the NLP gains 0.6 %
+                  from integration error); None: one RK4 step ``step``.
     step:         s, the classical RK4 step inside the NLP *and* in the replay (the replay runs
                   the simulator's kernel with the NLP's steps), so that the replay integrates
                   exactly the NLP's equations.
-    coarse_step:  s, the RK4 step on the coarse intervals (None: ``step``): after the early
-                  strokes the motion is slow (upright's fastest mode is 7.2 1/s), and a longer
-                  step there makes every IPOPT iteration cheaper.
     tau_cap:      N m, torque bound used when tau_max is inf (stated in the results).
     q2_cap:       rad, waist bound used when q2_max is inf (|q2| < pi: the trunk cannot pass
                   through the leg).
     q2d_cap:      rad/s, waist-rate bound used when q2d_max is inf.
     q1d_cap:      rad/s, a box on |q1_dot| (numerical only; never active in practice).
     terminal_tol: max-norm tolerance on x(T) (0: equality).
-    ipopt_tol:    IPOPT convergence tolerance; max_iter: IPOPT iteration limit.
+    ipopt_tol:    IPOPT convergence tolerance (1e-6: the limit agrees with 1e-9's to 1e-8 rad
+                  on the note's example at a third of the CPU time; the closed-loop replay
+                  certifies it); max_iter: IPOPT iteration limit.
     effort_weight: weight of the mean squared normalised torque added to the objective
                   (regularisation; small enough not to move the optimum measurably).
     replay_rate:  Hz, control rate of the replay (500 Hz with one 2 ms RK4 step per period: the
                   simulator's kernel run at the NLP's step).
 
     The defaults are the converged discretisation of docs/physical-limit.md ("Convergence"):
-    2 ms intervals (one RK4 step each) for the first 0.1 s, then 20 ms intervals to T = 3 s.
+    0.5 ms intervals (one RK4 step of 0.5 ms each) for the first 0.1 s, then 20 ms intervals
+    (RK4 steps of 2 ms) to T = 3 s: 345 intervals.
     """
 
     horizon: float = 3.0
     n_intervals: int = 150
     step: float = 2e-3
     fine_time: float = 0.1
-    fine_interval: float | None = None
-    coarse_step: float | None = None
+    fine_interval: float | None = 5e-4
     tau_cap: float = 2000.0
     q2_cap: float = 3.0
     q2d_cap: float = 100.0
     q1d_cap: float = 50.0
     terminal_tol: float = 0.0
-    ipopt_tol: float = 1e-9
+    ipopt_tol: float = 1e-6
     max_iter: int = 3000
     effort_weight: float = 1e-7
     replay_rate: float = 500.0
@@ -126,13 +127,6 @@ class LimitSettings:
             v = getattr(self, name)
             if not (isinstance(v, (int, np.integer)) and v >= 1):
                 raise LimitError(f"setting {name}={v!r} must be a whole number >= 1")
-        if self.coarse_step is not None:
-            v = float(self.coarse_step)
-            k = self.interval / v if math.isfinite(v) and v > 0 else math.nan
-            r = v / self.step if math.isfinite(v) and v > 0 else math.nan
-            if not (k == k and abs(k - round(k)) < 1e-6 and round(k) >= 1 and abs(r - round(r)) < 1e-6 and r >= 1):
-                raise LimitError(f"setting coarse_step={self.coarse_step!r} s must be a whole number of steps "
-                                 f"{self.step!r} s dividing the interval {self.interval!r} s (None: step)")
         v = float(self.fine_time)
         if not (math.isfinite(v) and v >= 0):
             raise LimitError(f"setting fine_time={self.fine_time!r} must be a finite number >= 0 (0: uniform grid)")
@@ -166,13 +160,15 @@ class LimitSettings:
                                  f"horizon/n_intervals = {self.interval!r} s within the horizon")
             hf = self.fine
             for what, v in (("fine_interval", hf), ("fine_time", self.fine_time)):
-                k = v / hf if what == "fine_time" else v * self.replay_rate
+                # a fine interval is a whole number of RK4 steps, or shorter than one step (then
+                # it is one RK4 step of its own length)
+                k = v / hf if what == "fine_time" else (v / self.step if hf >= self.step else 1.0)
                 if abs(k - round(k)) > 1e-6 or round(k) < 1:
                     raise LimitError(f"{what}={v!r} s must be a whole number of "
                                      + ("fine intervals" if what == "fine_time" else
-                                        f"replay periods 1/{self.replay_rate!r} s"))
+                                        f"RK4 steps {self.step!r} s (or shorter than one)"))
             check_size(self.n_total, MAX_NLP_INTERVALS, f"{self.n_total} intervals (fine and coarse)", 0,
-                       LimitError, "the NLP grows with every interval (default 435)")
+                       LimitError, "the NLP grows with every interval (default 345)")
 
     @property
     def interval(self) -> float:
@@ -181,8 +177,8 @@ class LimitSettings:
 
     @property
     def substeps(self) -> int:
-        """RK4 steps per coarse torque interval (of ``coarse_step``, or ``step``)."""
-        return int(round(self.interval / (self.step if self.coarse_step is None else self.coarse_step)))
+        """RK4 steps per coarse torque interval."""
+        return int(round(self.interval / self.step))
 
     @property
     def fine(self) -> float:
@@ -190,9 +186,13 @@ class LimitSettings:
         return float(self.step if self.fine_interval is None else self.fine_interval)
 
     @property
-    def uniform(self) -> "LimitSettings":
-        """These settings on the uniform coarse grid alone (no fine part)."""
-        return replace(self, fine_time=0.0, fine_interval=None)
+    def coarse(self) -> "LimitSettings":
+        """The coarse stage of coarse to fine: the fine part cut into coarse intervals instead
+        (still integrated at ``step``). Its grid is a sub-grid of
+        this one, so every coarse torque history is one of this grid's histories."""
+        if self.fine_time <= 0:
+            return self
+        return replace(self, fine_interval=self.interval)
 
     @property
     def segments(self) -> tuple:
@@ -201,7 +201,7 @@ class LimitSettings:
             return ((int(self.n_intervals), self.interval, self.substeps),)
         nf = int(round(self.fine_time / self.fine))
         nc = int(self.n_intervals) - int(round(self.fine_time / self.interval))
-        fine = (nf, self.fine, int(round(self.fine / self.step)))
+        fine = (nf, self.fine, max(1, int(round(self.fine / self.step))))
         return (fine,) + (((nc, self.interval, self.substeps),) if nc > 0 else ())
 
     @property
@@ -234,10 +234,24 @@ class LimitSettings:
         return d
 
 
-def effective_bounds(limits: Limits, settings: LimitSettings) -> dict:
-    """The bounds actually imposed: the limits, with the stated caps where a limit is inf."""
+def command_torque_bound(params: AcrobotParams) -> float:
+    """N m, the command guard's finite bound on a feed-forward torque for this model
+    (:func:`atlas_balance.model.kernels.guard_command`: 100 (|d| + |e|), 1962 N m for the note's
+    example): what a torque-mode controller can command at most, whatever the limits."""
+    from ...model.kernels import COMMAND_TAU_PER_G
+
+    a, b, c, d, e = params.constants
+    return float(COMMAND_TAU_PER_G * (abs(d) + abs(e)))
+
+
+def effective_bounds(limits: Limits, settings: LimitSettings, params: AcrobotParams | None = None) -> dict:
+    """The bounds actually imposed: the limits, with the stated caps where a limit is inf. With
+    ``params`` the torque cap is also at most the command guard's bound
+    (:func:`command_torque_bound`), so that the optimiser is never allowed a torque the
+    simulated controllers cannot have (compare runs them under exactly these bounds)."""
+    tau_cap = settings.tau_cap if params is None else min(settings.tau_cap, command_torque_bound(params))
     return {
-        "tau_max": min(limits.tau_max, settings.tau_cap),
+        "tau_max": min(limits.tau_max, tau_cap),
         "q2_max": min(limits.q2_max, settings.q2_cap),
         "q2d_max": min(limits.q2d_max, settings.q2d_cap),
         "q1_max": limits.q1_max,
@@ -384,10 +398,18 @@ def _problem_key(params: AcrobotParams, settings: LimitSettings) -> tuple:
             float(settings.effort_weight), repr(sorted(_EXTRA_IPOPT.items())))
 
 
-def _solver_options(settings: LimitSettings) -> dict:
-    return {"print_time": False, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
+WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4, "ipopt.warm_start_bound_push": 1e-6,
+              "ipopt.warm_start_mult_bound_push": 1e-6}
+
+
+def _solver_options(settings: LimitSettings, warm: bool = False) -> dict:
+    """IPOPT's options. ``expand`` stays off: expanding the mapped intervals into one scalar
+    graph made every build cost 15 s of CPU for the same iterations (0.3 s unexpanded, each
+    iteration about as fast). ``warm``: a start from a near-optimal point (coarse to fine)."""
+    return {"print_time": False, "expand": False, "ipopt.print_level": 0, "ipopt.sb": "yes",
             "ipopt.tol": settings.ipopt_tol, "ipopt.max_iter": settings.max_iter,
-            "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive", **_EXTRA_IPOPT}
+            "ipopt.acceptable_tol": 1e-6, "ipopt.mu_strategy": "adaptive", **(WARM_START if warm else {}),
+            **_EXTRA_IPOPT}
 
 
 def _build_nlp(params: AcrobotParams, settings: LimitSettings) -> dict:
@@ -428,7 +450,7 @@ def _build_nlp(params: AcrobotParams, settings: LimitSettings) -> dict:
     return {"x": w, "p": P, "f": f, "g": g}
 
 
-def _builder(params: AcrobotParams, settings: LimitSettings):
+def _builder(params: AcrobotParams, settings: LimitSettings, warm: bool = False):
     """The IPOPT solver of the NLP for (params, settings), from the cache (see above): the
     symbolic problem and its derivatives are built once per problem, a solver once per IPOPT
     option set."""
@@ -440,7 +462,7 @@ def _builder(params: AcrobotParams, settings: LimitSettings):
         while len(_CACHE) > _MAX_PROBLEMS:
             _CACHE.popitem(last=False)
     _CACHE.move_to_end(key)
-    opts = _solver_options(settings)
+    opts = _solver_options(settings, warm)
     okey = repr(sorted(opts.items()))
     solver = prob.solvers.get(okey)
     if solver is None:
@@ -475,15 +497,16 @@ def regrid(solution: LimitSolution, settings: LimitSettings):
     return x, solution.tau[idx]
 
 
-def _solve(params, base, direction, limits, settings, free_scale, s_max=None, guess=None):
-    """Solve the NLP. With free_scale, maximise s in [0, s_max]; else s = 1 (feasibility)."""
+def _solve(params, base, direction, limits, settings, free_scale, s_max=None, guess=None, warm=False):
+    """Solve the NLP. With free_scale, maximise s in [0, s_max]; else s = 1 (feasibility).
+    ``warm``: IPOPT's warm-start options (:data:`WARM_START`) for a start near the optimum."""
     import time
 
     base = _check_vec("base state", base)
     direction = _check_vec("direction", direction)
-    bnd = effective_bounds(limits, settings)
+    bnd = effective_bounds(limits, settings, params)
     n = settings.n_total
-    solver = _builder(params, settings)
+    solver = _builder(params, settings, warm)
     tau_s = bnd["tau_max"]  # torque decision variables are normalised: tau = tau_s * v
 
     # bounds on w

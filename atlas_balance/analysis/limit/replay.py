@@ -77,6 +77,7 @@ def replay(
     limit_tol: float = 1e-3,
     plant_params: AcrobotParams | None = None,
     feedback: bool = True,
+    refine: int = 1,
 ) -> ReplayResult:
     """Replay ``solution.tau`` (zero-order hold on its intervals) from ``solution.x0`` with the
     simulator's compiled RK4 (:func:`atlas_balance.model.kernels.advance`) at the NLP's RK4
@@ -91,6 +92,10 @@ def replay(
     tau_k), saturated at the imposed torque bound. The replayed run is then itself the
     admissible torque history that is certified (its torques, angles and rates are checked
     against the limits); ``max_abs_correction`` says how far it departs from the NLP's torques.
+
+    ``refine`` > 1 splits every NLP step into that many simulator steps (e.g. 8: the
+    simulator's own 0.25 ms physics for a 2 ms NLP step): a check that the limit is physics,
+    not an artefact of the NLP's integrator (with ``feedback``, which absorbs the mismatch).
     """
     from ...model.kernels import CMD_WAIST, S_TAU_FF, advance, command_vector
     from ...simulation import SimulationOptions
@@ -105,7 +110,10 @@ def replay(
                                          float(np.max(np.abs(solution.tau))) * (1.5 if feedback else 1.01) + 1e-9))
     plant = opts.plant(plant_params or params)
     n = solution.tau.size
-    m = int(subs.sum())
+    refine = int(refine)
+    if refine < 1:
+        raise ValueError(f"refine={refine!r} must be a whole number >= 1")
+    m = int(subs.sum()) * refine
     xs = np.zeros((m + 1, 4))
     ts = np.zeros(m + 1)
     s = np.array(solution.x0, dtype=float)
@@ -120,8 +128,8 @@ def replay(
     for i in range(n):
         ref = nodes[i].copy()
         ref_cmd[CMD_WAIST + S_TAU_FF] = solution.tau[i]
-        h = lengths[i] / subs[i]
-        for _ in range(subs[i]):
+        h = lengths[i] / subs[i] / refine
+        for _ in range(subs[i] * refine):
             corr = float(gain_k @ (ref - s)) if feedback else 0.0
             if not math.isfinite(corr):
                 corr = 0.0

@@ -100,7 +100,8 @@ def max_recoverable_scale(
     was found (then ``scale`` is 0) or the maximisation did not converge.
 
     Coarse to fine: with a graded grid (``settings.fine_time`` > 0) the search above runs on
-    the uniform coarse grid alone (``coarse=True``, default; a much smaller NLP), and its
+    the coarse grid alone (:attr:`LimitSettings.coarse`: the fine part in coarse intervals;
+    ``coarse=True``, default; a much smaller NLP), and its
     optimum, regridded, starts one maximisation on the graded grid. ``progress(message)``
     hears about each stage.
     """
@@ -139,7 +140,7 @@ def max_recoverable_scale(
     if feas is None:
         return replace(cand, scale=0.0, success=False, return_status="no feasible start: " + cand.return_status)
     feas = replace(feas, scale=s_try)
-    best = _solve(params, base, direction, limits, settings, True, s_max, guess=feas)
+    best = _solve(params, base, direction, limits, settings, True, s_max, guess=feas, warm=WARM_FROM_FEASIBLE)
     best = replace(best, extra={**best.extra, "start_scale": s_try})
     if not best.success or best.scale < s_try:
         # keep the verified feasible start rather than a failed maximisation
@@ -148,15 +149,23 @@ def max_recoverable_scale(
     return best
 
 
+# IPOPT's warm-start options (problem.WARM_START) for the maximisations that start from a
+# feasible point: the graded one from the coarse optimum (58 iterations instead of 162 on the
+# note's example, the same limit to 0.1 %), and the one from the feasibility solve (half the
+# coarse stage's CPU time)
+WARM_FINE = True
+WARM_FROM_FEASIBLE = True
+
+
 def _coarse_to_fine(params, direction, limits, settings, base, s_max, s_hint, feasibility_max_iter, try_s_max,
                     guess, progress):
-    """The search of :func:`max_recoverable_scale` on the uniform coarse grid, then one
+    """The search of :func:`max_recoverable_scale` on the coarse grid, then one
     maximisation on the graded grid from its regridded optimum; the whole search on the
     graded grid if that fails."""
     import time
 
     t0 = time.perf_counter()
-    c = max_recoverable_scale(params, direction, limits, settings.uniform, base, s_max, s_hint, feasibility_max_iter,
+    c = max_recoverable_scale(params, direction, limits, settings.coarse, base, s_max, s_hint, feasibility_max_iter,
                               try_s_max, guess, coarse=False)
     if progress is not None:
         progress(f"  coarse grid ({settings.n_intervals} x {settings.interval * 1e3:g} ms): "
@@ -171,7 +180,7 @@ def _coarse_to_fine(params, direction, limits, settings, base, s_max, s_hint, fe
                                extra={**edge.extra, **info, "at_s_max": True})
         else:
             t1 = time.perf_counter()
-            best = _solve(params, base, direction, limits, settings, True, s_max, guess=c)
+            best = _solve(params, base, direction, limits, settings, True, s_max, guess=c, warm=WARM_FINE)
             if progress is not None:
                 progress(f"  graded grid ({settings.n_total} intervals, {settings.fine * 1e3:g} ms for the first "
                          f"{settings.fine_time:g} s): {best.scale:.5f}, {best.return_status} "
@@ -338,6 +347,6 @@ def physical_limit(
         max_lean_positive=out["positive"].scale if out["positive"].success else None,
         max_lean_negative=-out["negative"].scale if out["negative"].success else None,
         capture_bound=cb, capture_bound_tangent=cbt, capture_constants=k, limits=limits,
-        settings=settings, bounds=effective_bounds(limits, settings), solutions=out,
+        settings=settings, bounds=effective_bounds(limits, settings, params), solutions=out,
         replays=_replays(params, out, limits, progress) if verify else None, mirrored=mirrored,
     )
