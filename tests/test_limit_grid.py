@@ -115,7 +115,8 @@ def test_mirrored_direction_equals_a_real_solve(graded_limit):
     a, b = mirrored.solutions["negative"], solved.solutions["negative"]
     np.testing.assert_allclose(a.tau, b.tau, rtol=0, atol=1e-3 * np.max(np.abs(b.tau)))
     # the nodes agree to 2 % of their range: the optimum's late, slack part is not unique
-    np.testing.assert_allclose(a.x, b.x, rtol=0, atol=0.02 * np.max(np.abs(b.x), axis=0))
+    for j in range(4):
+        np.testing.assert_allclose(a.x[:, j], b.x[:, j], rtol=0, atol=0.02 * float(np.max(np.abs(b.x[:, j]))))
     for res in (mirrored, solved):
         assert all(rp.ok for rp in res.replays.values())
 
