@@ -43,8 +43,9 @@ def add_discretisation_args(p, prefix: str = "") -> None:
     p.add_argument("--fine-time", type=str, default=f"{d.fine_time:g}", metavar="S",
                    help=f"{prefix}the first S seconds get intervals of --fine-interval instead, where the optimal "
                         f"torque switches (default {d.fine_time:g}; 0: uniform grid)")
-    p.add_argument("--fine-interval", type=str, default=None, metavar="S",
-                   help=f"{prefix}interval of the fine part [s] (default: one RK4 step)")
+    p.add_argument("--fine-interval", type=str, default=f"{d.fine_interval:g}", metavar="S",
+                   help=f"{prefix}interval of the fine part [s]: whole RK4 steps, or shorter than --step and then "
+                        f"its own RK4 step (default {d.fine_interval:g})")
     p.add_argument("--step", type=str, default=f"{d.step:g}", metavar="S",
                    help=f"{prefix}RK4 step inside the NLP and in the replay [s] (default {d.step:g})")
     p.add_argument("--workers", type=str, default="1", metavar="N",
@@ -113,19 +114,18 @@ def _settings(args):
     k = ft / (T / n)
     if abs(k - round(k)) > 1e-6:
         raise UsageError(f"--fine-time {args.fine_time!r} must be a whole number of intervals {T / n:g} s")
-    fi = None
-    if args.fine_interval is not None:
-        try:
-            fi = float(args.fine_interval)
-        except ValueError:
-            raise UsageError(f"--fine-interval {args.fine_interval!r} is not a number") from None
-        if not (math.isfinite(fi) and h <= fi):
-            raise UsageError(f"--fine-interval {args.fine_interval!r} must be at least the step {h:g} s")
-        k = fi / h
-        if abs(k - round(k)) > 1e-6:
-            raise UsageError(f"--fine-interval {args.fine_interval!r} must be a whole number of steps {h:g} s")
-        if ft > 0 and abs(ft / fi - round(ft / fi)) > 1e-6:
-            raise UsageError(f"--fine-interval {args.fine_interval!r} must divide --fine-time {args.fine_time}")
+    try:
+        fi = float(args.fine_interval)
+    except ValueError:
+        raise UsageError(f"--fine-interval {args.fine_interval!r} is not a number") from None
+    if not (math.isfinite(fi) and fi > 0):
+        raise UsageError(f"--fine-interval {args.fine_interval!r} must be a finite number > 0")
+    k = fi / h
+    if fi > h and abs(k - round(k)) > 1e-6:
+        raise UsageError(f"--fine-interval {args.fine_interval!r} must be a whole number of steps {h:g} s "
+                         "(or shorter than one step)")
+    if ft > 0 and abs(ft / fi - round(ft / fi)) > 1e-6:
+        raise UsageError(f"--fine-interval {args.fine_interval!r} must divide --fine-time {args.fine_time}")
     try:
         return LimitSettings(horizon=T, n_intervals=n, step=h, replay_rate=1.0 / h, fine_time=ft, fine_interval=fi)
     except InputError as exc:
