@@ -169,16 +169,20 @@ def compare_numbers(d: dict, tag: str, extra) -> dict:
 
 
 def measure_compare() -> dict:
-    """The two compare tables of the README, from the command itself (about 10 min each)."""
+    """The two compare tables of the README, from the command itself (a few minutes each, with
+    2 workers), and how long each took."""
     import subprocess
 
     out = {}
     for tag, extra in COMPARE_RUNS:
         cmd = [sys.executable, "-m", "atlas_balance", "compare", "--json", "--no-plot", "--quiet", "--workers", "2", *extra]
+        t = time.perf_counter()
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+        wall = time.perf_counter() - t
         if r.returncode != 0:
             raise SystemExit(f"numbers: {' '.join(cmd)} failed: {r.stderr.strip()}")
         out.update(compare_numbers(json.loads(r.stdout), tag, extra))
+        out[f"compare.{tag}.wall_minutes"] = _entry(wall / 60, ".1f", " ".join(cmd[2:]) + " (wall, shared machine)")
     return out
 
 
@@ -258,9 +262,10 @@ CONVERGENCE = (
     ("uniform_20", {"n_intervals": 150, "fine_time": 0.0}),
     ("uniform_10", {"n_intervals": 300, "fine_time": 0.0}),
     ("graded_10", {"fine_interval": 0.01}),
-    ("graded_4", {"fine_interval": 0.004}),
-    ("graded_2", {}),
-    ("graded_2_0.2s", {"fine_time": 0.2}),
+    ("graded_2", {"fine_interval": 0.002}),
+    ("graded_1", {"fine_interval": 0.001}),
+    ("graded_0.5", {}),  # the default
+    ("graded_0.5_0.2s", {"fine_time": 0.2}),
 )
 
 
@@ -287,9 +292,21 @@ def measure_limit_convergence() -> dict:
         out[f"limit.convergence.{label}.n_total"] = _entry(st.n_total, "d", src)
         out[f"limit.convergence.{label}.replay_ok"] = _entry("yes" if rp.ok else "no", "s", src)
         out[f"limit.convergence.{label}.cpu"] = _entry(cpu, ".0f", src + " (CPU s, shared machine)")
-    ref = leans["graded_2"]
+    ref = leans["graded_0.5"]
     for label, v in leans.items():
-        out[f"limit.convergence.{label}.vs_default"] = _entry(100 * (v / ref - 1), "+.2f", "relative to graded_2 [%]")
+        out[f"limit.convergence.{label}.vs_default"] = _entry(100 * (v / ref - 1), "+.2f",
+                                                              "relative to the default graded_0.5 [%]")
+    # the physics check: the default solution replayed at 1/8 of the NLP's steps (the tail at
+    # the simulator's own 0.25 ms), closed loop
+    sol = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, LimitSettings())
+    rp = replay(p, sol, lim, refine=8)
+    src = "replay(seed, limit(|q2| <= 0.6), refine=8)"
+    out["limit.convergence.refined_replay.max_q2"] = _entry(rp.max_abs_q2, ".4f", src)
+    out["limit.convergence.refined_replay.max_q2d"] = _entry(rp.max_abs_q2d, ".2f", src)
+    out["limit.convergence.refined_replay.final_error"] = _entry(rp.final_error, ".0e", src)
+    sol2 = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, LimitSettings(fine_interval=0.002))
+    rp2 = replay(p, sol2, lim, refine=8)
+    out["limit.convergence.refined_replay_2ms.max_q2"] = _entry(rp2.max_abs_q2, ".3f", src + " for fine 2 ms")
     return out
 
 

@@ -5,8 +5,10 @@ region of attraction (ROA) on a standard slice, each as a fraction of the physic
 (:mod:`.limit`), and the settle time from a reference lean.
 
 * Largest recoverable lean: a geometric scan of q1 in (0, 1.5] rad (``n_scan`` runs, batch),
-  then bisection (``n_bisect`` single runs) between the last balanced and the first failed
-  lean of the scan: the edge of the recoverable interval that contains q1 = 0.
+  then bisection (single runs) between the last balanced and the first failed lean of the
+  scan until the bracket is at most ``resolution`` (0.1 mrad): the edge of the recoverable
+  interval that contains q1 = 0.
+* Same rules: every run is bounded as the optimiser is (:func:`same_rules_options`).
 * Standard slice: (q1, q1_dot) with q2 = q2_dot = 0, q1 in [-0.1, 0.1] rad, q1_dot in
   [-0.5, 0.5] rad/s, a 41 x 41 grid; "recovered" = status ``balanced`` within ``duration``.
 * The physical area on the slice: grid points inside the star polygon through the optimised
@@ -255,7 +257,7 @@ def compare_controllers(
 
     Same rules: the simulations use ``options`` (default: the simulator's defaults, 1 kHz)
     with exactly the bounds the optimiser imposes (:func:`same_rules_options`: the limits,
-    and where a limit is free the optimiser's stated cap, e.g. 2000 N m, |q2| <= 3 rad,
+    and where a limit is free the optimiser's stated cap, e.g. 1962 N m, |q2| <= 3 rad,
     100 rad/s), so a controller is never allowed what the physical limit was not. Leans are
     bisected to ``resolution`` rad (default 0.1 mrad; each row states its final bracket).
     ``physical`` may pass a precomputed :func:`.limit.physical_limit` result for the same

@@ -34,7 +34,10 @@ def register(sub) -> None:
     p.add_argument("--rays", type=str, default="16", metavar="N", help="number of boundary rays (default 16)")
     p.add_argument("--refine-rays", type=str, default="8", metavar="N",
                    help="extra adaptive boundary rays where the region is thin (default 8)")
-    add_discretisation_args(p, "physical limit: ")
+    import os
+
+    # the boundary rays are independent NLPs: by default on up to 2 processes (the target machine's cores)
+    add_discretisation_args(p, "physical limit: ", workers=min(2, os.cpu_count() or 1))
     p.add_argument("--plot", metavar="FILE.png", default=None, help="save the figure (default compare.png)")
     p.add_argument("--no-plot", action="store_true", help="do not write the figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")

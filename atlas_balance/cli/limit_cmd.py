@@ -30,7 +30,7 @@ def limits_from_args(args):
     return Limits(tau_max=args.tau_max, q2_max=args.q2_limit, q2d_max=args.q2d_limit)
 
 
-def add_discretisation_args(p, prefix: str = "") -> None:
+def add_discretisation_args(p, prefix: str = "", workers: int = 1) -> None:
     """The optimiser's grid flags (defaults: the converged LimitSettings, docs/physical-limit.md)."""
     from ..analysis.limit import LimitSettings
 
@@ -48,8 +48,8 @@ def add_discretisation_args(p, prefix: str = "") -> None:
                         f"its own RK4 step (default {d.fine_interval:g})")
     p.add_argument("--step", type=str, default=f"{d.step:g}", metavar="S",
                    help=f"{prefix}RK4 step inside the NLP and in the replay [s] (default {d.step:g})")
-    p.add_argument("--workers", type=str, default="1", metavar="N",
-                   help="local worker processes for the independent NLP searches (default 1)")
+    p.add_argument("--workers", type=str, default=str(workers), metavar="N",
+                   help=f"local worker processes for the independent NLP searches (default {workers})")
     p.add_argument("--no-symmetry", action="store_true",
                    help="solve both directions even when the model is symmetric under q -> -q (default: "
                         "check the symmetry and mirror)")
@@ -77,7 +77,7 @@ def workers_from_args(args) -> int:
         raise UsageError(f"--workers {args.workers!r} is not a whole number") from None
     if not 1 <= w <= max_workers():
         raise UsageError(f"--workers {args.workers!r} must be in [1, {max_workers()}] (each worker holds its own "
-                         f"NLPs, about 1 GB)")
+                         f"NLPs, about 0.3 GB)")
     return w
 
 
