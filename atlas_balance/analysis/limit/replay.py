@@ -79,7 +79,31 @@ def replay(
     feedback: bool = True,
     refine: int = 1,
 ) -> ReplayResult:
-    """Replay ``solution.tau`` (zero-order hold on its intervals) from ``solution.x0`` with the
+    """Replay ``solution`` in the simulator's kernel (:func:`replay_run`): closed loop round the
+    NLP's trajectory (``feedback``, default), and where that run does not certify it, open loop
+    as well; the result is the run that certifies (``feedback`` says which), else the closed-loop
+    one. Either is an admissible run of the package's simulator from x0 to upright, checked
+    against the limits. The stabiliser is linearised at upright, so far from it (the unlimited
+    waist swings to |q2| = 3 rad) it can hurt, while a solve converged tightly enough replays
+    open loop."""
+    first = replay_run(params, solution, limits, tol, limit_tol, plant_params, feedback, refine)
+    if first.ok or not feedback:
+        return first
+    second = replay_run(params, solution, limits, tol, limit_tol, plant_params, False, refine)
+    return second if second.ok else first
+
+
+def replay_run(
+    params: AcrobotParams,
+    solution: LimitSolution,
+    limits: Limits | None = None,
+    tol: float = 1e-2,
+    limit_tol: float = 1e-3,
+    plant_params: AcrobotParams | None = None,
+    feedback: bool = True,
+    refine: int = 1,
+) -> ReplayResult:
+    """One replay of ``solution.tau`` (zero-order hold on its intervals) from ``solution.x0`` with the
     simulator's compiled RK4 (:func:`atlas_balance.model.kernels.advance`) at the NLP's RK4
     steps, using the plant vector of :class:`SimulationOptions` (states recorded at every step).
 
