@@ -105,6 +105,10 @@ def _settings(args):
     k = T / n / h
     if abs(k - round(k)) > 1e-6:
         raise UsageError(f"--step {args.step!r} must divide the interval horizon/intervals = {T / n:g} s")
+    try:  # the uniform grid's own checks (its size caps) before those of the fine part
+        LimitSettings(horizon=T, n_intervals=n, step=h, replay_rate=1.0 / h, fine_time=0.0)
+    except InputError as exc:
+        raise UsageError(str(exc)) from None
     try:
         ft = float(args.fine_time)
     except ValueError:
