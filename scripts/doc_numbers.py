@@ -176,13 +176,19 @@ def measure_compare() -> dict:
     out = {}
     for tag, extra in COMPARE_RUNS:
         cmd = [sys.executable, "-m", "atlas_balance", "compare", "--json", "--no-plot", "--quiet", "--workers", "2", *extra]
+        import resource
+
         t = time.perf_counter()
+        c = resource.getrusage(resource.RUSAGE_CHILDREN)
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
         wall = time.perf_counter() - t
+        c2 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (c2.ru_utime + c2.ru_stime) - (c.ru_utime + c.ru_stime)
         if r.returncode != 0:
             raise SystemExit(f"numbers: {' '.join(cmd)} failed: {r.stderr.strip()}")
         out.update(compare_numbers(json.loads(r.stdout), tag, extra))
         out[f"compare.{tag}.wall_minutes"] = _entry(wall / 60, ".1f", " ".join(cmd[2:]) + " (wall, shared machine)")
+        out[f"compare.{tag}.cpu_minutes"] = _entry(cpu / 60, ".1f", " ".join(cmd[2:]) + " (CPU, workers included)")
     return out
 
 
