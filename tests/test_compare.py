@@ -191,6 +191,7 @@ def test_compare_cli_json_and_png(tmp_path):
     png = tmp_path / "cmp.png"
     r = _cli("compare", "--q2-limit", "0.6", "--controllers", "lqr,sliding-torque,my_ctrl:Forwarding", "--grid", "9",
              "--duration", "4", "--physical-area", "capture", "--intervals", "30", "--step", "0.01",
+             "--fine-interval", "0.01", "--workers", "1",
              "--plot", str(png), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)

@@ -231,7 +231,7 @@ def test_limit_cli_bad_input(args, word):
 
 def test_limit_cli_json():
     pytest.importorskip("casadi")
-    r = run_main("limit", "--q2-limit", "0.6", "--intervals", "30", "--step", "0.01", "--json")
+    r = run_main("limit", "--q2-limit", "0.6", "--intervals", "30", "--step", "0.01", "--fine-interval", "0.01", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     for key in ("max_lean_positive", "max_lean_negative", "capture_bound", "horizon", "bounds", "replay"):
