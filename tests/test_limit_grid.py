@@ -156,6 +156,7 @@ def test_converged_default_settings_certify_by_replay():
         assert rp.ok and rp.final_error < 1e-4 and rp.max_abs_correction < 1e-2
 
 
+@pytest.mark.slow  # spawns worker processes (the project's convention: those tests are slow-marked)
 def test_workers_give_the_answer_of_one_process(seed_params):
     """Rays are independent NLPs: on 2 worker processes the boundary is the one of 1 process,
     bit for bit; with symmetry half the rays are mirror images of the other half."""
