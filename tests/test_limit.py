@@ -24,7 +24,7 @@ from atlas_balance.simulation import SimulationOptions
 
 # a coarse discretisation that keeps each solve to a few seconds: 3 s horizon, 60 intervals of
 # 50 ms, RK4 step 5 ms (the replay runs the simulator's kernel at the same step)
-FAST = LimitSettings(horizon=3.0, n_intervals=60, step=5e-3, replay_rate=200.0)
+FAST = LimitSettings(horizon=3.0, n_intervals=60, step=5e-3, replay_rate=200.0, fine_time=0.0)
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +36,7 @@ def limit_06():
     lim = Limits(q2_max=0.6)
     sol = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, FAST)
     return {"max_lean_positive": sol.scale if sol.success else None, "solutions": {"positive": sol},
-            "capture_bound": capture_lean_bound(p, 0.6), "bounds": effective_bounds(lim, FAST),
+            "capture_bound": capture_lean_bound(p, 0.6), "bounds": effective_bounds(lim, FAST, p),
             "horizon": FAST.horizon, "terminal_tol": FAST.terminal_tol}
 
 
@@ -162,13 +162,13 @@ def test_no_controller_beats_the_physical_limit(seed_params, limit_06):
     leans = {}
     for name in names():  # every registered balance controller, present and future
         ctrl = make_controller(name, seed_params)
-        leans[name] = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0, n_bisect=10)
+        leans[name] = max_recoverable_lean(seed_params, ctrl, 1.0, opts, duration=8.0, resolution=1e-3)
         assert leans[name] <= best, name
     assert max(leans.values()) > 0.4 * best, leans  # not vacuous: the best come within reach of it
 
 
 # a tiny problem (10 intervals of 0.1 s, RK4 step 20 ms): built in well under a second
-TINY = LimitSettings(horizon=1.0, n_intervals=10, step=0.02, replay_rate=50.0)
+TINY = LimitSettings(horizon=1.0, n_intervals=10, step=0.02, replay_rate=50.0, fine_time=0.0)
 
 
 def test_nlp_is_built_once_per_problem(seed_params):
@@ -187,7 +187,8 @@ def test_nlp_is_built_once_per_problem(seed_params):
     sol = max_recoverable_scale(seed_params, (1.0, 0.0, 0.0, 0.0), Limits(q2_max=0.5, q2d_max=12.0), TINY)
     assert sol.success and shared.success
     assert problem._BUILDS["problems"] - b0["problems"] == 1
-    assert problem._BUILDS["solvers"] - b0["solvers"] == 2  # max_iter 300 and 3000
+    # max_iter 300 (feasibility) and 3000, and the warm-started maximisation (problem.WARM_START)
+    assert problem._BUILDS["solvers"] - b0["solvers"] == 3
     problem._CACHE.clear()
     fresh = problem._solve(seed_params, np.zeros(4), x0, lim, TINY, False)
     assert fresh.iterations == shared.iterations
@@ -230,7 +231,7 @@ def test_limit_cli_bad_input(args, word):
 
 def test_limit_cli_json():
     pytest.importorskip("casadi")
-    r = run_main("limit", "--q2-limit", "0.6", "--intervals", "30", "--step", "0.01", "--json")
+    r = run_main("limit", "--q2-limit", "0.6", "--intervals", "30", "--step", "0.01", "--fine-interval", "0.01", "--json")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     for key in ("max_lean_positive", "max_lean_negative", "capture_bound", "horizon", "bounds", "replay"):
