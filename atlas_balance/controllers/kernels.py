@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass
 
 from numba import carray, cfunc, njit, types
+from numba.extending import intrinsic
 
 from ..model.kernels import CMD_WAIST, N_CMD, S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF, inertia_terms
 
@@ -123,19 +124,35 @@ def clear_out(out):
         out[j] = math.nan
 
 
+@intrinsic
+def data_pointer(typingctx, arr):
+    """The data pointer of a float64 array, as a law's pointer argument. Not ``arr.ctypes``:
+    that builds an object holding a reference to the array, and the atomic increment and
+    decrement of the array's reference count around each law call (four arrays) cost more than
+    the law itself in the lane loop (docs in benchmarks/README.md). The pointer is valid while
+    the caller holds the array, which it does for the call."""
+    if not (isinstance(arr, types.Array) and arr.dtype == types.float64 and arr.layout == "C"):
+        return None
+
+    def codegen(context, builder, sig, args):
+        return context.make_array(sig.args[0])(context, builder, args[0]).data
+
+    return types.CPointer(types.float64)(arr), codegen
+
+
 @njit(cache=True, error_model="numpy")
 def kernel_step(step, cm, gains, cs, t, dt, q1, q2, qd1, qd2, out):
     """One call of a compiled step law (``out`` cleared first); the one control call of every
     compiled loop and of :meth:`KernelController.__call__`."""
     clear_out(out)
-    step(cm.ctypes, gains.ctypes, cs.ctypes, t, dt, q1, q2, qd1, qd2, out.ctypes)
+    step(data_pointer(cm), data_pointer(gains), data_pointer(cs), t, dt, q1, q2, qd1, qd2, data_pointer(out))
 
 
 @njit(cache=True, error_model="numpy")
 def kernel_reset(reset, cm, gains, cs, t0, q1, q2, qd1, qd2):
     for i in range(cs.shape[0]):
         cs[i] = 0.0
-    reset(cm.ctypes, gains.ctypes, cs.ctypes, t0, q1, q2, qd1, qd2)
+    reset(data_pointer(cm), data_pointer(gains), data_pointer(cs), t0, q1, q2, qd1, qd2)
 
 
 # ------------------------------------------------------------------ shared numerics
