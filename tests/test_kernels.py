@@ -172,3 +172,24 @@ def test_waist_friction_only_dissipates_energy(seed_params):
         E.append(total_energy(seed_params, s[:2], s[2:]))
     dE = np.diff(E)
     assert np.all(dE <= 1e-9) and E[-1] < E[0] - 0.1
+
+
+def test_data_pointer_is_the_arrays_own_memory():
+    """The laws get their arrays through data_pointer (no reference taken): the pointer must be
+    the array's first element, writes through it land in the array, and an array it cannot
+    describe (not float64, not C-contiguous) is refused at compile time, not misread."""
+    import numba
+    from numba import carray
+
+    @numba.njit
+    def write_through(a, i, v):
+        carray(CK.data_pointer(a), a.shape)[i] = v
+        return carray(CK.data_pointer(a), a.shape)[0]
+
+    a = np.arange(5.0)
+    assert write_through(a, 3, -7.5) == 0.0
+    np.testing.assert_array_equal(a, [0.0, 1.0, 2.0, -7.5, 4.0])
+    with pytest.raises(numba.TypingError):
+        write_through(np.arange(5), 0, 1.0)  # int64
+    with pytest.raises(numba.TypingError):
+        write_through(np.zeros(10)[::2], 0, 1.0)  # strided

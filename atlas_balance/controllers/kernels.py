@@ -128,9 +128,9 @@ def clear_out(out):
 def data_pointer(typingctx, arr):
     """The data pointer of a float64 array, as a law's pointer argument. Not ``arr.ctypes``:
     that builds an object holding a reference to the array, and the atomic increment and
-    decrement of the array's reference count around each law call (four arrays) cost more than
-    the law itself in the lane loop (docs in benchmarks/README.md). The pointer is valid while
-    the caller holds the array, which it does for the call."""
+    decrement of four arrays' reference counts around each law call were most of what the
+    plug-in call cost the lane loop (benchmarks/README.md, "The cost of the plug-in call"). The
+    pointer is valid while the caller holds the array, which it does for the call."""
     if not (isinstance(arr, types.Array) and arr.dtype == types.float64 and arr.layout == "C"):
         return None
 
@@ -140,7 +140,7 @@ def data_pointer(typingctx, arr):
     return types.CPointer(types.float64)(arr), codegen
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def kernel_step(step, cm, gains, cs, t, dt, q1, q2, qd1, qd2, out):
     """One call of a compiled step law (``out`` cleared first); the one control call of every
     compiled loop and of :meth:`KernelController.__call__`."""
@@ -148,7 +148,7 @@ def kernel_step(step, cm, gains, cs, t, dt, q1, q2, qd1, qd2, out):
     step(data_pointer(cm), data_pointer(gains), data_pointer(cs), t, dt, q1, q2, qd1, qd2, data_pointer(out))
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, error_model="numpy", inline="always")
 def kernel_reset(reset, cm, gains, cs, t0, q1, q2, qd1, qd2):
     for i in range(cs.shape[0]):
         cs[i] = 0.0
