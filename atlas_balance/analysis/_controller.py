@@ -16,13 +16,14 @@ def controller_label(controller) -> str:
     return str(name) if name else str(describe_controller(controller)["controller"])
 
 
-def resolve_controller(params: AcrobotParams, controller, gains: dict | None = None
+def resolve_controller(params: AcrobotParams, controller, gains: dict | None = None, limits=None
                        ) -> tuple[str, object, ControllerSpec | None]:
     """(label, controller object, its registered spec or None) of a registered name, built for
-    ``params`` with ``gains`` overriding its defaults, or of a controller object as it is."""
+    ``params`` (and the run's waist ``limits``, for a controller that plans with them) with
+    ``gains`` overriding its defaults, or of a controller object as it is."""
     if isinstance(controller, str):
         spec = get(controller)
-        return controller, spec.make(params, **(gains or {})), spec
+        return controller, spec.make(params, limits=limits, **(gains or {})), spec
     if gains:
         raise GainError(f"gains ({', '.join(gains)}) apply to a controller given by its registered name; "
                         f"build the object {controller!r} with its gains instead")

@@ -179,10 +179,11 @@ class ComparisonResult:
         }
 
 
-def _controllers(params: AcrobotParams, controllers) -> dict:
-    """label -> controller object (see :func:`compare_controllers`)."""
+def _controllers(params: AcrobotParams, controllers, limits=None) -> dict:
+    """label -> controller object (see :func:`compare_controllers`); registered names are built
+    with the run's waist ``limits``."""
     if controllers is None:
-        return {name: resolve_controller(params, name)[1] for name in names()}
+        return {name: resolve_controller(params, name, limits=limits)[1] for name in names()}
     if isinstance(controllers, str):
         controllers = (controllers,)
     if isinstance(controllers, Mapping):
@@ -190,7 +191,7 @@ def _controllers(params: AcrobotParams, controllers) -> dict:
             check_controller(c)
         items = [(str(k), c) for k, c in controllers.items()]
     else:
-        items = [resolve_controller(params, c)[:2] for c in controllers]
+        items = [resolve_controller(params, c, limits=limits)[:2] for c in controllers]
     out = {}
     for label, c in items:
         if label in out:
@@ -243,7 +244,7 @@ def compare_controllers(
     base = options or SimulationOptions()
     opts = SimulationOptions(**{**base.__dict__, "tau_max": limits.tau_max, "q2_limit": limits.q2_max,
                                 "q2d_limit": limits.q2d_max})
-    ctrls = _controllers(params, controllers)
+    ctrls = _controllers(params, controllers, opts)
     notes = []
     if physical is None:
         physical = physical_limit(params, limits, limit_settings)

@@ -157,7 +157,7 @@ class Evaluation:
 
 def evaluate(params, controller_name, gains, states, duration, options, workers=1) -> Evaluation:
     """Score of one gain set on the test states: fraction balanced, mean settle time, counts."""
-    ctrl = make_controller(controller_name, params, **gains)
+    ctrl = make_controller(controller_name, params, limits=options, **gains)
     runs = run_states(params, ctrl, states, duration, options, workers=workers)
     succ = runs.success
     st = runs.settle_time[succ]
@@ -189,7 +189,7 @@ class LeanAtRest:
 def largest_lean_at_rest(params, controller_name, gains, options, duration, hi, n=60, workers=1) -> LeanAtRest:
     """Largest lean L (positive and negative side) such that every lean at rest on the grid
     k hi / n, k = 1..n, up to L is recovered. 0 when the first fails; ``hi`` when all do."""
-    ctrl = make_controller(controller_name, params, **gains)
+    ctrl = make_controller(controller_name, params, limits=options, **gains)
     leans = hi * np.arange(1, n + 1) / n
     side = {}
     for sign, key in ((1.0, "positive"), (-1.0, "negative")):

@@ -163,6 +163,14 @@ class AtlasBalance:
         q2d = -float(data.qvel[ids["waist_dof"]])
         return theta - self.theta0, q2, thd, q2d
 
+    @property
+    def limits(self) -> dict:
+        """The waist's limits in acrobot terms (controllers.registry.waist_limits): the URDF's
+        effort, the smaller side of its range, its velocity (inf when the URDF gives none)."""
+        lo, hi = self.am.waist_range
+        return {"tau_max": self.am.waist_effort, "q2_max": min(abs(lo), abs(hi)),
+                "q2d_max": float(self.ident.waist_limits.get("velocity", math.inf))}
+
     def controller(self, controller, **gains):
         """(controller object, its gains) for a registered name (default gains of the identified
         robot, ``params.robot = "atlas"``, overridden by ``gains``) or a controller object."""
@@ -172,8 +180,8 @@ class AtlasBalance:
             check_controller(controller)
             return controller, dict(describe_controller(controller).get("gains", {}))
         spec = get_controller(controller)
-        g = {**spec.default_gains(self.params), **gains}
-        return spec.make(self.params, **gains), g
+        g = {**spec.default_gains(self.params), **spec.limit_defaults(self.limits), **gains}
+        return spec.make(self.params, limits=self.limits, **gains), g
 
     def options_vector(self, angle_tol: float, waist_tol: float, rate_tol: float, settle_hold: float):
         """The status rule's parameters for this robot (simulation.status): fall bound, the

@@ -291,8 +291,10 @@ def factory_controller(path: str, params, flag: str = "--controller"):
     return ctrl
 
 
-def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "controller"):
-    """(name, controller object) from --controller and the gain flags."""
+def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "controller", limits=None):
+    """(name, controller object) from --controller and the gain flags; ``limits`` (the run's
+    waist limits, controllers.registry.waist_limits) set the planning limits of a controller
+    that has them (limit-aware) unless its gain flags do."""
     from ..controllers import get
 
     name = getattr(args, attr)
@@ -300,7 +302,7 @@ def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "co
         gains_from_args(name, args)
         return name, factory_controller(name, params)
     spec = get(name, choices)
-    return name, spec.make(params, **gains_from_args(name, args))
+    return name, spec.make(params, limits=limits, **gains_from_args(name, args))
 
 
 _NEGATIVE_VALUE = None

@@ -128,11 +128,11 @@ def run(args) -> int:
         axes = R.parse_grid("q1=-0.1:0.1:41,q1d=-0.5:0.5:41" if args.grid is None else args.grid)
     else:
         box = R.parse_box("q1=-0.1:0.1,q1d=-0.5:0.5" if args.box is None else args.box)
-    _, controller = controller_from_args(args, params, names())
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, tau_max=args.tau_max,
         q2_limit=args.q2_limit, q2d_limit=args.q2d_limit, fall_bound=args.fall_bound, seed=args.seed,
     )
+    _, controller = controller_from_args(args, params, names(), limits=options)
     client = _dask_client(args.dask_scheduler, args.dask_timeout) if args.dask_scheduler is not None else None
     progress = None
     if not args.quiet and sys.stderr.isatty():

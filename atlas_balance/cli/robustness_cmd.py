@@ -81,7 +81,7 @@ def run(args) -> int:
     check_output("--out", args.out, ".json")
     check_output("--plot", args.plot, ".png")
     params = params_from_args(args)
-    _, controller = controller_from_args(args, params, names())
+    _, controller = controller_from_args(args, params, names(), limits=limit_options(args))
     factors = name_list("--factors", args.factors)
     levels = _parse_levels(args.levels)
     states = make_test_states(args.lean, args.samples, seed=args.seed)

@@ -46,12 +46,12 @@ def run(args) -> int:
     if args.control_rate <= 0:
         raise UsageError(f"--control-rate {args.control_rate!r} must be > 0")
     check_output("--out", args.out, ".csv", ".npz")
-    _, controller = controller_from_args(args, params, names(balance=None))
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, integrator=args.integrator,
         tau_max=args.tau_max, q2_limit=args.q2_limit, q2d_limit=args.q2d_limit,
         fall_bound=args.fall_bound,
     )
+    _, controller = controller_from_args(args, params, names(balance=None), limits=options)
     result = simulate(params, controller, x0, duration, options, record_every=args.record_every)
     if args.out:
         save_result(result, args.out)

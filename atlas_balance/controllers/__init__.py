@@ -5,12 +5,16 @@ from .base import (
     Command, Controller, ControllerInterfaceError, GainError, JointCommand, KernelController, Passive,
     check_controller, compiled_kernel,
 )
+from .limit_aware import LIMIT_GAINS as _LA_LIMITS
+from .limit_aware import LimitAware, LimitAwareGains
+from .limit_aware import atlas_defaults as _la_atlas
+from .limit_aware import model_defaults as _la_model
 from .lqr import LQR, LQRGains, linearize_upright, lqr_gain
 from .lqr import atlas_defaults as _lqr_atlas
 from .open_loop import Oscillation, OscillationGains
 from .registry import (
     ControllerSpec, GainRange, UnknownControllerError, default_gains, get, make_controller, names, register,
-    spec_of, specs, tune_space,
+    spec_of, specs, tune_space, waist_limits,
 )
 from .sliding_mode import SlidingModeGains, SlidingModePD, SlidingModeTorque
 from .sliding_mode import atlas_defaults as _sm_atlas
@@ -45,13 +49,20 @@ register(ControllerSpec(
 register(ControllerSpec(
     "switching", Switching, SwitchingGains, "the note's switching strategy of Fig 8 (lean, freeze, reverse, ...)"))
 register(ControllerSpec(
+    "limit-aware", LimitAware, LimitAwareGains,
+    "the waist to the capture posture as fast as its angle, rate and torque limits allow (docs/limit-aware.md)",
+    servo=True,
+    tune_space=(GainRange("aim", 0.5, 1.0), GainRange("capture_rate", 0.2, 3.0),
+                GainRange("bandwidth", 10.0, 200.0, unit="rad/s")),
+    defaults={"acrobot": _la_model, "atlas": _la_atlas}, limit_gains=_LA_LIMITS))
+register(ControllerSpec(
     "oscillation", Oscillation, OscillationGains,
     "open-loop square-wave waist torque of Figs 6-7 (an experiment, not a balance controller)", balance=False))
 
 __all__ = [
     "Command", "JointCommand", "Controller", "KernelController", "ControllerInterfaceError", "GainError", "Passive",
-    "LQR", "LQRGains", "Oscillation", "OscillationGains", "SlidingModeGains", "SlidingModePD", "SlidingModeTorque",
+    "LimitAware", "LimitAwareGains", "LQR", "LQRGains", "Oscillation", "OscillationGains", "SlidingModeGains", "SlidingModePD", "SlidingModeTorque",
     "Switching", "SwitchingGains", "make_controller", "linearize_upright", "lqr_gain", "UnknownControllerError",
-    "ControllerSpec", "GainRange", "register", "specs", "names", "get", "default_gains", "spec_of", "tune_space",
+    "ControllerSpec", "GainRange", "register", "specs", "names", "get", "default_gains", "spec_of", "tune_space", "waist_limits",
     "check_controller", "compiled_kernel",
 ]

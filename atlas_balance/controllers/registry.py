@@ -73,6 +73,9 @@ class ControllerSpec:
     has_sigma: bool = False
     tune_space: tuple = ()
     defaults: dict = field(default_factory=dict)  # robot kind -> f(params) -> gain values
+    #: the run's waist limits (tau_max, q2_max, q2d_max) -> the gains they set by default: a
+    #: controller that plans with the limits gets the run's own unless its gains are given
+    limit_gains: dict = field(default_factory=dict)
 
     @property
     def compiled(self) -> bool:
@@ -97,8 +100,19 @@ class ControllerSpec:
         rule = self.defaults.get(params.robot) or self.defaults.get("acrobot")
         return dict(rule(params)) if rule is not None else {}
 
-    def make(self, params: AcrobotParams, gravity=None, **gains):
-        """The controller for ``params`` with default gains for the robot, overridden by ``gains``."""
+    def limit_defaults(self, limits) -> dict:
+        """The gains ``limits`` set for this controller (:func:`waist_limits`; {} for a controller
+        that does not plan with the limits)."""
+        if not self.limit_gains or limits is None:
+            return {}
+        lim = waist_limits(limits)
+        return {g: lim[k] for k, g in self.limit_gains.items()}
+
+    def make(self, params: AcrobotParams, gravity=None, limits=None, **gains):
+        """The controller for ``params`` with default gains for the robot, overridden by the
+        run's waist ``limits`` (for a controller with ``limit_gains``; any object with
+        tau_max, q2_max and q2d_max, or such a mapping: :func:`waist_limits`), overridden by
+        ``gains``."""
         if self.gains is None:
             if gains:
                 raise GainError(f"controller {self.name!r} takes no gains, got {', '.join(gains)}")
@@ -108,7 +122,27 @@ class ControllerSpec:
         if unknown:
             raise GainError(f"controller {self.name!r} has no gain(s) {', '.join(sorted(unknown))} "
                             f"(its gains: {', '.join(sorted(allowed))})")
-        return self.cls(params, self.gains(**{**self.default_gains(params), **gains}), gravity)
+        values = {**self.default_gains(params), **self.limit_defaults(limits), **gains}
+        return self.cls(params, self.gains(**values), gravity)
+
+
+LIMIT_NAMES = ("tau_max", "q2_max", "q2d_max")
+_LIMIT_ALIASES = {"q2_limit": "q2_max", "q2d_limit": "q2d_max"}
+
+
+def waist_limits(limits) -> dict:
+    """{tau_max, q2_max, q2d_max} [N m, rad, rad/s] (inf: none) of a mapping or an object with
+    those attributes (analysis.limit.Limits) or with tau_max, q2_limit, q2d_limit
+    (simulation.SimulationOptions); absent ones are inf."""
+    import math
+
+    get = limits.get if isinstance(limits, dict) else (lambda k, d=None: getattr(limits, k, d))
+    out = {k: math.inf for k in LIMIT_NAMES}
+    for key in LIMIT_NAMES + tuple(_LIMIT_ALIASES):
+        v = get(key, None)
+        if v is not None:
+            out[_LIMIT_ALIASES.get(key, key)] = float(v)
+    return out
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
@@ -176,10 +210,11 @@ def get(name: str, choices: tuple[str, ...] | None = None) -> ControllerSpec:
     return _REGISTRY[name]
 
 
-def make_controller(name: str, params: AcrobotParams, gravity=None, **gains):
+def make_controller(name: str, params: AcrobotParams, gravity=None, limits=None, **gains):
     """Build a registered controller by name with its default gains for the robot
-    (``params.robot``) and optional gain overrides."""
-    return get(name).make(params, gravity, **gains)
+    (``params.robot``), the run's waist ``limits`` for a controller that plans with them
+    (:meth:`ControllerSpec.make`) and optional gain overrides."""
+    return get(name).make(params, gravity, limits, **gains)
 
 
 def default_gains(name: str, params: AcrobotParams) -> dict:

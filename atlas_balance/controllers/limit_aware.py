@@ -1,0 +1,322 @@
+"""The limit-aware controller: the waist moved to the *capture posture* of the measured state as
+fast as its angle, rate and torque limits allow, braking so that it never passes them
+(docs/limit-aware.md).
+
+The reduction behind it is exact for the acrobot (passive ankle, eqs. 1-6). With
+
+    Q = q1 + Phi(q2),   Phi(q2) = integral_0^q2 M12(s)/M11(s) ds          (the "reduced lean")
+
+the momentum h = M11 q1_dot + M12 q2_dot (eq. 5) and Q obey, for *any* waist motion q2(t),
+
+    dQ/dt = h / M11(q2),     dh/dt = -G1(Q - Phi(q2), q2)                  (eq. 6)
+
+so the waist angle acts as an input to a pendulum in (Q, h): a fast waist move changes neither
+(the note's Fig 8 argument, here without linearising). Held at u, the pendulum balances at
+Q_eq(u) = q1*(u) + Phi(u), q1*(u) the lean with the centre of mass over the ankle
+(G1(q1*, u) = 0), and falls away from it at omega(u) = sqrt(k(u) / M11(u)), k = -dG1/dq1 there.
+Its stable manifold is h = -omega M11 (Q - Q_eq(u)), so the waist angle u* that *captures* the
+state solves
+
+    F(u) = Q - Q_eq(u) + h / (omega(u) M11(u)) = 0                          (capture posture)
+
+(three Newton steps from u = 0). To first order F = z+/M11 - Q_eq'(0) u with z+ = D + h/omega
+of docs/capture-bound.md, so u* = -omega^2 z+ / b4 there. Holding q2 = (1 + r) u* instead of
+u* makes the unstable mode decay at r omega (in the linear model dz+/dt = -r omega z+), and all
+of (D, h, q2) go to zero; saturating that at +-aim q2_max keeps the whole linear capture region
+|z+| < |b4| q2_max / omega^2 recoverable.
+
+The waist reaches that target by the time-optimal stroke under the torque and rate limits,
+recomputed every tick: the largest acceleration after which the waist can still stop at the
+target with the braking deceleration available (the smaller of now and at the target posture,
+where the upper body's weight pulls on the waist), a discrete-time braking curve (exact for a
+zero-order-hold acceleration over the control period), and near the target a critically damped
+approach of the set bandwidth, so small leans get small, smooth corrections. The acceleration
+becomes a torque through the model (computed torque, eq. 8) and is sent through the PD servo
+interface: tau_ff that torque, the set-points the plan's position and velocity at mid-period.
+The set-points never leave the limits and the command is finite for every finite state.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from numba import njit
+
+from ..model.kernels import inertia_terms
+from . import kernels as K
+from .base import GainError, KernelController, _positive, gain, no_reset
+from .sliding_mode import ATLAS_SERVO_BANDWIDTH, KP_PER_B, KV_PER_B, effective_waist_inertia
+
+
+@dataclass(frozen=True)
+class LimitAwareGains:
+    """Gains of the limit-aware controller (docs/limit-aware.md).
+
+    q2_bound, q2d_bound, tau_bound: the waist limits the controller plans with [rad, rad/s, N m]
+        (inf: none). Registry-built controllers take them from the run's limits
+        (``make_controller(..., limits=...)``, every command's --q2-limit/--q2d-limit/--tau-max)
+        unless given.
+    aim: the fraction of the waist's angle, rate and braking torque it plans to use (1: all of
+        it; less leaves a margin for model error, delay and noise).
+    capture_rate: r, the decay rate of the unstable mode as a multiple of the fall rate omega
+        (the waist target is (1 + r) times the capture posture).
+    bandwidth: rad/s, the waist's critically damped approach to its target near it.
+    kp, kv: the PD servo's stiffness and damping around the planned set-points.
+    """
+
+    q2_bound: float = gain(math.inf, "rad", "waist angle limit the controller plans with (default: the run's q2 limit)")
+    q2d_bound: float = gain(math.inf, "rad/s", "waist rate limit the controller plans with (default: the run's rate limit)")
+    tau_bound: float = gain(math.inf, "N m", "waist torque limit the controller plans with (default: the run's torque limit)")
+    aim: float = gain(0.98, "-", "fraction of the waist's angle, rate and braking torque the controller plans to use")
+    capture_rate: float = gain(1.0, "-", "decay rate of the unstable mode in units of the fall rate omega")
+    bandwidth: float = gain(300.0, "rad/s", "bandwidth of the waist's approach to a target near its limit")
+    gentle_bandwidth: float = gain(20.0, "rad/s", "bandwidth of the waist's approach to a target far inside its limit")
+    handover: float = gain(0.3, "-", "below this fraction of the waist range the capture posture needs, the LQR stabiliser acts alone")
+    kp: float = gain(2000.0, "N m/rad", "PD servo stiffness around the planned set-point")
+    kv: float = gain(60.0, "N m s/rad", "PD servo damping around the planned set-point")
+    K: tuple = field(default=(), compare=False, metadata={"derived": True})
+
+    def __post_init__(self):
+        for name in ("q2_bound", "q2d_bound", "tau_bound"):
+            _positive(name, getattr(self, name), allow_inf=True)
+        if not (isinstance(self.aim, (int, float)) and 0.0 < self.aim <= 1.0):
+            raise GainError(f"aim={self.aim!r} must be in (0, 1]")
+        _positive("capture_rate", self.capture_rate)
+        _positive("bandwidth", self.bandwidth)
+        _positive("gentle_bandwidth", self.gentle_bandwidth)
+        if self.gentle_bandwidth > self.bandwidth:
+            raise GainError(f"gentle_bandwidth={self.gentle_bandwidth!r} must not exceed bandwidth={self.bandwidth!r}")
+        _positive("kp", self.kp, allow_zero=True)
+        _positive("kv", self.kv, allow_zero=True)
+        if not (isinstance(self.handover, (int, float)) and 0.0 <= self.handover < 1.0):
+            raise GainError(f"handover={self.handover!r} must be in [0, 1)")
+
+
+#: the run's limits -> the gains they default (ControllerSpec.limit_gains)
+LIMIT_GAINS = {"q2_max": "q2_bound", "q2d_max": "q2d_bound", "tau_max": "tau_bound"}
+
+
+def model_defaults(params) -> dict:
+    """A rigid two-link model (the note's example): the servo of sliding-pd (kp = 6000 b,
+    kv = 180 b, bandwidth sqrt(kp/b) = 77.5 rad/s)."""
+    return {"kp": KP_PER_B * params.b, "kv": KV_PER_B * params.b}
+
+
+def atlas_defaults(params) -> dict:
+    """A model identified from a whole robot: the critically damped 35 rad/s servo on the
+    effective waist inertia that sliding-pd uses on Atlas (docs/gains.md)."""
+    be = effective_waist_inertia(params)
+    w = ATLAS_SERVO_BANDWIDTH
+    return {"kp": be * w * w, "kv": 2.0 * be * w}
+
+
+# gains vector layout
+GAIN_LAYOUT = ("q2_bound", "q2d_bound", "tau_bound", "aim", "capture_rate", "bandwidth", "gentle_bandwidth", "handover",
+               "kp", "kv", "k_q1", "k_q2", "k_q1d", "k_q2d")
+G_Q2B, G_Q2DB, G_TAUB, G_AIM, G_RATE, G_BW, G_BW_GENTLE, G_HANDOVER, G_KP, G_KV, G_K = range(11)
+
+#: urgency: the approach bandwidth is URGENCY omega |target| / (limit - |target|), within
+#: [gentle_bandwidth, bandwidth]: the waist's lag (~1/bandwidth) costs a capture posture
+#: (1 + omega/bandwidth) times larger, which must still fit inside the limit
+URGENCY = 4.0
+
+CAPTURE_NEWTON_STEPS = 3
+U_SOLVE_MAX = 1.5  # rad: the capture posture is searched within +-this
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def reduced_lean_offset(a, b, c, q2):
+    """Phi(q2) = integral_0^q2 M12/M11 ds in closed form (|q2| < pi):
+    q2/2 + (b - a)/2 * 2/r atan(sqrt((A-B)/(A+B)) tan(q2/2)), A = a + b, B = 2c, r = sqrt(A^2 - B^2)."""
+    A = a + b
+    B = 2.0 * c
+    r = math.sqrt(A * A - B * B)
+    return 0.5 * q2 + (b - a) / r * math.atan(math.sqrt((A - B) / (A + B)) * math.tan(0.5 * q2))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def capture_residual(a, b, c, d, e, Q, h, u):
+    """(F(u), dF/du without the h-term's derivative, omega(u)) of the capture posture."""
+    su, cu = math.sin(u), math.cos(u)
+    q1s = math.atan(-e * su / (d + e * cu))  # G1(q1s, u) = d sin q1s + e sin(q1s + u) = 0
+    c1u = math.cos(q1s + u)
+    kst = -(d * math.cos(q1s) + e * c1u)  # -dG1/dq1 at the balance: > 0 for an upright robot
+    m11, m12, _ = inertia_terms(a, b, c, cu)
+    if not (kst > 0.0):
+        kst = 1e-12
+    w = math.sqrt(kst / m11)
+    qeq = q1s + reduced_lean_offset(a, b, c, u)
+    dqeq = e * c1u / kst + m12 / m11  # dq1s/du + Phi'(u)
+    return Q - qeq + h / (w * m11), -dqeq, w
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def capture_posture(a, b, c, d, e, Q, h):
+    """u* with F(u*) = 0 (Newton from u = 0), within +-U_SOLVE_MAX."""
+    u = 0.0
+    for _ in range(CAPTURE_NEWTON_STEPS):
+        f, df, _ = capture_residual(a, b, c, d, e, Q, h, u)
+        if df == 0.0:
+            break
+        u = u - f / df
+        if u > U_SOLVE_MAX:
+            u = U_SOLVE_MAX
+        elif u < -U_SOLVE_MAX:
+            u = -U_SOLVE_MAX
+    return u
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def waist_bias(a, b, c, d, e, q1, q2, qd1, qd2):
+    """(beta, minv22): q2_ddot = beta + minv22 tau2 (eq. 8's bias and gain)."""
+    s2 = math.sin(q2)
+    m11, m12, det = inertia_terms(a, b, c, math.cos(q2))
+    cv1 = -c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2)
+    cv2 = c * s2 * qd1 * qd1
+    s12 = e * math.sin(q1 + q2)
+    g1 = d * math.sin(q1) + s12
+    minv21 = -m12 / det
+    minv22 = m11 / det
+    return minv21 * (-cv1 - g1) + minv22 * (-cv2 - s12), minv22
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _clip(x, lim):
+    return lim if x > lim else (-lim if x < -lim else x)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def stopping_speed(a, b, c, d, e, Q, q1, q2, qd1, qd2, beta, amax, taub, side, q2b, aim, dt):
+    """The largest waist speed toward the limit side * q2b after one period from which the
+    waist still stops before it: w^2 + 2 B dt w + B (v dt - 2 x) <= 0 for the distance x and
+    speed v toward it, B = aim x the braking deceleration available now and at rest at the limit
+    (Q kept), the smaller (gravity on the upper body grows toward the limit)."""
+    x = q2b - side * q2
+    v = side * qd2
+    q1l = Q - reduced_lean_offset(a, b, c, side * q2b)
+    beta_l, minv22_l = waist_bias(a, b, c, d, e, q1l, side * q2b, 0.0, 0.0)
+    brake = aim * min(amax - side * beta, minv22_l * taub - side * beta_l)
+    if brake < 1e-3 * amax:
+        brake = 1e-3 * amax
+    bdt = brake * dt
+    rad = bdt * bdt + brake * (2.0 * x - v * dt)
+    return -bdt + math.sqrt(rad) if rad >= 0.0 else -math.inf
+
+
+@njit(cache=True, error_model="numpy")
+def limit_aware_command(cm, gains, dt, q1, q2, qd1, qd2, out):
+    """Fill the waist command and the internals (u: commanded q2_ddot, phase: the capture
+    posture u*) into out."""
+    a, b, c, d, e = cm[K.CM_A], cm[K.CM_B], cm[K.CM_C], cm[K.CM_D], cm[K.CM_E]
+    q2b, q2db, taub = gains[G_Q2B], gains[G_Q2DB], gains[G_TAUB]
+    aim, rate, bw = gains[G_AIM], gains[G_RATE], gains[G_BW]
+    K.transformed_state(cm, q1, q2, qd1, qd2, out)  # D, h, g, g_dot, b4 for the record
+    m11, m12, _ = inertia_terms(a, b, c, math.cos(q2))
+    h = m11 * qd1 + m12 * qd2  # eq. 5
+    Q = q1 + reduced_lean_offset(a, b, c, q2)
+    us = capture_posture(a, b, c, d, e, Q, h)
+    lim = aim * q2b
+    target = _clip((1.0 + rate) * us, lim if lim < math.pi else math.pi)
+    # approach bandwidth by urgency (URGENCY)
+    room = lim - abs(target)
+    _, _, w0 = capture_residual(a, b, c, d, e, 0.0, 0.0, 0.0)
+    need = URGENCY * w0 * abs(target) / room if room > 0.0 else math.inf
+    bw = min(max(need, gains[G_BW_GENTLE]), bw)
+    # what the waist can do: q2_ddot in beta -+ amax
+    beta, minv22 = waist_bias(a, b, c, d, e, q1, q2, qd1, qd2)
+    amax = minv22 * taub
+    err = target - q2
+    s = 1.0 if err >= 0.0 else -1.0
+    es = s * err
+    v = s * qd2
+    vlim = aim * q2db
+    a_lo, a_hi = s * beta - amax, s * beta + amax
+    # critically damped approach of bandwidth bw, at most vlim
+    v_lin = 0.5 * bw * es
+    if v_lin > vlim:
+        v_lin = vlim
+    a_s = 2.0 * bw * (v_lin - v)
+    if a_s > a_hi:
+        a_s = a_hi
+    elif a_s < a_lo:
+        a_s = a_lo
+    acc = s * a_s
+    # never past the limits: toward each limit, at most the speed from which the waist still
+    # stops before it with the braking available (zero-order-hold braking curve), and vlim
+    acc_hi = (vlim - qd2) / dt if vlim < math.inf else math.inf
+    acc_lo = (-vlim - qd2) / dt if vlim < math.inf else -math.inf
+    if amax < math.inf and q2b < math.pi:
+        for side in (1.0, -1.0):
+            w_max = stopping_speed(a, b, c, d, e, Q, q1, q2, qd1, qd2, beta, amax, taub, side, q2b, aim, dt)
+            if side > 0.0:
+                acc_hi = min(acc_hi, (w_max - qd2) / dt)
+            else:
+                acc_lo = max(acc_lo, (-w_max - qd2) / dt)
+    if acc > acc_hi:
+        acc = acc_hi
+    if acc < acc_lo:
+        acc = acc_lo
+    # what the torque can do wins over the limits' wishes (the run ends either way)
+    if acc > beta + amax:
+        acc = beta + amax
+    elif acc < beta - amax:
+        acc = beta - amax
+    tau = (acc - beta) / minv22  # eq. 8
+    # near upright the LQR stabiliser takes over: weight w of the capture stroke, 0 below
+    # handover x the range, 1 above twice that
+    w = 1.0
+    if lim < math.inf:
+        x = (abs(target) / lim - gains[G_HANDOVER]) / max(gains[G_HANDOVER], 1e-9)
+        w = 0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x)
+    if w < 1.0:
+        tau_lqr = -(gains[G_K] * q1 + gains[G_K + 1] * q2 + gains[G_K + 2] * qd1 + gains[G_K + 3] * qd2)
+        tau = w * tau + (1.0 - w) * tau_lqr
+        acc = beta + minv22 * tau
+    q_ref = _clip(q2 + 0.5 * dt * qd2 + 0.125 * dt * dt * acc, min(q2b, math.pi))
+    qd_ref = _clip(qd2 + 0.5 * dt * acc, q2db)
+    if math.isfinite(tau) and math.isfinite(q_ref) and math.isfinite(qd_ref):
+        out[K.OUT_TAU_FF] = tau
+        out[K.OUT_Q2_REF] = q_ref
+        out[K.OUT_Q2D_REF] = qd_ref
+        out[K.OUT_KP] = w * gains[G_KP]
+    else:  # a non-finite measurement: no torque, damping only
+        out[K.OUT_TAU_FF] = 0.0
+        out[K.OUT_Q2_REF] = 0.0
+        out[K.OUT_Q2D_REF] = 0.0
+        out[K.OUT_KP] = 0.0
+    out[K.OUT_KV] = w * gains[G_KV]
+    out[K.OUT_U] = acc
+    out[K.OUT_PHASE] = us
+
+
+@K.law(K.STEP_SIG)
+def limit_aware_step(cm_p, gains_p, cs_p, t, dt, q1, q2, qd1, qd2, out_p):
+    cm, gains, _ = K.arrays(cm_p, gains_p, cs_p)
+    limit_aware_command(cm, gains, dt, q1, q2, qd1, qd2, K.out_array(out_p))
+
+
+class LimitAware(KernelController):
+    """The waist to the capture posture as fast as its limits allow (module docstring). Stateless."""
+
+    name = "limit-aware"
+    law = K.KernelLaw.of(limit_aware_step, no_reset)
+    gain_layout = GAIN_LAYOUT
+
+    def __init__(self, params, gains: LimitAwareGains | None = None, gravity=None):
+        from dataclasses import replace
+
+        from .lqr import LQRGains, atlas_defaults as lqr_atlas, linearize_upright, lqr_gain
+        import numpy as np
+
+        gains = gains or LimitAwareGains(**model_defaults(params))
+        lq = LQRGains(**lqr_atlas(params)) if params.robot == "atlas" else LQRGains()
+        A, B = linearize_upright(params)
+        Kmat, _ = lqr_gain(A, B, np.diag(lq.Q), np.array([[lq.R]]))
+        gains = replace(gains, K=tuple(float(v) for v in Kmat.ravel()))
+        super().__init__(params, gains, gravity)
+
+    def kernel_gains(self):
+        g = {n: float(getattr(self.gains, n)) for n in GAIN_LAYOUT if not n.startswith("k_")}
+        g.update(zip(("k_q1", "k_q2", "k_q1d", "k_q2d"), self.gains.K))
+        return g
