@@ -113,10 +113,10 @@ def bench_mujoco(params, timestep, n, nstep, threads) -> dict:
             "state_steps": n * nstep, "state_steps_per_second": n * nstep / el}
 
 
-def bench_ours(params, n, duration, workers) -> dict:
+def bench_ours(params, n, duration, workers, controller="sliding-pd") -> dict:
     from atlas_balance import SimulationOptions, make_controller, simulate_batch
 
-    ctrl = make_controller("sliding-pd", params)
+    ctrl = make_controller(controller, params, limits={"q2_max": 0.6, "tau_max": 2000.0, "q2d_max": 100.0})
     rng = np.random.default_rng(0)
     x0 = np.zeros((n, 4))
     x0[:, 0] = rng.uniform(-0.1, 0.1, n)
@@ -182,6 +182,7 @@ def main(argv=None) -> int:
     ap.add_argument("--memory-only", action="store_true", help="only the peak-memory sweep")
     ap.add_argument("--memory-grid", type=float, nargs=2, default=(0.6, 3.0), metavar=("Q1", "Q1D"),
                     help="half-widths of the 1000 x 1000 q1 x q1_dot grid of the memory sweep")
+    ap.add_argument("--controller", default="sliding-pd", help="registered controller of our batch (default sliding-pd)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -198,7 +199,7 @@ def main(argv=None) -> int:
     report["mujoco_vs_ours_passive_max_abs_diff"] = check_equivalence(params, step)
     rounds = []
     for _ in range(max(1, args.rounds)):
-        o = bench_ours(params, args.n, args.duration, args.workers)
+        o = bench_ours(params, args.n, args.duration, args.workers, args.controller)
         m = bench_mujoco(params, step, args.mj_n, args.mj_steps, args.workers)
         rounds.append({"ours": o, "mujoco": m,
                        "ratio": o["state_steps_per_second"] / m["state_steps_per_second"]})
@@ -221,7 +222,7 @@ def main(argv=None) -> int:
     o, m = report["ours"], report["mujoco"]
     print(f"physics step {step * 1e3:.3g} ms, {report['machine_cpus']} CPUs; "
           f"passive MuJoCo vs ours max |dx| over 0.5 s: {report['mujoco_vs_ours_passive_max_abs_diff']:.2e}")
-    print(f"ours   sliding-pd closed loop: {o['n_runs']} states x {o['duration']} s, {o['workers']} worker(s) "
+    print(f"ours   {args.controller} closed loop: {o['n_runs']} states x {o['duration']} s, {o['workers']} worker(s) "
           f"({o['backend']}): {o['state_steps']:.3e} state-steps in {o['elapsed']:.2f} s = "
           f"{o['state_steps_per_second']:.3e} state-steps/s ({o['control_steps_per_second']:.3e} control steps/s)")
     print(f"mujoco passive rollout RK4:    {m['n']} states x {m['nstep']} steps, {m['threads']} thread(s): "

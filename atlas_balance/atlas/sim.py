@@ -166,9 +166,14 @@ class AtlasBalance:
     @property
     def limits(self) -> dict:
         """The waist's limits in acrobot terms (controllers.registry.waist_limits): the URDF's
-        effort, the smaller side of its range, its velocity (inf when the URDF gives none)."""
+        effort less the static gravity feed-forward, the smaller side of its range about the posture less the status rule's
+        JOINT_MARGIN, its velocity (inf when the URDF gives none)."""
         lo, hi = self.am.waist_range
-        return {"tau_max": self.am.waist_effort, "q2_max": min(abs(lo), abs(hi)),
+        q2_max = min(abs(self.waist_post - hi), abs(self.waist_post - lo)) - JOINT_MARGIN
+        # the loop adds the static waist gravity feed-forward before the effort clip, so the
+        # torque a controller can count on toward both sides is the effort less it
+        tau = self.am.waist_effort - abs(self.waist_gravity)
+        return {"tau_max": tau, "q2_max": q2_max,
                 "q2d_max": float(self.ident.waist_limits.get("velocity", math.inf))}
 
     def controller(self, controller, **gains):

@@ -19,7 +19,7 @@ state solves
 
     F(u) = Q - Q_eq(u) + h / (omega(u) M11(u)) = 0                          (capture posture)
 
-(three Newton steps from u = 0). To first order F = z+/M11 - Q_eq'(0) u with z+ = D + h/omega
+(a Newton step from u = 0, then secant steps). To first order F = z+/M11 - Q_eq'(0) u with z+ = D + h/omega
 of docs/capture-bound.md, so u* = -omega^2 z+ / b4 there. Holding q2 = (1 + r) u* instead of
 u* makes the unstable mode decay at r omega (in the linear model dz+/dt = -r omega z+), and all
 of (D, h, q2) go to zero; saturating that at +-aim q2_max keeps the whole linear capture region
@@ -103,12 +103,18 @@ def model_defaults(params) -> dict:
     return {"kp": KP_PER_B * params.b, "kv": KV_PER_B * params.b}
 
 
+#: capture rate on a whole robot: with 1.0 the 3D Atlas swung from limit to limit from -6 mrad
+#: (its waist-to-lean coupling is stronger than the acrobot's, docs/atlas.md); 0.3 settles
+ATLAS_CAPTURE_RATE = 0.3
+
+
 def atlas_defaults(params) -> dict:
     """A model identified from a whole robot: the critically damped 35 rad/s servo on the
-    effective waist inertia that sliding-pd uses on Atlas (docs/gains.md)."""
+    effective waist inertia that sliding-pd uses on Atlas (docs/gains.md), and a slower capture
+    (ATLAS_CAPTURE_RATE)."""
     be = effective_waist_inertia(params)
     w = ATLAS_SERVO_BANDWIDTH
-    return {"kp": be * w * w, "kv": 2.0 * be * w}
+    return {"kp": be * w * w, "kv": 2.0 * be * w, "capture_rate": ATLAS_CAPTURE_RATE}
 
 
 # gains vector layout
@@ -121,8 +127,13 @@ G_Q2B, G_Q2DB, G_TAUB, G_AIM, G_RATE, G_BW, G_BW_GENTLE, G_HANDOVER, G_KP, G_KV,
 #: (1 + omega/bandwidth) times larger, which must still fit inside the limit
 URGENCY = 4.0
 
-CAPTURE_NEWTON_STEPS = 3
+CAPTURE_SECANT_STEPS = 4
 U_SOLVE_MAX = 1.5  # rad: the capture posture is searched within +-this
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _clip(x, lim):
+    return lim if x > lim else (-lim if x < -lim else x)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -153,18 +164,18 @@ def capture_residual(a, b, c, d, e, Q, h, u):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def capture_posture(a, b, c, d, e, Q, h):
-    """u* with F(u*) = 0 (Newton from u = 0), within +-U_SOLVE_MAX."""
-    u = 0.0
-    for _ in range(CAPTURE_NEWTON_STEPS):
-        f, df, _ = capture_residual(a, b, c, d, e, Q, h, u)
-        if df == 0.0:
+    """u* with F(u*) = 0 within +-U_SOLVE_MAX: a Newton step from u = 0 (with dF/du less the
+    h-term's part), then secant steps."""
+    f0, df0, _ = capture_residual(a, b, c, d, e, Q, h, 0.0)
+    u0 = 0.0
+    u1 = _clip(-f0 / df0, U_SOLVE_MAX) if df0 != 0.0 else 0.0
+    for _ in range(CAPTURE_SECANT_STEPS):
+        f1, _, _ = capture_residual(a, b, c, d, e, Q, h, u1)
+        if f1 == f0 or f1 == 0.0:
             break
-        u = u - f / df
-        if u > U_SOLVE_MAX:
-            u = U_SOLVE_MAX
-        elif u < -U_SOLVE_MAX:
-            u = -U_SOLVE_MAX
-    return u
+        u2 = _clip(u1 - f1 * (u1 - u0) / (f1 - f0), U_SOLVE_MAX)
+        u0, f0, u1 = u1, f1, u2
+    return u1
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -179,11 +190,6 @@ def waist_bias(a, b, c, d, e, q1, q2, qd1, qd2):
     minv21 = -m12 / det
     minv22 = m11 / det
     return minv21 * (-cv1 - g1) + minv22 * (-cv2 - s12), minv22
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def _clip(x, lim):
-    return lim if x > lim else (-lim if x < -lim else x)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -280,12 +286,13 @@ def limit_aware_command(cm, gains, dt, q1, q2, qd1, qd2, out):
         out[K.OUT_Q2_REF] = q_ref
         out[K.OUT_Q2D_REF] = qd_ref
         out[K.OUT_KP] = w * gains[G_KP]
+        out[K.OUT_KV] = w * gains[G_KV]
     else:  # a non-finite measurement: no torque, damping only
         out[K.OUT_TAU_FF] = 0.0
         out[K.OUT_Q2_REF] = 0.0
         out[K.OUT_Q2D_REF] = 0.0
         out[K.OUT_KP] = 0.0
-    out[K.OUT_KV] = w * gains[G_KV]
+        out[K.OUT_KV] = gains[G_KV]
     out[K.OUT_U] = acc
     out[K.OUT_PHASE] = us
 
