@@ -193,7 +193,8 @@ def measure_atlas() -> dict:
 
     robot = load_urdf(URDF)
     out = {}
-    for posture, controllers in (("zero", ("sliding-pd", "sliding-torque", "lqr")), ("arms-down", ("sliding-pd", "lqr"))):
+    for posture, controllers in (("zero", ("sliding-pd", "sliding-torque", "lqr", "limit-aware")),
+                                 ("arms-down", ("sliding-pd", "lqr"))):
         ab = AtlasBalance(robot=robot, posture=posture)
         for name in controllers:
             pre = "atlas" if (posture, name) == ("zero", "sliding-pd") else f"atlas.{posture}.{name}"
@@ -251,7 +252,74 @@ def measure_limit() -> dict:
     return out
 
 
-SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit)
+V5_LIMITS = {"q2_max": 0.523599, "tau_max": 300.0, "q2d_max": 12.0}  # the URDF's back_bkx limits
+EX_LIMITS = {"q2_max": 0.6, "tau_max": 2000.0, "q2d_max": 100.0}  # |q2| <= 0.6, the optimiser's caps
+
+
+def measure_limit_aware() -> dict:
+    """docs/limit-aware.md: the limit-aware controller against the physical limit on the note's
+    example (|q2| <= 0.6 rad, caps 2000 N m and 100 rad/s for both) and on the Atlas v5 acrobot
+    (its URDF waist limits), sliding-pd beside it, small-lean behaviour and the margin
+    trade-off (about 3 min, the two limit optimisations most of it)."""
+    import atlas_balance as ab
+    from atlas_balance.analysis.compare import max_recoverable_lean
+    from atlas_balance.analysis.limit import Limits, physical_limit
+    from atlas_balance.analysis.margin import margin_tradeoff
+
+    robots = [("ex", ab.AcrobotParams.seed_example(), EX_LIMITS)]
+    if URDF.is_file():
+        from atlas_balance.identification import identify, load_urdf
+
+        robots.append(("v5", identify(load_urdf(URDF), "right", "zero").params, V5_LIMITS))
+    else:
+        print(f"numbers: {URDF} absent: Atlas v5 limit-aware numbers skipped", file=sys.stderr)
+    out = {}
+    for tag, p, lim in robots:
+        src = f"analysis.compare.max_recoverable_lean against analysis.limit.physical_limit ({tag}, {lim})"
+        phys = physical_limit(p, Limits(**lim))
+        out[f"la.{tag}.physical"] = _entry(phys.max_lean_positive, ".5f", src)
+        opts = ab.SimulationOptions(tau_max=lim["tau_max"], q2_limit=lim["q2_max"], q2d_limit=lim["q2d_max"])
+        for name in ("limit-aware", "sliding-pd"):
+            ctrl = ab.make_controller(name, p, limits=lim)
+            for sign, side in ((1.0, "positive"), (-1.0, "negative")):
+                v = max_recoverable_lean(p, ctrl, sign, opts, 8.0, n_bisect=16)
+                out[f"la.{tag}.{name}.{side}"] = _entry(sign * v, ".5f", src)
+                out[f"la.{tag}.{name}.{side}_fraction"] = _entry(100 * v / abs(getattr(phys, f"max_lean_{side}")),
+                                                                  ".1f", src)
+        small = 0.002 if tag == "ex" else 0.001
+        out[f"la.{tag}.small.lean"] = _entry(1000 * small, "g", "the small lean of the comparison [mrad]")
+        for name in ("limit-aware", "sliding-pd"):
+            r = ab.simulate(p, ab.make_controller(name, p, limits=lim), (small, 0, 0, 0), 8.0, opts)
+            src_s = f"simulate from q1 = {small} rad at rest ({tag})"
+            out[f"la.{tag}.small.{name}.max_q2"] = _entry(r.max_abs_q2, ".3f", src_s)
+            out[f"la.{tag}.small.{name}.max_tau"] = _entry(r.max_abs_tau2, ".3g", src_s)
+            out[f"la.{tag}.small.{name}.settle"] = _entry(r.settle_time, ".2f", src_s)
+        from atlas_balance.analysis.margin import perturbed_success
+
+        sm = ab.make_controller("sliding-pd", p, limits=lim)
+        rate, _ = perturbed_success(p, sm, out[f"la.{tag}.sliding-pd.positive"]["value"],
+                                    out[f"la.{tag}.sliding-pd.negative"]["value"], opts)
+        out[f"la.{tag}.margin.sliding-pd.success"] = _entry(100 * rate, ".0f", "analysis.margin.perturbed_success")
+        trade = margin_tradeoff(p, lim)
+        if tag == "ex":  # the figure of docs/limit-aware.md
+            from atlas_balance.plotting.limit_aware_plots import plot_recovery
+
+            lean = 0.95 * phys.max_lean_positive
+            runs = {n: ab.simulate(p, ab.make_controller(n, p, limits=lim), (lean, 0, 0, 0), 4.0, opts)
+                    for n in ("limit-aware", "sliding-pd")}
+            plot_recovery(runs, lim, REPO / "docs" / "img" / "limit_aware_recovery.png",
+                          f"note's example, lean {lean:.4f} rad at rest (95 % of the physical limit), "
+                          f"|q2| <= {lim['q2_max']} rad")
+        src_t = f"analysis.margin.margin_tradeoff ({tag})"
+        for pt in trade.points:
+            key = f"la.{tag}.margin.{pt.aim:g}"
+            out[f"{key}.lean"] = _entry(pt.lean_positive, ".4f", src_t)
+            out[f"{key}.fraction"] = _entry(100 * pt.lean_positive / phys.max_lean_positive, ".0f", src_t)
+            out[f"{key}.success"] = _entry(100 * pt.success, ".0f", src_t)
+    return out
+
+
+SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_limit_aware)
 
 
 # ------------------------------------------------------------------ text
@@ -276,11 +344,19 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--all", action="store_true", help="also the slow numbers (compare, Atlas 3D)")
     ap.add_argument("--write", action="store_true", help="write docs/numbers.json and the marked text")
+    ap.add_argument("--only", metavar="NAME,...", help="only these measure functions (e.g. measure_limit_aware)")
     args = ap.parse_args(argv)
     old = json.loads(NUMBERS.read_text()) if NUMBERS.is_file() else {}
     new = dict(old)
     t0 = time.perf_counter()
-    for f in FAST + (SLOW if args.all else ()):
+    chosen = FAST + (SLOW if args.all else ())
+    if args.only:
+        wanted = set(args.only.split(","))
+        unknown = wanted - {f.__name__ for f in FAST + SLOW}
+        if unknown:
+            ap.error(f"--only: no measure function {', '.join(sorted(unknown))}")
+        chosen = tuple(f for f in FAST + SLOW if f.__name__ in wanted)
+    for f in chosen:
         t = time.perf_counter()
         new.update(f())
         print(f"numbers: {f.__name__} {time.perf_counter() - t:.1f} s", file=sys.stderr)

@@ -62,6 +62,19 @@ def perturbed_plants(params: AcrobotParams, model_error: float) -> list[AcrobotP
             for f in (1.0 - model_error, 1.0 + model_error)]
 
 
+def perturbed_success(params: AcrobotParams, controller, lean_positive: float, lean_negative: float,
+                      options: SimulationOptions, model_error: float = 0.1, delay: float = 0.005,
+                      fractions=DEFAULT_FRACTIONS, duration: float = 8.0) -> tuple[float, int]:
+    """(fraction balanced, number of runs) of ``controller`` on the perturbed plants with the
+    measurement delay, from leans at ``fractions`` of its nominal range in both directions."""
+    X = np.zeros((2 * len(fractions), 4))
+    X[:, 0] = np.concatenate([abs(lean_positive) * np.asarray(fractions), -abs(lean_negative) * np.asarray(fractions)])
+    opts = replace(options, delay=delay)
+    ok = np.concatenate([simulate_batch(params, controller, X, duration, opts, plant_params=pl).success
+                         for pl in perturbed_plants(params, model_error)])
+    return float(ok.mean()), int(ok.size)
+
+
 def margin_tradeoff(params: AcrobotParams, limits: dict, aims=DEFAULT_AIMS, model_error: float = 0.1,
                     delay: float = 0.005, fractions=DEFAULT_FRACTIONS, duration: float = 8.0,
                     progress=None) -> MarginTradeoff:
@@ -70,18 +83,13 @@ def margin_tradeoff(params: AcrobotParams, limits: dict, aims=DEFAULT_AIMS, mode
     if not (0.0 <= model_error < 1.0 and math.isfinite(delay) and delay >= 0.0):
         raise ValueError(f"model_error={model_error!r} must be in [0, 1) and delay={delay!r} >= 0")
     nominal = SimulationOptions(tau_max=limits["tau_max"], q2_limit=limits["q2_max"], q2d_limit=limits["q2d_max"])
-    perturbed = replace(nominal, delay=delay)
-    plants = perturbed_plants(params, model_error)
     points = []
     for i, aim in enumerate(aims):
         ctrl = make_controller("limit-aware", params, limits=limits, aim=float(aim))
         lp = max_recoverable_lean(params, ctrl, 1.0, nominal, duration, n_scan=16, n_bisect=12)
         ln = max_recoverable_lean(params, ctrl, -1.0, nominal, duration, n_scan=16, n_bisect=12)
-        X = np.zeros((2 * len(fractions), 4))
-        X[:, 0] = np.concatenate([lp * np.asarray(fractions), -ln * np.asarray(fractions)])
-        ok = [simulate_batch(params, ctrl, X, duration, perturbed, plant_params=pl).success for pl in plants]
-        ok = np.concatenate(ok)
-        points.append(MarginPoint(float(aim), lp, -ln, float(ok.mean()), int(ok.size)))
+        rate, n = perturbed_success(params, ctrl, lp, ln, nominal, model_error, delay, fractions, duration)
+        points.append(MarginPoint(float(aim), lp, -ln, rate, n))
         if progress is not None:
             progress(i + 1, len(aims))
     return MarginTradeoff(tuple(points), model_error, delay, tuple(fractions), dict(limits))

@@ -18,7 +18,7 @@ import numpy as np
 
 from . import _mpl
 
-_COLOURS = {"none": "0.5", "lqr": "tab:blue", "sliding-torque": "tab:orange", "sliding-pd": "tab:green",
+_COLOURS = {"none": "0.5", "lqr": "tab:blue", "sliding-torque": "tab:orange", "sliding-pd": "tab:green", "limit-aware": "tab:purple",
             "switching": "tab:red"}
 _LW_MIN, _LW_STEP = 1.3, 1.5  # outline widths: narrowest, and the step between controllers
 _LIMIT_NAMES = (("q2_max", "|q2|", "rad"), ("tau_max", "|tau2|", "N m"), ("q2d_max", "|q2_dot|", "rad/s"))
