@@ -33,20 +33,29 @@ zero-order-hold acceleration over the control period), and near the target a cri
 approach of the set bandwidth, so small leans get small, smooth corrections. The acceleration
 becomes a torque through the model (computed torque, eq. 8) and is sent through the PD servo
 interface: tau_ff that torque, the set-points the plan's position and velocity at mid-period.
+Near upright (the target within ``handover`` of the range) the note's sliding-mode law through
+its PD interface (eqs. 26-28) takes over, blended in as the target shrinks: small leans get
+sliding-pd's gentle correction, and its integrated set-points hold against friction.
 The set-points never leave the limits and the command is finite for every finite state.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from numba import njit
 
 from ..model.kernels import inertia_terms
 from . import kernels as K
-from .base import GainError, KernelController, _positive, gain, no_reset
-from .sliding_mode import ATLAS_SERVO_BANDWIDTH, KP_PER_B, KV_PER_B, effective_waist_inertia
+from .base import GainError, KernelController, _positive, gain
+from .sliding_mode import ATLAS_SERVO_BANDWIDTH, CS_Q2_CMD, CS_Q2D_CMD, KP_PER_B, KV_PER_B, effective_waist_inertia
+from .sliding_mode import GAIN_LAYOUT as SM_LAYOUT
+from .sliding_mode import G_KP as SM_KP
+from .sliding_mode import G_KV as SM_KV
+from .sliding_mode import atlas_defaults as sm_atlas
+from .sliding_mode import model_defaults as sm_model
+from .sliding_mode import sliding_mode_u
 
 
 @dataclass(frozen=True)
@@ -73,9 +82,11 @@ class LimitAwareGains:
     bandwidth: float = gain(300.0, "rad/s", "bandwidth of the waist's approach to a target near its limit")
     gentle_bandwidth: float = gain(20.0, "rad/s", "bandwidth of the waist's approach to a target far inside its limit")
     handover: float = gain(0.3, "-", "below this fraction of the waist range the capture posture needs, the LQR stabiliser acts alone")
+    lam: float = gain(4.0, "1/s", "pole lambda of the sliding surface of the stabiliser near upright (eq. 22)")
+    uhat: float = gain(100.0, "rad/s^2", "switching gain u_hat of the stabiliser near upright (eq. 24)")
+    sigma_lin: float = gain(10.0, "N m/s", "boundary-layer width sigma_lin of the stabiliser near upright (eq. 26)")
     kp: float = gain(2000.0, "N m/rad", "PD servo stiffness around the planned set-point")
     kv: float = gain(60.0, "N m s/rad", "PD servo damping around the planned set-point")
-    K: tuple = field(default=(), compare=False, metadata={"derived": True})
 
     def __post_init__(self):
         for name in ("q2_bound", "q2d_bound", "tau_bound"):
@@ -83,6 +94,9 @@ class LimitAwareGains:
         if not (isinstance(self.aim, (int, float)) and 0.0 < self.aim <= 1.0):
             raise GainError(f"aim={self.aim!r} must be in (0, 1]")
         _positive("capture_rate", self.capture_rate)
+        _positive("lam", self.lam)
+        _positive("uhat", self.uhat, allow_zero=True)
+        _positive("sigma_lin", self.sigma_lin)
         _positive("bandwidth", self.bandwidth)
         _positive("gentle_bandwidth", self.gentle_bandwidth)
         if self.gentle_bandwidth > self.bandwidth:
@@ -100,7 +114,7 @@ LIMIT_GAINS = {"q2_max": "q2_bound", "q2d_max": "q2d_bound", "tau_max": "tau_bou
 def model_defaults(params) -> dict:
     """A rigid two-link model (the note's example): the servo of sliding-pd (kp = 6000 b,
     kv = 180 b, bandwidth sqrt(kp/b) = 77.5 rad/s)."""
-    return {"kp": KP_PER_B * params.b, "kv": KV_PER_B * params.b}
+    return sm_model(params)
 
 
 #: capture rate on a whole robot: with 1.0 the 3D Atlas swung from limit to limit from -6 mrad
@@ -114,13 +128,16 @@ def atlas_defaults(params) -> dict:
     (ATLAS_CAPTURE_RATE)."""
     be = effective_waist_inertia(params)
     w = ATLAS_SERVO_BANDWIDTH
-    return {"kp": be * w * w, "kv": 2.0 * be * w, "capture_rate": ATLAS_CAPTURE_RATE}
+    return {**sm_atlas(params), "capture_rate": ATLAS_CAPTURE_RATE}
 
 
 # gains vector layout
-GAIN_LAYOUT = ("q2_bound", "q2d_bound", "tau_bound", "aim", "capture_rate", "bandwidth", "gentle_bandwidth", "handover",
-               "kp", "kv", "k_q1", "k_q2", "k_q1d", "k_q2d")
-G_Q2B, G_Q2DB, G_TAUB, G_AIM, G_RATE, G_BW, G_BW_GENTLE, G_HANDOVER, G_KP, G_KV, G_K = range(11)
+# the first eight entries are sliding-pd's layout (sliding_mode.GAIN_LAYOUT), so the stabiliser
+# near upright is the note's law itself (sliding_mode.sliding_mode_u on this very vector)
+GAIN_LAYOUT = SM_LAYOUT + ("q2_bound", "q2d_bound", "tau_bound", "aim", "capture_rate", "bandwidth",
+                           "gentle_bandwidth", "handover")
+G_Q2B, G_Q2DB, G_TAUB, G_AIM, G_RATE, G_BW, G_BW_GENTLE, G_HANDOVER = range(len(SM_LAYOUT), len(GAIN_LAYOUT))
+G_KP, G_KV = SM_KP, SM_KV
 
 #: urgency: the approach bandwidth is URGENCY omega |target| / (limit - |target|), within
 #: [gentle_bandwidth, bandwidth]: the waist's lag (~1/bandwidth) costs a capture posture
@@ -211,7 +228,7 @@ def stopping_speed(a, b, c, d, e, Q, q1, q2, qd1, qd2, beta, amax, taub, side, q
 
 
 @njit(cache=True, error_model="numpy")
-def limit_aware_command(cm, gains, dt, q1, q2, qd1, qd2, out):
+def limit_aware_command(cm, gains, cs, dt, q1, q2, qd1, qd2, out):
     """Fill the waist command and the internals (u: commanded q2_ddot, phase: the capture
     posture u*) into out."""
     a, b, c, d, e = cm[K.CM_A], cm[K.CM_B], cm[K.CM_C], cm[K.CM_D], cm[K.CM_E]
@@ -269,24 +286,33 @@ def limit_aware_command(cm, gains, dt, q1, q2, qd1, qd2, out):
     elif acc < beta - amax:
         acc = beta - amax
     tau = (acc - beta) / minv22  # eq. 8
-    # near upright the LQR stabiliser takes over: weight w of the capture stroke, 0 below
-    # handover x the range, 1 above twice that
+    # near upright the note's sliding-mode law through its PD interface (eqs. 26-28) takes
+    # over: weight w of the capture stroke, 0 below handover x the range, 1 above twice that
     w = 1.0
     if lim < math.inf:
         x = (abs(target) / lim - gains[G_HANDOVER]) / max(gains[G_HANDOVER], 1e-9)
         w = 0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x)
-    if w < 1.0:
-        tau_lqr = -(gains[G_K] * q1 + gains[G_K + 1] * q2 + gains[G_K + 2] * qd1 + gains[G_K + 3] * qd2)
-        tau = w * tau + (1.0 - w) * tau_lqr
-        acc = beta + minv22 * tau
-    q_ref = _clip(q2 + 0.5 * dt * qd2 + 0.125 * dt * dt * acc, min(q2b, math.pi))
-    qd_ref = _clip(qd2 + 0.5 * dt * acc, q2db)
+    q_plan = _clip(q2 + 0.5 * dt * qd2 + 0.125 * dt * dt * acc, min(q2b, math.pi))
+    qd_plan = _clip(qd2 + 0.5 * dt * acc, q2db)
+    if w >= 1.0:  # the stroke alone; the stabiliser's set-point integrator follows the waist
+        q_ref, qd_ref = q_plan, qd_plan
+        cs[CS_Q2_CMD], cs[CS_Q2D_CMD] = q2, qd2
+    else:
+        u = sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out)
+        qdc = _clip(cs[CS_Q2D_CMD] + u * dt, q2db)  # eq. 27
+        qc = _clip(cs[CS_Q2_CMD] + qdc * dt, min(q2b, math.pi))  # eq. 28
+        if math.isfinite(qdc) and math.isfinite(qc):
+            cs[CS_Q2D_CMD], cs[CS_Q2_CMD] = qdc, qc
+        q_ref = w * q_plan + (1.0 - w) * cs[CS_Q2_CMD]
+        qd_ref = w * qd_plan + (1.0 - w) * cs[CS_Q2D_CMD]
+        tau = w * tau
+        acc = w * acc + (1.0 - w) * u
     if math.isfinite(tau) and math.isfinite(q_ref) and math.isfinite(qd_ref):
         out[K.OUT_TAU_FF] = tau
         out[K.OUT_Q2_REF] = q_ref
         out[K.OUT_Q2D_REF] = qd_ref
-        out[K.OUT_KP] = w * gains[G_KP]
-        out[K.OUT_KV] = w * gains[G_KV]
+        out[K.OUT_KP] = gains[G_KP]
+        out[K.OUT_KV] = gains[G_KV]
     else:  # a non-finite measurement: no torque, damping only
         out[K.OUT_TAU_FF] = 0.0
         out[K.OUT_Q2_REF] = 0.0
@@ -299,31 +325,30 @@ def limit_aware_command(cm, gains, dt, q1, q2, qd1, qd2, out):
 
 @K.law(K.STEP_SIG)
 def limit_aware_step(cm_p, gains_p, cs_p, t, dt, q1, q2, qd1, qd2, out_p):
-    cm, gains, _ = K.arrays(cm_p, gains_p, cs_p)
-    limit_aware_command(cm, gains, dt, q1, q2, qd1, qd2, K.out_array(out_p))
+    cm, gains, cs = K.arrays(cm_p, gains_p, cs_p)
+    limit_aware_command(cm, gains, cs, dt, q1, q2, qd1, qd2, K.out_array(out_p))
+
+
+@K.law(K.RESET_SIG)
+def limit_aware_reset(cm_p, gains_p, cs_p, t0, q1, q2, qd1, qd2):
+    _, _, cs = K.arrays(cm_p, gains_p, cs_p)
+    cs[CS_Q2_CMD] = q2  # the stabiliser's set-point integrator starts at the waist (eqs. 27-28)
+    cs[CS_Q2D_CMD] = qd2
 
 
 class LimitAware(KernelController):
-    """The waist to the capture posture as fast as its limits allow (module docstring). Stateless."""
+    """The waist to the capture posture as fast as its limits allow (module docstring). Stateful:
+    the stabiliser's set-point integrator (eqs. 27-28) starts from the measured waist at reset."""
 
     name = "limit-aware"
-    law = K.KernelLaw.of(limit_aware_step, no_reset)
+    law = K.KernelLaw.of(limit_aware_step, limit_aware_reset)
     gain_layout = GAIN_LAYOUT
+    stateful = True
 
     def __init__(self, params, gains: LimitAwareGains | None = None, gravity=None):
-        from dataclasses import replace
-
-        from .lqr import LQRGains, atlas_defaults as lqr_atlas, linearize_upright, lqr_gain
-        import numpy as np
-
-        gains = gains or LimitAwareGains(**model_defaults(params))
-        lq = LQRGains(**lqr_atlas(params)) if params.robot == "atlas" else LQRGains()
-        A, B = linearize_upright(params)
-        Kmat, _ = lqr_gain(A, B, np.diag(lq.Q), np.array([[lq.R]]))
-        gains = replace(gains, K=tuple(float(v) for v in Kmat.ravel()))
-        super().__init__(params, gains, gravity)
+        super().__init__(params, gains or LimitAwareGains(**model_defaults(params)), gravity)
 
     def kernel_gains(self):
-        g = {n: float(getattr(self.gains, n)) for n in GAIN_LAYOUT if not n.startswith("k_")}
-        g.update(zip(("k_q1", "k_q2", "k_q1d", "k_q2d"), self.gains.K))
+        g = {n: float(getattr(self.gains, n)) for n in GAIN_LAYOUT if hasattr(self.gains, n)}
+        g.update(use_sgn=0.0, u_max=math.inf, v_max=math.inf)
         return g
