@@ -622,6 +622,17 @@ def measure_limit_aware() -> dict:
                                     out[f"la.{tag}.sliding-pd.negative"]["value"], opts)
         out[f"la.{tag}.margin.sliding-pd.success"] = _entry(100 * rate, ".0f", "analysis.margin.perturbed_success")
         trade = margin_tradeoff(p, lim)
+        if tag == "ex":  # robustness next to sliding-pd under the same limits (docs/limit-aware.md)
+            for name in ("limit-aware", "sliding-pd"):
+                d = _cli_json([*ROBUSTNESS_BASE, "--controller", name, "--q2-limit", "0.6", "--tau-max", "2000",
+                               "--q2d-limit", "100", "--lean", "0.02"])
+                src_r = f"atlas-balance robustness --controller {name} --q2-limit 0.6 --tau-max 2000 --q2d-limit 100 --lean 0.02"
+                out[f"la.rob.{name}.nominal"] = _entry(f"{d['nominal']['n_success']}/{d['nominal']['n']}", "s", src_r)
+                for key, scale, unit in ROBUSTNESS_ROWS:
+                    f = d["factors"][key]
+                    out[f"la.rob.{name}.{key.replace('param:', '')}"] = _entry(
+                        sweep_text(f["levels"], f["success_rate"], scale, unit), "s", src_r)
+                out[f"la.rob.{name}.mc"] = _entry(d["monte_carlo"]["success_rate"], ".2f", src_r)
         if tag == "ex":  # the figure of docs/limit-aware.md
             from atlas_balance.plotting.limit_aware_plots import plot_recovery
 
