@@ -131,10 +131,20 @@ def _num(flag, text, lo=None, hi=None, positive=False, allow_none=True):
     return v
 
 
-def _controller(args, params):
+def waist_limits_of(terms) -> dict:
+    """The waist limits a controller plans with (controllers.registry.waist_limits), from the
+    params file's URDF limits: the effort less the static gravity feed-forward the node adds,
+    the smaller side of the range about the posture, the velocity."""
+    post = terms.posture.get("back_bkx", 0.0)
+    return {"tau_max": terms.waist_effort - abs(terms.waist_gravity_ff),
+            "q2_max": min(abs(post - terms.waist_lower), abs(terms.waist_upper - post)),
+            "q2d_max": terms.waist_velocity}
+
+
+def _controller(args, params, terms=None):
     if ":" not in args.controller:
         get_controller(args.controller, names())
-    return controller_from_args(args, params, names())
+    return controller_from_args(args, params, names(), limits=None if terms is None else waist_limits_of(terms))
 
 
 # ------------------------------------------------------------------ controller
@@ -174,7 +184,7 @@ def controller_setup(args):
         from dataclasses import replace
 
         terms = replace(terms, stance=args.stance)
-    name, ctrl = _controller(args, params)
+    name, ctrl = _controller(args, params, terms)
     if args.hold_damping is not None:
         hold_damping = _num("--hold-damping", args.hold_damping, lo=0.0, hi=1e9)
     else:
