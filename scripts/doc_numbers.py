@@ -882,8 +882,6 @@ def measure_bench_batch() -> dict:
     return out
 
 
-SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_tune, measure_robustness, measure_bench_batch,
-        measure_atlas_3d_extras, measure_ros, measure_limit_aware)
 
 
 def derive(numbers: dict) -> dict:
@@ -931,6 +929,10 @@ def measure_ros() -> dict:
     return out
 
 
+
+
+SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_tune, measure_robustness, measure_bench_batch,
+        measure_atlas_3d_extras, measure_ros, measure_limit_aware)
 
 
 # ------------------------------------------------------------------ text
