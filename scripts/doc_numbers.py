@@ -10,6 +10,7 @@ the fast ones and checks that the text says what the JSON holds, so the text can
     python scripts/doc_numbers.py --all      # also the slow ones (about 40 min in all), needs ../shared/atlas
     python scripts/doc_numbers.py --all --write
     python scripts/doc_numbers.py --only measure_tune,measure_robustness --write   # just these
+    python scripts/doc_numbers.py --only measure_limit,measure_compare --write   # just those
 
 Each measure function, with its cost on the 2-core shared machine (CPU time of a warm run; the
 first run also compiles the numba kernels, about a minute):
@@ -437,16 +438,26 @@ def compare_numbers(d: dict, tag: str, extra) -> dict:
 
 
 def measure_compare() -> dict:
-    """The two compare tables of the README, from the command itself (about 10 min each)."""
+    """The two compare tables of the README, from the command itself (a few minutes each, with
+    2 workers), and how long each took."""
     import subprocess
 
     out = {}
     for tag, extra in COMPARE_RUNS:
-        cmd = [sys.executable, "-m", "atlas_balance", "compare", "--json", "--no-plot", "--quiet", *extra]
+        cmd = [sys.executable, "-m", "atlas_balance", "compare", "--json", "--no-plot", "--quiet", "--workers", "2", *extra]
+        import resource
+
+        t = time.perf_counter()
+        c = resource.getrusage(resource.RUSAGE_CHILDREN)
         r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO)
+        wall = time.perf_counter() - t
+        c2 = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (c2.ru_utime + c2.ru_stime) - (c.ru_utime + c.ru_stime)
         if r.returncode != 0:
             raise SystemExit(f"numbers: {' '.join(cmd)} failed: {r.stderr.strip()}")
         out.update(compare_numbers(json.loads(r.stdout), tag, extra))
+        out[f"compare.{tag}.wall_minutes"] = _entry(wall / 60, ".1f", " ".join(cmd[2:]) + " (wall, shared machine)")
+        out[f"compare.{tag}.cpu_minutes"] = _entry(cpu / 60, ".1f", " ".join(cmd[2:]) + " (CPU, workers included)")
     return out
 
 
@@ -931,8 +942,63 @@ def measure_ros() -> dict:
 
 
 
-SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_tune, measure_robustness, measure_bench_batch,
-        measure_atlas_3d_extras, measure_ros, measure_limit_aware)
+# docs/physical-limit.md's convergence table: |q2| <= 0.6 rad, toward +q1; label -> LimitSettings fields
+CONVERGENCE = (
+    ("uniform_50", {"n_intervals": 60, "fine_time": 0.0}),
+    ("uniform_20", {"n_intervals": 150, "fine_time": 0.0}),
+    ("uniform_10", {"n_intervals": 300, "fine_time": 0.0}),
+    ("graded_10", {"fine_interval": 0.01}),
+    ("graded_2", {"fine_interval": 0.002}),
+    ("graded_1", {"fine_interval": 0.001}),
+    ("graded_0.5", {}),  # the default
+    ("graded_0.5_0.2s", {"fine_time": 0.2}),
+)
+
+
+def measure_limit_convergence() -> dict:
+    """The limit as the optimiser's grid is refined (docs/physical-limit.md, "Convergence"):
+    one search toward +q1 per grid, |q2| <= 0.6 rad, with its replay and CPU time."""
+    from dataclasses import replace
+
+    import atlas_balance as ab
+    from atlas_balance.analysis.limit import LimitSettings, Limits, max_recoverable_scale, replay
+
+    p = ab.AcrobotParams.seed_example()
+    lim = Limits(q2_max=0.6)
+    out, leans = {}, {}
+    for label, kw in CONVERGENCE:
+        st = replace(LimitSettings(), **kw)
+        t = time.process_time()
+        sol = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, st)
+        cpu = time.process_time() - t
+        rp = replay(p, sol, lim)
+        src = f"max_recoverable_scale(seed, +q1, |q2| <= 0.6, LimitSettings(**{kw}))"
+        leans[label] = sol.scale
+        out[f"limit.convergence.{label}.lean"] = _entry(sol.scale, ".5f", src)
+        out[f"limit.convergence.{label}.n_total"] = _entry(st.n_total, "d", src)
+        out[f"limit.convergence.{label}.replay_ok"] = _entry("yes" if rp.ok else "no", "s", src)
+        out[f"limit.convergence.{label}.cpu"] = _entry(cpu, ".0f", src + " (CPU s, shared machine)")
+    ref = leans["graded_0.5"]
+    for label, v in leans.items():
+        out[f"limit.convergence.{label}.vs_default"] = _entry(100 * (v / ref - 1), "+.2f",
+                                                              "relative to the default graded_0.5 [%]")
+    # the physics check: the default solution replayed at 1/8 of the NLP's steps (the tail at
+    # the simulator's own 0.25 ms), closed loop
+    sol = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, LimitSettings())
+    rp = replay(p, sol, lim, refine=8)
+    src = "replay(seed, limit(|q2| <= 0.6), refine=8)"
+    out["limit.convergence.refined_replay.max_q2"] = _entry(rp.max_abs_q2, ".4f", src)
+    out["limit.convergence.refined_replay.max_q2d"] = _entry(rp.max_abs_q2d, ".2f", src)
+    out["limit.convergence.refined_replay.final_error"] = _entry(rp.final_error, ".0e", src)
+    sol2 = max_recoverable_scale(p, (1.0, 0.0, 0.0, 0.0), lim, LimitSettings(fine_interval=0.002))
+    rp2 = replay(p, sol2, lim, refine=8)
+    out["limit.convergence.refined_replay_2ms.max_q2"] = _entry(rp2.max_abs_q2, ".3f", src + " for fine 2 ms")
+    return out
+
+
+SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_limit_convergence,
+        measure_tune, measure_robustness, measure_bench_batch, measure_atlas_3d_extras, measure_ros,
+        measure_limit_aware)
 
 
 # ------------------------------------------------------------------ text
