@@ -584,33 +584,42 @@ def measure_limit() -> dict:
     return out
 
 
-V5_LIMITS = {"q2_max": 0.523599, "tau_max": 300.0, "q2d_max": 12.0}  # the URDF's back_bkx limits
-EX_LIMITS = {"q2_max": 0.6, "tau_max": 2000.0, "q2d_max": 100.0}  # |q2| <= 0.6, the optimiser's caps
+#: the limit studies of docs/limit-aware.md: the note's example with |q2| <= 0.6 rad (torque and
+#: rate free: the optimiser's caps, for the controllers too), the Atlas v5 acrobot with the URDF's
+#: back_bkx limits
+LA_STUDIES = (("ex", {"q2_max": 0.6}), ("v5", {"q2_max": 0.523599, "tau_max": 300.0, "q2d_max": 12.0}))
 
 
 def measure_limit_aware() -> dict:
-    """docs/limit-aware.md: the limit-aware controller against the physical limit on the note's
-    example (|q2| <= 0.6 rad, caps 2000 N m and 100 rad/s for both) and on the Atlas v5 acrobot
-    (its URDF waist limits), sliding-pd beside it, small-lean behaviour and the margin
-    trade-off (about 3 min, the two limit optimisations most of it)."""
+    """docs/limit-aware.md: the limit-aware controller against the physical limit (LA_STUDIES,
+    the controllers under the optimiser's bounds: analysis.compare.same_rules_options), sliding-pd
+    beside it, small-lean behaviour, robustness next to sliding-pd, the margin trade-off and the
+    page's figure (about 6 min on a loaded 2-core machine)."""
     import atlas_balance as ab
     from atlas_balance.analysis.compare import max_recoverable_lean
     from atlas_balance.analysis.limit import Limits, physical_limit
     from atlas_balance.analysis.margin import margin_tradeoff
 
-    robots = [("ex", ab.AcrobotParams.seed_example(), EX_LIMITS)]
+    from atlas_balance.analysis.compare import same_rules_options
+    from atlas_balance.analysis.limit import LimitSettings, effective_bounds
+
+    robots = [("ex", ab.AcrobotParams.seed_example(), LA_STUDIES[0][1])]
     if URDF.is_file():
         from atlas_balance.identification import identify, load_urdf
 
-        robots.append(("v5", identify(load_urdf(URDF), "right", "zero").params, V5_LIMITS))
+        robots.append(("v5", identify(load_urdf(URDF), "right", "zero").params, LA_STUDIES[1][1]))
     else:
         print(f"numbers: {URDF} absent: Atlas v5 limit-aware numbers skipped", file=sys.stderr)
     out = {}
-    for tag, p, lim in robots:
+    for tag, p, given in robots:
+        limits = Limits(**given)
+        bounds = effective_bounds(limits, LimitSettings())
+        lim = {"q2_max": bounds["q2_max"], "tau_max": bounds["tau_max"], "q2d_max": bounds["q2d_max"]}
         src = f"analysis.compare.max_recoverable_lean against analysis.limit.physical_limit ({tag}, {lim})"
-        phys = physical_limit(p, Limits(**lim))
+        phys = physical_limit(p, limits)
         out[f"la.{tag}.physical"] = _entry(phys.max_lean_positive, ".5f", src)
-        opts = ab.SimulationOptions(tau_max=lim["tau_max"], q2_limit=lim["q2_max"], q2d_limit=lim["q2d_max"])
+        out[f"la.{tag}.tau_bound"] = _entry(lim["tau_max"], ".0f", src)
+        opts = same_rules_options(limits, bounds)
         for name in ("limit-aware", "sliding-pd"):
             ctrl = ab.make_controller(name, p, limits=lim)
             for sign, side in ((1.0, "positive"), (-1.0, "negative")):
@@ -635,9 +644,10 @@ def measure_limit_aware() -> dict:
         trade = margin_tradeoff(p, lim)
         if tag == "ex":  # robustness next to sliding-pd under the same limits (docs/limit-aware.md)
             for name in ("limit-aware", "sliding-pd"):
-                d = _cli_json([*ROBUSTNESS_BASE, "--controller", name, "--q2-limit", "0.6", "--tau-max", "2000",
-                               "--q2d-limit", "100", "--lean", "0.02"])
-                src_r = f"atlas-balance robustness --controller {name} --q2-limit 0.6 --tau-max 2000 --q2d-limit 100 --lean 0.02"
+                flags = ["--q2-limit", f"{lim['q2_max']:g}", "--tau-max", f"{lim['tau_max']:g}",
+                         "--q2d-limit", f"{lim['q2d_max']:g}", "--lean", "0.02"]
+                d = _cli_json([*ROBUSTNESS_BASE, "--controller", name, *flags])
+                src_r = f"atlas-balance robustness --controller {name} {' '.join(flags)}"
                 out[f"la.rob.{name}.nominal"] = _entry(f"{d['nominal']['n_success']}/{d['nominal']['n']}", "s", src_r)
                 for key, scale, unit in ROBUSTNESS_ROWS:
                     f = d["factors"][key]

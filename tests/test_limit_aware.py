@@ -23,9 +23,9 @@ from atlas_balance.simulation.batch import simulate_batch
 
 SEED = AcrobotParams.seed_example()
 #: the note's example with |q2| <= 0.6 rad; torque and rate get the optimiser's caps (issue 10's rules)
-EX_LIMITS = {"q2_max": 0.6, "tau_max": 2000.0, "q2d_max": 100.0}
-#: optimised limit of docs/physical-limit.md for these bounds (default discretisation)
-EX_PHYSICAL = 0.03732
+EX_LIMITS = {"q2_max": 0.6, "tau_max": 1962.0, "q2d_max": 100.0}
+#: the converged optimised limit of docs/physical-limit.md for these bounds
+EX_PHYSICAL = 0.03779
 V5_LIMITS = {"q2_max": 0.523599, "tau_max": 300.0, "q2d_max": 12.0}
 V5_PHYSICAL = 0.01966
 
