@@ -135,7 +135,7 @@ def test_the_runs_limits_are_its_planning_limits_unless_given():
     ctrl = make_controller("limit-aware", SEED, limits={"q2_limit": 0.6, "tau_max": 80.0})
     assert (ctrl.gains.q2_bound, ctrl.gains.tau_bound, ctrl.gains.q2d_bound) == (0.6, 80.0, math.inf)
     ctrl = make_controller("limit-aware", SEED, limits=EX_LIMITS, q2_bound=0.4)
-    assert ctrl.gains.q2_bound == 0.4 and ctrl.gains.tau_bound == 2000.0
+    assert ctrl.gains.q2_bound == 0.4 and ctrl.gains.tau_bound == EX_LIMITS["tau_max"]
     assert waist_limits({"q2d_limit": 12}) == {"tau_max": math.inf, "q2_max": math.inf, "q2d_max": 12.0}
     # controllers without planning limits ignore them
     assert make_controller("lqr", SEED, limits=EX_LIMITS).gains == make_controller("lqr", SEED).gains
