@@ -623,7 +623,7 @@ def measure_limit_aware() -> dict:
         for name in ("limit-aware", "sliding-pd"):
             ctrl = ab.make_controller(name, p, limits=lim)
             for sign, side in ((1.0, "positive"), (-1.0, "negative")):
-                v = max_recoverable_lean(p, ctrl, sign, opts, 8.0, n_bisect=16)
+                v = max_recoverable_lean(p, ctrl, sign, opts, 8.0, resolution=5e-5)
                 out[f"la.{tag}.{name}.{side}"] = _entry(sign * v, ".5f", src)
                 out[f"la.{tag}.{name}.{side}_fraction"] = _entry(100 * v / abs(getattr(phys, f"max_lean_{side}")),
                                                                   ".1f", src)

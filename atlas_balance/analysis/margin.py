@@ -86,8 +86,8 @@ def margin_tradeoff(params: AcrobotParams, limits: dict, aims=DEFAULT_AIMS, mode
     points = []
     for i, aim in enumerate(aims):
         ctrl = make_controller("limit-aware", params, limits=limits, aim=float(aim))
-        lp = max_recoverable_lean(params, ctrl, 1.0, nominal, duration, n_scan=16, n_bisect=12)
-        ln = max_recoverable_lean(params, ctrl, -1.0, nominal, duration, n_scan=16, n_bisect=12)
+        lp = max_recoverable_lean(params, ctrl, 1.0, nominal, duration, n_scan=16, resolution=1e-4)
+        ln = max_recoverable_lean(params, ctrl, -1.0, nominal, duration, n_scan=16, resolution=1e-4)
         rate, n = perturbed_success(params, ctrl, lp, ln, nominal, model_error, delay, fractions, duration)
         points.append(MarginPoint(float(aim), lp, -ln, rate, n))
         if progress is not None:
