@@ -19,7 +19,7 @@ state solves
 
     F(u) = Q - Q_eq(u) + h / (omega(u) M11(u)) = 0                          (capture posture)
 
-(a Newton step from u = 0, then secant steps). To first order F = z+/M11 - Q_eq'(0) u with z+ = D + h/omega
+(a Newton step from u = 0, then a safeguarded regula falsi on the range). To first order F = z+/M11 - Q_eq'(0) u with z+ = D + h/omega
 of docs/capture-bound.md, so u* = -omega^2 z+ / b4 there. Holding q2 = (1 + r) u* instead of
 u* makes the unstable mode decay at r omega (in the linear model dz+/dt = -r omega z+), and all
 of (D, h, q2) go to zero; saturating that at +-aim q2_max keeps the whole linear capture region
@@ -144,7 +144,7 @@ G_KP, G_KV = SM_KP, SM_KV
 #: (1 + omega/bandwidth) times larger, which must still fit inside the limit
 URGENCY = 4.0
 
-CAPTURE_SECANT_STEPS = 4
+CAPTURE_STEPS = 8
 U_SOLVE_MAX = 1.5  # rad: the capture posture is searched within +-this
 
 
@@ -181,18 +181,38 @@ def capture_residual(a, b, c, d, e, Q, h, u):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def capture_posture(a, b, c, d, e, Q, h):
-    """u* with F(u*) = 0 within +-U_SOLVE_MAX: a Newton step from u = 0 (with dF/du less the
-    h-term's part), then secant steps."""
+    """u* with F(u*) = 0 within +-U_SOLVE_MAX, safeguarded: F at the ends of the range; without
+    a sign change there (no capture posture in range) the end with the smaller |F|; else a
+    Newton step from u = 0 (dF/du less the h-term's part) as the first trial point, then
+    regula falsi with the Illinois halving on the bracket (CAPTURE_STEPS trials)."""
+    lo, hi = -U_SOLVE_MAX, U_SOLVE_MAX
+    f_lo, _, _ = capture_residual(a, b, c, d, e, Q, h, lo)
+    f_hi, _, _ = capture_residual(a, b, c, d, e, Q, h, hi)
+    if not (f_lo * f_hi < 0.0):
+        if not (abs(f_lo) == abs(f_lo) and abs(f_hi) == abs(f_hi)):
+            return 0.0  # a non-finite state
+        return lo if abs(f_lo) < abs(f_hi) else hi
     f0, df0, _ = capture_residual(a, b, c, d, e, Q, h, 0.0)
-    u0 = 0.0
-    u1 = _clip(-f0 / df0, U_SOLVE_MAX) if df0 != 0.0 else 0.0
-    for _ in range(CAPTURE_SECANT_STEPS):
-        f1, _, _ = capture_residual(a, b, c, d, e, Q, h, u1)
-        if f1 == f0 or f1 == 0.0:
-            break
-        u2 = _clip(u1 - f1 * (u1 - u0) / (f1 - f0), U_SOLVE_MAX)
-        u0, f0, u1 = u1, f1, u2
-    return u1
+    u = -f0 / df0 if df0 != 0.0 else 0.0
+    side = 0
+    for _ in range(CAPTURE_STEPS):
+        if not (lo < u < hi):
+            u = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+        f, _, _ = capture_residual(a, b, c, d, e, Q, h, u)
+        if f == 0.0:
+            return u
+        if (f < 0.0) == (f_lo < 0.0):
+            lo, f_lo = u, f
+            if side == -1:
+                f_hi *= 0.5
+            side = -1
+        else:
+            hi, f_hi = u, f
+            if side == 1:
+                f_lo *= 0.5
+            side = 1
+        u = (lo * f_hi - hi * f_lo) / (f_hi - f_lo)
+    return u
 
 
 @njit(cache=True, error_model="numpy", inline="always")
