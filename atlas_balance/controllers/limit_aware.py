@@ -120,15 +120,19 @@ def model_defaults(params) -> dict:
 #: capture rate on a whole robot: with 1.0 the 3D Atlas swung from limit to limit from -6 mrad
 #: (its waist-to-lean coupling is stronger than the acrobot's, docs/atlas.md); 0.3 settles
 ATLAS_CAPTURE_RATE = 0.3
+#: aim on a whole robot: at 0.98 the 3D Atlas's waist touched its stop from some stance-side
+#: leans (-7.5 mrad) though not from larger ones (the acrobot model's braking is a little
+#: optimistic in 3D); 0.96 leaves no such gap and keeps 96 % of the acrobot's physical limit
+ATLAS_AIM = 0.96
 
 
 def atlas_defaults(params) -> dict:
     """A model identified from a whole robot: the critically damped 35 rad/s servo on the
-    effective waist inertia that sliding-pd uses on Atlas (docs/gains.md), and a slower capture
-    (ATLAS_CAPTURE_RATE)."""
+    effective waist inertia that sliding-pd uses on Atlas (docs/gains.md), a slower capture
+    (ATLAS_CAPTURE_RATE) and a little more braking margin (ATLAS_AIM)."""
     be = effective_waist_inertia(params)
     w = ATLAS_SERVO_BANDWIDTH
-    return {**sm_atlas(params), "capture_rate": ATLAS_CAPTURE_RATE}
+    return {**sm_atlas(params), "capture_rate": ATLAS_CAPTURE_RATE, "aim": ATLAS_AIM}
 
 
 # gains vector layout
