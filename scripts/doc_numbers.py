@@ -473,7 +473,8 @@ def measure_atlas() -> dict:
 
     robot = load_urdf(URDF)
     out = {}
-    for posture, controllers in (("zero", ("sliding-pd", "sliding-torque", "lqr")), ("arms-down", ("sliding-pd", "lqr"))):
+    for posture, controllers in (("zero", ("sliding-pd", "sliding-torque", "lqr", "limit-aware")),
+                                 ("arms-down", ("sliding-pd", "lqr"))):
         ab = AtlasBalance(robot=robot, posture=posture)
         for name in controllers:
             pre = "atlas" if (posture, name) == ("zero", "sliding-pd") else f"atlas.{posture}.{name}"
@@ -580,6 +581,94 @@ def measure_limit() -> dict:
             out[f"limit.{tag}.replay_error.{side}"] = _entry(d["replay"][side]["final_error"], ".0e", src)
             out[f"limit.{tag}.iterations.{side}"] = _entry(d["solver"][side]["iterations"], "d", src)
             out[f"limit.{tag}.max_tau.{side}"] = _entry(d["solver"][side]["max_abs_tau2"], ".0f", src)
+    return out
+
+
+#: the limit studies of docs/limit-aware.md: the note's example with |q2| <= 0.6 rad (torque and
+#: rate free: the optimiser's caps, for the controllers too), the Atlas v5 acrobot with the URDF's
+#: back_bkx limits
+LA_STUDIES = (("ex", {"q2_max": 0.6}), ("v5", {"q2_max": 0.523599, "tau_max": 300.0, "q2d_max": 12.0}))
+
+
+def measure_limit_aware() -> dict:
+    """docs/limit-aware.md: the limit-aware controller against the physical limit (LA_STUDIES,
+    the controllers under the optimiser's bounds: analysis.compare.same_rules_options), sliding-pd
+    beside it, small-lean behaviour, robustness next to sliding-pd, the margin trade-off and the
+    page's figure (about 6 min on a loaded 2-core machine)."""
+    import atlas_balance as ab
+    from atlas_balance.analysis.compare import max_recoverable_lean
+    from atlas_balance.analysis.limit import Limits, physical_limit
+    from atlas_balance.analysis.margin import margin_tradeoff
+
+    from atlas_balance.analysis.compare import same_rules_options
+    from atlas_balance.analysis.limit import LimitSettings, effective_bounds
+
+    robots = [("ex", ab.AcrobotParams.seed_example(), LA_STUDIES[0][1])]
+    if URDF.is_file():
+        from atlas_balance.identification import identify, load_urdf
+
+        robots.append(("v5", identify(load_urdf(URDF), "right", "zero").params, LA_STUDIES[1][1]))
+    else:
+        print(f"numbers: {URDF} absent: Atlas v5 limit-aware numbers skipped", file=sys.stderr)
+    out = {}
+    for tag, p, given in robots:
+        limits = Limits(**given)
+        bounds = effective_bounds(limits, LimitSettings())
+        lim = {"q2_max": bounds["q2_max"], "tau_max": bounds["tau_max"], "q2d_max": bounds["q2d_max"]}
+        src = f"analysis.compare.max_recoverable_lean against analysis.limit.physical_limit ({tag}, {lim})"
+        phys = physical_limit(p, limits)
+        out[f"la.{tag}.physical"] = _entry(phys.max_lean_positive, ".5f", src)
+        out[f"la.{tag}.tau_bound"] = _entry(lim["tau_max"], ".0f", src)
+        opts = same_rules_options(limits, bounds)
+        for name in ("limit-aware", "sliding-pd"):
+            ctrl = ab.make_controller(name, p, limits=lim)
+            for sign, side in ((1.0, "positive"), (-1.0, "negative")):
+                v = max_recoverable_lean(p, ctrl, sign, opts, 8.0, resolution=5e-5)
+                out[f"la.{tag}.{name}.{side}"] = _entry(sign * v, ".5f", src)
+                out[f"la.{tag}.{name}.{side}_fraction"] = _entry(100 * v / abs(getattr(phys, f"max_lean_{side}")),
+                                                                  ".1f", src)
+        small = 0.002 if tag == "ex" else 0.001
+        out[f"la.{tag}.small.lean"] = _entry(1000 * small, "g", "the small lean of the comparison [mrad]")
+        for name in ("limit-aware", "sliding-pd"):
+            r = ab.simulate(p, ab.make_controller(name, p, limits=lim), (small, 0, 0, 0), 8.0, opts)
+            src_s = f"simulate from q1 = {small} rad at rest ({tag})"
+            out[f"la.{tag}.small.{name}.max_q2"] = _entry(r.max_abs_q2, ".3f", src_s)
+            out[f"la.{tag}.small.{name}.max_tau"] = _entry(r.max_abs_tau2, ".3g", src_s)
+            out[f"la.{tag}.small.{name}.settle"] = _entry(r.settle_time, ".2f", src_s)
+        from atlas_balance.analysis.margin import perturbed_success
+
+        sm = ab.make_controller("sliding-pd", p, limits=lim)
+        rate, _ = perturbed_success(p, sm, out[f"la.{tag}.sliding-pd.positive"]["value"],
+                                    out[f"la.{tag}.sliding-pd.negative"]["value"], opts)
+        out[f"la.{tag}.margin.sliding-pd.success"] = _entry(100 * rate, ".0f", "analysis.margin.perturbed_success")
+        trade = margin_tradeoff(p, lim)
+        if tag == "ex":  # robustness next to sliding-pd under the same limits (docs/limit-aware.md)
+            for name in ("limit-aware", "sliding-pd"):
+                flags = ["--q2-limit", f"{lim['q2_max']:g}", "--tau-max", f"{lim['tau_max']:g}",
+                         "--q2d-limit", f"{lim['q2d_max']:g}", "--lean", "0.02"]
+                d = _cli_json([*ROBUSTNESS_BASE, "--controller", name, *flags])
+                src_r = f"atlas-balance robustness --controller {name} {' '.join(flags)}"
+                out[f"la.rob.{name}.nominal"] = _entry(f"{d['nominal']['n_success']}/{d['nominal']['n']}", "s", src_r)
+                for key, scale, unit in ROBUSTNESS_ROWS:
+                    f = d["factors"][key]
+                    out[f"la.rob.{name}.{key.replace('param:', '')}"] = _entry(
+                        sweep_text(f["levels"], f["success_rate"], scale, unit), "s", src_r)
+                out[f"la.rob.{name}.mc"] = _entry(d["monte_carlo"]["success_rate"], ".2f", src_r)
+        if tag == "ex":  # the figure of docs/limit-aware.md
+            from atlas_balance.plotting.limit_aware_plots import plot_recovery
+
+            lean = 0.95 * phys.max_lean_positive
+            runs = {n: ab.simulate(p, ab.make_controller(n, p, limits=lim), (lean, 0, 0, 0), 4.0, opts)
+                    for n in ("limit-aware", "sliding-pd")}
+            plot_recovery(runs, lim, REPO / "docs" / "img" / "limit_aware_recovery.png",
+                          f"note's example, lean {lean:.4f} rad at rest (95 % of the physical limit), "
+                          f"|q2| <= {lim['q2_max']} rad")
+        src_t = f"analysis.margin.margin_tradeoff ({tag})"
+        for pt in trade.points:
+            key = f"la.{tag}.margin.{pt.aim:g}"
+            out[f"{key}.lean"] = _entry(pt.lean_positive, ".4f", src_t)
+            out[f"{key}.fraction"] = _entry(100 * pt.lean_positive / phys.max_lean_positive, ".0f", src_t)
+            out[f"{key}.success"] = _entry(100 * pt.success, ".0f", src_t)
     return out
 
 
@@ -918,7 +1007,8 @@ def measure_limit_convergence() -> dict:
 
 
 SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_limit_convergence,
-        measure_tune, measure_robustness, measure_bench_batch, measure_atlas_3d_extras, measure_ros)
+        measure_tune, measure_robustness, measure_bench_batch, measure_atlas_3d_extras, measure_ros,
+        measure_limit_aware)
 
 
 # ------------------------------------------------------------------ text

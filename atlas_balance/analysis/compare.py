@@ -35,7 +35,7 @@ from ..simulation import SimulationOptions, simulate
 from ._controller import resolve_controller
 from .capture import capture_constants, capture_lean_bound
 from .limit import (
-    STATE_NAMES, Limits, LimitSettings, PhysicalLimit, SliceBoundary, inside_boundary, limit_boundary_on_slice, physical_limit,
+    STATE_NAMES, effective_bounds, Limits, LimitSettings, PhysicalLimit, SliceBoundary, inside_boundary, limit_boundary_on_slice, physical_limit,
 )
 from .robustness import run_states
 
@@ -208,10 +208,11 @@ class ComparisonResult:
         }
 
 
-def _controllers(params: AcrobotParams, controllers) -> dict:
-    """label -> controller object (see :func:`compare_controllers`)."""
+def _controllers(params: AcrobotParams, controllers, limits=None) -> dict:
+    """label -> controller object (see :func:`compare_controllers`); registered names are built
+    with the run's waist ``limits``."""
     if controllers is None:
-        return {name: resolve_controller(params, name)[1] for name in names()}
+        return {name: resolve_controller(params, name, limits=limits)[1] for name in names()}
     if isinstance(controllers, str):
         controllers = (controllers,)
     if isinstance(controllers, Mapping):
@@ -219,7 +220,7 @@ def _controllers(params: AcrobotParams, controllers) -> dict:
             check_controller(c)
         items = [(str(k), c) for k, c in controllers.items()]
     else:
-        items = [resolve_controller(params, c)[:2] for c in controllers]
+        items = [resolve_controller(params, c, limits=limits)[:2] for c in controllers]
     out = {}
     for label, c in items:
         if label in out:
@@ -283,7 +284,9 @@ def compare_controllers(
     if not (math.isfinite(resolution) and resolution > 0):
         raise CompareError(f"resolution={resolution!r} must be a finite number > 0")
     limit_settings = limit_settings or LimitSettings()
-    ctrls = _controllers(params, controllers)
+    # registered controllers plan with the bounds the simulations will have (limit-aware)
+    ctrls = _controllers(params, controllers, same_rules_options(limits, effective_bounds(limits, limit_settings),
+                                                                 options))
     notes = []
     if physical is None:
         physical = physical_limit(params, limits, limit_settings, progress=progress, symmetry=symmetry,

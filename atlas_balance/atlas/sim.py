@@ -166,6 +166,19 @@ class AtlasBalance:
         q2d = -float(data.qvel[ids["waist_dof"]])
         return theta - self.theta0, q2, thd, q2d
 
+    @property
+    def limits(self) -> dict:
+        """The waist's limits in acrobot terms (controllers.registry.waist_limits): the URDF's
+        effort less the static gravity feed-forward, the smaller side of its range about the posture less the status rule's
+        JOINT_MARGIN, its velocity (inf when the URDF gives none)."""
+        lo, hi = self.am.waist_range
+        q2_max = min(abs(self.waist_post - hi), abs(self.waist_post - lo)) - JOINT_MARGIN
+        # the loop adds the static waist gravity feed-forward before the effort clip, so the
+        # torque a controller can count on toward both sides is the effort less it
+        tau = self.am.waist_effort - abs(self.waist_gravity)
+        return {"tau_max": tau, "q2_max": q2_max,
+                "q2d_max": float(self.ident.waist_limits.get("velocity", math.inf))}
+
     def controller(self, controller, **gains):
         """(controller object, its gains) for a registered name (default gains of the identified
         robot, ``params.robot = "atlas"``, overridden by ``gains``) or a controller object."""
@@ -175,8 +188,8 @@ class AtlasBalance:
             check_controller(controller)
             return controller, dict(describe_controller(controller).get("gains", {}))
         spec = get_controller(controller)
-        g = {**spec.default_gains(self.params), **gains}
-        return spec.make(self.params, **gains), g
+        g = {**spec.default_gains(self.params), **spec.limit_defaults(self.limits), **gains}
+        return spec.make(self.params, limits=self.limits, **gains), g
 
     def options_vector(self, angle_tol: float, waist_tol: float, rate_tol: float, settle_hold: float):
         """The status rule's parameters for this robot (simulation.status): fall bound, the
