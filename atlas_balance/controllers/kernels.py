@@ -174,10 +174,9 @@ def transformed_state(cm, q1, q2, qd1, qd2, out):
     return m11, m12, b4, a43
 
 
-@njit(cache=True, error_model="numpy")
-def computed_torque(cm, q1, q2, qd1, qd2, q2dd):
-    """tau2 achieving q2_ddot = q2dd under the controller's model (eq. 8)."""
-    a, b, c, d, e = cm[CM_A], cm[CM_B], cm[CM_C], cm[CM_D], cm[CM_E]
+@njit(cache=True, error_model="numpy", inline="always")
+def waist_bias(a, b, c, d, e, q1, q2, qd1, qd2):
+    """(beta, minv22) of q2_ddot = beta + minv22 tau2 for the model a..e (eq. 8's bias and gain)."""
     s2 = math.sin(q2)
     m11, m12, det = inertia_terms(a, b, c, math.cos(q2))
     cv1 = -c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2)
@@ -187,5 +186,11 @@ def computed_torque(cm, q1, q2, qd1, qd2, q2dd):
     g2 = s12
     minv21 = -m12 / det
     minv22 = m11 / det
-    beta = minv21 * (-cv1 - g1) + minv22 * (-cv2 - g2)  # eq. 8 bias
+    return minv21 * (-cv1 - g1) + minv22 * (-cv2 - g2), minv22
+
+
+@njit(cache=True, error_model="numpy")
+def computed_torque(cm, q1, q2, qd1, qd2, q2dd):
+    """tau2 achieving q2_ddot = q2dd under the controller's model (eq. 8)."""
+    beta, minv22 = waist_bias(cm[CM_A], cm[CM_B], cm[CM_C], cm[CM_D], cm[CM_E], q1, q2, qd1, qd2)
     return (q2dd - beta) / minv22

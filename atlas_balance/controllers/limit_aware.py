@@ -220,20 +220,6 @@ def capture_posture(a, b, c, d, e, Q, h):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def waist_bias(a, b, c, d, e, q1, q2, qd1, qd2):
-    """(beta, minv22): q2_ddot = beta + minv22 tau2 (eq. 8's bias and gain)."""
-    s2 = math.sin(q2)
-    m11, m12, det = inertia_terms(a, b, c, math.cos(q2))
-    cv1 = -c * s2 * (2.0 * qd1 * qd2 + qd2 * qd2)
-    cv2 = c * s2 * qd1 * qd1
-    s12 = e * math.sin(q1 + q2)
-    g1 = d * math.sin(q1) + s12
-    minv21 = -m12 / det
-    minv22 = m11 / det
-    return minv21 * (-cv1 - g1) + minv22 * (-cv2 - s12), minv22
-
-
-@njit(cache=True, error_model="numpy", inline="always")
 def stopping_speed(a, b, c, d, e, Q, q1, q2, qd1, qd2, beta, amax, taub, side, q2b, aim, dt):
     """The largest waist speed toward the limit side * q2b after one period from which the
     waist still stops before it: w^2 + 2 B dt w + B (v dt - 2 x) <= 0 for the distance x and
@@ -242,7 +228,7 @@ def stopping_speed(a, b, c, d, e, Q, q1, q2, qd1, qd2, beta, amax, taub, side, q
     x = q2b - side * q2
     v = side * qd2
     q1l = Q - reduced_lean_offset(a, b, c, side * q2b)
-    beta_l, minv22_l = waist_bias(a, b, c, d, e, q1l, side * q2b, 0.0, 0.0)
+    beta_l, minv22_l = K.waist_bias(a, b, c, d, e, q1l, side * q2b, 0.0, 0.0)
     brake = aim * min(amax - side * beta, minv22_l * taub - side * beta_l)
     if brake < 1e-3 * amax:
         brake = 1e-3 * amax
@@ -271,7 +257,7 @@ def limit_aware_command(cm, gains, cs, dt, q1, q2, qd1, qd2, out):
     need = URGENCY * w0 * abs(target) / room if room > 0.0 else math.inf
     bw = min(max(need, gains[G_BW_GENTLE]), bw)
     # what the waist can do: q2_ddot in beta -+ amax
-    beta, minv22 = waist_bias(a, b, c, d, e, q1, q2, qd1, qd2)
+    beta, minv22 = K.waist_bias(a, b, c, d, e, q1, q2, qd1, qd2)
     amax = minv22 * taub
     err = target - q2
     s = 1.0 if err >= 0.0 else -1.0
