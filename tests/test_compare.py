@@ -192,7 +192,7 @@ def test_compare_cli_json_and_png(tmp_path):
     r = _cli("compare", "--q2-limit", "0.6", "--controllers", "lqr,sliding-torque,my_ctrl:Forwarding", "--grid", "9",
              "--duration", "4", "--physical-area", "capture", "--intervals", "30", "--step", "0.01",
              "--fine-interval", "0.01", "--workers", "1",
-             "--plot", str(png), "--json", cwd=tmp_path)
+             "--plot", str(png), "--json", cwd=tmp_path, timeout=600)
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
     names = [row["controller"] for row in out["controllers"]]

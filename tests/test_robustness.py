@@ -235,7 +235,9 @@ def test_cli_writes_json_and_png(tmp_path):
     assert rep["nominal"]["statuses"] == ["balanced", "balanced"]
     # decoded: two factors and the Monte Carlo panel, 3 columns of 3.6 x 2.8 in at 110 dpi
     assert_png_size(png, 3 * 3.6, 2.8, 110)
-    assert p.stderr == ""  # --quiet and not a terminal: no progress
+    # --quiet and not a terminal: no progress (the one-line compile notice of a cold numba cache
+    # is not progress: it says why the first run waits)
+    assert [ln for ln in p.stderr.splitlines() if not ln.startswith("atlas-balance: compiling")] == []
 
 
 MY_CONTROLLER = """
