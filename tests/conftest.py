@@ -4,7 +4,11 @@ copied into the project; tests that need it skip with a reason when it is absent
 Session-scoped fixtures hold read-only objects (frozen parameters, the parsed Atlas URDF, the
 MuJoCo module): built once for the whole run, never modified by a test. Tests of the command
 line run it in this process (cli_helpers.run_main) unless the process boundary is the point.
-Slow tests (``@pytest.mark.slow``) are deselected by default: ``python -m pytest -q -m slow``."""
+Slow tests (``@pytest.mark.slow``) are deselected by default: ``python -m pytest -q -m slow``.
+
+The session starts by compiling (or loading) the numba loops once, here: the first session
+after an install would otherwise compile them again in every command line test's interpreter
+that gets there before the cache is written (atlas_balance.simulation.warmup)."""
 
 from __future__ import annotations
 
@@ -14,6 +18,12 @@ from pathlib import Path
 import pytest
 
 from atlas_balance import AcrobotParams
+
+def pytest_sessionstart(session):
+    from atlas_balance.simulation.warmup import compile_kernels
+
+    compile_kernels()
+
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("ATLAS_BALANCE_SHARED", REPO.parent / "shared"))

@@ -11,6 +11,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from cli_helpers import run_main
 from figcheck import assert_png_size, legend_texts
 
 from atlas_balance import AcrobotParams, make_controller
@@ -160,7 +161,7 @@ def _cli(*args, timeout=150, cwd=None):
     (["--plot", "out.jpg"], "out.jpg"),
 ])
 def test_compare_cli_bad_input(args, word):
-    r = _cli("compare", *args)
+    r = run_main("compare", *args)
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and word in lines[0], r.stderr

@@ -12,6 +12,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from cli_helpers import run_main
 from figcheck import assert_png_size, legend_texts
 
 from atlas_balance import SimulationOptions, make_controller, simulate
@@ -223,7 +224,7 @@ def _cli(*args, cwd):
 
 def test_cli_writes_json_and_png(tmp_path):
     out, png = tmp_path / "r.json", tmp_path / "r.png"
-    p = _cli("robustness", "--params", "seed-example", "--controller", "sliding-pd", "--samples", "0",
+    p = run_main("robustness", "--params", "seed-example", "--controller", "sliding-pd", "--samples", "0",
              "--factors", "delay,param:m2", "--levels", "delay=0,0.02", "--levels", "param=0.9,1.0",
              "--mc-samples", "2", "--duration", "3", "--out", str(out), "--plot", str(png), "--quiet",
              cwd=tmp_path)
@@ -287,7 +288,7 @@ def test_cli_takes_a_controller_by_import_path(tmp_path):
     (["--mc-scale", "3"], "--mc-scale 3.0"),
 ])
 def test_cli_bad_input_exits_2(tmp_path, args, needle):
-    p = _cli("robustness", "--samples", "0", "--mc-samples", "0", "--duration", "1", *args, cwd=tmp_path)
+    p = run_main("robustness", "--samples", "0", "--mc-samples", "0", "--duration", "1", *args, cwd=tmp_path)
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
     lines = p.stderr.strip().splitlines()

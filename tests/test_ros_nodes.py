@@ -102,7 +102,7 @@ def test_watchdog_holds_when_the_simulator_dies():
         time.sleep(1.0)
         sim.kill()  # mid-run, no goodbye
         sim.communicate()
-        time.sleep(1.0)
+        time.sleep(3.0)  # the watchdog's holds (every period after 0.05 s of silence): 1 s was too short on a loaded machine
         p_out, _ = stop(probe, signal.SIGINT)
     finally:
         if sim.poll() is None:

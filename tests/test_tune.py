@@ -6,13 +6,12 @@ from __future__ import annotations
 
 import json
 import math
-import subprocess
-import sys
 from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from cli_helpers import run_main
 from figcheck import assert_png_size, legend_texts
 
 from atlas_balance import SimulationOptions, make_controller, simulate
@@ -132,14 +131,9 @@ def test_bad_settings(seed_params, kw, needle):
         GainRange("lam", 2.0, 1.0)
 
 
-def _cli(*args, cwd):
-    return subprocess.run([sys.executable, "-m", "atlas_balance", *args], capture_output=True, text=True,
-                          cwd=cwd, timeout=120)
-
-
 def test_cli_writes_report(tmp_path):
     out = tmp_path / "tune.json"
-    p = _cli("tune", "--params", "seed-example", "--controller", "sliding-pd", "--q2-limit", "0.6",
+    p = run_main("tune", "--params", "seed-example", "--controller", "sliding-pd", "--q2-limit", "0.6",
              "--budget", "3", "--seed", "4", "--grid", "3x1", "--duration", "3", "--no-lean-scan",
              "--out", str(out), "--plot", "tune.png", "--quiet", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
@@ -167,7 +161,7 @@ def test_cli_writes_report(tmp_path):
     (["--plot", "tune.jpg"], "tune.jpg"),
 ])
 def test_cli_bad_input_exits_2(tmp_path, args, needle):
-    p = _cli("tune", "--budget", "1", "--grid", "2x1", "--duration", "1", "--no-lean-scan", *args, cwd=tmp_path)
+    p = run_main("tune", "--budget", "1", "--grid", "2x1", "--duration", "1", "--no-lean-scan", *args, cwd=tmp_path)
     assert p.returncode == 2
     assert "Traceback" not in p.stderr
     lines = p.stderr.strip().splitlines()

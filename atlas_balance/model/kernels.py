@@ -34,7 +34,7 @@ from .dynamics import inertia_terms as _inertia_terms
 from .trig import sincos
 
 #: M11, M12, det M of eq. 1 (model.dynamics.inertia_terms, compiled: one expression everywhere)
-inertia_terms = njit(cache=True, error_model="numpy", inline="always")(_inertia_terms)
+inertia_terms = njit(cache=True, error_model="numpy")(_inertia_terms)  # LLVM inlines it (see rk4_step)
 
 # plant vector layout
 P_A, P_B, P_C, P_D, P_E = 0, 1, 2, 3, 4
@@ -219,7 +219,12 @@ def rk4_scalar(a, b, c, d, e, tau_max, viscous, coulomb, coulomb_eps, coriolis, 
             tau0)
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+# not inline="always" (nor sincos and inertia_terms): numba's inline="always" works on its own IR
+# by copying the callee's whole IR at every call site, and rk4_scalar's four stages of nested
+# copies were most of a cold compile (about 120 s for the loops, 55 s without these three; LLVM
+# still inlines the small ones, and a call per RK4 step of run_one costs nothing measurable).
+# What stays inline="always" is what the lane loop must see whole to vectorise (tests/test_lanes.py).
+@njit(cache=True, error_model="numpy")
 def rk4_step(plant, cmd, s, dt):
     """One classical RK4 step of the state s = (q1, q2, qd1, qd2) in place; returns the torque
     at the start of the step."""

@@ -34,7 +34,7 @@ S3, S5, S7, S9, S11, S13, S15 = _S
 C2, C4, C6, C8, C10, C12, C14, C16 = _C
 
 
-@njit(cache=True, error_model="numpy", inline="always")
+@njit(cache=True, error_model="numpy")
 def sincos(x):
     """(sin x, cos x) within 2 ulp of libm for |x| <= 1e6; nan for non-finite x."""
     n = np.floor(x * INV_PIO2 + 0.5)  # nearest multiple of pi/2 (float: no int conversion)

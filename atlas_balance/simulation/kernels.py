@@ -284,13 +284,14 @@ def run_batch(step, reset, cm, gains, plant, so, sensor, x0, n_steps, seed, fina
             hi = min(n, lo + block)
             run_lanes(step, reset, cm, gains, plant, so, sensor, x0[lo:hi], n_steps, final[lo:hi], results[lo:hi])
         return
+    no_record = n_steps * 0  # an int64, not the literal 0: the run_one that simulate() compiles, not a second one
     dummy_t = np.zeros(1)
     dummy_x = np.zeros((1, 4))
     dummy_o = np.zeros((1, N_OUT))
     for i in prange(n):
         s = x0[i].copy()
         r = np.zeros(N_RES)
-        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, 0, dummy_t, dummy_x, dummy_t,
+        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, no_record, dummy_t, dummy_x, dummy_t,
                 dummy_o, seed + i, r)
         for j in range(4):
             final[i, j] = s[j]
@@ -306,6 +307,7 @@ def run_batch_serial(step, reset, cm, gains, plant, so, sensor, x0, n_steps, see
         run_lanes(step, reset, cm, gains, plant, so, sensor, x0, n_steps, final, results)
         return
     n = x0.shape[0]
+    no_record = n_steps * 0  # an int64, not the literal 0: the run_one that simulate() compiles, not a second one
     dummy_t = np.zeros(1)
     dummy_x = np.zeros((1, 4))
     dummy_o = np.zeros((1, N_OUT))
@@ -314,7 +316,7 @@ def run_batch_serial(step, reset, cm, gains, plant, so, sensor, x0, n_steps, see
     for i in range(n):
         for j in range(4):
             s[j] = x0[i, j]
-        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, 0, dummy_t, dummy_x, dummy_t,
+        run_one(step, reset, cm, gains, plant, so, sensor, s, 0.0, n_steps, no_record, dummy_t, dummy_x, dummy_t,
                 dummy_o, seed + i, r)
         for j in range(4):
             final[i, j] = s[j]

@@ -1,0 +1,61 @@
+"""Compile (or load from numba's on-disk cache) every compiled loop of the package, once.
+
+The first run after an install compiles the loops: about a minute on 2 cores, then milliseconds
+from the cache. Anything that starts many fresh processes at once — a test session whose command
+line tests each start an interpreter, a pool of worker processes — pays that minute in every
+process that gets there before the cache is written. :func:`compile_kernels` pays it once, up
+front: the test suite calls it at session start (tests/conftest.py).
+
+What it runs: one short closed-loop run through each path — :func:`~.kernels.run_one` (recorded,
+as :func:`~.simulate.simulate` calls it), the Python loop (a plain Python controller), the batch
+loops (:func:`~.kernels.run_batch_serial` with :func:`~.kernels.run_lanes`, and with run_one for
+a noisy sensor) — and the status rule and command guard on their own, as the 3D Atlas and ROS 2
+loops call them. The compiled laws themselves are compiled at import of
+:mod:`atlas_balance.controllers`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+__all__ = ["compile_kernels"]
+
+
+class _Passive:
+    """The smallest Python controller: no command (exercises the Python loop)."""
+
+    def reset(self, t0, q, qd, dt):
+        pass
+
+    def __call__(self, t, q, qd):
+        from ..controllers.base import Command
+
+        return Command(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def compile_kernels() -> float:
+    """Compile or load every compiled loop; returns the seconds it took."""
+    from ..controllers.registry import make_controller
+    from ..model.kernels import N_CMD, guard_command, plant_vector
+    from ..model.params import AcrobotParams
+    from .batch import simulate_batch
+    from .simulate import SimulationOptions, simulate
+    from .status import StatusTracker
+
+    t0 = time.perf_counter()
+    p = AcrobotParams.seed_example()
+    law = make_controller("sliding-pd", p)
+    x = np.array([0.001, 0.0, 0.0, 0.0])
+    simulate(p, law, x, 0.01)
+    simulate(p, _Passive(), x, 0.01)
+    simulate_batch(p, law, x[None, :], 0.01)
+    simulate_batch(p, law, x[None, :], 0.01, SimulationOptions(angle_noise=1e-6))
+    rule = StatusTracker(SimulationOptions().option_vector(), 0.0, 0.0)
+    rule.observe(0.0, 0.0, 0.0, 0.0, 0.0)
+    rule.after_control(0, 0.0, float("nan"))
+    rule.note_torque(0.0)
+    rule.finish()
+    guard_command(plant_vector(p), np.zeros(N_CMD), np.zeros(N_CMD))
+    return time.perf_counter() - t0
