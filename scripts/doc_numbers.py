@@ -492,6 +492,29 @@ def measure_atlas() -> dict:
     return out
 
 
+def measure_atlas_robustness() -> dict:
+    """3D robustness (docs/limit-aware.md table): the largest lean toward each side that
+    limit-aware and sliding-pd recover with the lean measured from the IMU under noise and bias,
+    and with +-10 % upper-body mass and COM height (atlas_balance.atlas.robustness; ~5 min)."""
+    if not URDF.is_file():
+        print(f"numbers: {URDF} absent: 3D robustness skipped", file=sys.stderr)
+        return {}
+    from atlas_balance.atlas.robustness import atlas_robustness
+    from atlas_balance.atlas.sim import AtlasBalance
+    from atlas_balance.identification import load_urdf
+
+    ab = AtlasBalance(robot=load_urdf(URDF))
+    out = {}
+    src = "atlas-balance atlas --urdf atlas_v5.urdf --controller C --robustness"
+    for name in ("limit-aware", "sliding-pd"):
+        r = atlas_robustness(ab, name)
+        for row in r.cases:
+            for side in ("left", "right"):
+                out[f"atlas.rob.{name}.{row['key']}.{side}"] = _entry(row[side], ".4f", src)
+        out["atlas.rob.resolution"] = _entry(r.resolution * 1e3, ".2g", src + " (mrad)")
+    return out
+
+
 IDENTIFY_3D_RUNS = (("zero", "zero", 0.5), ("zero.lift0", "zero", 0.0), ("arms-down.lift0", "arms-down", 0.0))
 
 
@@ -1008,7 +1031,7 @@ def measure_limit_convergence() -> dict:
 
 SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_limit_convergence,
         measure_tune, measure_robustness, measure_bench_batch, measure_atlas_3d_extras, measure_ros,
-        measure_limit_aware)
+        measure_limit_aware, measure_atlas_robustness)
 
 
 # ------------------------------------------------------------------ text

@@ -108,6 +108,7 @@ class ForwardingLQR:
         return self.inner(t, q, qd)
 
 
+@pytest.mark.slow  # over 10 s warm: the README's test command stays under 4 min
 def test_a_user_controller_object_gives_the_builtin_row(seed_params):
     from atlas_balance.controllers import compiled_kernel
     from atlas_balance.plotting import close_figure
@@ -186,6 +187,7 @@ class Forwarding:
 """
 
 
+@pytest.mark.slow  # over 10 s warm: the README's test command stays under 4 min
 def test_compare_cli_json_and_png(tmp_path):
     pytest.importorskip("casadi")
     (tmp_path / "my_ctrl.py").write_text(MY_CONTROLLER)

@@ -84,6 +84,7 @@ def test_a_run_that_falls_is_announced(atlas_params):
     _finite_limits(figs["fig10_sliding_torque_angles.png"])
 
 
+@pytest.mark.slow  # over 10 s warm: the README's test command stays under 4 min
 def test_figures_command_says_what_it_ran(atlas_params, tmp_path):
     params = tmp_path / "v5.toml"
     params.write_text(atlas_params.to_toml())
@@ -331,6 +332,7 @@ def test_stick_strip_frames_follow_the_motion(tmp_path, monkeypatch):
     assert sum(t <= 0.5 for t in times) >= 5  # ... most frames where the bodies move
 
 
+@pytest.mark.slow  # over 10 s warm: the README's test command stays under 4 min
 def test_stick_gif_plays_in_real_time(tmp_path):
     pytest.importorskip("PIL")
     from PIL import Image
@@ -378,6 +380,7 @@ print(json.dumps(out))
 """
 
 
+@pytest.mark.slow  # over 10 s warm: the README's test command stays under 4 min
 def test_mujoco_frames_are_lit_stamped_and_real_time(atlas_urdf, mujoco, tmp_path):
     env = dict(os.environ, MUJOCO_GL="egl")
     r = subprocess.run([sys.executable, "-c", _RENDER, str(atlas_urdf), str(tmp_path)], capture_output=True,

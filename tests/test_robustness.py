@@ -259,6 +259,7 @@ class Forwarding:
 """
 
 
+@pytest.mark.slow  # over 10 s warm: the README's test command stays under 4 min
 def test_cli_takes_a_controller_by_import_path(tmp_path):
     (tmp_path / "my_ctrl.py").write_text(MY_CONTROLLER)
     args = ["robustness", "--samples", "0", "--factors", "param:L1,delay,coulomb,torque_limit", "--levels",

@@ -205,7 +205,8 @@ class AtlasBalance:
             duration: float = 5.0, gains: dict | None = None, settle: float = 0.3,
             gravity_ff: bool = True, settle_hold: float = 0.5, angle_tol: float = 0.01,
             rate_tol: float = 0.05, waist_tol: float = 0.05, record_frames: int = 0,
-            lean_source: str = "talus") -> AtlasResult:
+            lean_source: str = "talus", lean_noise: float = 0.0, lean_rate_noise: float = 0.0,
+            lean_bias: float = 0.0, seed: int = 0) -> AtlasResult:
         """One run of ``controller`` (a registered name or any controller object). The status
         is the package's one rule (simulation.status) with this robot's parameters: fall bound
         FALL_BOUND on q1, the URDF waist range, the settle band |q1| <= angle_tol,
@@ -218,13 +219,21 @@ class AtlasBalance:
         ``lean_source`` is how the controller measures q1 (the status always uses the talus):
         ``talus`` (the talus's absolute roll, default), ``imu`` (the pelvis orientation and
         body rate, as the ROS node reads /imu/data) or ``ankle`` (the stance ankle angle with
-        the foot assumed flat): atlas_balance.ros.mapping."""
+        the foot assumed flat): atlas_balance.ros.mapping. ``lean_bias`` [rad] is added to that
+        measured lean and white noise of std ``lean_noise`` [rad] and ``lean_rate_noise`` [rad/s]
+        (one draw per control tick, numpy generator seeded with ``seed``) to the lean and its
+        rate: the sensor errors of an IMU-derived lean (atlas_balance.atlas.robustness)."""
         mujoco = import_mujoco()
         if lean_source not in LEAN_SOURCES:
             raise AtlasSimError(f"lean_source={lean_source!r} must be one of {', '.join(LEAN_SOURCES)}")
         for nm, v in (("lean", lean), ("push", push), ("duration", duration), ("settle", settle)):
             if not math.isfinite(v):
                 raise AtlasSimError(f"{nm}={v!r} is not finite")
+        for nm, v in (("lean_noise", lean_noise), ("lean_rate_noise", lean_rate_noise)):
+            if not (math.isfinite(v) and v >= 0.0):
+                raise AtlasSimError(f"{nm}={v!r} must be a finite standard deviation >= 0")
+        if not math.isfinite(lean_bias) or abs(lean_bias) >= FALL_BOUND:
+            raise AtlasSimError(f"lean_bias={lean_bias!r} must be finite, |lean_bias| < {FALL_BOUND} rad")
         if abs(lean) >= FALL_BOUND:
             raise AtlasSimError(f"lean={lean!r} must satisfy |lean| < {FALL_BOUND} rad")
         if duration <= 0:
@@ -278,6 +287,8 @@ class AtlasBalance:
         observe, after_control = rule.observe, rule.after_control
         mj_step, mj_step1, mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
         pushing = push_force != 0.0
+        sensor_error = lean_noise > 0.0 or lean_rate_noise > 0.0 or lean_bias != 0.0
+        rng = np.random.default_rng(seed)
         compiled = compiled_kernel(ctrl) is not None
         step_into = ctrl.step_into if compiled else None
         plant = plant_vector(self.params, tau_max=am.waist_effort)
@@ -308,6 +319,9 @@ class AtlasBalance:
                 q1m, q1dm = measured_lean(self, d, lean_source)
             else:
                 q1m, q1dm = q1, q1d
+            if sensor_error:
+                q1m += lean_bias + lean_noise * rng.standard_normal()
+                q1dm += lean_rate_noise * rng.standard_normal()
             status = observe(t, q1, q2, q1d, q2d, fault)
             if status >= 0:
                 message = why if status == fault else {

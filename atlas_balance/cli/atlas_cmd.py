@@ -32,6 +32,11 @@ def register(sub) -> None:
                    help=f"swing-leg lift (default {SWING_LIFT}, as identify's)")
     p.add_argument("--limits", action="store_true",
                    help="also find the largest recoverable lean and push (3D and acrobot, bisection)")
+    p.add_argument("--robustness", action="store_true",
+                   help="also find the largest recoverable lean toward each side with the lean measured from the "
+                        "IMU under noise and bias, and with +-10 %% upper-body mass and COM height "
+                        "(atlas_balance.atlas.robustness; a few minutes)")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument("--out", metavar="FILE.npz", help="save the recorded run")
     p.add_argument("--plot", metavar="FILE.png", help="plot of the run")
     p.add_argument("--video", metavar="FILE.gif|FILE.mp4|FILE.png",
@@ -133,6 +138,12 @@ def run(args) -> int:
             "lean": recovery_limits(ab, ctrl, "lean", duration, gains=gains),
             "push": recovery_limits(ab, ctrl, "push", duration, gains=gains),
         }
+    if args.robustness:
+        from ..atlas.robustness import atlas_robustness
+        from .common import stderr_progress
+
+        summary["robustness"] = atlas_robustness(ab, ctrl, gains=gains,
+                                                 progress=stderr_progress("robustness", args.quiet)).to_json()
     if args.out:
         with atomic_path(args.out) as tmp:
             res.save_npz(tmp, summary)
@@ -162,6 +173,12 @@ def run(args) -> int:
             lim = s["limits"][kind]
             print(f"  largest recoverable {kind} [{lim['unit']}]: 3D left {lim['3d_left']:.4g} right "
                   f"{lim['3d_right']:.4g}; acrobot left {lim['acrobot_left']:.4g} right {lim['acrobot_right']:.4g}")
+    if args.robustness:
+        rob = s["robustness"]
+        print(f"  largest recoverable lean [rad] under sensor and model errors (resolution {rob['resolution']:.2g}; "
+              "the lean measured from the IMU):")
+        for row in rob["cases"]:
+            print(f"    {row['name']:32s} left {row['left']:.4f}  right {row['right']:.4f}")
     for k in ("out", "plot"):
         if getattr(args, k):
             print(f"  wrote {getattr(args, k)}")

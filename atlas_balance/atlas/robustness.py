@@ -1,0 +1,220 @@
+"""Robustness of a balance controller on the whole robot in MuJoCo (issue 10's 3D part).
+
+The controller keeps the nominal model (the identification of the URDF: its acrobot parameters,
+balanced posture theta0 and waist gravity feed-forward) while the 3D plant or its lean sensor
+differs:
+
+* **lean sensor**: the controller measures the lean as the ROS node does, from the pelvis IMU
+  (``lean_source="imu"``), with a constant bias [rad] and white noise on the lean [rad] and its
+  rate [rad/s], drawn once per control tick;
+* **upper body**: every body above back_bkx (the subtree of its child, utorso: torso, arms,
+  head) with its mass and rotational inertia scaled by ``mass_scale``, or its centre of mass
+  moved so that its height above the back_bkx axis is scaled by ``com_height_scale`` (each
+  body's centre of mass moves vertically by (s - 1) times its height above the axis at the
+  balanced pose, so the upper body's centre of mass does the same).
+
+A perturbed upper body also moves the whole robot's balanced pose: the robot starts where the
+nominal model says it is balanced, so a perturbation is a lean error and a model error at once,
+as on the real robot. :func:`atlas_robustness` finds, per case, the largest lean toward each
+side that the controller recovers (bisection on the 3D run's status).
+
+Recovered, here, means *caught*: the robot stays upright within its limits for the whole run
+(status balanced or unsettled: no fall, no stance-foot tip, no waist stop; the one status rule's
+``upright``), without requiring it to come to rest in the nominal settle band: a biased lean
+moves the pose it rests in (a 2 mrad bias is held by sliding-pd at 33 mrad of lean with the waist
+bent 0.18 rad, tests/test_atlas_robustness.py), and a noisy one keeps it moving.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from ..errors import InputError
+
+__all__ = ["RobustnessCase", "DEFAULT_CASES", "upper_body", "perturb_upper_body", "atlas_robustness",
+           "AtlasRobustness"]
+
+
+class AtlasRobustnessError(InputError):
+    """A bad robustness case or setting."""
+
+
+@dataclass(frozen=True)
+class RobustnessCase:
+    """One perturbation of the 3D run (defaults: nominal, the lean measured from the IMU)."""
+
+    name: str
+    key: str = ""  # a short identifier (docs/numbers.json keys); default: the name
+    lean_bias: float = 0.0  # rad, added to the measured lean
+    lean_noise: float = 0.0  # rad std, per control tick
+    lean_rate_noise: float = 0.0  # rad/s std, per control tick
+    mass_scale: float = 1.0  # upper-body mass and inertia
+    com_height_scale: float = 1.0  # upper-body COM height above the back_bkx axis
+
+    def check(self) -> None:
+        for k in ("lean_noise", "lean_rate_noise"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and v >= 0.0):
+                raise AtlasRobustnessError(f"case {self.name!r}: {k}={v!r} must be a finite std >= 0")
+        if not (math.isfinite(self.lean_bias) and abs(self.lean_bias) < 0.1):
+            raise AtlasRobustnessError(f"case {self.name!r}: lean_bias={self.lean_bias!r} must be within +-0.1 rad")
+        for k in ("mass_scale", "com_height_scale"):
+            v = getattr(self, k)
+            if not (math.isfinite(v) and 0.5 <= v <= 1.5):
+                raise AtlasRobustnessError(f"case {self.name!r}: {k}={v!r} must be within [0.5, 1.5]")
+
+
+#: the cases of docs/limit-aware.md: IMU noise at two levels, IMU bias both ways, and +-10 % of
+#: the upper body's mass and centre-of-mass height
+DEFAULT_CASES = (
+    RobustnessCase("nominal (IMU lean)", "nominal"),
+    RobustnessCase("IMU noise 0.5 mrad, 5 mrad/s", "noise_low", lean_noise=5e-4, lean_rate_noise=5e-3),
+    RobustnessCase("IMU noise 2 mrad, 20 mrad/s", "noise_high", lean_noise=2e-3, lean_rate_noise=2e-2),
+    RobustnessCase("IMU bias +2 mrad", "bias_plus", lean_bias=2e-3),
+    RobustnessCase("IMU bias -2 mrad", "bias_minus", lean_bias=-2e-3),
+    RobustnessCase("upper-body mass -10 %", "mass_minus", mass_scale=0.9),
+    RobustnessCase("upper-body mass +10 %", "mass_plus", mass_scale=1.1),
+    RobustnessCase("upper-body COM height -10 %", "com_height_minus", com_height_scale=0.9),
+    RobustnessCase("upper-body COM height +10 %", "com_height_plus", com_height_scale=1.1),
+)
+
+
+def upper_body(ab) -> list[int]:
+    """MuJoCo body ids above back_bkx: its child body (utorso) and everything it carries."""
+    m = ab.am.model
+    top = ab.am.ids["utorso"]
+    out = []
+    for b in range(m.nbody):
+        a = b
+        while a > 0 and a != top:
+            a = int(m.body_parentid[a])
+        if a == top:
+            out.append(b)
+    return out
+
+
+def _balanced_data(ab):
+    """MjData at the nominal balanced pose (the pose a run starts from at zero lean)."""
+    from .model import import_mujoco, place
+
+    mujoco = import_mujoco()
+    d = ab.am.new_data()
+    place(ab.am, d, ab.ankle_post + ab.theta0, ab.waist_post)
+    mujoco.mj_forward(ab.am.model, d)
+    return d
+
+
+@contextlib.contextmanager
+def perturb_upper_body(ab, mass_scale: float = 1.0, com_height_scale: float = 1.0):
+    """Within the block, ``ab``'s MuJoCo model has the perturbed upper body (module docstring);
+    the nominal model is restored on exit, also after an exception. The identification (the
+    controller's model) is not touched."""
+    m = ab.am.model
+    bodies = upper_body(ab)
+    saved = (m.body_mass.copy(), m.body_inertia.copy(), m.body_ipos.copy())
+    try:
+        if com_height_scale != 1.0:
+            d = _balanced_data(ab)
+            z_axis = float(d.xanchor[_waist_joint(ab), 2])  # height of the back_bkx axis
+            for b in bodies:
+                dz = (com_height_scale - 1.0) * (float(d.xipos[b, 2]) - z_axis)
+                R = d.xmat[b].reshape(3, 3)
+                m.body_ipos[b] += R.T @ np.array([0.0, 0.0, dz])  # world shift in the body's frame
+        if mass_scale != 1.0:
+            for b in bodies:
+                m.body_mass[b] *= mass_scale
+                m.body_inertia[b] *= mass_scale
+        yield bodies
+    finally:
+        m.body_mass[:], m.body_inertia[:], m.body_ipos[:] = saved
+
+
+def _waist_joint(ab) -> int:
+    from .model import import_mujoco
+    from ..identification.reduce import WAIST_JOINT
+
+    mujoco = import_mujoco()
+    return mujoco.mj_name2id(ab.am.model, mujoco.mjtObj.mjOBJ_JOINT, WAIST_JOINT)
+
+
+@dataclass
+class AtlasRobustness:
+    """Largest recovered lean [rad] toward each side (+ = left) per case, for one controller."""
+
+    controller: str
+    cases: list  # [RobustnessCase as dict, with "left" and "right" (rad) added]
+    resolution: float  # rad, of the bisection
+    duration: float  # s per run
+    seeds: int  # noise seeds a noisy lean must pass with
+    settings: dict = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    def row(self, name: str) -> dict:
+        """The case called ``name`` (its name or key)."""
+        for c in self.cases:
+            if name in (c["name"], c["key"]):
+                return c
+        raise KeyError(name)
+
+
+def _recovers(ab, controller, lean, case: RobustnessCase, duration, seeds, gains) -> bool:
+    noisy = case.lean_noise > 0.0 or case.lean_rate_noise > 0.0
+    for seed in range(seeds if noisy else 1):
+        r = ab.run(controller, lean=lean, duration=duration, gains=gains, lean_source="imu",
+                   lean_bias=case.lean_bias, lean_noise=case.lean_noise, lean_rate_noise=case.lean_rate_noise,
+                   seed=seed)
+        if not r.upright:
+            return False
+    return True
+
+
+def atlas_robustness(ab, controller="limit-aware", cases=DEFAULT_CASES, hi: float = 0.024, iterations: int = 6,
+                     duration: float = 6.0, seeds: int = 2, gains: dict | None = None,
+                     progress=None) -> AtlasRobustness:
+    """For each case, the largest lean toward each side that ``controller`` catches in 3D
+    (bisection over [0, hi] with ``iterations`` steps: resolution hi / 2^iterations; a noisy
+    case must balance with each of ``seeds`` noise seeds). ``progress(text)`` after each step."""
+    cases = list(cases)
+    if not cases:
+        raise AtlasRobustnessError("no robustness case given")
+    for c in cases:
+        if not isinstance(c, RobustnessCase):
+            raise AtlasRobustnessError(f"case {c!r} is not a RobustnessCase")
+        c.check()
+    if not (math.isfinite(hi) and 0.0 < hi < 0.2):
+        raise AtlasRobustnessError(f"hi={hi!r} must be in (0, 0.2) rad")
+    if not (isinstance(iterations, int) and 1 <= iterations <= 20):
+        raise AtlasRobustnessError(f"iterations={iterations!r} must be an integer in [1, 20]")
+    if not (math.isfinite(duration) and duration > 0.0):
+        raise AtlasRobustnessError(f"duration={duration!r} must be > 0 s")
+    if not (isinstance(seeds, int) and seeds >= 1):
+        raise AtlasRobustnessError(f"seeds={seeds!r} must be an integer >= 1")
+    name = controller if isinstance(controller, str) else type(controller).__name__
+    rows = []
+    total, done = 2 * len(cases) * iterations, 0
+    for case in cases:
+        row = asdict(case)
+        row["key"] = case.key or case.name
+        with perturb_upper_body(ab, case.mass_scale, case.com_height_scale):
+            for side, sgn in (("left", 1.0), ("right", -1.0)):
+                lo_v, hi_v = 0.0, hi
+                for _ in range(iterations):
+                    mid = 0.5 * (lo_v + hi_v)
+                    if _recovers(ab, controller, sgn * mid, case, duration, seeds, gains):
+                        lo_v = mid
+                    else:
+                        hi_v = mid
+                    done += 1
+                    if progress is not None:
+                        progress(f"{done}/{total} runs: {name}, {case.name}, toward the {side}")
+                row[side] = lo_v
+        rows.append(row)
+    return AtlasRobustness(controller=name, cases=rows, resolution=hi / 2**iterations, duration=duration,
+                           seeds=seeds, settings={"hi": hi, "iterations": iterations, "lean_source": "imu",
+                                     "criterion": "upright within the limits for the whole run"})

@@ -1,0 +1,143 @@
+"""The 3D robustness study (atlas_balance.atlas.robustness): the perturbations are what they say
+(checked against the identification and against MuJoCo's own centre of mass), the nominal model
+comes back, and the lean sensor's errors enter the controller's measurement only."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from atlas_balance.errors import InputError
+
+
+@pytest.fixture(scope="module")
+def ab(atlas_urdf, atlas_robot, mujoco):
+    from atlas_balance.atlas import AtlasBalance
+
+    return AtlasBalance(atlas_urdf, robot=atlas_robot)
+
+
+def _upper_com(ab, bodies):
+    from atlas_balance.atlas.robustness import _balanced_data, _waist_joint
+
+    d = _balanced_data(ab)
+    m = ab.am.model
+    w = m.body_mass[bodies]
+    com = (d.xipos[bodies] * w[:, None]).sum(0) / w.sum()
+    return com, float(d.xanchor[_waist_joint(ab), 2])
+
+
+def test_the_upper_body_is_the_identifications_link_2(ab):
+    from atlas_balance.atlas.robustness import upper_body
+
+    m = ab.am.model
+    bodies = upper_body(ab)
+    names = {m.body(b).name for b in bodies}
+    assert "utorso" in names and m.body(ab.am.ids["root"]).name not in names
+    # two independent routes to the same mass: MuJoCo's body tree and the URDF reduction
+    assert m.body_mass[bodies].sum() == pytest.approx(float(np.sum(ab.ident.planar.link2.mass)), rel=1e-9)
+
+
+@pytest.mark.parametrize("scale", [0.9, 1.1])
+def test_mass_scale_scales_the_upper_body_only_and_is_undone(ab, scale):
+    from atlas_balance.atlas.robustness import perturb_upper_body, upper_body
+
+    m = ab.am.model
+    bodies = upper_body(ab)
+    mass0, inertia0 = m.body_mass.copy(), m.body_inertia.copy()
+    others = np.setdiff1d(np.arange(m.nbody), bodies)
+    with perturb_upper_body(ab, mass_scale=scale):
+        assert m.body_mass[bodies].sum() == pytest.approx(scale * mass0[bodies].sum(), rel=1e-12)
+        np.testing.assert_allclose(m.body_inertia[bodies], scale * inertia0[bodies], rtol=1e-12)
+        np.testing.assert_array_equal(m.body_mass[others], mass0[others])
+    np.testing.assert_array_equal(m.body_mass, mass0)
+    np.testing.assert_array_equal(m.body_inertia, inertia0)
+
+
+@pytest.mark.parametrize("scale", [0.9, 1.1])
+def test_com_height_scale_scales_the_height_above_the_waist_axis(ab, scale):
+    from atlas_balance.atlas.robustness import perturb_upper_body, upper_body
+
+    bodies = upper_body(ab)
+    com0, z_axis = _upper_com(ab, bodies)
+    with perturb_upper_body(ab, com_height_scale=scale):
+        com1, z_axis1 = _upper_com(ab, bodies)
+    assert z_axis1 == pytest.approx(z_axis, abs=1e-12)
+    assert (com1[2] - z_axis) == pytest.approx(scale * (com0[2] - z_axis), rel=1e-9)
+    np.testing.assert_allclose(com1[:2], com0[:2], atol=1e-12)  # a vertical move only
+    np.testing.assert_allclose(_upper_com(ab, bodies)[0], com0, atol=1e-15)  # undone
+
+
+def test_the_nominal_model_comes_back_after_an_error(ab):
+    from atlas_balance.atlas.robustness import perturb_upper_body
+
+    m = ab.am.model
+    ipos0 = m.body_ipos.copy()
+    with pytest.raises(RuntimeError):
+        with perturb_upper_body(ab, 1.1, 1.1):
+            raise RuntimeError("boom")
+    np.testing.assert_array_equal(m.body_ipos, ipos0)
+
+
+def test_sensor_errors_enter_the_measurement_only(ab):
+    plain = ab.run("limit-aware", lean=0.005, duration=0.4, lean_source="imu")
+    zero = ab.run("limit-aware", lean=0.005, duration=0.4, lean_source="imu", lean_bias=0.0, lean_noise=0.0)
+    np.testing.assert_array_equal(plain.q, zero.q)
+    a = ab.run("limit-aware", lean=0.005, duration=0.4, lean_source="imu", lean_noise=1e-3, seed=3)
+    b = ab.run("limit-aware", lean=0.005, duration=0.4, lean_source="imu", lean_noise=1e-3, seed=3)
+    c = ab.run("limit-aware", lean=0.005, duration=0.4, lean_source="imu", lean_noise=1e-3, seed=4)
+    np.testing.assert_array_equal(a.q, b.q)  # one seeded stream
+    assert not np.array_equal(a.q, c.q) and not np.array_equal(a.q, plain.q)
+    # the initial state is the plant's, whatever the sensor says
+    assert a.q[0, 0] == plain.q[0, 0]
+
+
+@pytest.mark.slow
+def test_a_positive_lean_bias_is_held_at_a_positive_lean(ab):
+    """Sign of the bias (docs/conventions.md: + lean to the robot's left): the controller drives
+    the *measured* lean (true + bias) toward its rest, so it rests with the true lean and the
+    waist on the side that holds it, not upright; the faster the robot's waist-per-lean ratio,
+    the larger that lean (docs/limit-aware.md)."""
+    r = ab.run("sliding-pd", lean=0.0, duration=6.0, lean_source="imu", lean_bias=2e-3,
+               angle_tol=0.05, waist_tol=0.4)
+    nominal = ab.run("sliding-pd", lean=0.0, duration=6.0, lean_source="imu", angle_tol=0.05, waist_tol=0.4)
+    assert r.status == nominal.status == "balanced"
+    # at rest: the bias moves the lean by many times itself, and the waist the other way
+    assert r.q[-1, 0] - nominal.q[-1, 0] > 5 * 2e-3
+    assert r.q[-1, 1] - nominal.q[-1, 1] < -0.05
+
+
+@pytest.mark.parametrize("kw, word", [
+    ({"lean_noise": -1e-3}, "lean_noise"),
+    ({"lean_rate_noise": float("nan")}, "lean_rate_noise"),
+    ({"lean_bias": float("inf")}, "lean_bias"),
+])
+def test_bad_sensor_errors_are_refused(ab, kw, word):
+    with pytest.raises(InputError, match=word):
+        ab.run("limit-aware", lean=0.005, duration=0.1, **kw)
+
+
+def test_bad_cases_are_refused_before_any_run(ab):
+    from atlas_balance.atlas.robustness import RobustnessCase, atlas_robustness
+
+    with pytest.raises(InputError, match="mass_scale"):
+        atlas_robustness(ab, "limit-aware", cases=[RobustnessCase("x", mass_scale=3.0)])
+    with pytest.raises(InputError, match="no robustness case"):
+        atlas_robustness(ab, "limit-aware", cases=[])
+    with pytest.raises(InputError, match="iterations"):
+        atlas_robustness(ab, "limit-aware", iterations=0)
+
+
+@pytest.mark.slow
+def test_robustness_bisects_each_side(ab):
+    from atlas_balance.atlas.robustness import RobustnessCase, atlas_robustness
+
+    said = []
+    r = atlas_robustness(ab, "limit-aware", cases=[RobustnessCase("nominal")], hi=0.012, iterations=2,
+                         duration=4.0, progress=said.append)
+    row = r.row("nominal")
+    # 6 and 9 mrad are both inside limit-aware's 3D range (about 13 mrad): the bisection keeps 9 mrad
+    assert row["left"] == pytest.approx(0.009) and row["right"] == pytest.approx(0.009)
+    assert r.resolution == pytest.approx(0.003)
+    assert len(said) == 4 and "toward the right" in said[-1]
+    assert r.to_json()["cases"][0]["name"] == "nominal"
