@@ -88,8 +88,9 @@ class Stroke:
         (the first from ``q2_start``) to side * a_i * q2_max in t_i seconds with constant
         acceleration for the first half and the opposite for the second (a bang-bang move, zero
         rate at both ends, peak acceleration 4 delta / t_i^2), so it stays between its end points,
-        within +-q2_max; (nan, nan) after the hand-over."""
+        within +-q2_max; (nan, nan) from the hand-over on (t >= t1 + t2 + t3)."""
         start = min(max(float(q2_start), -q2_max), q2_max) if math.isfinite(q2_start) else 0.0
+        t = max(float(t), 0.0)  # before the start: the start
         t_begin = 0.0
         for a, d in ((self.a1, self.t1), (self.a2, self.t2), (self.a3, self.t3)):
             target = min(max(side * a * q2_max, -q2_max), q2_max)
@@ -205,9 +206,11 @@ class LeanSearch:
     wall_time: float
 
     def to_json(self) -> dict:
+        from ..output import json_clean
+
         d = asdict(self)
         d["best_stroke"] = self.best_stroke.to_json()
-        return d
+        return json_clean(d)
 
 
 @dataclass
@@ -226,12 +229,14 @@ class Limit3DResult:
     budget: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
-        return {"side": self.side, "lower_bound": self.lower_bound, "ceiling": self.ceiling,
+        from ..output import json_clean
+
+        return json_clean({"side": self.side, "lower_bound": self.lower_bound, "ceiling": self.ceiling,
                 "estimate": self.estimate, "resolution": self.resolution, "duration": self.duration,
                 "evaluations": self.evaluations, "cpu_time": self.cpu_time, "wall_time": self.wall_time,
                 "fraction_of_ceiling": self.estimate / self.ceiling,
                 "best_stroke": self.best_stroke.to_json() if self.best_stroke else None,
-                "budget": self.budget, "leans": [s.to_json() for s in self.leans]}
+                "budget": self.budget, "leans": [s.to_json() for s in self.leans]})
 
 
 #: the first candidate of every lean's first run: a stroke to the stop toward the fall, held,
