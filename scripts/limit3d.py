@@ -28,13 +28,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--figure-prefix", default=None, help="figures PREFIX_<side>.png (default: beside --out)")
     p.add_argument("--sides", default="left,right", help="left, right or both (default)")
     p.add_argument("--iterations", type=int, default=4, help="bisection halvings per side")
-    p.add_argument("--evaluations", type=int, default=500, help="CMA-ES evaluations per lean (all runs)")
-    p.add_argument("--restarts", type=int, default=3, help="restarts after the first CMA-ES run per lean")
+    p.add_argument("--evaluations", type=int, default=None, help="CMA-ES evaluations per lean (all runs)")
+    p.add_argument("--restarts", type=int, default=None, help="restarts after the first CMA-ES run per lean")
     p.add_argument("--duration", type=float, default=3.5, help="simulated seconds of each candidate")
     p.add_argument("--replay", type=float, default=6.0, help="simulated seconds of the replays")
     p.add_argument("--ceiling", type=float, default=None, help="upper bound [rad] (default: the acrobot's limit)")
     p.add_argument("--lower-iterations", type=int, default=7, help="bisection halvings of limit-aware's own limit")
     p.add_argument("--seed", type=int, default=1)
+    p.add_argument("--refine-from", default=None, help="a JSON this script wrote: instead of the bisection, search "
+                   "each side's smallest unrecovered lean again with --evaluations (default 1500 here) and "
+                   "--restarts (default 5 here), the first run from that side's best stroke")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -42,6 +45,11 @@ def build_parser() -> argparse.ArgumentParser:
 def check(args):
     from atlas_balance.atlas.limit3d import ACROBOT_LIMIT, Limit3DError
     from atlas_balance.output import check_output_path
+
+    if args.evaluations is None:
+        args.evaluations = 1500 if args.refine_from else 500
+    if args.restarts is None:
+        args.restarts = 5 if args.refine_from else 3
 
     sides = [s.strip() for s in args.sides.split(",") if s.strip()]
     for s in sides:
@@ -65,13 +73,50 @@ def check(args):
     if not Path(args.urdf).is_file():
         raise Limit3DError(f"--urdf {args.urdf!r} is not a file")
     out = check_output_path(args.out, "--out")
+    if args.refine_from:
+        import json
+
+        try:
+            prev = json.loads(Path(args.refine_from).read_text())
+            prev_sides = prev["sides"]
+            for s in sides:
+                prev_sides[s]["leans"]
+        except (OSError, ValueError, KeyError, TypeError) as exc:
+            raise Limit3DError(f"--refine-from {args.refine_from!r} is not this script's JSON with "
+                               f"the sides {', '.join(sides)} ({type(exc).__name__}: {exc})") from None
+        args.previous = prev
     prefix = args.figure_prefix or str(Path(args.out).with_suffix(""))
     figs = {s: check_output_path(f"{prefix}_{s}.png", "--figure-prefix") for s in sides}
     return sides, ceiling, out, figs
 
 
+def run_refine(args, sides, out) -> int:
+    from atlas_balance.atlas.limit3d import refine
+    from atlas_balance.atlas.sim import AtlasBalance
+    from atlas_balance.output import save_json
+
+    c0, w0 = time.process_time(), time.perf_counter()
+    ab = AtlasBalance(args.urdf)
+    res = {"refined_from": str(args.refine_from), "evaluations": args.evaluations, "restarts": args.restarts,
+           "sides": {}}
+    for side in sides:
+        res["sides"][side] = refine(ab, args.previous["sides"][side], args.evaluations, args.restarts,
+                                    duration=args.duration, seed=args.seed + 100, quiet=args.quiet)
+        r = res["sides"][side]
+        if not args.quiet:
+            print(f"{side}: lean {r['lean']:+.5f} {'recovered' if r['search']['feasible'] else 'not recovered'} "
+                  f"after {r['search']['evaluations']} evaluations: estimate {r['estimate']:.5f}",
+                  file=sys.stderr, flush=True)
+    res["cpu_time"] = time.process_time() - c0
+    res["wall_time"] = time.perf_counter() - w0
+    save_json(out, res)
+    return 0
+
+
 def run(args) -> int:
     sides, ceiling, out, figs = check(args)
+    if args.refine_from:
+        return run_refine(args, sides, out)
     try:
         import cma  # noqa: F401
     except ImportError:

@@ -298,7 +298,9 @@ def search_lean(ab, lean: float, evaluations: int = 500, restarts: int = 3, dura
             feasible = True
             break
     rng = np.random.default_rng(seed)
-    for r in range(runs if not feasible else 0):
+    for r in range(runs):
+        if feasible:
+            break
         start = encode(x0 or NOMINAL) if r == 0 else rng.uniform(0.0, 1.0, 6)
         opts = {"bounds": [0.0, 1.0], "seed": seed + 1000 * r, "verbose": -9, "maxfevals": per_run[r],
                 "tolfun": 1e-9, "tolx": 1e-6}
@@ -399,3 +401,22 @@ def replay(ab, stroke: Stroke, lean: float, duration: float = 6.0):
     ctrl = stroke_controller(ab, stroke, 1.0 if lean > 0 else -1.0)
     res = ab.run(ctrl, lean=lean, duration=duration)
     return res, ctrl.handed_over_at
+
+
+def refine(ab, result: dict, evaluations: int = 1500, restarts: int = 5, sigma0: float = 0.1,
+           duration: float = 3.5, seed: int = 101, quiet: bool = False) -> dict:
+    """A second, larger search at the smallest lean one side's bisection did not recover
+    (``result``: a :meth:`Limit3DResult.to_json`), its first run started near the best stroke
+    found at the estimate (step size ``sigma0``), the others from random strokes: does more
+    budget move the estimate? Returns the search (to_json) and the estimate it implies."""
+    infeasible = [s for s in result["leans"] if not s["feasible"]]
+    if not infeasible:
+        raise Limit3DError(f"{result['side']}: every lean of the bisection was recovered: nothing to refine")
+    lean = min((s["lean"] for s in infeasible), key=abs)
+    bs = result.get("best_stroke")
+    x0 = Stroke(**{k: bs[k] for k in PARAM_NAMES}) if bs and bs["handover_time"] > 0 else NOMINAL
+    _say(f"{result['side']}: refining lean {lean:+.5f} with {evaluations} evaluations, {restarts} restarts", quiet)
+    s = search_lean(ab, lean, evaluations, restarts, duration, sigma0, seed, x0=x0, quiet=quiet)
+    est = abs(lean) if s.feasible else result["estimate"]
+    return {"side": result["side"], "lean": lean, "started_from": x0.to_json(), "sigma0": sigma0,
+            "search": s.to_json(), "estimate": est, "estimate_before": result["estimate"]}
