@@ -202,3 +202,33 @@ def test_bad_arguments(ab):
         L.physical_limit_3d(ab, "left", 0.03, 0.02)
     with pytest.raises(L.Limit3DError):
         L.search_lean(ab, 0.0)
+
+
+# ---- the script's input checks (before any run) --------------------------------------------
+
+def _script():
+    import importlib.util
+    from pathlib import Path
+
+    p = Path(__file__).resolve().parents[1] / "scripts" / "limit3d.py"
+    spec = importlib.util.spec_from_file_location("limit3d_script", p)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("extra, word", [
+    (["--sides", "up"], "'up'"),
+    (["--evaluations", "0"], "--evaluations 0"),
+    (["--duration", "nan"], "--duration nan"),
+    (["--ceiling", "0.5"], "--ceiling 0.5"),
+    (["--refine-from", "/nonexistent.json"], "--refine-from"),
+])
+def test_script_refuses_bad_input_in_one_line(tmp_path, capsys, extra, word):
+    urdf = tmp_path / "robot.urdf"
+    urdf.write_text("<robot name='x'/>")
+    out = tmp_path / "r.json"
+    rc = _script().main(["--urdf", str(urdf), "--out", str(out), *extra])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and word in err[0]
+    assert not out.exists() and not list(tmp_path.glob("*.png"))
