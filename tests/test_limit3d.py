@@ -232,3 +232,52 @@ def test_script_refuses_bad_input_in_one_line(tmp_path, capsys, extra, word):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and word in err[0]
     assert not out.exists() and not list(tmp_path.glob("*.png"))
+
+
+# ---- the search on a plant whose limit is known ----------------------------------------------
+
+class _KnownLimit:
+    """A stand-in for AtlasBalance whose run balances iff |lean| <= 0.012 + 0.004 a1 min(t1 / 0.1, 1)
+    (so the limit over all strokes is 0.016 rad, reached only with a1 = 1, t1 >= 0.1 s), and
+    otherwise falls the sooner the further the lean is beyond what the stroke allows."""
+
+    limits = {"q2_max": Q2_MAX}
+    control_dt = 0.001
+
+    def __init__(self):
+        self.runs = 0
+
+    def controller(self, name):
+        return _Recorder(), {"kp": 1000.0, "kv": 50.0}
+
+    def run(self, ctrl, lean, duration):
+        self.runs += 1
+        s = ctrl.stroke
+        margin = 0.012 + 0.004 * s.a1 * min(s.t1 / 0.1, 1.0) - abs(lean)
+        if margin >= 0:
+            return _fake("balanced", duration, settle=1.0)
+        return _fake("fell", duration * math.exp(-300.0 * -margin))
+
+
+def test_search_finds_the_known_limit_and_spends_the_budget_only_where_infeasible():
+    fake = _KnownLimit()
+    r = L.physical_limit_3d(fake, "left", 0.012, 0.0195, iterations=3, evaluations=120, restarts=3, quiet=True)
+    # mids: 0.01575 (needs a1 min(t1/0.1, 1) >= 0.9375: found), 0.017625 and 0.0166875 (beyond 0.016)
+    assert [round(s.lean, 7) for s in r.leans] == [0.01575, 0.017625, 0.0166875]
+    assert [s.feasible for s in r.leans] == [True, False, False]
+    assert r.estimate == pytest.approx(0.01575) and r.resolution == pytest.approx(0.0075 / 8)
+    for s in r.leans[1:]:  # infeasible: the whole budget (and the no-stroke candidate), 1 + 3 runs
+        assert s.evaluations == 121 and len(s.restart_best) == 4 and sum(s.restart_evaluations) == 120
+        assert all(np.all(np.diff(h) <= 0) for h in s.restart_history)  # best-so-far never rises
+    best = r.best_stroke
+    assert best.a1 * min(best.t1 / 0.1, 1.0) >= 0.9375  # the stroke that balances 0.01575
+    assert fake.runs == r.evaluations
+    json.dumps(r.to_json(), allow_nan=False)
+
+
+def test_refine_starts_from_the_best_stroke_at_the_first_unrecovered_lean():
+    fake = _KnownLimit()
+    r = L.physical_limit_3d(fake, "right", 0.012, 0.0195, iterations=2, evaluations=30, restarts=0, quiet=True)
+    out = L.refine(fake, r.to_json(), evaluations=200, restarts=1, quiet=True)
+    assert out["lean"] == pytest.approx(-0.017625) and not out["search"]["feasible"]
+    assert out["estimate"] == out["estimate_before"] == pytest.approx(r.estimate)

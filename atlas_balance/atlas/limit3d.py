@@ -407,14 +407,20 @@ def refine(ab, result: dict, evaluations: int = 1500, restarts: int = 5, sigma0:
            duration: float = 3.5, seed: int = 101, quiet: bool = False) -> dict:
     """A second, larger search at the smallest lean one side's bisection did not recover
     (``result``: a :meth:`Limit3DResult.to_json`), its first run started near the best stroke
-    found at the estimate (step size ``sigma0``), the others from random strokes: does more
+    found at the estimate (or, when no stroke balanced, the best candidate of any lean; step size
+    ``sigma0``), the others from random strokes: does more
     budget move the estimate? Returns the search (to_json) and the estimate it implies."""
     infeasible = [s for s in result["leans"] if not s["feasible"]]
     if not infeasible:
         raise Limit3DError(f"{result['side']}: every lean of the bisection was recovered: nothing to refine")
     lean = min((s["lean"] for s in infeasible), key=abs)
+    # start from the best stroke that balanced (at the estimate), else from the best candidate
+    # of any lean of this side that was a stroke at all
     bs = result.get("best_stroke")
-    x0 = Stroke(**{k: bs[k] for k in PARAM_NAMES}) if bs and bs["handover_time"] > 0 else NOMINAL
+    if not (bs and bs["handover_time"] > 0):
+        tried = [s for s in result["leans"] if s["best_stroke"]["handover_time"] > 0 and s["best_objective"] is not None]
+        bs = min(tried, key=lambda s: s["best_objective"])["best_stroke"] if tried else None
+    x0 = Stroke(**{k: bs[k] for k in PARAM_NAMES}) if bs else NOMINAL
     _say(f"{result['side']}: refining lean {lean:+.5f} with {evaluations} evaluations, {restarts} restarts", quiet)
     s = search_lean(ab, lean, evaluations, restarts, duration, sigma0, seed, x0=x0, quiet=quiet)
     est = abs(lean) if s.feasible else result["estimate"]
