@@ -41,6 +41,17 @@ def test_setpoints_stay_in_range_and_finite_for_any_parameters(x, side, q2_start
         else:
             assert math.isnan(q) and math.isnan(qd)  # after the stroke: none (the hand-over)
     assert s.setpoint(-1.0, side, Q2_MAX, q2_start) == s.setpoint(0.0, side, Q2_MAX, q2_start)
+    # and as commands of the controller, whatever it measures, until the hand-over
+    rec = _Recorder()
+    c = L.StrokeController(s, side, Q2_MAX, 1000.0, 50.0, rec)
+    c.reset(0.0, (0.01, q2_start), (math.nan, 0.0), 0.001)
+    for t in sorted(ts):
+        cmd = c(t, (math.nan, q2_start), (math.inf, -math.inf))
+        if t < s.handover_time - 0.0005:
+            assert all(math.isfinite(v) for v in cmd[:5]) and abs(cmd.q2_ref) <= Q2_MAX
+            assert (cmd.tau_ff, cmd.kp, cmd.kv) == (0.0, 1000.0, 50.0)
+        else:
+            assert cmd.tau_ff == 1.0 and len(rec.resets) == 1  # handed over, once
 
 
 @settings(max_examples=40, deadline=None)

@@ -111,8 +111,9 @@ class Stroke:
 
 
 class StrokeController:
-    """The stroke through the PD servo (tau_ff 0, q2_ref the stroke's set-point, q2d_ref 0,
-    the servo gains ``kp``, ``kv``), then limit-aware from the hand-over on, reset there with
+    """The stroke through the PD servo (tau_ff 0, q2_ref and q2d_ref the stroke's set-point
+    and its rate, the servo gains ``kp``, ``kv``; the command does not depend on the measured
+    state, so it is finite whatever is measured), then limit-aware from the hand-over on, reset there with
     the measured state (a stroke of zero duration hands over at t = 0: limit-aware's run)."""
 
     name = "stroke+limit-aware"
