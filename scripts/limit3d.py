@@ -37,7 +37,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=1)
     p.add_argument("--refine-from", default=None, help="a JSON this script wrote: instead of the bisection, search "
                    "each side's smallest unrecovered lean again with --evaluations (default 1500 here) and "
-                   "--restarts (default 5 here), the first run from that side's best stroke")
+                   "--restarts (default 5 here), the first run from that side's best stroke; a side "
+                   "recovered there gets its stroke replayed and its figure redrawn")
     p.add_argument("--quiet", action="store_true")
     return p
 
@@ -90,10 +91,12 @@ def check(args):
     return sides, ceiling, out, figs
 
 
-def run_refine(args, sides, out) -> int:
-    from atlas_balance.atlas.limit3d import refine
+def run_refine(args, sides, out, figs) -> int:
+    from atlas_balance.atlas.limit3d import PARAM_NAMES, Stroke, refine, replay
     from atlas_balance.atlas.sim import AtlasBalance
-    from atlas_balance.output import save_json
+    from atlas_balance.output import atomic_path, save_json
+    from atlas_balance.plotting import close_figure
+    from atlas_balance.plotting.limit3d_plots import plot_stroke_runs
 
     c0, w0 = time.process_time(), time.perf_counter()
     ab = AtlasBalance(args.urdf)
@@ -103,6 +106,21 @@ def run_refine(args, sides, out) -> int:
         res["sides"][side] = refine(ab, args.previous["sides"][side], args.evaluations, args.restarts,
                                     duration=args.duration, seed=args.seed + 100, quiet=args.quiet)
         r = res["sides"][side]
+        if r["search"]["feasible"]:  # the new estimate's stroke replayed, beside limit-aware at its own limit
+            bs = r["search"]["best_stroke"]
+            rep, t_h = replay(ab, Stroke(**{k: bs[k] for k in PARAM_NAMES}), r["lean"], args.replay)
+            la_lean = math.copysign(args.previous["sides"][side]["limit_aware"]["lean"], r["lean"])
+            la_run = ab.run("limit-aware", lean=la_lean, duration=args.replay)
+            r["replay"] = {"duration": args.replay, "lean": r["lean"], "status": rep.status,
+                           "settle_time": rep.settle_time, "summary": rep.summary()}
+            r["limit_aware_fraction"] = abs(la_lean) / r["estimate"]
+            with atomic_path(figs[side]) as tmp:
+                fig = plot_stroke_runs({"best stroke (refined)": (rep, t_h), "limit-aware": (la_run, math.nan)},
+                                       ab.limits["q2_max"], ab.am.waist_effort, title=(
+                                           f"3D Atlas, {side}: best stroke at the refined 3D estimate vs "
+                                           f"limit-aware at its own limit"))
+                fig.savefig(tmp, dpi=110, format="png")
+                close_figure(fig)
         if not args.quiet:
             print(f"{side}: lean {r['lean']:+.5f} {'recovered' if r['search']['feasible'] else 'not recovered'} "
                   f"after {r['search']['evaluations']} evaluations: estimate {r['estimate']:.5f}",
@@ -116,7 +134,7 @@ def run_refine(args, sides, out) -> int:
 def run(args) -> int:
     sides, ceiling, out, figs = check(args)
     if args.refine_from:
-        return run_refine(args, sides, out)
+        return run_refine(args, sides, out, figs)
     try:
         import cma  # noqa: F401
     except ImportError:
