@@ -409,8 +409,36 @@ def measure_atlas_3d_extras() -> dict:
     return out
 
 
+LIMIT3D_RECORDS = (REPO / "docs" / "limit3d.json", REPO / "docs" / "limit3d_refine.json")
+
+
+def measure_limit3d() -> dict:
+    """The 3D physical limit (docs/limit-aware.md): read from the records the search writes
+    (``scripts/limit3d.py --out docs/limit3d.json``, then ``--refine-from docs/limit3d.json
+    --out docs/limit3d_refine.json``; about 30 CPU-min on one core, so the numbers come from the
+    records rather than a rerun here): per side limit-aware's own 3D limit, the estimate (the
+    larger of the bisection's and the refinement's), the fraction and the ratio to the acrobot."""
+    import json
+
+    bis, ref = (json.loads(p.read_text()) for p in LIMIT3D_RECORDS)
+    src = "scripts/limit3d.py (records docs/limit3d.json, docs/limit3d_refine.json)"
+    out = {}
+    for side in ("left", "right"):
+        b = bis["sides"][side]
+        own = b["lower_bound"]
+        est = max(b["estimate"], ref["sides"].get(side, {}).get("estimate", 0.0))
+        out[f"l3d.{side}.limit_aware"] = _entry(own, ".5f", src)
+        out[f"l3d.{side}.estimate"] = _entry(est, ".5f", src)
+        out[f"l3d.{side}.fraction"] = _entry(100.0 * own / est, ".1f", src + " (%)")
+        out[f"l3d.{side}.of_acrobot"] = _entry(100.0 * est / bis["ceiling"], ".1f", src + " (%)")
+        out[f"l3d.{side}.evaluations"] = _entry(b["evaluations"], "d", src)
+    out["l3d.resolution"] = _entry(1e3 * bis["sides"]["left"]["resolution"], ".2f", src + " (mrad)")
+    out["l3d.ceiling"] = _entry(bis["ceiling"], ".5f", src)
+    return out
+
+
 FAST = (measure_note, measure_capture, measure_gains, measure_gains_atlas, measure_roa, measure_identify,
-        measure_atlas_model)
+        measure_atlas_model, measure_limit3d)
 
 
 # ------------------------------------------------------------------ slow measurements
