@@ -20,9 +20,15 @@ import pytest
 from atlas_balance import AcrobotParams
 
 def pytest_sessionstart(session):
-    from atlas_balance.simulation.warmup import compile_kernels
+    from atlas_balance.simulation.warmup import compile_kernels, installed_elsewhere
 
+    # command line tests run the *installed* package (their cwd is a temporary folder): when that
+    # is another copy than the one imported here (pip install . beside the checkout), its caches
+    # are other files, compiled at the same time in a second process
+    other = installed_elsewhere()
     compile_kernels()
+    if other is not None:
+        other.wait()
 
 
 REPO = Path(__file__).resolve().parents[1]

@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-__all__ = ["compile_kernels"]
+__all__ = ["compile_kernels", "installed_elsewhere"]
 
 
 class _Passive:
@@ -59,3 +59,26 @@ def compile_kernels() -> float:
     rule.finish()
     guard_command(plant_vector(p), np.zeros(N_CMD), np.zeros(N_CMD))
     return time.perf_counter() - t0
+
+
+def installed_elsewhere():
+    """When ``python`` run outside this checkout imports another copy of the package than this
+    process did (a non-editable install beside a checkout), start compiling that copy's kernels in
+    a subprocess and return it (``wait()`` for it); else None. Its numba caches are other files."""
+    import subprocess
+    import sys
+    import tempfile
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parents[1]
+    with tempfile.TemporaryDirectory() as cwd:
+        found = subprocess.run([sys.executable, "-c", "import atlas_balance, sys; print(atlas_balance.__file__)"],
+                               cwd=cwd, capture_output=True, text=True)
+        if found.returncode != 0 or not found.stdout.strip():
+            return None
+        other = Path(found.stdout.strip().splitlines()[-1]).resolve().parent
+        if other == here:
+            return None
+        return subprocess.Popen([sys.executable, "-c", "from atlas_balance.simulation.warmup import compile_kernels; "
+                                 "compile_kernels()"], cwd=tempfile.gettempdir(),
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
