@@ -18,13 +18,13 @@ def ab(atlas_urdf, atlas_robot, mujoco):
 
 
 def _upper_com(ab, bodies):
-    from atlas_balance.atlas.robustness import _balanced_data, _waist_joint
+    from atlas_balance.atlas.robustness import _balanced_data
 
     d = _balanced_data(ab)
     m = ab.am.model
     w = m.body_mass[bodies]
     com = (d.xipos[bodies] * w[:, None]).sum(0) / w.sum()
-    return com, float(d.xanchor[_waist_joint(ab), 2])
+    return com, float(d.xanchor[ab.am.ids["waist_jnt"], 2])
 
 
 def test_the_upper_body_is_the_identifications_link_2(ab):

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..controllers.base import Command
 from ..errors import InputError
+from .sim import largest_recovered
 
 #: the identified Atlas v5 acrobot's physical limit [rad] (docs/physical-limit.md, analysis/limit/)
 ACROBOT_LIMIT = 0.01964
@@ -387,14 +388,9 @@ def limit_aware_limit(ab, side: str, hi: float = ACROBOT_LIMIT, iterations: int 
     if side not in ("left", "right"):
         raise Limit3DError(f"side={side!r} must be 'left' or 'right'")
     sgn = 1.0 if side == "left" else -1.0
-    lo_v, hi_v = 0.0, float(hi)
-    for _ in range(iterations):
-        mid = 0.5 * (lo_v + hi_v)
-        if ab.run("limit-aware", lean=sgn * mid, duration=duration).status == "balanced":
-            lo_v = mid
-        else:
-            hi_v = mid
-    return {"side": side, "lean": lo_v, "resolution": hi / 2 ** iterations, "duration": duration}
+    lean = largest_recovered(
+        lambda mag: ab.run("limit-aware", lean=sgn * mag, duration=duration).status == "balanced", float(hi), iterations)
+    return {"side": side, "lean": lean, "resolution": hi / 2 ** iterations, "duration": duration}
 
 
 def replay(ab, stroke: Stroke, lean: float, duration: float = 6.0):

@@ -187,7 +187,7 @@ def build_model(urdf: str | Path | RobotModel, stance: str = "right", posture="z
     ankle_j, waist_j = jid(names["ankle"]), jid(WAIST_JOINT)
     talus = robot.joints[names["ankle"]].parent
     am.ids = {
-        "ankle_jnt": ankle_j, "ankle_qpos": int(model.jnt_qposadr[ankle_j]), "ankle_dof": int(model.jnt_dofadr[ankle_j]),
+        "ankle_jnt": ankle_j, "waist_jnt": waist_j, "ankle_qpos": int(model.jnt_qposadr[ankle_j]), "ankle_dof": int(model.jnt_dofadr[ankle_j]),
         "waist_qpos": int(model.jnt_qposadr[waist_j]), "waist_dof": int(model.jnt_dofadr[waist_j]),
         "ankle_act": aid(f"act_{names['ankle']}"), "waist_act": aid(f"act_{WAIST_JOINT}"),
         "talus": bid(talus), "foot": bid(names["foot"]), "swing_foot": bid(names["swing_foot"]),

@@ -34,6 +34,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from .sim import largest_recovered
 
 __all__ = ["RobustnessCase", "DEFAULT_CASES", "upper_body", "perturb_upper_body", "atlas_robustness",
            "AtlasRobustness"]
@@ -119,7 +120,7 @@ def perturb_upper_body(ab, mass_scale: float = 1.0, com_height_scale: float = 1.
     try:
         if com_height_scale != 1.0:
             d = _balanced_data(ab)
-            z_axis = float(d.xanchor[_waist_joint(ab), 2])  # height of the back_bkx axis
+            z_axis = float(d.xanchor[ab.am.ids["waist_jnt"], 2])  # height of the back_bkx axis
             for b in bodies:
                 dz = (com_height_scale - 1.0) * (float(d.xipos[b, 2]) - z_axis)
                 R = d.xmat[b].reshape(3, 3)
@@ -131,14 +132,6 @@ def perturb_upper_body(ab, mass_scale: float = 1.0, com_height_scale: float = 1.
         yield bodies
     finally:
         m.body_mass[:], m.body_inertia[:], m.body_ipos[:] = saved
-
-
-def _waist_joint(ab) -> int:
-    from .model import import_mujoco
-    from ..identification.reduce import WAIST_JOINT
-
-    mujoco = import_mujoco()
-    return mujoco.mj_name2id(ab.am.model, mujoco.mjtObj.mjOBJ_JOINT, WAIST_JOINT)
 
 
 @dataclass
@@ -203,17 +196,15 @@ def atlas_robustness(ab, controller="limit-aware", cases=DEFAULT_CASES, hi: floa
         row["key"] = case.key or case.name
         with perturb_upper_body(ab, case.mass_scale, case.com_height_scale):
             for side, sgn in (("left", 1.0), ("right", -1.0)):
-                lo_v, hi_v = 0.0, hi
-                for _ in range(iterations):
-                    mid = 0.5 * (lo_v + hi_v)
-                    if _recovers(ab, controller, sgn * mid, case, duration, seeds, gains):
-                        lo_v = mid
-                    else:
-                        hi_v = mid
+                def recovers(mag, sgn=sgn, side=side):
+                    nonlocal done
+                    ok = _recovers(ab, controller, sgn * mag, case, duration, seeds, gains)
                     done += 1
                     if progress is not None:
                         progress(f"{done}/{total} runs: {name}, {case.name}, toward the {side}")
-                row[side] = lo_v
+                    return ok
+
+                row[side] = largest_recovered(recovers, hi, iterations)
         rows.append(row)
     return AtlasRobustness(controller=name, cases=rows, resolution=hi / 2**iterations, duration=duration,
                            seeds=seeds, settings={"hi": hi, "iterations": iterations, "lean_source": "imu",

@@ -30,6 +30,7 @@ from ..errors import InputError
 from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, identify
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..simulation import status as ST
+from ..simulation.warmup import warm_status_and_guard
 from .model import AtlasModel, build_model, import_mujoco, place, talus_reference
 
 STATUSES = ST.STATUS_NAMES
@@ -293,7 +294,7 @@ class AtlasBalance:
         step_into = ctrl.step_into if compiled else None
         plant = plant_vector(self.params, tau_max=am.waist_effort)
         cmdv, last, held, guard = np.zeros(N_CMD), np.zeros(N_CMD), 0, guard_command
-        _warm_up(rule.so, plant)  # compile (first run) or load the kernels before the clock starts
+        warm_status_and_guard(rule.so, plant)  # compile (first run) or load the kernels before the clock starts
         t0 = time.perf_counter()
         c0 = time.process_time()
         k = 0
@@ -404,16 +405,6 @@ def measured_lean(ab: "AtlasBalance", d, lean_source: str) -> tuple[float, float
     return theta - ab.theta0, thd
 
 
-def _warm_up(so, plant) -> None:
-    """Call the status rule and the command guard once on scratch data: their numba compile (or
-    cache load) is not counted in the run's real-time factor."""
-    scratch = ST.StatusTracker(so, 0.0, 0.0)
-    scratch.observe(0.0, 0.0, 0.0, 0.0, 0.0)
-    scratch.after_control(0, 0.0, math.nan)
-    scratch.finish()
-    guard_command(plant, np.zeros(N_CMD), np.zeros(N_CMD))
-
-
 def push_initial_velocity(ab: AtlasBalance, push: float) -> tuple[float, float]:
     """Acrobot (q1_dot, q2_dot) right after a lateral impulse ``push`` [N s] (+ = toward the
     robot's left) at the torso's centre of mass, from the impulse-momentum balance
@@ -451,6 +442,18 @@ def acrobot_prediction(ab: AtlasBalance, controller: str, lean: float = 0.0, pus
             "settle_time": s["settle_time"], "initial_state": [lean, 0.0, qd1, qd2]}
 
 
+def largest_recovered(recovers, hi: float, iterations: int, lo: float = 0.0) -> float:
+    """Bisection of [lo, hi] in ``iterations`` halvings for the largest magnitude with
+    ``recovers(magnitude)`` true, assuming lo recovers (resolution (hi - lo) / 2^iterations)."""
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        if recovers(mid):
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
 def recovery_limits(ab: AtlasBalance, controller: str, kind: str = "lean", duration: float = 6.0,
                     hi: float | None = None, iterations: int = 7, gains: dict | None = None,
                     accept=("balanced",)) -> dict:
@@ -462,19 +465,13 @@ def recovery_limits(ab: AtlasBalance, controller: str, kind: str = "lean", durat
     out = {}
     for side, sgn in (("left", 1.0), ("right", -1.0)):
         for model in ("3d", "acrobot"):
-            lo_v, hi_v = 0.0, hi
-            for _ in range(iterations):
-                mid = 0.5 * (lo_v + hi_v)
-                kw = {kind: sgn * mid}
+            def recovers(mag, model=model, sgn=sgn):
+                kw = {kind: sgn * mag}
                 if model == "3d":
-                    st = ab.run(controller, duration=duration, gains=gains, **kw).status
-                else:
-                    st = acrobot_prediction(ab, controller, duration=duration, gains=gains, **kw)["status"]
-                if st in accept:
-                    lo_v = mid
-                else:
-                    hi_v = mid
-            out[f"{model}_{side}"] = lo_v
+                    return ab.run(controller, duration=duration, gains=gains, **kw).status in accept
+                return acrobot_prediction(ab, controller, duration=duration, gains=gains, **kw)["status"] in accept
+
+            out[f"{model}_{side}"] = largest_recovered(recovers, hi, iterations)
     out["kind"] = kind
     out["unit"] = "rad" if kind == "lean" else "N s"
     out["resolution"] = hi / 2**iterations

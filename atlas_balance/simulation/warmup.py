@@ -20,7 +20,7 @@ import time
 
 import numpy as np
 
-__all__ = ["compile_kernels", "installed_elsewhere"]
+__all__ = ["compile_kernels", "installed_elsewhere", "warm_status_and_guard"]
 
 
 class _Passive:
@@ -38,11 +38,10 @@ class _Passive:
 def compile_kernels() -> float:
     """Compile or load every compiled loop; returns the seconds it took."""
     from ..controllers.registry import make_controller
-    from ..model.kernels import N_CMD, guard_command, plant_vector
+    from ..model.kernels import plant_vector
     from ..model.params import AcrobotParams
     from .batch import simulate_batch
     from .simulate import SimulationOptions, simulate
-    from .status import StatusTracker
 
     t0 = time.perf_counter()
     p = AcrobotParams.seed_example()
@@ -52,13 +51,22 @@ def compile_kernels() -> float:
     simulate(p, _Passive(), x, 0.01)
     simulate_batch(p, law, x[None, :], 0.01)
     simulate_batch(p, law, x[None, :], 0.01, SimulationOptions(angle_noise=1e-6))
-    rule = StatusTracker(SimulationOptions().option_vector(), 0.0, 0.0)
-    rule.observe(0.0, 0.0, 0.0, 0.0, 0.0)
-    rule.after_control(0, 0.0, float("nan"))
-    rule.note_torque(0.0)
-    rule.finish()
-    guard_command(plant_vector(p), np.zeros(N_CMD), np.zeros(N_CMD))
+    warm_status_and_guard(SimulationOptions().option_vector(), plant_vector(p))
     return time.perf_counter() - t0
+
+
+def warm_status_and_guard(so, plant) -> None:
+    """Call the status rule and the command guard once on scratch data, as the loops that call
+    them from Python do (the 3D Atlas loop calls it before its clock starts)."""
+    from ..model.kernels import N_CMD, guard_command
+    from .status import StatusTracker
+
+    scratch = StatusTracker(so, 0.0, 0.0)
+    scratch.observe(0.0, 0.0, 0.0, 0.0, 0.0)
+    scratch.after_control(0, 0.0, float("nan"))
+    scratch.note_torque(0.0)
+    scratch.finish()
+    guard_command(plant, np.zeros(N_CMD), np.zeros(N_CMD))
 
 
 def installed_elsewhere():
