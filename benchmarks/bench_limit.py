@@ -2,12 +2,15 @@
 direction <= 15 s, `compare` with its defaults <= 3 min, on 2 cores).
 
 Each command runs as a subprocess (a fresh process, numba's cache warm: one untimed
-`limit --intervals 10 --fine-time 0 --step 0.02` first loads the kernels), so the figures
-include the NLP builds, as a user pays them. CPU time is the children's user + system time
+`limit --intervals 10 --fine-time 0 --step 0.02` first loads the kernels, and one untimed
+`limit --q2-limit 0.6` compiles the default grids' NLP libraries if they are not in the cache
+yet, docs/physical-limit.md), so the figures include loading the NLPs, as a user pays them
+after the first run on a machine. CPU time is the children's user + system time
 (with --workers N it adds up the worker processes); on a shared machine the wall time
 depends on the other jobs, the CPU time much less. Prints a table; --json for one object.
 
-    python benchmarks/bench_limit.py                      # limit (symmetric, one search) and compare
+    python benchmarks/bench_limit.py                      # limit (symmetric, one search), compare (its
+                                                          # defaults: no limits) and compare --q2-limit 0.6
     python benchmarks/bench_limit.py --only limit --repeats 3
     python benchmarks/bench_limit.py --compare-workers 2 --q2-limit 0.6
 """
@@ -21,7 +24,7 @@ import subprocess
 import sys
 import time
 
-TARGETS = {"limit": 15.0, "limit --no-symmetry": 30.0, "compare": 180.0}
+TARGETS = {"limit": 15.0, "limit --no-symmetry": 30.0, "compare": 180.0, "compare --q2-limit": 180.0}
 
 
 def _children_cpu() -> float:
@@ -50,13 +53,16 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     subprocess.run([sys.executable, "-m", "atlas_balance", "limit", "--intervals", "10", "--fine-time", "0",
                     "--step", "0.02", "--quiet", "--json"], capture_output=True)  # warm numba's cache
+    subprocess.run([sys.executable, "-m", "atlas_balance", "limit", "--q2-limit", args.q2_limit, "--quiet", "--json"],
+                   capture_output=True)  # the compiled NLP libraries of the default grids
     runs = []
     if args.only in (None, "limit"):
         runs.append(("limit", ["limit", "--q2-limit", args.q2_limit, "--json", "--quiet"]))
         runs.append(("limit --no-symmetry", ["limit", "--q2-limit", args.q2_limit, "--no-symmetry", "--json", "--quiet"]))
     if args.only in (None, "compare"):
-        runs.append(("compare", ["compare", "--q2-limit", args.q2_limit, "--workers", args.compare_workers,
-                                 "--json", "--quiet", "--no-plot"]))
+        runs.append(("compare", ["compare", "--workers", args.compare_workers, "--json", "--quiet", "--no-plot"]))
+        runs.append(("compare --q2-limit", ["compare", "--q2-limit", args.q2_limit, "--workers", args.compare_workers,
+                                            "--json", "--quiet", "--no-plot"]))
     rows = []
     for label, cmd in runs:
         best = min((timed(cmd) for _ in range(max(args.repeats, 1))), key=lambda r: r["wall_s"])

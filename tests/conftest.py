@@ -19,6 +19,13 @@ import pytest
 
 from atlas_balance import AcrobotParams
 
+# The physical-limit NLP runs in casadi's virtual machine in the tests (each grid the tests use
+# would otherwise be compiled once per fresh machine, some seconds each, in every CI run);
+# tests/test_limit_compiled.py checks the compiled library against it. Set it to 1 to run the
+# whole suite compiled.
+os.environ.setdefault("ATLAS_BALANCE_NLP_COMPILE", "0")
+
+
 def pytest_sessionstart(session):
     from atlas_balance.simulation.warmup import compile_kernels, installed_elsewhere
 

@@ -186,6 +186,9 @@ def test_nlp_is_built_once_per_problem(seed_params):
     shared = problem._solve(seed_params, np.zeros(4), x0, lim, TINY, False)
     sol = max_recoverable_scale(seed_params, (1.0, 0.0, 0.0, 0.0), Limits(q2_max=0.5, q2d_max=12.0), TINY)
     assert sol.success and shared.success
+    # the model is a parameter of the NLP: another robot's solve shares the problem too
+    other = problem._solve(seed_params.scaled(m2=1.2), np.zeros(4), x0, lim, TINY, False)
+    assert other.success and not np.allclose(other.x, shared.x)
     assert problem._BUILDS["problems"] - b0["problems"] == 1
     # max_iter 300 (feasibility) and 3000, and the warm-started maximisation (problem.WARM_START)
     assert problem._BUILDS["solvers"] - b0["solvers"] == 3
@@ -195,12 +198,12 @@ def test_nlp_is_built_once_per_problem(seed_params):
     np.testing.assert_array_equal(fresh.x, shared.x)
     np.testing.assert_array_equal(fresh.tau, shared.tau)
     for k in range(problem._MAX_PROBLEMS + 1):  # the effort weight is a constant of the problem
-        problem._builder(seed_params, replace(TINY, effort_weight=(k + 2) * 1e-7))
+        problem._builder(replace(TINY, effort_weight=(k + 2) * 1e-7))
     assert len(problem._CACHE) == problem._MAX_PROBLEMS
-    assert problem._problem_key(seed_params, TINY) not in problem._CACHE  # least recently used
+    assert problem._problem_key(TINY) not in problem._CACHE  # least recently used
     for k in range(problem._MAX_SOLVERS + 1):
-        problem._builder(seed_params, replace(TINY, max_iter=100 + k))
-    assert len(problem._CACHE[problem._problem_key(seed_params, TINY)].solvers) == problem._MAX_SOLVERS
+        problem._builder(replace(TINY, max_iter=100 + k))
+    assert len(problem._CACHE[problem._problem_key(TINY)].solvers) == problem._MAX_SOLVERS
 
 
 def test_inside_boundary_star_polygon():

@@ -207,4 +207,5 @@ def _limit_boundary(params, result, args):
         say(f"optimal-control limit along {args.limit_rays} rays (+ refinement), NLP solves: about 10-30 s per ray")
     return limit_boundary_on_slice(params, axes=tuple(result.axes), fixed=result.fixed, limits=limits,
                                    n_rays=args.limit_rays, box=box, refine=4,
-                                   progress=None if say is None else (lambda d, n: say(f"  ray {d}/{n}")))
+                                   progress=None if say is None else (lambda d, n: say(f"  ray {d}/{n}")),
+                                   message=say)

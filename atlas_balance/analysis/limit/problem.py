@@ -8,9 +8,13 @@ above :func:`_builder`; the search for the largest lean is in :mod:`.search`, th
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
+import shutil
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
 
 import numpy as np
 
@@ -262,41 +266,40 @@ def effective_bounds(limits: Limits, settings: LimitSettings, params: AcrobotPar
 # --- dynamics for casadi ------------------------------------------------------------------
 
 
-def casadi_dynamics(params: AcrobotParams):
-    """casadi Function f(x, tau2) -> x_dot for x = (q1, q2, q1_dot, q2_dot): eqs. 1-3 with the
-    errata-1 gravity sign, G1 = d sin q1 + e sin(q1 + q2), G2 = e sin(q1 + q2)."""
-    ca = _casadi()
-    a, b, c, d, e = params.constants
-    x = ca.SX.sym("x", 4)
-    tau = ca.SX.sym("tau")
+def _xdot(ca, k, x, tau):
+    """x_dot of eqs. 1-3 (errata-1 gravity sign) for casadi symbols or numbers: k = (a, b, c,
+    d, e), x = (q1, q2, q1_dot, q2_dot); G1 = d sin q1 + e sin(q1 + q2), G2 = e sin(q1 + q2)."""
+    a, b, c, d, e = (k[i] for i in range(5))
     q1, q2, w1, w2 = x[0], x[1], x[2], x[3]
     c2, s2 = ca.cos(q2), ca.sin(q2)
     m11, m12, det = inertia_terms(a, b, c, c2)
     s12 = e * ca.sin(q1 + q2)
     r1 = c * s2 * (2 * w1 * w2 + w2 * w2) - (d * ca.sin(q1) + s12)
     r2 = tau - c * s2 * w1 * w1 - s12
-    xdot = ca.vertcat(w1, w2, (b * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det)
-    return ca.Function("f", [x, tau], [xdot], ["x", "tau2"], ["xdot"])
+    return ca.vertcat(w1, w2, (b * r1 - m12 * r2) / det, (m11 * r2 - m12 * r1) / det)
 
 
-def _interval_function(params: AcrobotParams, interval: float, substeps: int):
-    """F(x, tau) -> (x_next, X_sub (4, substeps)) : one held-torque interval of ``interval``
-    seconds, ``substeps`` classical RK4 steps."""
+def casadi_dynamics(params: AcrobotParams):
+    """casadi Function f(x, tau2) -> x_dot for x = (q1, q2, q1_dot, q2_dot) of this model
+    (:func:`_xdot` with its constants)."""
     ca = _casadi()
-    f = casadi_dynamics(params)
     x = ca.SX.sym("x", 4)
     tau = ca.SX.sym("tau")
-    h = interval / substeps
-    xs = x
-    subs = []
-    for _ in range(substeps):
-        k1 = f(xs, tau)
-        k2 = f(xs + 0.5 * h * k1, tau)
-        k3 = f(xs + 0.5 * h * k2, tau)
-        k4 = f(xs + h * k3, tau)
-        xs = xs + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-        subs.append(xs)
-    return ca.Function("F", [x, tau], [xs, ca.horzcat(*subs)])
+    return ca.Function("f", [x, tau], [_xdot(ca, ca.DM(params.constants), x, tau)], ["x", "tau2"], ["xdot"])
+
+
+def _step_function(h: float):
+    """F(x, tau, k) -> x_next: one classical RK4 step of h seconds with the torque held, for the
+    model constants k = (a, b, c, d, e) (symbolic, so that one NLP serves every model)."""
+    ca = _casadi()
+    x = ca.SX.sym("x", 4)
+    tau = ca.SX.sym("tau")
+    k = ca.SX.sym("k", 5)
+    k1 = _xdot(ca, k, x, tau)
+    k2 = _xdot(ca, k, x + 0.5 * h * k1, tau)
+    k3 = _xdot(ca, k, x + 0.5 * h * k2, tau)
+    k4 = _xdot(ca, k, x + h * k3, tau)
+    return ca.Function("F", [x, tau, k], [x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)])
 
 
 # --- the optimisation -------------------------------------------------------------------------
@@ -311,7 +314,8 @@ class LimitSolution:
     success: IPOPT converged; return_status: IPOPT's word; iterations; bounds: imposed bounds;
     settings: horizon and tolerances; terminal_error: max |x(T)| of the NLP solution;
     solve_seconds: IPOPT's wall time; extra: how the search got there (``at_s_max``,
-    ``start_scale``, ``maximisation_status``). :meth:`to_json` is the ``solver`` entry of the
+    ``start_scale``, ``maximisation_status``); t_steps (N+1,), x_steps (N+1, 4): the state at
+    every RK4 step node of the lifted NLP (what a warm start on another grid interpolates). :meth:`to_json` is the ``solver`` entry of the
     JSON reports (no trajectories).
     """
 
@@ -328,6 +332,8 @@ class LimitSolution:
     terminal_error: float
     solve_seconds: float = 0.0
     extra: dict = field(default_factory=dict)
+    t_steps: np.ndarray | None = None
+    x_steps: np.ndarray | None = None
 
     def to_json(self) -> dict:
         return {
@@ -358,44 +364,136 @@ def _check_vec(name, v) -> np.ndarray:
     return a
 
 
-# --- the NLP and its cache --------------------------------------------------------------------
+# --- the NLP, its compiled library and its cache ------------------------------------------
 #
-# Building a solver is the expensive part (5-7 s at the default 300 x 5 grid, against 0.5-4 s
-# for a solve): casadi's nlpsol generates the gradient, the constraint Jacobian and the Hessian
-# of the Lagrangian, symbolically, at creation, and its options (the IPOPT iteration limit among
-# them) are fixed then. A search alternates between iteration limits (feasibility solves stop
-# early, the maximisation does not), so the cache is two-level: per problem (what the symbolic
-# NLP depends on, see _problem_key) the NLP and the three derivative functions of its first
-# solver, and per IPOPT option set a solver built around those same functions (about 1 s: no
-# differentiation, the same numbers). Both levels are LRU-bounded: at the default grid a problem
-# with its first solver holds about 0.7 GB and each further solver about 0.1 GB, so
-# _MAX_PROBLEMS problems are kept, each with up to _MAX_SOLVERS solvers.
+# Most of a solve is evaluating the NLP's functions (constraints, their Jacobian, the Hessian of
+# the Lagrangian): in casadi's virtual machine about 70 % of an IPOPT iteration on the default
+# grid. So each grid's NLP (symbolic in the model, see _build_nlp) is generated as C and compiled
+# once per machine into the cache directory (:func:`nlp_cache_dir`), keyed by everything the
+# code depends on (:func:`_library_key`); later processes load the library and skip the symbolic
+# work (the same functions, the same iterations: tested against the virtual machine). Without a
+# C compiler (``$CC``, else ``cc``), or with ATLAS_BALANCE_NLP_COMPILE=0, the same NLP runs in
+# the virtual machine, about 2.5 times slower per iteration. In this process the problems are kept
+# in an LRU cache (_MAX_PROBLEMS), each with its IPOPT solvers by option set (_MAX_SOLVERS): a
+# search alternates between iteration limits (feasibility solves stop early, the maximisation
+# does not) and warm-start options. In the virtual machine the solvers of a problem share the
+# derivative functions of its first one (no second differentiation).
 
-_MAX_PROBLEMS = 2
+_MAX_PROBLEMS = 4
 _MAX_SOLVERS = 4
 _CACHE: OrderedDict = OrderedDict()
-_BUILDS = {"problems": 0, "solvers": 0}  # how often each level was built (tests, profiling)
+_BUILDS = {"problems": 0, "solvers": 0, "compiled": 0}  # how often each was built (tests, profiling)
 # nlpsol options taking a derivative function, and the name of that function in a solver
 _DERIVATIVES = (("grad_f", "nlp_grad_f"), ("jac_g", "nlp_jac_g"), ("hess_lag", "nlp_hess_l"))
+# the functions IPOPT calls, generated into the library next to the NLP itself ("nlp")
+_LIBRARY_FUNCTIONS = ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_grad", "nlp_jac_g", "nlp_hess_l")
+COMPILE_ENV = "ATLAS_BALANCE_NLP_COMPILE"
+CACHE_ENV = "ATLAS_BALANCE_CACHE"
+COMPILE_FLAGS = ("-O1", "-fPIC", "-shared")
+_NO_LIBRARY: set = set()  # keys whose compilation failed in this process (not retried)
 
 
 @dataclass(eq=False)
 class _Problem:
-    """One symbolic NLP: the nlpsol problem dict, the derivative functions of the first solver
-    built for it (shared by the others), and its solvers by IPOPT option set (LRU order)."""
+    """One NLP: the compiled library's path, or the nlpsol problem dict and the derivative
+    functions of its first solver (shared by the others); its solvers by IPOPT option set
+    (LRU order)."""
 
-    nlp: dict
+    library: str | None
+    nlp: dict | None
     derivatives: dict = field(default_factory=dict)
     solvers: OrderedDict = field(default_factory=OrderedDict)
 
 
-def _problem_key(params: AcrobotParams, settings: LimitSettings) -> tuple:
-    """What the symbolic NLP depends on: the model constants, the grid (n_intervals intervals of
-    horizon / n_intervals, substeps RK4 steps each), the effort weight, and the extra IPOPT
-    options (they may change which derivatives IPOPT needs). Bounds, caps, terminal tolerance,
-    states and the objective's kind are solve-time inputs; ipopt_tol and max_iter key the solver."""
-    return (params.constants, float(settings.horizon), settings.segments,
-            float(settings.effort_weight), repr(sorted(_EXTRA_IPOPT.items())))
+def _problem_key(settings: LimitSettings) -> tuple:
+    """What the NLP depends on: the grid (its segments, the horizon), the effort weight, and
+    the extra IPOPT options (they may change which derivatives IPOPT needs). The model, bounds,
+    caps, terminal tolerance, states and the objective's kind are solve-time inputs; ipopt_tol
+    and max_iter key the solver."""
+    return (float(settings.horizon), settings.segments, float(settings.effort_weight),
+            repr(sorted(_EXTRA_IPOPT.items())))
+
+
+def nlp_cache_dir() -> Path:
+    """Where compiled NLP libraries are kept: $ATLAS_BALANCE_CACHE/nlp, else
+    $XDG_CACHE_HOME/atlas-balance/nlp, else ~/.cache/atlas-balance/nlp."""
+    root = os.environ.get(CACHE_ENV)
+    if not root:
+        root = os.path.join(os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache"),
+                            "atlas-balance")
+    return Path(root) / "nlp"
+
+
+def _compiler() -> str | None:
+    """The C compiler for the NLP library, or None (none found, or compilation switched off)."""
+    if os.environ.get(COMPILE_ENV, "1").strip().lower() in ("0", "no", "false", "off"):
+        return None
+    return shutil.which(os.environ.get("CC") or "cc")
+
+
+def _library_key(settings: LimitSettings) -> str:
+    """Hash of everything the generated code depends on: this module's source (the NLP's
+    formulation), casadi's version, the problem key, the compiler flags and the platform."""
+    import platform
+
+    ca = _casadi()
+    h = hashlib.sha256()
+    for part in (Path(__file__).read_bytes(), ca.__version__.encode(), repr(_problem_key(settings)).encode(),
+                 repr(COMPILE_FLAGS).encode(), platform.machine().encode(), platform.system().encode()):
+        h.update(part)
+        h.update(b"\0")
+    return h.hexdigest()[:20]
+
+
+def compiled_library(settings: LimitSettings, progress=None) -> str | None:
+    """Path of the compiled NLP library of this grid, compiling it first if it is not in the
+    cache (``progress(message)`` is told, since that takes some seconds); None when the NLP
+    runs in casadi's virtual machine (no compiler, ATLAS_BALANCE_NLP_COMPILE=0, or the
+    compilation failed: then ``progress`` hears why)."""
+    cc = _compiler()
+    if cc is None:
+        return None
+    key = _library_key(settings)
+    if key in _NO_LIBRARY:
+        return None
+    folder = nlp_cache_dir()
+    path = folder / f"nlp_{key}.so"
+    if path.is_file():
+        return str(path)
+    import subprocess
+    import tempfile
+    import time
+
+    ca = _casadi()
+    t0 = time.perf_counter()
+    if progress is not None:
+        progress(f"compiling the NLP of this grid ({settings.n_total} intervals) with {cc} into {folder} "
+                 "(once per machine and grid)")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        solver = ca.nlpsol("physical_limit", "ipopt", _build_nlp(settings), _solver_options(settings))
+        cg = ca.CodeGenerator("nlp_library", {"with_header": False})
+        cg.add(solver.oracle())
+        for name in _LIBRARY_FUNCTIONS:
+            cg.add(solver.get_function(name))
+        with tempfile.TemporaryDirectory(dir=folder, prefix=".build-") as tmp:
+            src, out = os.path.join(tmp, "nlp.c"), os.path.join(tmp, "nlp.so")
+            with open(src, "w") as fh:
+                fh.write(cg.dump())
+            r = subprocess.run([cc, *COMPILE_FLAGS, src, "-o", out, "-lm"], capture_output=True, text=True)
+            if r.returncode != 0:
+                raise OSError(f"{cc} exited with {r.returncode}: {r.stderr.strip()[-300:]}")
+            os.replace(out, path)  # atomic: a concurrent process sees the whole library or none
+    except (OSError, RuntimeError) as exc:
+        _NO_LIBRARY.add(key)
+        if progress is not None:
+            progress(f"could not compile the NLP ({exc}); it runs in casadi's virtual machine, about 2.5 times "
+                     "slower")
+        return None
+    _BUILDS["compiled"] += 1
+    if progress is not None:
+        progress(f"  compiled in {time.perf_counter() - t0:.1f} s")
+    return str(path)
 
 
 WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-4, "ipopt.warm_start_bound_push": 1e-6,
@@ -412,52 +510,88 @@ def _solver_options(settings: LimitSettings, warm: bool = False) -> dict:
             **_EXTRA_IPOPT}
 
 
-def _build_nlp(params: AcrobotParams, settings: LimitSettings) -> dict:
-    """The symbolic NLP for (params, settings), as nlpsol's problem dict.
+def step_index(settings: LimitSettings) -> np.ndarray:
+    """For every RK4 step of the grid, the torque interval it belongs to (N,)."""
+    return np.concatenate([np.repeat(np.arange(count_k), sub_k) + k0 for (count_k, _, sub_k), k0 in
+                           zip(settings.segments, np.cumsum([0] + [c for c, _, _ in settings.segments])[:-1])])
 
-    Decision vector w = (s, X (4 x n+1, column-major), V (n)), tau_k = tau_scale V_k.
-    Parameters p = (base (4), direction (4), w_max, tau_scale).
-    Constraints g = (X_0 - base - s direction, X_{k+1} - F(X_k, tau_k), X_n, q2 and q2_dot at
-    every RK4 sub-step). Objective -w_max s + effort_weight mean(V^2) (mean over intervals,
-    weighted by their length on a graded grid). Each segment of the grid
-    (:attr:`LimitSettings.segments`) maps its own interval function over its nodes.
+
+def step_times(settings: LimitSettings) -> np.ndarray:
+    """s, the N + 1 RK4 step nodes 0 ... horizon."""
+    h = np.concatenate([np.full(count_k * sub_k, h_k / sub_k) for count_k, h_k, sub_k in settings.segments])
+    t = np.concatenate([[0.0], np.cumsum(h)])
+    t[-1] = settings.horizon
+    return t
+
+
+def interval_nodes(settings: LimitSettings) -> np.ndarray:
+    """Index of every torque-interval node among the step nodes (n + 1,)."""
+    return np.concatenate([[0], np.cumsum(np.concatenate([np.full(c, k) for c, _, k in settings.segments]))])
+
+
+def _build_nlp(settings: LimitSettings) -> dict:
+    """The symbolic NLP for a grid (``settings``), as nlpsol's problem dict; the model is a
+    parameter, so one NLP (and one compiled library) serves every model.
+
+    Every RK4 step is a shooting node (the lifted form: one step per continuity constraint keeps
+    each constraint mildly nonlinear, which IPOPT needs on the violent strokes of a free waist).
+    Decision vector w = (s, X (4 x N+1, column-major), V (n)), tau_k = tau_scale V_k held over
+    the steps of interval k. Parameters p = (base (4), direction (4), w_max, tau_scale, model
+    constants (a, b, c, d, e)).
+    Constraints g = (X_0 - base - s direction, X_{j+1} - f_h(X_j, tau_k(j)), X_N). The waist
+    limits are bounds on the node states. Objective -w_max s + effort_weight mean(V^2) (mean over
+    intervals, weighted by their length on a graded grid).
     """
     ca = _casadi()
     n = settings.n_total
+    idx = step_index(settings)
+    N = idx.size
     s = ca.MX.sym("s")
-    X = ca.MX.sym("X", 4, n + 1)
+    X = ca.MX.sym("X", 4, N + 1)
     V = ca.MX.sym("V", 1, n)
-    P = ca.MX.sym("p", 10)
-    base, direc, wmax, tau_s = P[0:4], P[4:8], P[8], P[9]
-    outs, subs, k0 = [], [], 0
+    P = ca.MX.sym("p", 15)
+    base, direc, wmax, tau_s, consts = P[0:4], P[4:8], P[8], P[9], P[10:15]
+    E = ca.DM.zeros(n, N)
+    for j, k in enumerate(idx):
+        E[int(k), j] = 1.0
+    E = ca.sparsify(E)
+    T = tau_s * ca.mtimes(V, E)
+    outs, j0 = [], 0
     for count_k, h_k, sub_k in settings.segments:
-        Fm = _interval_function(params, h_k, sub_k).map(count_k, "serial")
-        xn_k, xs_k = Fm(X[:, k0:k0 + count_k], tau_s * V[:, k0:k0 + count_k])
-        outs.append(xn_k)
-        subs.append(xs_k)
-        k0 += count_k
-    Xn, Xsub = ca.horzcat(*outs), ca.horzcat(*subs)
+        m = count_k * sub_k
+        Fm = _step_function(h_k / sub_k).map(m, "serial")
+        outs.append(Fm(X[:, j0:j0 + m], T[:, j0:j0 + m], ca.repmat(consts, 1, m)))
+        j0 += m
+    Xn = ca.horzcat(*outs)
     weights = settings.interval_lengths / settings.horizon
     g = ca.vertcat(
         X[:, 0] - base - s * direc,
         ca.vec(X[:, 1:] - Xn),
-        X[:, n],
-        ca.vec(Xsub[1, :]),
-        ca.vec(Xsub[3, :]),
+        X[:, N],
     )
     w = ca.vertcat(s, ca.vec(X), ca.vec(V))
     f = -wmax * s + settings.effort_weight * ca.dot(ca.DM(weights).T, V * V)
     return {"x": w, "p": P, "f": f, "g": g}
 
 
-def _builder(params: AcrobotParams, settings: LimitSettings, warm: bool = False):
-    """The IPOPT solver of the NLP for (params, settings), from the cache (see above): the
-    symbolic problem and its derivatives are built once per problem, a solver once per IPOPT
-    option set."""
-    key = _problem_key(params, settings)
+def prepare_nlp(settings: LimitSettings, progress=None) -> None:
+    """Compile (or find in the cache) the libraries a search on ``settings`` uses: its grid
+    and, coarse to fine, its coarse grid. Called in the parent before worker processes start,
+    so that they load the libraries instead of compiling them, and so that ``progress`` hears
+    of the compilation."""
+    grids = [settings.coarse, settings] if settings.fine_time > 0 else [settings]
+    for grid in grids:
+        compiled_library(grid, progress)
+
+
+def _builder(settings: LimitSettings, warm: bool = False, progress=None):
+    """The IPOPT solver of the NLP for ``settings``, from the cache (see above): the compiled
+    library (or the symbolic problem) once per problem, a solver once per IPOPT option set."""
+    key = _problem_key(settings)
     prob = _CACHE.get(key)
     if prob is None:
-        prob = _CACHE[key] = _Problem(_build_nlp(params, settings))
+        lib = compiled_library(settings, progress)
+        prob = _CACHE[key] = _Problem(lib, None if lib else _build_nlp(settings))
         _BUILDS["problems"] += 1
         while len(_CACHE) > _MAX_PROBLEMS:
             _CACHE.popitem(last=False)
@@ -467,13 +601,16 @@ def _builder(params: AcrobotParams, settings: LimitSettings, warm: bool = False)
     solver = prob.solvers.get(okey)
     if solver is None:
         ca = _casadi()
-        solver = ca.nlpsol("physical_limit", "ipopt", prob.nlp, {**opts, **prob.derivatives})
+        if prob.library is not None:
+            solver = ca.nlpsol("physical_limit", "ipopt", prob.library, opts)
+        else:
+            solver = ca.nlpsol("physical_limit", "ipopt", prob.nlp, {**opts, **prob.derivatives})
+            if not prob.derivatives:
+                try:
+                    prob.derivatives = {opt: solver.get_function(name) for opt, name in _DERIVATIVES}
+                except RuntimeError:  # a casadi without these names: every solver differentiates
+                    pass
         _BUILDS["solvers"] += 1
-        if not prob.derivatives:
-            try:
-                prob.derivatives = {opt: solver.get_function(name) for opt, name in _DERIVATIVES}
-            except RuntimeError:  # a casadi without these names: every solver differentiates
-                pass
         prob.solvers[okey] = solver
         while len(prob.solvers) > _MAX_SOLVERS:
             prob.solvers.popitem(last=False)
@@ -506,29 +643,31 @@ def _solve(params, base, direction, limits, settings, free_scale, s_max=None, gu
     direction = _check_vec("direction", direction)
     bnd = effective_bounds(limits, settings, params)
     n = settings.n_total
-    solver = _builder(params, settings, warm)
+    solver = _builder(settings, warm)
     tau_s = bnd["tau_max"]  # torque decision variables are normalised: tau = tau_s * v
 
-    # bounds on w
+    # bounds on w: every step node is boxed (the waist limits at every RK4 step)
+    N = step_index(settings).size
     xb = np.array([bnd["q1_max"], bnd["q2_max"], bnd["q1d_max"], bnd["q2d_max"]])
-    lbx = np.concatenate([[0.0 if free_scale else 1.0], np.tile(-xb, n + 1), -np.ones(n)])
-    ubx = np.concatenate([[s_max if free_scale else 1.0], np.tile(xb, n + 1), np.ones(n)])
+    lbx = np.concatenate([[0.0 if free_scale else 1.0], np.tile(-xb, N + 1), -np.ones(n)])
+    ubx = np.concatenate([[s_max if free_scale else 1.0], np.tile(xb, N + 1), np.ones(n)])
     tt = settings.terminal_tol
-    nsub = sum(count_k * sub_k for count_k, _, sub_k in settings.segments)
-    lbg = np.concatenate([np.zeros(4 + 4 * n), -tt * np.ones(4), -bnd["q2_max"] * np.ones(nsub),
-                          -bnd["q2d_max"] * np.ones(nsub)])
+    lbg = np.concatenate([np.zeros(4 + 4 * N), -tt * np.ones(4)])
     ubg = -lbg
-    ubg[: 4 + 4 * n] = 0.0
-    p = np.concatenate([base, direction, [1.0 if free_scale else 0.0, tau_s]])
+    p = np.concatenate([base, direction, [1.0 if free_scale else 0.0, tau_s], params.constants])
 
     # initial guess: the given solution, or a state decaying from x0 to rest with no torque
+    ts = step_times(settings)
     if guess is not None:
         s0 = guess.scale if free_scale else 1.0
-        xg, taug = regrid(guess, settings)
-        Xg, Vg = xg.T, taug / tau_s
+        _, taug = regrid(guess, settings)
+        tg, xgs = (guess.t_steps, guess.x_steps) if guess.x_steps is not None else (guess.t, guess.x)
+        tn = ts * (tg[-1] / ts[-1])
+        Xg = np.vstack([np.interp(tn, tg, xgs[:, i]) for i in range(4)])
+        Vg = taug / tau_s
     else:
         s0 = 0.5 * s_max if free_scale else 1.0
-        Xg = np.outer(base + s0 * direction, np.linspace(1.0, 0.0, n + 1))
+        Xg = np.outer(base + s0 * direction, np.linspace(1.0, 0.0, N + 1))
         Vg = np.zeros(n)
     w0 = np.concatenate([[s0], Xg.reshape(-1, order="F"), np.clip(Vg, -1, 1)])
     w0 = np.clip(w0, lbx, ubx)
@@ -540,11 +679,12 @@ def _solve(params, base, direction, limits, settings, free_scale, s_max=None, gu
     ok = bool(stats.get("success", False)) or status in _SUCCESS
     wv = np.asarray(sol["x"]).reshape(-1)
     sv = float(wv[0])
-    xv = wv[1 : 1 + 4 * (n + 1)].reshape(4, n + 1, order="F").T
-    tv = wv[1 + 4 * (n + 1) :] * tau_s
+    xs = wv[1 : 1 + 4 * (N + 1)].reshape(4, N + 1, order="F").T
+    xv = xs[interval_nodes(settings)]
+    tv = wv[1 + 4 * (N + 1) :] * tau_s
     return LimitSolution(
         scale=sv, x0=base + sv * direction, t=settings.node_times, x=xv,
         tau=tv, success=bool(ok), return_status=status, iterations=int(stats.get("iter_count", -1)),
         bounds=bnd, settings=settings.to_dict(), terminal_error=float(np.max(np.abs(xv[-1]))),
-        solve_seconds=elapsed,
+        solve_seconds=elapsed, t_steps=ts, x_steps=xs,
     )

@@ -11,7 +11,7 @@ import numpy as np
 
 from ...model.params import AcrobotParams
 from ..capture import CaptureConstants
-from .problem import LimitError, Limits, LimitSettings, LimitSolution, _check_vec, _solve, effective_bounds
+from .problem import LimitError, Limits, LimitSettings, LimitSolution, _check_vec, _solve, effective_bounds, prepare_nlp
 from .replay import replay
 
 
@@ -40,8 +40,9 @@ def mirror(solution: LimitSolution) -> LimitSolution:
     """The mirror image x -> -x, tau -> -tau of a solution (same scale; the direction it
     answers is the opposite one). ``extra["mirrored"]`` says it was not solved; valid only
     when :func:`is_mirror_symmetric` holds, and checked like any other by :func:`replay`."""
+    steps = None if solution.x_steps is None else -np.asarray(solution.x_steps)
     return replace(solution, x0=-np.asarray(solution.x0), x=-np.asarray(solution.x), tau=-np.asarray(solution.tau),
-                   extra={**solution.extra, "mirrored": True})
+                   x_steps=steps, extra={**solution.extra, "mirrored": True})
 
 
 def _default_s_max(base, direction, limits):
@@ -92,8 +93,8 @@ def max_recoverable_scale(
     One NLP maximising s, warm-started from a feasible solve at ``s_hint`` (default: 0.7 times
     the linear capture estimate along the ray, at most 0.05 when q2 is unlimited; divided by 3 up
     to four times until feasible; those feasibility solves stop after ``feasibility_max_iter``
-    IPOPT iterations). With ``try_s_max`` a feasibility solve at s_max comes first, and if it
-    succeeds that is the answer (``extra["at_s_max"]``: the ray leaves the region of interest
+    IPOPT iterations). With ``try_s_max`` a feasibility solve at s_max (at most
+    :data:`EDGE_MAX_ITER` iterations) comes first, and if it succeeds that is the answer (``extra["at_s_max"]``: the ray leaves the region of interest
     before it leaves the recoverable set). ``guess`` (e.g. the solution of a neighbouring ray)
     initialises the first feasibility solve. The solution carries the
     torque history; check it with :func:`replay`. ``success`` is False when no feasible start
@@ -117,6 +118,8 @@ def max_recoverable_scale(
         raise LimitError(f"s_max={s_max!r} must be a finite number > 0")
     if s_hint is None:
         s_hint = min(_capture_hint(params, base, direction, limits), 0.5 * s_max)
+    if progress is not None:
+        prepare_nlp(settings, progress)
     if coarse and settings.fine_time > 0:
         return _coarse_to_fine(params, direction, limits, settings, base, s_max, s_hint, feasibility_max_iter,
                                try_s_max, guess, progress)
@@ -126,7 +129,8 @@ def max_recoverable_scale(
     feas = None
     fsettings = replace(settings, max_iter=min(settings.max_iter, feasibility_max_iter))
     if try_s_max:
-        edge = _solve(params, base, s_max * direction, limits, fsettings, False, guess=guess)
+        edge = _solve(params, base, s_max * direction, limits,
+                      replace(fsettings, max_iter=min(fsettings.max_iter, EDGE_MAX_ITER)), False, guess=guess)
         if edge.success:
             return replace(edge, scale=s_max, x0=base + s_max * direction,
                            extra={**edge.extra, "at_s_max": True})
@@ -140,7 +144,8 @@ def max_recoverable_scale(
     if feas is None:
         return replace(cand, scale=0.0, success=False, return_status="no feasible start: " + cand.return_status)
     feas = replace(feas, scale=s_try)
-    best = _solve(params, base, direction, limits, settings, True, s_max, guess=feas, warm=WARM_FROM_FEASIBLE)
+    best = _solve(params, base, direction, limits, settings, True, s_max, guess=feas,
+                  warm=_warm_from_feasible(limits))
     best = replace(best, extra={**best.extra, "start_scale": s_try})
     if not best.success or best.scale < s_try:
         # keep the verified feasible start rather than a failed maximisation
@@ -149,12 +154,25 @@ def max_recoverable_scale(
     return best
 
 
+# The try at s_max (a ray that may leave the region of interest still recoverable) stops after
+# this many IPOPT iterations: the edges that are recoverable converged in 5-31 iterations on the
+# standard slice without limits, the others ran to the 150 of a ray's feasibility solve (about
+# 20 s each) and then the search found them anyway
+EDGE_MAX_ITER = 40
+
 # IPOPT's warm-start options (problem.WARM_START) for the maximisations that start from a
 # feasible point: the graded one from the coarse optimum (58 iterations instead of 162 on the
 # note's example, the same limit to 0.1 %), and the one from the feasibility solve (half the
-# coarse stage's CPU time)
+# coarse stage's CPU time) when that start is informed: with the waist limited the start is 0.7 x
+# the linear capture estimate, near the optimum. Without a waist limit the start is a blind
+# 0.05 and the warm start's small barrier parameter holds the iterates near the bounds far from
+# the optimum (102-880 iterations against 30-210 without it on the free standard slice)
 WARM_FINE = True
 WARM_FROM_FEASIBLE = True
+
+
+def _warm_from_feasible(limits: Limits) -> bool:
+    return WARM_FROM_FEASIBLE and math.isfinite(limits.q2_max)
 
 
 def _coarse_to_fine(params, direction, limits, settings, base, s_max, s_hint, feasibility_max_iter, try_s_max,
@@ -323,6 +341,7 @@ def physical_limit(
     settings = settings or LimitSettings()
     mirrored = bool(symmetry) and is_mirror_symmetric(params)
     keys = ("positive",) if mirrored else ("positive", "negative")
+    prepare_nlp(settings, progress)
     if progress is not None:
         progress(f"largest lean toward {' and '.join({'positive': '+q1', 'negative': '-q1'}[k] for k in keys)} "
                  f"(NLP solves{', in worker processes' if workers > 1 else ''})")

@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...model.params import AcrobotParams
-from .problem import LimitError, Limits, LimitSettings
+from .problem import LimitError, Limits, LimitSettings, prepare_nlp
 from .search import _capture_hint, _default_s_max, max_recoverable_scale
 from .tasks import run_tasks
 
@@ -102,6 +102,7 @@ def limit_boundary_on_slice(
     workers: int = 1,
     symmetry: bool = True,
     refine_batch: int = 2,
+    message=None,
 ) -> SliceBoundary:
     """Boundary of the physically recoverable set on a 2-D slice, along ``n_rays`` rays from the
     slice's origin (the fixed state with zeros on ``axes``).
@@ -121,7 +122,8 @@ def limit_boundary_on_slice(
     mirror image of the ray at theta: half the rays are solved (refinement inserts mirror
     pairs). ``workers`` > 1 solves the rays of each round in that many local processes; every
     ray is an independent NLP (no warm start from a neighbour), so the answer is the same for
-    any number of workers. ``progress(done, total)`` counts solved rays.
+    any number of workers. ``progress(done, total)`` counts solved rays; ``message(text)``
+    hears of anything else (the NLP's compilation, :func:`.problem.prepare_nlp`).
     """
     from .search import is_mirror_symmetric
 
@@ -151,6 +153,7 @@ def limit_boundary_on_slice(
             raise LimitError(f"box={box!r} must be two (low, high) ranges around 0")
     mirrored = (bool(symmetry) and n_rays % 2 == 0 and not np.any(base != 0)
                 and (box is None or all(lo == -hi for lo, hi in box)) and is_mirror_symmetric(params))
+    prepare_nlp(settings, message)
     total = (n_rays + refine) // 2 if mirrored else n_rays + refine
     state = {"done": 0}
 
