@@ -533,8 +533,8 @@ def _build_nlp(settings: LimitSettings) -> dict:
     """The symbolic NLP for a grid (``settings``), as nlpsol's problem dict; the model is a
     parameter, so one NLP (and one compiled library) serves every model.
 
-    Every RK4 step is a shooting node (the lifted form: one step per continuity constraint keeps
-    each constraint mildly nonlinear, which IPOPT needs on the violent strokes of a free waist).
+    Every RK4 step is a shooting node (the lifted form: each generated function is one RK4 step,
+    small enough to compile in seconds, see :func:`compiled_library`).
     Decision vector w = (s, X (4 x N+1, column-major), V (n)), tau_k = tau_scale V_k held over
     the steps of interval k. Parameters p = (base (4), direction (4), w_max, tau_scale, model
     constants (a, b, c, d, e)).
