@@ -15,9 +15,9 @@ tuning test states       4e6 states               300             1.2 GB
 tuning search            5e8 states x candidates  1               0.5 GB (per-candidate maps)
 robustness study         1e7 state-runs           150             1.5 GB (per-run lists, JSON)
 local worker processes   4 per CPU, at least 8    170 MB          1.4 GB on a 2-CPU machine
-physical-limit NLP       1e4 intervals, 1e5 RK4   -               (the symbolic NLP and IPOPT
-                         steps                                     grow with both; default
-                                                                   300 and 1500)
+physical-limit NLP       1e4 intervals, 1e5 RK4   -               (the NLP and IPOPT grow
+                         steps                                     with both, a node per RK4
+                                                                   step; default 345, 1650)
 =======================  =======================  ==============  ===========================
 
 A *recorded* run (:func:`~atlas_balance.simulation.simulate`) keeps every control step (time,
