@@ -94,7 +94,8 @@ def max_recoverable_scale(
     the linear capture estimate along the ray, at most 0.05 when q2 is unlimited; divided by 3 up
     to four times until feasible; those feasibility solves stop after ``feasibility_max_iter``
     IPOPT iterations). With ``try_s_max`` a feasibility solve at s_max (at most
-    :data:`EDGE_MAX_ITER` iterations) comes first, and if it succeeds that is the answer (``extra["at_s_max"]``: the ray leaves the region of interest
+    :data:`EDGE_MAX_ITER` iterations) comes first, and if it succeeds that is the answer
+    (``extra["at_s_max"]``: the ray leaves the region of interest
     before it leaves the recoverable set). ``guess`` (e.g. the solution of a neighbouring ray)
     initialises the first feasibility solve. The solution carries the
     torque history; check it with :func:`replay`. ``success`` is False when no feasible start
@@ -166,7 +167,7 @@ EDGE_MAX_ITER = 40
 # coarse stage's CPU time) when that start is informed: with the waist limited the start is 0.7 x
 # the linear capture estimate, near the optimum. Without a waist limit the start is a blind
 # 0.05 and the warm start's small barrier parameter holds the iterates near the bounds far from
-# the optimum (102-880 iterations against 30-210 without it on the free standard slice)
+# the optimum (on the free standard slice's q1_dot ray: 880 iterations with it, 209 without)
 WARM_FINE = True
 WARM_FROM_FEASIBLE = True
 
