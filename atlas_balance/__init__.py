@@ -6,6 +6,7 @@ through the joint PD position/velocity interface. Conventions: docs/conventions.
 """
 
 from .model.params import AcrobotParams, ParameterError, load_params
+from .model.limits import WaistLimitError, WaistLimits
 from .model.dynamics import (
     angular_momentum,
     computed_torque,
@@ -30,5 +31,5 @@ __all__ = [
     "coriolis_vector", "displacement", "displacement_rate", "forward_dynamics", "gravity_load",
     "gravity_vector", "mass_matrix", "total_energy", "GravityModel", "fit_gravity_model",
     "linearized_gravity_model", "make_controller", "simulate", "SimulationOptions",
-    "SimulationResult", "simulate_batch", "load_run", "save_result",
+    "SimulationResult", "simulate_batch", "load_run", "save_result", "WaistLimits", "WaistLimitError",
 ]

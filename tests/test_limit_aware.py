@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
-from atlas_balance import AcrobotParams, simulate
+from atlas_balance import AcrobotParams, SimulationOptions, simulate
 from atlas_balance.analysis.capture import capture_constants
 from atlas_balance.controllers import LimitAware, make_controller, waist_limits
 from atlas_balance.controllers import limit_aware as LA
@@ -132,11 +132,15 @@ def test_a_non_finite_measurement_commands_damping_only(bad, which):
 
 
 def test_the_runs_limits_are_its_planning_limits_unless_given():
-    ctrl = make_controller("limit-aware", SEED, limits={"q2_limit": 0.6, "tau_max": 80.0})
+    ctrl = make_controller("limit-aware", SEED, limits=SimulationOptions(q2_limit=0.6, tau_max=80.0))
     assert (ctrl.gains.q2_bound, ctrl.gains.tau_bound, ctrl.gains.q2d_bound) == (0.6, 80.0, math.inf)
+    with pytest.warns(DeprecationWarning, match="q2_max"):  # SimulationOptions' spelling in a mapping
+        old = make_controller("limit-aware", SEED, limits={"q2_limit": 0.6, "tau_max": 80.0})
+    assert old.gains == ctrl.gains
     ctrl = make_controller("limit-aware", SEED, limits=EX_LIMITS, q2_bound=0.4)
     assert ctrl.gains.q2_bound == 0.4 and ctrl.gains.tau_bound == EX_LIMITS["tau_max"]
-    assert waist_limits({"q2d_limit": 12}) == {"tau_max": math.inf, "q2_max": math.inf, "q2d_max": 12.0}
+    with pytest.warns(DeprecationWarning, match="WaistLimits.of"):
+        assert waist_limits({"q2d_max": 12}) == {"tau_max": math.inf, "q2_max": math.inf, "q2d_max": 12.0}
     # controllers without planning limits ignore them
     assert make_controller("lqr", SEED, limits=EX_LIMITS).gains == make_controller("lqr", SEED).gains
 

@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
 from ..controllers import check_controller, names
 from ..errors import InputError
+from ..model.limits import WAIST_FIELDS, WaistLimits
 from ..model.params import AcrobotParams
 from ..simulation import SimulationOptions, simulate
 from ._controller import resolve_controller
@@ -94,9 +95,8 @@ def same_rules_options(limits: Limits, bounds: dict, options: SimulationOptions 
     the waist's torque saturation, joint limit and rate limit, and its fall bound |q1| < q1_max;
     the rest from ``options`` (default: the simulator's, 1 kHz)."""
     base = options or SimulationOptions()
-    return SimulationOptions(**{**base.__dict__, "tau_max": bounds["tau_max"], "q2_limit": bounds["q2_max"],
-                                "q2d_limit": bounds["q2d_max"],
-                                "fall_bound": min(base.fall_bound, bounds["q1_max"])})
+    imposed = WaistLimits(**{k: bounds[k] for k in WAIST_FIELDS})
+    return replace(base.with_limits(imposed), fall_bound=min(base.fall_bound, bounds["q1_max"]))
 
 
 def slice_grid(slice_spec=None):

@@ -18,6 +18,7 @@ from dataclasses import asdict, dataclass, replace
 import numpy as np
 
 from ..controllers import make_controller
+from ..model.limits import WaistLimits
 from ..model.params import AcrobotParams
 from ..simulation import SimulationOptions
 from ..simulation.batch import simulate_batch
@@ -79,10 +80,12 @@ def margin_tradeoff(params: AcrobotParams, limits: dict, aims=DEFAULT_AIMS, mode
                     delay: float = 0.005, fractions=DEFAULT_FRACTIONS, duration: float = 8.0,
                     progress=None) -> MarginTradeoff:
     """The trade-off of recovered range against success under model error and delay (module
-    docstring). ``limits``: {tau_max, q2_max, q2d_max}, the run's and the controller's."""
+    docstring). ``limits``: the waist limits (anything ``WaistLimits.of`` reads), the run's and the
+    controller's."""
     if not (0.0 <= model_error < 1.0 and math.isfinite(delay) and delay >= 0.0):
         raise ValueError(f"model_error={model_error!r} must be in [0, 1) and delay={delay!r} >= 0")
-    nominal = SimulationOptions(tau_max=limits["tau_max"], q2_limit=limits["q2_max"], q2d_limit=limits["q2d_max"])
+    limits = WaistLimits.of(limits)
+    nominal = SimulationOptions().with_limits(limits)
     points = []
     for i, aim in enumerate(aims):
         ctrl = make_controller("limit-aware", params, limits=limits, aim=float(aim))
@@ -92,4 +95,4 @@ def margin_tradeoff(params: AcrobotParams, limits: dict, aims=DEFAULT_AIMS, mode
         points.append(MarginPoint(float(aim), lp, -ln, rate, n))
         if progress is not None:
             progress(i + 1, len(aims))
-    return MarginTradeoff(tuple(points), model_error, delay, tuple(fractions), dict(limits))
+    return MarginTradeoff(tuple(points), model_error, delay, tuple(fractions), limits.to_dict())

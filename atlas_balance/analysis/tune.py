@@ -430,7 +430,7 @@ def tune(
                 for key, c in (("default", d), ("best", b))}
     return TuneReport(
         controller=controller_name, params=params,
-        limits={"tau_max": options.tau_max, "q2_limit": options.q2_limit, "q2d_limit": options.q2d_limit},
+        limits=options.limits.options(),
         test_grid=StateGrid(box[0], box[1], _grid_shape(grid)) if box else None,
         n_test_states=int(states.shape[0]), duration=duration, method=method, seed=seed, budget=budget,
         space=space, default=d, best=b,

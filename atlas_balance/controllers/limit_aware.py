@@ -47,6 +47,7 @@ from dataclasses import dataclass
 from numba import njit
 
 from ..model.kernels import inertia_terms
+from ..model.limits import waist_limit
 from . import kernels as K
 from .base import GainError, KernelController, _positive, gain
 from .sliding_mode import ATLAS_SERVO_BANDWIDTH, CS_Q2_CMD, CS_Q2D_CMD, KP_PER_B, KV_PER_B, effective_waist_inertia
@@ -63,9 +64,9 @@ class LimitAwareGains:
     """Gains of the limit-aware controller (docs/limit-aware.md).
 
     q2_bound, q2d_bound, tau_bound: the waist limits the controller plans with [rad, rad/s, N m]
-        (inf: none). Registry-built controllers take them from the run's limits
-        (``make_controller(..., limits=...)``, every command's --q2-limit/--q2d-limit/--tau-max)
-        unless given.
+        (> 0, inf: none; the rule of WaistLimits). Registry-built controllers take them from the
+        run's limits (``make_controller(..., limits=...)``, every command's
+        --q2-limit/--q2d-limit/--tau-max) unless given.
     aim: the fraction of the waist's angle, rate and braking torque it plans to use (1: all of
         it; less leaves a margin for model error, delay and noise).
     capture_rate: r, the decay rate of the unstable mode as a multiple of the fall rate omega
@@ -89,8 +90,8 @@ class LimitAwareGains:
     kv: float = gain(60.0, "N m s/rad", "PD servo damping around the planned set-point")
 
     def __post_init__(self):
-        for name in ("q2_bound", "q2d_bound", "tau_bound"):
-            _positive(name, getattr(self, name), allow_inf=True)
+        for name in LIMIT_GAINS.values():
+            waist_limit(name, getattr(self, name), GainError)
         if not (isinstance(self.aim, (int, float)) and 0.0 < self.aim <= 1.0):
             raise GainError(f"aim={self.aim!r} must be in (0, 1]")
         _positive("capture_rate", self.capture_rate)
@@ -107,7 +108,7 @@ class LimitAwareGains:
             raise GainError(f"handover={self.handover!r} must be in [0, 1)")
 
 
-#: the run's limits -> the gains they default (ControllerSpec.limit_gains)
+#: the run's waist limits (WaistLimits fields) -> the planning gains they default (ControllerSpec.limit_gains)
 LIMIT_GAINS = {"q2_max": "q2_bound", "q2d_max": "q2d_bound", "tau_max": "tau_bound"}
 
 

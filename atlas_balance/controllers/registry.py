@@ -23,6 +23,7 @@ import math
 from dataclasses import dataclass, field, fields
 
 from ..errors import InputError
+from ..model.limits import WAIST_FIELDS, WaistLimits, deprecated
 from ..model.params import ROBOT_KINDS, AcrobotParams
 from .base import GainError, KernelController
 
@@ -73,8 +74,8 @@ class ControllerSpec:
     has_sigma: bool = False
     tune_space: tuple = ()
     defaults: dict = field(default_factory=dict)  # robot kind -> f(params) -> gain values
-    #: the run's waist limits (tau_max, q2_max, q2d_max) -> the gains they set by default: a
-    #: controller that plans with the limits gets the run's own unless its gains are given
+    #: WaistLimits field (tau_max, q2_max, q2d_max) -> the gain it sets by default: a controller
+    #: that plans with the waist limits gets the run's own unless its gains are given
     limit_gains: dict = field(default_factory=dict)
 
     @property
@@ -101,18 +102,17 @@ class ControllerSpec:
         return dict(rule(params)) if rule is not None else {}
 
     def limit_defaults(self, limits) -> dict:
-        """The gains ``limits`` set for this controller (:func:`waist_limits`; {} for a controller
-        that does not plan with the limits)."""
-        if not self.limit_gains or limits is None:
+        """The gains the waist ``limits`` (anything ``WaistLimits.of`` reads) set for this
+        controller ({} for a controller that does not plan with them)."""
+        if limits is None:
             return {}
-        lim = waist_limits(limits)
-        return {g: lim[k] for k, g in self.limit_gains.items()}
+        lim = WaistLimits.of(limits)
+        return {g: getattr(lim, k) for k, g in self.limit_gains.items()}
 
     def make(self, params: AcrobotParams, gravity=None, limits=None, **gains):
         """The controller for ``params`` with default gains for the robot, overridden by the
-        run's waist ``limits`` (for a controller with ``limit_gains``; any object with
-        tau_max, q2_max and q2d_max, or such a mapping: :func:`waist_limits`), overridden by
-        ``gains``."""
+        run's waist ``limits`` (for a controller with ``limit_gains``; a WaistLimits, a
+        SimulationOptions, or anything else ``WaistLimits.of`` reads), overridden by ``gains``."""
         if self.gains is None:
             if gains:
                 raise GainError(f"controller {self.name!r} takes no gains, got {', '.join(gains)}")
@@ -126,23 +126,10 @@ class ControllerSpec:
         return self.cls(params, self.gains(**values), gravity)
 
 
-LIMIT_NAMES = ("tau_max", "q2_max", "q2d_max")
-_LIMIT_ALIASES = {"q2_limit": "q2_max", "q2d_limit": "q2d_max"}
-
-
 def waist_limits(limits) -> dict:
-    """{tau_max, q2_max, q2d_max} [N m, rad, rad/s] (inf: none) of a mapping or an object with
-    those attributes (analysis.limit.Limits) or with tau_max, q2_limit, q2d_limit
-    (simulation.SimulationOptions); absent ones are inf."""
-    import math
-
-    get = limits.get if isinstance(limits, dict) else (lambda k, d=None: getattr(limits, k, d))
-    out = {k: math.inf for k in LIMIT_NAMES}
-    for key in LIMIT_NAMES + tuple(_LIMIT_ALIASES):
-        v = get(key, None)
-        if v is not None:
-            out[_LIMIT_ALIASES.get(key, key)] = float(v)
-    return out
+    """{tau_max, q2_max, q2d_max} of ``limits``; deprecated: ``WaistLimits.of(limits)``."""
+    deprecated("controllers.waist_limits(limits) is WaistLimits.of(limits) (atlas_balance.WaistLimits)")
+    return WaistLimits.of(limits).to_dict()
 
 
 _REGISTRY: dict[str, ControllerSpec] = {}
@@ -158,6 +145,11 @@ def register(spec: ControllerSpec) -> ControllerSpec:
     unknown = set(spec.defaults) - set(ROBOT_KINDS)
     if unknown:
         raise ValueError(f"controller {spec.name!r}: default gains for unknown robot kind(s) {sorted(unknown)}")
+    gain_names = {f.name for f in spec.gain_fields()}
+    bad = {k: g for k, g in spec.limit_gains.items() if k not in WAIST_FIELDS or g not in gain_names}
+    if bad:
+        raise ValueError(f"controller {spec.name!r}: limit_gains {bad} must map waist limits ({', '.join(WAIST_FIELDS)}) "
+                         f"to its gains")
     _REGISTRY[spec.name] = spec
     return spec
 

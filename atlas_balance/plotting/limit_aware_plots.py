@@ -6,14 +6,16 @@ from __future__ import annotations
 
 import math
 
+from ..model.limits import WaistLimits
 from . import _mpl
 
 COLOURS = {"limit-aware": "tab:purple", "sliding-pd": "tab:green", "sliding-torque": "tab:orange", "lqr": "tab:blue"}
 
 
 def plot_recovery(runs: dict, limits: dict, path, title: str) -> None:
-    """``runs``: label -> SimulationResult from the same initial state; ``limits``: {q2_max,
-    tau_max, q2d_max}. Writes a PNG to ``path``."""
+    """``runs``: label -> SimulationResult from the same initial state; ``limits``: the waist
+    limits (anything ``WaistLimits.of`` reads). Writes a PNG to ``path``."""
+    limits = WaistLimits.of(limits)
     plt = _mpl.pyplot()
     fig, axes = plt.subplots(3, 1, figsize=(7.5, 7.5), sharex=True)
     for label, r in runs.items():
@@ -23,7 +25,7 @@ def plot_recovery(runs: dict, limits: dict, path, title: str) -> None:
         axes[1].plot(r.t, r.q[:, 1], color=c, label=name)
         axes[2].plot(r.t, r.tau2, color=c, label=name, lw=0.8)
     for ax, key, unit in ((axes[1], "q2_max", "rad"), (axes[2], "tau_max", "N m")):
-        v = limits.get(key, math.inf)
+        v = getattr(limits, key)
         if math.isfinite(v):
             for s in (1, -1):
                 ax.axhline(s * v, color="k", ls="--", lw=0.8, label=f"limit ±{v:g} {unit}" if s > 0 else None)

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from ..model.limits import WaistLimits
 from ..simulation.status import STATUS_NAMES
 from . import _mpl
 
@@ -55,23 +56,17 @@ def _limit_text(value, unit: str) -> str:
     return "no limit" if not math.isfinite(v) else f"<= {v:g} {unit}"
 
 
-def _run_conditions(result, limits, duration) -> tuple[dict, float]:
-    """The limits {tau_max, q2_limit, q2d_limit} and the duration of the runs: the given ones
-    (``limits`` a mapping or an object with those attributes, e.g. SimulationOptions; a
-    :class:`~atlas_balance.analysis.limit.Limits`' q2_max/q2d_max count too), else what the
-    result's batch recorded."""
-    opts = dict(getattr(getattr(result, "batch", None), "options", None) or {})
-    got = {k: opts.get(k, math.inf) for k in ("tau_max", "q2_limit", "q2d_limit")}
+def _run_conditions(result, limits, duration):
+    """The waist limits (a WaistLimits) and the duration of the runs: the given ones (``limits``:
+    anything ``WaistLimits.of`` reads, e.g. SimulationOptions, analysis.limit.Limits, a mapping),
+    else what the result's batch recorded."""
     if limits is not None:
-        src = dict(limits) if isinstance(limits, dict) else {
-            k: getattr(limits, k) for k in ("tau_max", "q2_limit", "q2d_limit", "q2_max", "q2d_max")
-            if hasattr(limits, k)}
-        src.setdefault("q2_limit", src.get("q2_max", math.inf))
-        src.setdefault("q2d_limit", src.get("q2d_max", math.inf))
-        got = {k: src.get(k, math.inf) for k in ("tau_max", "q2_limit", "q2d_limit")}
+        lim = WaistLimits.of(limits)
+    else:
+        lim = WaistLimits.from_options(getattr(getattr(result, "batch", None), "options", None) or {})
     if duration is None:
         duration = getattr(getattr(result, "batch", None), "duration", math.nan)
-    return {k: (math.inf if v is None else float(v)) for k, v in got.items()}, float(duration)
+    return lim, float(duration)
 
 
 def roa_title(result, controller=None, limits=None, duration=None) -> str:
@@ -83,8 +78,8 @@ def roa_title(result, controller=None, limits=None, duration=None) -> str:
     name = name or (result.meta.get("controller") if getattr(result, "meta", None) else None) or "unnamed controller"
     fx = ", ".join(f"{k}={v:g}" for k, v in result.fixed.items())
     line1 = f"ROA of {name}: success {100 * result.success_fraction:.1f}%" + (f" ({fx})" if fx else "")
-    line2 = (f"|tau2| {_limit_text(lim['tau_max'], 'N m')}, |q2| {_limit_text(lim['q2_limit'], 'rad')}, "
-             f"|q2_dot| {_limit_text(lim['q2d_limit'], 'rad/s')}; "
+    line2 = (f"|tau2| {_limit_text(lim.tau_max, 'N m')}, |q2| {_limit_text(lim.q2_max, 'rad')}, "
+             f"|q2_dot| {_limit_text(lim.q2d_max, 'rad/s')}; "
              + (f"{dur:g} s runs" if math.isfinite(dur) else "run length not given"))
     return f"{line1}\n{line2}"
 
@@ -98,15 +93,15 @@ def plot_roa(result, path, params, q2_limit: float | None = None, title: str | N
     unless it is None. Returns the figure.
 
     The title (unless ``title``) names ``controller`` (a name or an object with ``name``;
-    default the result's ``meta["controller"]``), the limits (``limits``: a mapping or object
-    with tau_max, q2_limit, q2d_limit; default the limits the batch ran with) and the run
+    default the result's ``meta["controller"]``), the limits (``limits``: anything
+    ``WaistLimits.of`` reads; default the limits the batch ran with) and the run
     length ``duration`` [s] (default the batch's)."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
     run_limits, _ = _run_conditions(result, limits, duration)
     if q2_limit is None:
-        q2_limit = run_limits["q2_limit"]
+        q2_limit = run_limits.q2_max
     own = ax is None
     fig, ax = _mpl.axes(ax, figsize=(7.0, 6.4))
     cmap = ListedColormap([STATUS_COLOURS[s] for s in STATUS_NAMES])

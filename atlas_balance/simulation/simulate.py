@@ -5,7 +5,7 @@ status and the recorded signals. Conventions: docs/conventions.md.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -13,6 +13,7 @@ from ..controllers.base import check_controller, compiled_kernel, describe_contr
 from ..controllers.kernels import INTERNAL_NAMES, N_OUT, OUT_SIGMA
 from ..errors import InputError
 from ..model.kernels import CMD_ANKLE, CMD_WAIST, SERVO_FIELDS, SERVO_SIZE, plant_vector
+from ..model.limits import OPTION_NAMES, WaistLimitError, WaistLimits, waist_limit
 from ..model.params import AcrobotParams
 from ..sizes import BYTES_PER_RECORDED_STEP, MAX_RECORDED_STEPS, MAX_RUN_STEPS, check_size, count
 from . import kernels as SK
@@ -23,6 +24,10 @@ from .status import MESSAGES, STATUS_NAMES
 
 class SimulationError(InputError):
     """An option or initial state that cannot be simulated."""
+
+
+class SimulationLimitError(SimulationError, WaistLimitError):
+    """A waist limit option (tau_max, q2_limit, q2d_limit) that breaks the waist limits' rule."""
 
 
 MAX_SUBSTEPS = 10_000  # integrator steps per control period
@@ -60,7 +65,8 @@ class SimulationOptions:
     integrator:   "rk4" (fixed step) or "scipy" (adaptive DOP853 reference, rtol 1e-10).
     tau_max:      N m, waist torque limit (inf: none).
     q2_limit:     rad, waist joint limit; reaching it ends the run as ``joint_limit``.
-    q2d_limit:    rad/s, waist velocity limit, likewise.
+    q2d_limit:    rad/s, waist velocity limit, likewise. These three are :attr:`limits`
+                  (model.limits.WaistLimits' tau_max, q2_max, q2d_max, and its rule: > 0, inf: none).
     fall_bound:   rad, |q1| at which the robot has fallen (default pi/2).
     settle_angle_tol, settle_rate_tol: rad, rad/s; the upright band for "balanced".
     settle_hold:  s, time the state must stay in the band at the end to count as balanced.
@@ -111,10 +117,10 @@ class SimulationOptions:
                 bad("physics_dt", f"must divide the control period {1.0 / self.control_rate!r} s")
         if self.integrator not in ("rk4", "scipy"):
             bad("integrator", "must be 'rk4' or 'scipy'")
-        for name in ("tau_max", "q2_limit", "q2d_limit", "ankle_tau_max"):
-            v = getattr(self, name)
-            if math.isnan(v) or v < 0:
-                bad(name, "must be >= 0")
+        for name in OPTION_NAMES.values():
+            object.__setattr__(self, name, waist_limit(name, getattr(self, name), SimulationLimitError))
+        if math.isnan(self.ankle_tau_max) or self.ankle_tau_max < 0:
+            bad("ankle_tau_max", "must be >= 0")
         if not (0 < self.fall_bound <= math.pi / 2):
             bad("fall_bound", "must be in (0, pi/2]")
         for name in ("settle_angle_tol", "settle_rate_tol", "reach_fraction"):
@@ -129,6 +135,15 @@ class SimulationOptions:
             bad("seed", "must be a whole number in [0, 2**62]")
         if round(self.delay * self.control_rate) > SK.MAX_DELAY:
             bad("delay", f"exceeds {SK.MAX_DELAY} control periods")
+
+    @property
+    def limits(self) -> WaistLimits:
+        """The waist limits of the run (tau_max, q2_limit, q2d_limit as a WaistLimits)."""
+        return WaistLimits.from_options(self)
+
+    def with_limits(self, limits) -> "SimulationOptions":
+        """These options with the waist limits ``limits`` (anything ``WaistLimits.of`` reads)."""
+        return replace(self, **WaistLimits.of(limits).options())
 
     @property
     def control_dt(self) -> float:
@@ -261,6 +276,16 @@ def _check_duration(duration) -> float:
     return d
 
 
+def with_overrides(options: SimulationOptions | None, overrides: dict) -> SimulationOptions:
+    """``options`` (default: SimulationOptions()) with keyword ``overrides`` of its fields, as
+    :func:`simulate` and ``simulate_batch`` take them."""
+    if options is None:
+        return SimulationOptions(**overrides)
+    if not isinstance(options, SimulationOptions):
+        raise SimulationError(f"options={options!r} must be a SimulationOptions")
+    return replace(options, **overrides) if overrides else options
+
+
 def simulate(
     params: AcrobotParams,
     controller,
@@ -282,10 +307,7 @@ def simulate(
     N-th control tick and the last one (decimated recording: an hour at 1 kHz is 1.2 GB at
     N = 1, 12 MB at N = 100); the status and metrics always see every tick.
     """
-    if options is None:
-        options = SimulationOptions(**option_overrides)
-    elif option_overrides:
-        options = SimulationOptions(**{**options.__dict__, **option_overrides})
+    options = with_overrides(options, option_overrides)
     check_controller(controller)
     x = _check_state(x0)
     duration = _check_duration(duration)

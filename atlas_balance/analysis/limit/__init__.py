@@ -22,7 +22,7 @@ inside the functions that solve.
 
 Modules:
 
-* :mod:`.problem`: :class:`Limits`, :class:`LimitSettings`, :func:`effective_bounds`, the casadi
+* :mod:`.problem`: :class:`Limits` (the waist limits and the fall bound), :class:`LimitSettings`, :func:`effective_bounds`, the casadi
   dynamics, the multiple-shooting NLP and its cache, one solve (:class:`LimitSolution`).
 * :mod:`.search`: :func:`max_recoverable_scale`, :func:`recoverable` (:class:`Recoverability`),
   :func:`physical_limit` (:class:`PhysicalLimit`).
@@ -34,7 +34,7 @@ Results are frozen dataclasses; their ``to_json()`` gives the JSON-ready dict of
 """
 
 from .problem import (
-    LimitError, Limits, LimitSettings, LimitSolution, OptionalDependencyError, casadi_dynamics,
+    LimitError, Limits, LimitValueError, LimitSettings, LimitSolution, OptionalDependencyError, casadi_dynamics,
     command_torque_bound, effective_bounds,
 )
 from .replay import ReplayResult, replay
@@ -44,7 +44,7 @@ from .search import (
 from .slice import STATE_NAMES, SliceBoundary, inside_boundary, limit_boundary_on_slice
 
 __all__ = [
-    "LimitError", "LimitSettings", "LimitSolution", "Limits", "OptionalDependencyError", "PhysicalLimit",
+    "LimitError", "LimitValueError", "LimitSettings", "LimitSolution", "Limits", "OptionalDependencyError", "PhysicalLimit",
     "Recoverability", "ReplayResult", "STATE_NAMES", "SliceBoundary", "casadi_dynamics", "command_torque_bound", "effective_bounds",
     "inside_boundary", "is_mirror_symmetric", "limit_boundary_on_slice", "mirror", "max_recoverable_scale", "physical_limit", "recoverable",
     "replay",

@@ -10,16 +10,19 @@ from __future__ import annotations
 
 import hashlib
 import math
+import numbers
 import os
 import shutil
 from collections import OrderedDict
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
 from ...errors import InputError
 from ...model.dynamics import inertia_terms
+from ...model.limits import WaistLimitError, WaistLimits
 from ...model.params import AcrobotParams
 from ...sizes import MAX_NLP_INTERVALS, MAX_NLP_STEPS, check_size, count
 
@@ -42,31 +45,27 @@ def _casadi():
     return casadi
 
 
-@dataclass(frozen=True)
-class Limits:
-    """Admissible motion: waist torque [N m], waist angle [rad], waist rate [rad/s] (inf: none),
-    and the fall bound on |q1| [rad]."""
+class LimitValueError(LimitError, WaistLimitError):
+    """A waist limit of :class:`Limits` that breaks the waist limits' rule."""
 
-    tau_max: float = math.inf
-    q2_max: float = math.inf
-    q2d_max: float = math.inf
+
+@dataclass(frozen=True)
+class Limits(WaistLimits):
+    """Admissible motion: the waist limits (:class:`~atlas_balance.model.limits.WaistLimits`:
+    tau_max [N m], q2_max [rad], q2d_max [rad/s], inf: none) and the fall bound on |q1| [rad]."""
+
     q1_max: float = math.pi / 2
 
-    def __post_init__(self):
-        for name in ("tau_max", "q2_max", "q2d_max", "q1_max"):
-            v = getattr(self, name)
-            try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise LimitError(f"limit {name}={v!r} is not a number") from None
-            if math.isnan(v) or v <= 0:
-                raise LimitError(f"limit {name}={v!r} must be > 0")
-            object.__setattr__(self, name, v)
-        if self.q1_max > math.pi / 2:
-            raise LimitError(f"limit q1_max={self.q1_max!r} must be <= pi/2 (the robot would be lying down)")
+    error: ClassVar[type] = LimitValueError
 
-    def to_dict(self) -> dict:
-        return asdict(self)
+    def __post_init__(self):
+        super().__post_init__()
+        v = self.q1_max
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            raise LimitError(f"limit q1_max={v!r} is not a number")
+        if not 0 < v <= math.pi / 2:
+            raise LimitError(f"limit q1_max={v!r} must be in (0, pi/2] (beyond pi/2 the robot would be lying down)")
+        object.__setattr__(self, "q1_max", float(v))
 
 
 @dataclass(frozen=True)
