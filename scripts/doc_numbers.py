@@ -311,13 +311,14 @@ def measure_gains_atlas() -> dict:
 
     import atlas_balance as ab
     from atlas_balance.analysis.compare import max_recoverable_lean
+    from atlas_balance.atlas.sim import robot_terms
     from atlas_balance.controllers import sliding_mode
     from atlas_balance.identification import identify, load_urdf
+    from atlas_balance.model.limits import joint_limits
 
     ident = identify(load_urdf(URDF))
-    p, lim = ident.params, ident.waist_limits
-    opts = ab.SimulationOptions(tau_max=lim["effort"], q2_limit=min(-lim["lower"], lim["upper"]),
-                                q2d_limit=lim["velocity"])
+    p = ident.params
+    opts = ab.SimulationOptions().with_limits(joint_limits(robot_terms(ident)))
     src = "analysis.compare.max_recoverable_lean, Atlas v5 acrobot (identify defaults) with its URDF waist limits"
     out = {"gains.atlas.robot": _entry(p.robot, "s", "identify: params.robot")}
     rules = {"atlas": sliding_mode.atlas_defaults(p), "acrobot": sliding_mode.model_defaults(p)}

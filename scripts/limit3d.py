@@ -116,7 +116,7 @@ def run_refine(args, sides, out, figs) -> int:
             r["limit_aware_fraction"] = abs(la_lean) / r["estimate"]
             with atomic_path(figs[side]) as tmp:
                 fig = plot_stroke_runs({"best stroke (refined)": (rep, t_h), "limit-aware": (la_run, math.nan)},
-                                       ab.limits["q2_max"], ab.am.waist_effort, title=(
+                                       ab.limits.q2_max, ab.am.waist_effort, title=(
                                            f"3D Atlas, {side}: best stroke at the refined 3D estimate vs "
                                            f"limit-aware at its own limit"))
                 fig.savefig(tmp, dpi=110, format="png")
@@ -183,7 +183,7 @@ def run(args) -> int:
             f"{la['lean']:.5f} = {100 * entry['limit_aware_fraction']:.1f} %, replay "
             f"{rep.status if rep is not None else '-'}")
         with atomic_path(figs[side]) as tmp:
-            fig = plot_stroke_runs(runs, ab.limits["q2_max"], ab.am.waist_effort, title=(
+            fig = plot_stroke_runs(runs, ab.limits.q2_max, ab.am.waist_effort, title=(
                 f"3D Atlas, {side}: best stroke at the 3D estimate vs limit-aware at its own limit"))
             fig.savefig(tmp, dpi=110, format="png")
             close_figure(fig)

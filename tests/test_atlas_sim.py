@@ -79,3 +79,26 @@ def test_bad_options(ab):
         ab.run("lqr", duration=-1.0)
     with pytest.raises(UnknownControllerError):
         ab.run("pid")
+
+
+def test_the_planning_limits_are_the_urdf_terms_less_what_the_loop_and_the_status_take(ab):
+    """AtlasBalance.limits is model.limits.planning_limits of the robot's URDF terms, and those
+    terms are the compiled MuJoCo model's own: the effort less the feed-forward the loop adds,
+    the range less the status rule's margin (the same rule AtlasBalance.options_vector states)."""
+    from atlas_balance.atlas.sim import JOINT_MARGIN
+    from atlas_balance.model.limits import WaistLimits, planning_limits
+
+    lo, hi = ab.am.waist_range
+    assert ab.limits == planning_limits(ab.terms) == WaistLimits(
+        ab.am.waist_effort - abs(ab.waist_gravity), min(hi - ab.waist_post, ab.waist_post - lo) - JOINT_MARGIN, 12.0)
+    assert ab.limits.tau_max == pytest.approx(300.0 - 34.3, abs=0.05) and ab.limits.q2_max == LIMIT - 1e-3
+    so = ab.options_vector(0.01, 0.05, 0.05, 0.5)
+    from atlas_balance.simulation import status as ST
+
+    assert (so[ST.SO_Q2_LO], so[ST.SO_Q2_HI]) == (-ab.limits.q2_max, ab.limits.q2_max)
+    with pytest.warns(DeprecationWarning, match=r"limits\.q2_max"):
+        assert ab.limits["q2_max"] == ab.limits.q2_max  # the dict it was reads on, with a warning
+    ctrl, gains = ab.controller("limit-aware")
+    assert (gains["q2_bound"], gains["tau_bound"], gains["q2d_bound"]) == (
+        ab.limits.q2_max, ab.limits.tau_max, ab.limits.q2d_max) == (
+        ctrl.gains.q2_bound, ctrl.gains.tau_bound, ctrl.gains.q2d_bound)

@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from atlas_balance.atlas import limit3d as L
 from atlas_balance.controllers.base import Command
+from atlas_balance.model.limits import WaistLimits
 
 any_float = st.floats(allow_nan=True, allow_infinity=True, width=64)
 params = st.lists(any_float, min_size=6, max_size=6)
@@ -181,7 +182,7 @@ def test_stroke_runs_through_the_loop_and_hands_over_on_time(ab):
     res, t_h = L.replay(ab, s, 0.004, duration=0.6)
     assert t_h == pytest.approx(0.25, abs=ab.control_dt)
     k = np.searchsorted(res.t, 0.2)  # end of the first move: the waist near its target (servo lag)
-    assert res.q[k, 1] == pytest.approx(0.3 * ab.limits["q2_max"], abs=0.05)
+    assert res.q[k, 1] == pytest.approx(0.3 * ab.limits.q2_max, abs=0.05)
     assert res.extra["held_commands"] == 0
 
 
@@ -252,7 +253,7 @@ class _KnownLimit:
     (so the limit over all strokes is 0.016 rad, reached only with a1 = 1, t1 >= 0.1 s), and
     otherwise falls the sooner the further the lean is beyond what the stroke allows."""
 
-    limits = {"q2_max": Q2_MAX}
+    limits = WaistLimits(q2_max=Q2_MAX)
     control_dt = 0.001
 
     def __init__(self):

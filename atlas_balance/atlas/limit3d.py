@@ -162,7 +162,7 @@ def stroke_controller(ab, stroke: Stroke, side: float, kp: float | None = None,
     """The stroke on ``ab`` (an AtlasBalance): the waist range and the servo gains of
     limit-aware for this robot (unless given), limit-aware as the hand-over."""
     la, g = ab.controller("limit-aware")
-    return StrokeController(stroke, side, ab.limits["q2_max"], g["kp"] if kp is None else kp,
+    return StrokeController(stroke, side, ab.limits.q2_max, g["kp"] if kp is None else kp,
                             g["kv"] if kv is None else kv, la)
 
 

@@ -29,6 +29,7 @@ from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
 from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, identify
 from ..model.kernels import N_CMD, guard_command, plant_vector
+from ..model.limits import JOINT_MARGIN, WaistLimits, joint_limits, planning_limits
 from ..simulation import status as ST
 from ..simulation.warmup import warm_status_and_guard
 from .model import AtlasModel, build_model, import_mujoco, place, talus_reference
@@ -37,7 +38,6 @@ STATUSES = ST.STATUS_NAMES
 FALL_BOUND = 0.3  # rad of q1
 FOOT_TIP_BOUND = 0.05  # rad of stance-foot roll
 PELVIS_DROP = 0.3  # m: the pelvis this far below its start counts as fallen
-JOINT_MARGIN = 1e-3  # rad: back_bkx this close to its range counts as at the limit
 PUSH_DURATION = 0.05  # s
 #: how the controller measures q1 (AtlasBalance.run): the talus roll, the pelvis IMU, the ankle angle
 LEAN_SOURCES = ("talus", "imu", "ankle")
@@ -168,17 +168,11 @@ class AtlasBalance:
         return theta - self.theta0, q2, thd, q2d
 
     @property
-    def limits(self) -> dict:
-        """The waist's limits in acrobot terms (controllers.registry.waist_limits): the URDF's
-        effort less the static gravity feed-forward, the smaller side of its range about the posture less the status rule's
-        JOINT_MARGIN, its velocity (inf when the URDF gives none)."""
-        lo, hi = self.am.waist_range
-        q2_max = min(abs(self.waist_post - hi), abs(self.waist_post - lo)) - JOINT_MARGIN
-        # the loop adds the static waist gravity feed-forward before the effort clip, so the
-        # torque a controller can count on toward both sides is the effort less it
-        tau = self.am.waist_effort - abs(self.waist_gravity)
-        return {"tau_max": tau, "q2_max": q2_max,
-                "q2d_max": float(self.ident.waist_limits.get("velocity", math.inf))}
+    def limits(self) -> WaistLimits:
+        """The waist limits a controller plans with on this robot: model.limits.planning_limits of
+        its URDF terms (the effort less the static gravity feed-forward the loop adds, the range
+        about the posture less the status rule's JOINT_MARGIN, the velocity)."""
+        return planning_limits(self.terms)
 
     def controller(self, controller, **gains):
         """(controller object, its gains) for a registered name (default gains of the identified
@@ -427,15 +421,16 @@ def push_initial_velocity(ab: AtlasBalance, push: float) -> tuple[float, float]:
 
 def acrobot_prediction(ab: AtlasBalance, controller: str, lean: float = 0.0, push: float = 0.0,
                        duration: float = 6.0, gains: dict | None = None) -> dict:
-    """The same case on the identified acrobot (package simulator) with the URDF's waist torque
-    and position limits and the same gains."""
+    """The same case on the identified acrobot (package simulator) with the same gains, its waist
+    held to back_bkx's torque and range (model.limits.joint_limits; like the 3D joint, not to
+    the velocity, a limit of the command)."""
     from ..simulation import SimulationOptions, simulate
 
     ctrl, g = ab.controller(controller, **(gains or {}))
     qd1, qd2 = push_initial_velocity(ab, push) if push else (0.0, 0.0)
-    lo, hi = ab.am.waist_range
-    opts = SimulationOptions(control_rate=1.0 / ab.control_dt, tau_max=ab.am.waist_effort,
-                             q2_limit=min(abs(lo), abs(hi)), fall_bound=FALL_BOUND)
+    joint = joint_limits(ab.terms)
+    opts = SimulationOptions(control_rate=1.0 / ab.control_dt, fall_bound=FALL_BOUND).with_limits(
+        WaistLimits(tau_max=joint.tau_max, q2_max=joint.q2_max))
     res = simulate(ab.params, ctrl, [lean, 0.0, qd1, qd2], duration, opts)
     s = res.summary()
     return {"status": s["status"], "max_abs_q2": s["max_abs_q2"], "max_abs_tau2": s["max_abs_tau2"],

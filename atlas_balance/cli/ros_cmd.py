@@ -17,6 +17,7 @@ import time
 from ..controllers import get as get_controller, names
 from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
+from ..model.limits import planning_limits
 from .common import (
     UsageError, add_controller_args, atomic_path, check_output, controller_from_args, gain_flag, gains_from_args,
     print_json,
@@ -131,20 +132,10 @@ def _num(flag, text, lo=None, hi=None, positive=False, allow_none=True):
     return v
 
 
-def waist_limits_of(terms) -> dict:
-    """The waist limits a controller plans with (controllers.registry.waist_limits), from the
-    params file's URDF limits: the effort less the static gravity feed-forward the node adds,
-    the smaller side of the range about the posture, the velocity."""
-    post = terms.posture.get("back_bkx", 0.0)
-    return {"tau_max": terms.waist_effort - abs(terms.waist_gravity_ff),
-            "q2_max": min(abs(post - terms.waist_lower), abs(terms.waist_upper - post)),
-            "q2d_max": terms.waist_velocity}
-
-
 def _controller(args, params, terms=None):
     if ":" not in args.controller:
         get_controller(args.controller, names())
-    return controller_from_args(args, params, names(), limits=None if terms is None else waist_limits_of(terms))
+    return controller_from_args(args, params, names(), limits=None if terms is None else planning_limits(terms))
 
 
 # ------------------------------------------------------------------ controller

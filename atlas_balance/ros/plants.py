@@ -16,6 +16,7 @@ import math
 import numpy as np
 
 from ..model.kernels import N_CMD, advance, command_vector, guard_command, servo_torque
+from ..model.limits import WaistLimits, joint_limits
 from ..model.params import AcrobotParams, RobotTerms
 from ..simulation import SimulationOptions
 from ..simulation import status as ST
@@ -135,20 +136,17 @@ class AtlasPlant:
 
 
 def acrobot_options(params: AcrobotParams, terms: RobotTerms, control_rate: float = 1000.0) -> SimulationOptions:
-    """The acrobot plant's options: the params file's waist limits (torque, range) when it has
-    them, the 3D fall bound for an identified robot; otherwise simulate's defaults (the note's
-    example has no limits)."""
+    """The acrobot plant's options: its waist held to back_bkx's torque and range
+    (model.limits.joint_limits, the actuator's own; inf for a params file without them, such as
+    the note's example) but, like the 3D joint, not to the velocity, a limit of the command; the
+    3D fall bound for an identified robot."""
+    joint = joint_limits(terms)
     kw = {"control_rate": control_rate}
-    if math.isfinite(terms.waist_effort):
-        kw["tau_max"] = terms.waist_effort
-    lim = min(abs(terms.waist_lower - terms.waist_posture), abs(terms.waist_upper - terms.waist_posture))
-    if math.isfinite(lim):
-        kw["q2_limit"] = lim
     if params.robot == "atlas":
         from ..atlas.sim import FALL_BOUND
 
         kw["fall_bound"] = FALL_BOUND
-    return SimulationOptions(**kw)
+    return SimulationOptions(**kw).with_limits(WaistLimits(tau_max=joint.tau_max, q2_max=joint.q2_max))
 
 
 __all__ = ["AcrobotPlant", "AtlasPlant", "acrobot_options", "WAIST_JOINT"]
