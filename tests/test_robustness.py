@@ -282,7 +282,7 @@ def test_cli_takes_a_controller_by_import_path(tmp_path):
 
 @pytest.mark.parametrize("args, needle", [
     (["--tau-max", "-5"], "-5"),
-    (["--q2-limit", "0"], "--q2-limit 0.0"),
+    (["--q2-limit", "0"], "--q2-limit: '0'"),
     (["--q2d-limit", "abc"], "abc"),
     (["--levels", "delay=-0.01"], "-0.01"),
     (["--factors", "nosuch"], "nosuch"),

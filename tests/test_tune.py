@@ -152,7 +152,7 @@ def test_cli_writes_report(tmp_path):
 
 @pytest.mark.parametrize("args, needle", [
     (["--q2-limit", "-0.6"], "-0.6"),
-    (["--tau-max", "0"], "--tau-max 0.0"),
+    (["--tau-max", "0"], "--tau-max: '0'"),
     (["--q2d-limit", "fast"], "fast"),
     (["--budget", "0"], "--budget 0"),
     (["--controller", "switching"], "switching"),

@@ -15,14 +15,17 @@ import math
 import sys
 
 from ..errors import InputError
+from ..model.limits import RULE as LIMIT_RULE
+from ..model.limits import WaistLimitError, WaistLimits, waist_limit
 from ..model.params import AcrobotParams, load_params
 from ..output import (
     OutputPathError, atomic_path, atomic_write, check_output_folder, check_output_path, json_clean, save_json,
 )
 
 __all__ = [
-    "UsageError", "USER_ERRORS", "ArgumentParser", "finite_float", "nonneg_float_or_inf", "check_suffix",
-    "positive_float", "positive_int", "add_params_arg", "add_limit_args", "add_rate_args",
+    "UsageError", "USER_ERRORS", "ArgumentParser", "finite_float", "check_suffix",
+    "positive_float", "positive_int", "add_params_arg", "add_limit_args", "waist_limits_from_args", "waist_limit_arg",
+    "add_rate_args",
     "params_from_args", "print_json", "fail", "check_output", "nonempty", "name_list",
     # atlas_balance.output's, for the commands
     "OutputPathError", "atomic_path", "atomic_write", "check_output_folder", "check_output_path", "json_clean",
@@ -85,16 +88,6 @@ def finite_float(text: str) -> float:
     return v
 
 
-def nonneg_float_or_inf(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if math.isnan(v) or v < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return v
-
-
 def check_suffix(flag: str, path: str | None, *suffixes: str) -> None:
     """UsageError unless the output ``path`` (if given) ends in one of ``suffixes`` (any case):
     checked before any work, so a wrong name never costs a run."""
@@ -154,15 +147,39 @@ def add_params_arg(p: argparse.ArgumentParser) -> None:
                    help="acrobot parameters: the note's example or a TOML/JSON file")
 
 
-def add_limit_args(p: argparse.ArgumentParser, rate: bool = True) -> None:
-    """--tau-max, --q2-limit and (with rate) --q2d-limit, each >= 0, default none (inf)."""
-    p.add_argument("--tau-max", type=nonneg_float_or_inf, default=math.inf, metavar="NM",
-                   help="waist torque limit [N m] (default: none)")
-    p.add_argument("--q2-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD",
-                   help="waist joint limit [rad] (default: none)")
-    if rate:
-        p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
-                       help="waist velocity limit [rad/s] (default: none)")
+def waist_limit_arg(text: str) -> float:
+    """argparse type of a waist limit flag: a number under the waist limits' rule
+    (model.limits.waist_limit: > 0, inf for none)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    try:
+        return waist_limit("value", v)
+    except WaistLimitError:
+        raise argparse.ArgumentTypeError(f"{text!r} {LIMIT_RULE}") from None
+
+
+#: WaistLimits field -> its flag, metavar and help
+LIMIT_FLAGS = {
+    "tau_max": ("--tau-max", "NM", "waist torque limit [N m]"),
+    "q2_max": ("--q2-limit", "RAD", "waist joint limit |q2| [rad]"),
+    "q2d_max": ("--q2d-limit", "RAD/S", "waist rate limit |q2_dot| [rad/s]"),
+}
+
+
+def add_limit_args(p: argparse.ArgumentParser, rate: bool = True, free: str = "") -> None:
+    """--tau-max, --q2-limit and (with rate) --q2d-limit: the waist limits (each > 0, default none,
+    ``free`` saying what a free one means), read by :func:`waist_limits_from_args`."""
+    for name, (flag, metavar, text) in LIMIT_FLAGS.items():
+        if name != "q2d_max" or rate:
+            p.add_argument(flag, dest=name, type=waist_limit_arg, default=math.inf, metavar=metavar,
+                           help=f"{text} (default: none{free})")
+
+
+def waist_limits_from_args(args) -> WaistLimits:
+    """The waist limits of the flags :func:`add_limit_args` added (inf for one not added)."""
+    return WaistLimits(**{name: getattr(args, name, math.inf) for name in LIMIT_FLAGS})
 
 
 def add_rate_args(p: argparse.ArgumentParser) -> None:
@@ -293,7 +310,7 @@ def factory_controller(path: str, params, flag: str = "--controller"):
 
 def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "controller", limits=None):
     """(name, controller object) from --controller and the gain flags; ``limits`` (the run's
-    waist limits, controllers.registry.waist_limits) set the planning limits of a controller
+    waist limits, anything ``WaistLimits.of`` reads) set the planning limits of a controller
     that has them (limit-aware) unless its gain flags do."""
     from ..controllers import get
 

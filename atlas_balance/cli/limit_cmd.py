@@ -7,27 +7,18 @@ import math
 
 from ..errors import InputError
 from .common import (
-    UsageError, add_params_arg, nonneg_float_or_inf, params_from_args, print_json, stderr_progress,
+    UsageError, add_limit_args, add_params_arg, params_from_args, print_json, stderr_progress, waist_limits_from_args,
 )
 
 
 def add_physical_limit_args(p) -> None:
-    p.add_argument("--tau-max", type=nonneg_float_or_inf, default=math.inf, metavar="NM",
-                   help="waist torque limit [N m] (default: none; the optimiser then uses a stated cap)")
-    p.add_argument("--q2-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD",
-                   help="waist joint limit |q2| [rad] (default: none)")
-    p.add_argument("--q2d-limit", type=nonneg_float_or_inf, default=math.inf, metavar="RAD/S",
-                   help="waist rate limit |q2_dot| [rad/s] (default: none)")
+    add_limit_args(p, free="; the optimiser then uses a stated cap")
 
 
 def limits_from_args(args):
     from ..analysis.limit import Limits
 
-    for flag, name in (("--tau-max", "tau_max"), ("--q2-limit", "q2_limit"), ("--q2d-limit", "q2d_limit")):
-        v = getattr(args, name)
-        if not (v > 0):
-            raise UsageError(f"{flag} {v!r} must be > 0 (omit it for no limit)")
-    return Limits(tau_max=args.tau_max, q2_max=args.q2_limit, q2d_max=args.q2d_limit)
+    return Limits(**waist_limits_from_args(args).to_dict())
 
 
 def add_discretisation_args(p, prefix: str = "", workers: int = 1) -> None:

@@ -18,7 +18,7 @@ from ..simulation import SimulationOptions
 from .common import (
     UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_output,
     controller_from_args, finite_float, nonempty, params_from_args, positive_int, print_json,
-    stderr_progress,
+    stderr_progress, waist_limits_from_args,
 )
 
 _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?(?:[^\s/:\[\]]+|\[[0-9A-Fa-f:.]+\])(?::\d{1,5})?$")
@@ -128,10 +128,10 @@ def run(args) -> int:
         axes = R.parse_grid("q1=-0.1:0.1:41,q1d=-0.5:0.5:41" if args.grid is None else args.grid)
     else:
         box = R.parse_box("q1=-0.1:0.1,q1d=-0.5:0.5" if args.box is None else args.box)
+    limits = waist_limits_from_args(args)
     options = SimulationOptions(
-        control_rate=args.control_rate, physics_dt=args.physics_dt, tau_max=args.tau_max,
-        q2_limit=args.q2_limit, q2d_limit=args.q2d_limit, fall_bound=args.fall_bound, seed=args.seed,
-    )
+        control_rate=args.control_rate, physics_dt=args.physics_dt, fall_bound=args.fall_bound, seed=args.seed,
+    ).with_limits(limits)
     _, controller = controller_from_args(args, params, names(), limits=options)
     client = _dask_client(args.dask_scheduler, args.dask_timeout) if args.dask_scheduler is not None else None
     progress = None
@@ -153,8 +153,7 @@ def run(args) -> int:
             close_dask(client)
     summary = result.summary()
     summary.update({"controller": args.controller, "duration": duration,
-                    "limits": {"tau_max": args.tau_max, "q2_limit": args.q2_limit,
-                               "q2d_limit": args.q2d_limit, "fall_bound": args.fall_bound},
+                    "limits": {k: getattr(options, k) for k in ("tau_max", "q2_limit", "q2d_limit", "fall_bound")},
                     "control_rate": args.control_rate, "physics_dt": options.step})
     if args.out:
         import numpy as np
@@ -165,12 +164,12 @@ def run(args) -> int:
     if args.plot:
         boundary = None
         if args.limit_overlay:
-            boundary = _limit_boundary(params, result, args)
+            boundary = _limit_boundary(params, result, args, limits)
         from ..plotting import close_figure
         from ..plotting.roa_plots import plot_roa
 
         with atomic_path(args.plot) as tmp:
-            close_figure(plot_roa(result, tmp, params, q2_limit=args.q2_limit, limit_boundary=boundary,
+            close_figure(plot_roa(result, tmp, params, q2_limit=limits.q2_max, limit_boundary=boundary,
                                   controller=args.controller))
         summary["plot"] = args.plot
     if args.json:
@@ -187,20 +186,13 @@ def run(args) -> int:
     return 0
 
 
-def _limit_boundary(params, result, args):
-    """The optimal-control limit on the slice (analysis.limit)."""
+def _limit_boundary(params, result, args, limits):
+    """The optimal-control limit on the slice (analysis.limit) under the run's waist ``limits``."""
     if result.kind != "grid":
         raise UsageError("--limit-overlay needs --grid")
     from ..analysis.limit import Limits, limit_boundary_on_slice
-    lim = {"q1_max": args.fall_bound}
-    for name, key in (("tau_max", "tau_max"), ("q2_limit", "q2_max"), ("q2d_limit", "q2d_max")):
-        v = getattr(args, name)
-        if math.isfinite(v):
-            lim[key] = v
-    try:
-        limits = Limits(**lim)
-    except TypeError as exc:
-        raise UsageError(f"--limit-overlay: {exc}") from None
+
+    limits = Limits(**limits.to_dict(), q1_max=args.fall_bound)
     box = tuple((float(v.min()), float(v.max())) for v in result.values)  # rays end at the plot edge
     say = stderr_progress("roa --limit-overlay", args.quiet)
     if say is not None:

@@ -12,7 +12,7 @@ from .common import (
     UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output,
     controller_from_args, name_list, params_from_args, save_json,
 )
-from .tune_cmd import LineProgress, _float_arg, _int_arg, check_limits, check_run_args, limit_options
+from .tune_cmd import LineProgress, _float_arg, _int_arg, check_run_args, limit_options
 
 
 def register(sub) -> None:
@@ -65,7 +65,6 @@ def _parse_levels(items) -> dict:
 def run(args) -> int:
     from ..analysis.robustness import make_test_states, robustness_study
 
-    check_limits(args)
     if not (math.isfinite(args.lean) and 0 < args.lean < math.pi / 2):
         raise UsageError(f"--lean {args.lean!r} must be in (0, pi/2) rad")
     if args.samples < 0:

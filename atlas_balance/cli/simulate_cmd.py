@@ -9,7 +9,7 @@ from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
     UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_output,
-    controller_from_args, finite_float, params_from_args, positive_int, print_json,
+    controller_from_args, finite_float, params_from_args, positive_int, print_json, waist_limits_from_args,
 )
 
 def register(sub) -> None:
@@ -48,9 +48,8 @@ def run(args) -> int:
     check_output("--out", args.out, ".csv", ".npz")
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, integrator=args.integrator,
-        tau_max=args.tau_max, q2_limit=args.q2_limit, q2d_limit=args.q2d_limit,
         fall_bound=args.fall_bound,
-    )
+    ).with_limits(waist_limits_from_args(args))
     _, controller = controller_from_args(args, params, names(balance=None), limits=options)
     result = simulate(params, controller, x0, duration, options, record_every=args.record_every)
     if args.out:

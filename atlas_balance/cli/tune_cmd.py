@@ -10,7 +10,7 @@ import time
 from ..controllers import names, tune_space
 from .common import (
     UsageError, add_limit_args, add_params_arg, atomic_path, check_output, gain_flag, params_from_args,
-    save_json,
+    save_json, waist_limits_from_args,
 )
 
 
@@ -69,14 +69,6 @@ def _grid_arg(text: str):
     return vals * 2 if len(vals) == 1 else vals
 
 
-def check_limits(args) -> None:
-    """Limits must be > 0 (inf allowed): a zero limit ends every run at once."""
-    for flag, name in (("--tau-max", "tau_max"), ("--q2-limit", "q2_limit"), ("--q2d-limit", "q2d_limit")):
-        v = getattr(args, name)
-        if not (v > 0):
-            raise UsageError(f"{flag} {v!r} must be > 0 (or inf for no limit)")
-
-
 def check_run_args(args) -> None:
     """--seed >= 0, --workers >= 1, --duration finite > 0 (shared by tune and robustness)."""
     if args.seed < 0:
@@ -88,9 +80,10 @@ def check_run_args(args) -> None:
 
 
 def limit_options(args):
+    """simulate's default options with the waist limit flags."""
     from ..simulation import SimulationOptions
 
-    return SimulationOptions(tau_max=args.tau_max, q2_limit=args.q2_limit, q2d_limit=args.q2d_limit)
+    return SimulationOptions().with_limits(waist_limits_from_args(args))
 
 
 def register(sub) -> None:
@@ -124,7 +117,6 @@ def run(args) -> int:
     tune_space(args.controller)
     if args.method not in METHODS:
         raise UsageError(f"--method {args.method!r} is unknown (choose from {', '.join(METHODS)})")
-    check_limits(args)
     if args.budget < 1:
         raise UsageError(f"--budget {args.budget!r} must be >= 1")
     check_run_args(args)
