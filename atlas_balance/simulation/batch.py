@@ -44,7 +44,7 @@ from .executors import run_dask, run_local, run_processes
 from .loop import run_python
 from .status import STATUS_NAMES
 from ..sizes import BYTES_PER_WORKER, check_size, max_workers
-from .simulate import MAX_SEED, SimulationError, SimulationOptions, _check_duration, control_steps
+from .simulate import SimulationError, SimulationOptions, _check_duration, control_steps, with_overrides
 
 DEFAULT_CHUNK = 1024
 _STATUS_ARRAY = np.array(STATUS_NAMES)
@@ -261,27 +261,25 @@ def simulate_batch(
     dask_scheduler: str | None = None,
     chunk_size: int | None = None,
     progress=None,
-    seed: int | None = None,
     keep=None,
+    **option_overrides,
 ) -> BatchResult:
     """Simulate every initial state of ``x0`` (shape (N, 4): q1, q2, q1_dot, q2_dot) for
     ``duration`` seconds, with the semantics of :func:`simulate` (same options, same loops):
     ``controller`` is any object with the controller interface.
 
     ``plant_params`` is the plant when it differs from the controller's model (default
-    ``params``).  ``seed`` (default ``options.seed``): run i uses noise seed ``seed + i``, so
-    run i equals ``simulate(..., x0[i], ..., options with seed=seed + i)``.
+    ``params``).  Run i uses noise seed ``options.seed + i``, so it equals
+    ``simulate(..., x0[i], ..., options with seed=options.seed + i)``.
     ``workers``: 1 = this process; N > 1 = N local processes.  ``dask_scheduler``: address of
     an existing Dask scheduler to map the chunks on.  ``chunk_size``: states per chunk
     (default 1024, smaller when that would leave workers idle).  ``progress``: see
     :func:`_progress_callback`.  No trajectories are kept unless asked: ``keep`` = run indices
     whose recorded :class:`SimulationResult` (from :func:`simulate`, the same kernel) goes into
-    ``result.trajectories``.
+    ``result.trajectories``. Options are a :class:`SimulationOptions` or keyword overrides of its
+    fields, as :func:`simulate` takes them.
     """
-    if options is None:
-        options = SimulationOptions()
-    if not isinstance(options, SimulationOptions):
-        raise SimulationError(f"options={options!r} must be a SimulationOptions")
+    options = with_overrides(options, option_overrides)
     if options.integrator != "rk4":
         raise SimulationError(f"integrator={options.integrator!r}: simulate_batch runs the compiled rk4 loop only")
     check_controller(controller)
@@ -290,9 +288,7 @@ def simulate_batch(
     workers = _check_int("workers", workers, 1)
     check_size(workers, max_workers(), f"workers={workers}", BYTES_PER_WORKER, SimulationError)
     n_steps = control_steps(duration, options, recorded=keep is not None)  # kept runs are recorded
-    seed = int(options.seed if seed is None else _check_int("seed", seed, 0))
-    if seed > MAX_SEED:  # run i uses seed + i, a 64-bit integer in the compiled loops
-        raise SimulationError(f"seed={seed!r} must be a whole number in [0, 2**62]")
+    seed = int(options.seed)  # run i uses seed + i (SimulationOptions keeps seed <= 2**62: a 64-bit integer)
     n = x.shape[0]
     if chunk_size is None:
         chunk = DEFAULT_CHUNK
