@@ -97,7 +97,7 @@ def test_the_planning_limits_are_the_urdf_terms_less_what_the_loop_and_the_statu
 
     assert (so[ST.SO_Q2_LO], so[ST.SO_Q2_HI]) == (-ab.limits.q2_max, ab.limits.q2_max)
     with pytest.warns(DeprecationWarning, match=r"limits\.q2_max"):
-        assert ab.limits["q2_max"] == ab.limits.q2_max  # the dict it was reads on, with a warning
+        assert ab.limits["q2_max"] == ab.limits.q2_max  # dict-style reads work, with a warning
     ctrl, gains = ab.controller("limit-aware")
     assert (gains["q2_bound"], gains["tau_bound"], gains["q2d_bound"]) == (
         ab.limits.q2_max, ab.limits.tau_max, ab.limits.q2d_max) == (
