@@ -23,9 +23,10 @@ import signal
 import socket
 import sys
 import threading
+import warnings
 
 from ..output import clear_stop, remove_temporaries, request_stop
-from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values
+from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values, user_code_failure
 
 # subcommand modules, in the order shown by --help
 SUBCOMMANDS = ("demo", "simulate", "reproduce", "figures", "roa", "limit", "compare", "tune",
@@ -161,19 +162,35 @@ def _install_sigterm():
     return restore
 
 
+def _one_line_warnings(show_others):
+    """A ``warnings.showwarning`` that prints the package's own warnings as one line on stderr,
+    like its errors (Python's format adds the file and the source line that warned, which say
+    nothing to a command-line user), and hands every other warning to ``show_others``."""
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if getattr(category, "__module__", "").startswith("atlas_balance"):
+            print(f"atlas-balance: warning: {message}", file=sys.stderr if file is None else file, flush=True)
+        else:
+            show_others(message, category, filename, lineno, file, line)
+
+    return show
+
+
 def main(argv=None) -> int:
-    _CompileNotice().install()
-    parser = build_parser()
-    args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    restore = _install_sigterm()
-    try:
-        return _run(args)
-    finally:
-        if restore is not None:
-            restore()
+    with warnings.catch_warnings():  # restores the warning display after the command
+        warnings.showwarning = _one_line_warnings(warnings.showwarning)
+        _CompileNotice().install()
+        parser = build_parser()
+        args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+        if not getattr(args, "func", None):
+            parser.print_help()
+            return 2
+        restore = _install_sigterm()
+        try:
+            return _run(args)
+        finally:
+            if restore is not None:
+                restore()
 
 
 def _run(args) -> int:
@@ -197,6 +214,11 @@ def _run(args) -> int:
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except Exception as exc:  # a user's module:factory controller failing as it runs: one line
+        message = user_code_failure(exc)
+        if message is None:
+            raise
+        return fail(message)
 
 
 if __name__ == "__main__":  # pragma: no cover

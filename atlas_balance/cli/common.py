@@ -221,8 +221,8 @@ def add_controller_args(p: argparse.ArgumentParser, choices: tuple[str, ...], de
 
     if flag:
         p.add_argument(flag, default=default, metavar="NAME",
-                       help=f"controller: {', '.join(choices)}, or module:Factory for your own "
-                            f"(called with the params; docs/extending.md) (default: {default})")
+                       help=f"controller: {', '.join(choices)}, or module:factory for your own: "
+                            f"{FACTORY_HELP} (default: {default})")
     g = p.add_argument_group("gains (flags of every controller; defaults scale with the robot: docs/gains.md)")
     seen: dict[str, list[str]] = {}
     fields_by_name = {}
@@ -260,34 +260,113 @@ def gains_from_args(name: str, args) -> dict:
     return given
 
 
+#: what ``module:factory`` means, for the --help of every flag that takes one
+FACTORY_HELP = ("factory(params) returns a controller object (a class whose constructor takes the params "
+                "will do); module.py is looked for in the current folder first, as python -m does "
+                "(docs/extending.md)")
+
+#: source file -> import path of the modules loaded by :func:`load_factory`: an exception
+#: raised in one of them is the user's code failing, reported in one line (:func:`user_code_failure`)
+USER_MODULE_FILES: dict[str, str] = {}
+
+
+def where_raised(exc: BaseException) -> str:
+    """'file.py:LINE' where a user's code raised ``exc``: the innermost frame of its traceback in
+    a module :func:`load_factory` loaded, else the innermost outside this package and the import
+    machinery; '' when there is none (a call that failed on its signature)."""
+    import os
+    import traceback
+
+    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+    frames = [f for f in traceback.extract_tb(exc.__traceback__)
+              if not f.filename.startswith("<frozen") and not os.path.abspath(f.filename).startswith(package)]
+    own = [f for f in frames if os.path.abspath(f.filename) in USER_MODULE_FILES]
+    f = (own or frames or [None])[-1]
+    return "" if f is None else f"{os.path.basename(f.filename)}:{f.lineno}"
+
+
+def user_code_failure(exc: BaseException) -> str | None:
+    """The one-line report of ``exc`` when it was raised in a module of a ``module:factory``
+    (a user's controller failing as it runs), else None (not the user's code: a traceback)."""
+    import os
+    import traceback
+
+    import re
+
+    frames = [(f.filename, f.lineno) for f in traceback.extract_tb(exc.__traceback__)]
+    remote = getattr(exc.__cause__, "tb", None)  # raised on a worker process: its traceback's text
+    if isinstance(remote, str):
+        frames += [(m[1], int(m[2])) for m in re.finditer(r'File "([^"]+)", line (\d+)', remote)]
+    own = [(os.path.abspath(name), line) for name, line in frames if os.path.abspath(name) in USER_MODULE_FILES]
+    if not own:
+        return None
+    name, line = own[-1]
+    return (f"the controller of {USER_MODULE_FILES[name]!r} raised {type(exc).__name__}: {exc}, "
+            f"at {os.path.basename(name)}:{line}")
+
+
+def _raised(exc: BaseException) -> str:
+    where = "" if isinstance(exc, SyntaxError) else where_raised(exc)  # a SyntaxError names its line
+    return f"{type(exc).__name__}: {exc}" + (f", at {where}" if where else "")
+
+
+def _look_in_current_folder() -> None:
+    """Put the current folder first on the import path, as ``python -m`` does (the installed
+    ``atlas-balance`` script starts with its own folder there instead)."""
+    import os
+
+    cwd = os.getcwd()
+    if cwd not in sys.path and "" not in sys.path:
+        sys.path.insert(0, cwd)
+
+
 def load_factory(path: str, flag: str = "--controller"):
-    """The object named by ``module:attr`` (a controller class or factory)."""
+    """The callable named by the import path ``module:factory`` (see FACTORY_HELP), its module
+    imported from the current folder first."""
     import importlib
+    import os
 
     module, _, attr = path.partition(":")
     if not module or not attr:
-        raise UsageError(f"{flag} {path!r}: an import path must look like package.module:Factory")
+        raise UsageError(f"{flag} {path!r}: an import path must look like module:factory")
+    _look_in_current_folder()
     try:
         mod = importlib.import_module(module)
     except ImportError as exc:
-        raise UsageError(f"{flag} {path!r}: cannot import {module!r} ({exc})") from None
+        if getattr(exc, "name", None) == module:
+            raise UsageError(f"{flag} {path!r}: no module {module!r} in the current folder {os.getcwd()!r} "
+                             "nor on the import path") from None
+        raise UsageError(f"{flag} {path!r}: importing {module!r} failed ({_raised(exc)})") from None
+    except Exception as exc:  # the user's module fails as it is imported (SyntaxError, NameError, ...)
+        raise UsageError(f"{flag} {path!r}: importing {module!r} failed ({_raised(exc)})") from None
+    if getattr(mod, "__file__", None):
+        USER_MODULE_FILES[os.path.abspath(mod.__file__)] = path
     obj = getattr(mod, attr, None)
     if obj is None:
-        raise UsageError(f"{flag} {path!r}: module {module!r} has no {attr!r}")
+        raise UsageError(f"{flag} {path!r}: module {module!r} ({getattr(mod, '__file__', None) or 'no file'}) "
+                         f"has no {attr!r}")
+    if not callable(obj):
+        raise UsageError(f"{flag} {path!r}: {attr!r} is a {type(obj).__name__}, not a callable; "
+                         "factory(params) must return a controller")
     return obj
 
 
 def factory_controller(path: str, params, flag: str = "--controller"):
     """The controller ``factory(params)`` of the import path ``module:factory``, checked to have
-    the controller interface."""
-    from ..controllers import check_controller
+    the controller interface: whatever the factory raises, or a return value that is no
+    controller, is a UsageError naming the factory and the cause."""
+    from ..controllers import ControllerInterfaceError, check_controller
 
     factory = load_factory(path, flag)
     try:
         ctrl = factory(params)
-    except TypeError as exc:
-        raise UsageError(f"{flag} {path!r}: calling it with the params failed ({exc})") from None
-    check_controller(ctrl)
+    except Exception as exc:
+        raise UsageError(f"{flag} {path!r}: calling it with the params failed ({_raised(exc)}); factory(params) "
+                         "must return a controller (docs/extending.md)") from None
+    try:
+        check_controller(ctrl)
+    except ControllerInterfaceError as exc:
+        raise UsageError(f"{flag} {path!r}: what it returned is not a controller ({exc})") from None
     return ctrl
 
 
@@ -295,13 +374,16 @@ def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "co
     """(name, controller object) from --controller and the gain flags; ``limits`` (the run's
     waist limits, controllers.registry.waist_limits) set the planning limits of a controller
     that has them (limit-aware) unless its gain flags do."""
-    from ..controllers import get
+    from ..controllers import UnknownControllerError, get
 
     name = getattr(args, attr)
     if ":" in name:
         gains_from_args(name, args)
         return name, factory_controller(name, params)
-    spec = get(name, choices)
+    try:
+        spec = get(name, choices)
+    except UnknownControllerError as exc:
+        raise UsageError(f"{exc}, or module:factory for your own (docs/extending.md)") from None
     return name, spec.make(params, limits=limits, **gains_from_args(name, args))
 
 

@@ -268,13 +268,32 @@ def compiled_kernel(controller):
     return None
 
 
+_INTERFACE = {"reset": ("t0", "q", "qd", "dt"), "__call__": ("t", "q", "qd")}
+
+
 def check_controller(controller) -> None:
-    """ControllerInterfaceError naming what ``controller`` lacks of the interface."""
-    missing = [m for m in ("reset", "__call__") if not callable(getattr(controller, m, None))]
+    """ControllerInterfaceError naming what ``controller`` lacks of the interface: a method, or
+    a method that cannot be called with the interface's arguments."""
+    missing = [m for m in _INTERFACE if not callable(getattr(controller, m, None))]
     if missing:
         raise ControllerInterfaceError(
             f"controller {controller!r} ({type(controller).__name__}) lacks {' and '.join(missing)}: a controller "
             "needs reset(t0, q, qd, dt) and __call__(t, q, qd) -> Command (docs/extending.md)")
+    if compiled_kernel(controller) is not None:  # the kernel's own methods
+        return
+    import inspect
+
+    for method, args in _INTERFACE.items():
+        try:
+            sig = inspect.signature(getattr(controller, method))
+        except (TypeError, ValueError):  # no signature to read (a builtin): it is tried at run time
+            continue
+        try:
+            sig.bind(*args)
+        except TypeError:
+            raise ControllerInterfaceError(
+                f"controller {type(controller).__name__}: {method}{sig} cannot be called as "
+                f"{method}({', '.join(args)}) (docs/extending.md)") from None
 
 
 def describe_controller(controller) -> dict:

@@ -31,6 +31,14 @@ class UnknownControllerError(InputError):
     pass
 
 
+class EntryPointWarning(UserWarning):
+    """An installed package's controller entry point that could not be loaded."""
+
+
+#: the entry-point group through which an installed package registers its controllers
+ENTRY_POINT_GROUP = "atlas_balance.controllers"
+
+
 @dataclass(frozen=True)
 class GainRange:
     """Search interval of one gain; ``log`` searches log10 uniformly. A name ``Q_q1`` (etc.)
@@ -169,12 +177,20 @@ def _load_entry_points() -> None:
     _ENTRY_POINTS_LOADED = True
     from importlib.metadata import entry_points
 
-    for ep in entry_points(group="atlas_balance.controllers"):
-        obj = ep.load()
-        if callable(obj) and not isinstance(obj, type):
-            spec = obj()
-            if isinstance(spec, ControllerSpec):
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        try:
+            obj = ep.load()  # a module registers as it is imported
+            if callable(obj) and not isinstance(obj, type):
+                spec = obj()
+                if not isinstance(spec, ControllerSpec):
+                    raise TypeError(f"it returned {type(spec).__name__}, not a ControllerSpec")
                 register(spec)
+        except Exception as exc:  # one broken plug-in must not stop every command
+            import warnings
+
+            warnings.warn(f"the controller entry point {ep.name} = {ep.value} ({ENTRY_POINT_GROUP}) failed to "
+                          f"load ({type(exc).__name__}: {exc}); its controllers are not offered", EntryPointWarning,
+                          stacklevel=2)
 
 
 def specs() -> list[ControllerSpec]:
@@ -230,9 +246,16 @@ def spec_of(controller) -> ControllerSpec | None:
 
 
 def tune_space(name: str) -> tuple[GainRange, ...]:
-    spec = get(name)
-    if not spec.tunable:
-        raise UnknownControllerError(f"controller {name!r} cannot be tuned (choose from {', '.join(names(tunable=True))})")
+    """The registered tuning space of ``name``; UnknownControllerError naming the tunable
+    controllers when it has none (or is not registered)."""
+    _load_entry_points()
+    spec = _REGISTRY.get(name)
+    if spec is None or not spec.tunable:
+        why = "is not registered" if spec is None else "has no tuning space"
+        hint = (": an import path module:factory gives no gains to search; register the controller with a "
+                "tune_space (docs/extending.md)") if ":" in name else ""
+        raise UnknownControllerError(f"controller {name!r} {why} and cannot be tuned "
+                                     f"(choose from {', '.join(names(tunable=True))}){hint}")
     return spec.tune_space
 
 
