@@ -347,3 +347,22 @@ def test_plot_robustness_figure():
     assert plot_robustness(_report(), fig=given) is given
     assert len([ax for ax in given.axes if ax.get_title() == "delay"]) == 1
     plt.close(given)
+
+
+def test_the_servo_bandwidth_sweeps_own_gains_do_not_warn(seed_params):
+    """The sweep rebuilds sliding-pd with kp scaled by r^2 (0.01 at r = 0.1, far from the
+    default on purpose): no GainScaleWarning; a user's kp as far off still warns."""
+    import warnings
+
+    from atlas_balance import make_controller
+    from atlas_balance.analysis.robustness import robustness_study
+    from atlas_balance.controllers.sliding_mode import GainScaleWarning
+
+    ctrl = make_controller("sliding-pd", seed_params)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", GainScaleWarning)
+        rep = robustness_study(seed_params, ctrl, states=[(0.01, 0, 0, 0)], factors=["servo_bandwidth"],
+                               levels={"servo_bandwidth": [0.1]}, duration=0.3, mc_samples=0)
+    assert rep.factors["servo_bandwidth"].levels == [0.1]  # the far-off level was run
+    with pytest.warns(GainScaleWarning, match="kp"):
+        make_controller("sliding-pd", seed_params, kp=ctrl.gains.kp * 0.01)

@@ -237,3 +237,31 @@ def test_plot_tuning_figure():
     given = plt.figure()
     assert plot_tuning(_tune_report(), fig=given) is given and len(given.axes) == 3
     plt.close(given)
+
+
+def test_the_searchs_own_candidates_do_not_warn_and_a_users_far_off_gains_still_do(seed_params):
+    """tune generates gains far from the defaults on purpose (its box spans decades): no
+    GainScaleWarning for those; the same gains given by a user still warn."""
+    import warnings
+
+    from atlas_balance.controllers.sliding_mode import FAR_OFF, GainScaleWarning
+
+    default = make_controller("sliding-pd", seed_params).gains.sigma_lin
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", GainScaleWarning)
+        rep = tune(seed_params, "sliding-pd", grid=(3, 1), duration=0.5, budget=6, seed=0, lean_scan=False)
+    far = [c.gains for c in rep.candidates if not default / FAR_OFF <= c.gains["sigma_lin"] <= default * FAR_OFF]
+    assert far, "no candidate far off: the test would prove nothing"
+    with pytest.warns(GainScaleWarning, match="sigma_lin"):
+        make_controller("sliding-pd", seed_params, **far[0])
+
+
+def test_the_command_line_shows_a_far_off_gain_as_one_warning_line_and_tune_none():
+    r = run_main("simulate", "--sigma-lin", "0.1", "--duration", "0.2")
+    assert r.returncode == 0, r.stderr
+    assert r.stderr.splitlines() == [r.stderr.splitlines()[0]] and r.stderr.startswith(
+        "atlas-balance: warning: sliding-mode gains far from this robot's defaults: sigma_lin=0.1"), r.stderr
+    assert "GainScaleWarning" not in r.stderr and ".py:" not in r.stderr
+    r = run_main("tune", "--grid", "3x1", "--duration", "0.5", "--budget", "6", "--no-lean-scan", "--quiet")
+    assert r.returncode == 0, r.stderr
+    assert "warning" not in r.stderr.lower(), r.stderr

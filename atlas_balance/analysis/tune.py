@@ -34,6 +34,7 @@ import numpy as np
 
 from ..controllers import GainRange, get, make_controller, tune_space
 from ..controllers.registry import ControllerSpec
+from ..controllers.sliding_mode import generated_gains
 from ..errors import InputError
 from ..model.params import AcrobotParams
 from ..simulation.simulate import SimulationOptions
@@ -318,6 +319,7 @@ class _Budget(Exception):
     pass
 
 
+@generated_gains()  # the search's candidates are far from the defaults on purpose: not reported
 def tune(
     params: AcrobotParams,
     controller_name: str,

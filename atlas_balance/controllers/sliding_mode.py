@@ -3,6 +3,8 @@ joint PD position/velocity interface (eqs. 27-28)."""
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import math
 from dataclasses import dataclass
 
@@ -110,10 +112,27 @@ class GainScaleWarning(UserWarning):
 
 FAR_OFF = 30.0  # a gain more than this factor from the robot's default is reported
 
+_GENERATED = contextvars.ContextVar("atlas_balance_generated_gains", default=False)
+
+
+@contextlib.contextmanager
+def generated_gains():
+    """Within this context, gains far from the defaults are not reported: for the gains an
+    analysis generates itself (a tuning search's candidates, a servo-bandwidth sweep), which
+    are far off on purpose. Gains a user gives are reported everywhere else."""
+    token = _GENERATED.set(True)
+    try:
+        yield
+    finally:
+        _GENERATED.reset(token)
+
 
 def warn_if_far_off(params, gains, servo: bool) -> None:
     """Warn when sigma_lin (or, through the PD servo, kp or kv) is more than FAR_OFF times from
-    the robot's default (docs/gains.md): the 1 kg example's gains on a 170 kg robot fall over."""
+    the robot's default (docs/gains.md): the 1 kg example's gains on a 170 kg robot fall over.
+    Silent inside :func:`generated_gains`."""
+    if _GENERATED.get():
+        return
     rule = atlas_defaults if getattr(params, "robot", "acrobot") == "atlas" else model_defaults
     ref = rule(params, servo)
     far = []
@@ -126,7 +145,8 @@ def warn_if_far_off(params, gains, servo: bool) -> None:
         import warnings
 
         warnings.warn(f"sliding-mode gains far from this robot's defaults: {', '.join(far)}; gains tuned for "
-                      "another robot? make_controller(name, params) scales them (docs/gains.md)",
+                      "another robot? The defaults scale with the robot: make_controller(name, params), or no "
+                      "gain flag on the command line (docs/gains.md)",
                       GainScaleWarning, stacklevel=4)
 
 

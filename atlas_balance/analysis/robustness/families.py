@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ...controllers.sliding_mode import generated_gains
 from ...errors import InputError
 
 PARAM_NAMES = ("m1", "m2", "L1", "Lc1", "Lc2", "Ic1", "Ic2")
@@ -273,7 +274,8 @@ class ServoBandwidth(Family):
         g = ctrl.gains
         gains = {f.name: getattr(g, f.name) for f in ctx.spec.gain_fields()}
         gains.update(kp=g.kp * r**2, kv=g.kv * r)
-        return Condition(controller=ctx.spec.make(ctrl.params, gravity=ctrl.gravity, **gains))
+        with generated_gains():  # the sweep's own kp, kv: far from the defaults on purpose
+            return Condition(controller=ctx.spec.make(ctrl.params, gravity=ctrl.gravity, **gains))
 
     def extras(self, values, levels, ctx):
         b = ctx.controller.params.b
