@@ -89,11 +89,12 @@ def measure_note() -> dict:
 
     p = ab.AcrobotParams.seed_example()
     out = {}
-    torque, pd = ex.sliding_mode_runs(p)
+    torque, pd = ex.sliding_mode_runs(p, options=ab.SimulationOptions())  # as atlas-balance demo runs it
     src = "atlas_balance.analysis.experiments.sliding_mode_runs (atlas-balance demo)"
     out["demo.max_q2"] = _entry(float(pd.max_abs_q2), ".2f", src)
     out["demo.reach_time"] = _entry(float(pd.reach_time), ".2f", src)
-    out["demo.settle_time"] = _entry(float(pd.settle_time), ".1f", src)
+    out["demo.upright_1mrad_time"] = _entry(ex.upright_1mrad_time(pd), ".1f",
+                                            "atlas_balance.analysis.experiments.upright_1mrad_time (atlas-balance demo)")
     out["demo.torque_spike_time"] = _entry(float(pd.t[int(np.argmax(np.abs(pd.tau2)))]), ".3f", src)
     lib = ab.simulate(p, ab.make_controller("sliding-pd", p), (0.05, 0, 0, 0), 6.0, tau_max=80.0)
     src = "README library example"

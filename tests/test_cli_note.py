@@ -197,6 +197,20 @@ def test_demo(tmp_path):
     assert summary["run"]["status"] == "balanced"
     assert summary["run"]["controller"] == "sliding-pd"
     assert 0.15 < summary["run"]["reach_time"] < 0.45
+    # settle_time in the package's band, as `simulate` reports the same run; the note's "upright
+    # within 1 mrad" under its own name, in the table too
+    import atlas_balance as ab
+    from atlas_balance.analysis import experiments as ex
+
+    p = ab.AcrobotParams.seed_example()
+    same = ab.simulate(p, ab.make_controller("sliding-pd", p), ex.NOTE_X0, 6.0)
+    assert summary["run"]["settle_time"] == same.settle_time
+    assert summary["run"]["settle_band"]["angle"] == 0.01
+    assert summary["run"]["upright_1mrad_time"] == ex.sliding_mode_runs(p)[1].settle_time > same.settle_time
+    assert summary["run"]["upright_1mrad_band"] == {"angle": 1e-3, "rate": 5e-3, "hold": 0.5}
+    assert f"{same.settle_time:.3f} s" in r.stdout
+    assert any(line.strip().startswith("upright within 1 mrad") and f"{summary['run']['upright_1mrad_time']:.3f}" in line
+               for line in r.stdout.splitlines())
     assert len(list(out.glob("fig*.png"))) == 12
     header = (out / "demo_sliding_pd_run.csv").read_text().splitlines()[0]
     assert header.startswith("t_s,q1_rad,q2_rad,q1_dot_rad_per_s")

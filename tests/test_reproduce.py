@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from atlas_balance import AcrobotParams
 from atlas_balance.analysis import experiments as ex
@@ -99,3 +101,36 @@ def test_claims_fail_for_a_different_robot():
     c = {c.key: c for c in reproduce(p)}
     assert not c["ratio_q2_0"].passed
     assert math.isfinite(c["ratio_q2_0"].measured)
+
+
+BANDS = st.sampled_from([(1e-3, 5e-3), (0.01, 0.05), (0.02, 0.02), (5e-4, 0.1)])
+
+
+@settings(max_examples=12, deadline=None)
+@given(q1=st.floats(-0.06, 0.06), q1d=st.floats(-0.1, 0.1), band=BANDS,
+       name=st.sampled_from(["sliding-pd", "lqr"]), hold=st.sampled_from([0.5, 0.2]))
+def test_time_into_band_is_the_status_rules_settle_time_for_that_band(q1, q1d, band, name, hold):
+    """From a run in one band, the settle time in any other equals that of the same run
+    simulated with the other band (the band moves no state: the trajectories are identical)."""
+    import atlas_balance as ab
+
+    p = AcrobotParams.seed_example()
+    ctrl = ab.make_controller(name, p)
+    x0 = (q1, 0.0, q1d, 0.0)
+    run = ab.simulate(p, ctrl, x0, 3.0, settle_hold=hold)
+    other = ab.simulate(p, ctrl, x0, 3.0, settle_hold=hold, settle_angle_tol=band[0], settle_rate_tol=band[1])
+    np.testing.assert_array_equal(run.q, other.q)
+    got = ex.time_into_band(run, *band)
+    assert got == other.settle_time or (math.isnan(got) and math.isnan(other.settle_time))
+    assert ex.time_into_band(run, run.options["settle_angle_tol"], run.options["settle_rate_tol"]) == run.settle_time \
+        or math.isnan(run.settle_time)
+
+
+def test_upright_1mrad_time_is_the_notes_convergence_band():
+    p = AcrobotParams.seed_example()
+    default_band = ex.sliding_mode_runs(p, options=ex.SimulationOptions())[1]
+    note_band = ex.sliding_mode_runs(p)[1]
+    assert ex.upright_1mrad_time(default_band) == note_band.settle_time > default_band.settle_time > 0
+    decimated = ex.simulate(p, ex.make_controller("sliding-pd", p), ex.NOTE_X0, 6.0, record_every=10)
+    with pytest.raises(ValueError, match="every control tick"):
+        ex.upright_1mrad_time(decimated)

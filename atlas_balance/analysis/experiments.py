@@ -43,6 +43,11 @@ START_CAPTURE_FRACTION = 0.5
 OSCILLATION_TAU_MAX = 10.0  # N m; the square wave runs at 9 N m, "near saturation"
 OSCILLATION_X0 = (0.0, 0.0, 0.05, 0.0)
 OSCILLATION_DURATION = 1.25  # s: 12 velocity reversals at 100 ms
+#: the note's "upright" of Figs 9-16 (its convergence claim, ``upright_1mrad_time``): within
+#: 1 mrad (2 % of the 0.05 rad start) and 5 mrad/s, a tighter band than the package's settle
+#: band (SimulationOptions' settle_angle_tol, settle_rate_tol: 10 mrad, 50 mrad/s)
+UPRIGHT_ANGLE_TOL = 1e-3  # rad
+UPRIGHT_RATE_TOL = 5e-3  # rad/s
 
 
 @dataclass
@@ -111,12 +116,39 @@ def oscillation_experiment(params: AcrobotParams, coriolis: bool = True,
     )
 
 
+def time_into_band(result: SimulationResult, angle_tol: float, rate_tol: float) -> float:
+    """The settle time [s] of ``result`` for another band: the status rule's (simulation.status:
+    the last control tick outside |q1|, |q2| <= angle_tol, |q1_dot|, |q2_dot| <= rate_tol, the
+    run then inside for its settle_hold to the end), read from the recorded true state, which
+    must hold every control tick (record_every=1). NaN when the run does not end inside the
+    band for settle_hold, or did not stay upright."""
+    t = result.t
+    period = 1.0 / result.options["control_rate"]
+    if t.size > 1 and not np.allclose(np.diff(t), period, rtol=1e-6, atol=0.0):
+        raise ValueError("time_into_band needs every control tick recorded (simulate with record_every=1)")
+    if not result.upright:
+        return float("nan")
+    inside = np.all(np.abs(result.q) <= angle_tol, axis=1) & np.all(np.abs(result.qd) <= rate_tol, axis=1)
+    outside = np.flatnonzero(~inside)
+    last_out = t[outside[-1]] if outside.size else t[0]
+    hold = result.options["settle_hold"]
+    if t[-1] - last_out >= hold and t[-1] - t[0] >= hold:
+        return float(last_out - t[0])
+    return float("nan")
+
+
+def upright_1mrad_time(result: SimulationResult) -> float:
+    """:func:`time_into_band` for the note's upright band (UPRIGHT_ANGLE_TOL, UPRIGHT_RATE_TOL)."""
+    return time_into_band(result, UPRIGHT_ANGLE_TOL, UPRIGHT_RATE_TOL)
+
+
 def sliding_mode_runs(params: AcrobotParams, gains: SlidingModeGains | None = None,
                       x0=None, duration: float = 6.0, options: SimulationOptions | None = None):
     """Figs 9-13 (torque) and 14-16 (PD interface) from the same start (default
-    :func:`figure_start`): (torque, pd) results. Without ``gains``, each controller has the
-    registry's default gains for the robot (``make_controller``)."""
-    options = options or SimulationOptions(settle_angle_tol=1e-3, settle_rate_tol=5e-3)
+    :func:`figure_start`): (torque, pd) results, settled (default ``options``) in the note's
+    upright band. Without ``gains``, each controller has the registry's default gains for the
+    robot (``make_controller``)."""
+    options = options or SimulationOptions(settle_angle_tol=UPRIGHT_ANGLE_TOL, settle_rate_tol=UPRIGHT_RATE_TOL)
     x0 = figure_start(params) if x0 is None else x0
     if gains is None:
         ctrl_t, ctrl_p = make_controller("sliding-torque", params), make_controller("sliding-pd", params)

@@ -22,13 +22,19 @@ def run(args) -> int:
     from ..analysis.reproduce import reproduce
     from ..model.params import AcrobotParams
     from ..plotting.figures import note_figures, run_figure, save_figures
+    from ..simulation import SimulationOptions
     from ..simulation.io import save_result
     from .common import atomic_path, check_output_folder, json_clean
 
     out = check_output_folder(args.out, "--out", FILES)  # before any work; its parent must exist
     params = AcrobotParams.seed_example()
-    torque, pd = ex.sliding_mode_runs(params)
+    # settle_time in the package's settle band, as `simulate` reports it; the note's "upright
+    # within 1 mrad" under a name of its own
+    torque, pd = ex.sliding_mode_runs(params, options=SimulationOptions())
     s = pd.summary()
+    s["upright_1mrad_time"] = ex.upright_1mrad_time(pd)
+    s["upright_1mrad_band"] = {"angle": ex.UPRIGHT_ANGLE_TOL, "rate": ex.UPRIGHT_RATE_TOL,
+                               "hold": s["settle_band"]["hold"]}
     print("atlas-balance demo: the note's acrobot (m = 1 kg, L1 = 1 m) leaning 0.05 rad left, at rest,")
     print("recovered by the waist alone through PD position/velocity commands (eqs. 26-28)\n")
     rows = [
@@ -36,6 +42,8 @@ def run(args) -> int:
         ("reach time (sigma ~ 0)", f"{pd.reach_time:.3f}", "s"),
         (f"settle time (into |q| <= {s['settle_band']['angle']:g} rad, |qd| <= {s['settle_band']['rate']:g} rad/s)",
          f"{pd.settle_time:.3f}", "s"),
+        (f"upright within 1 mrad (|q| <= {ex.UPRIGHT_ANGLE_TOL:g} rad, |qd| <= {ex.UPRIGHT_RATE_TOL:g} rad/s)",
+         f"{s['upright_1mrad_time']:.3f}", "s"),
         ("first waist motion", "into the fall" if ex.first_waist_motion_sign(pd) > 0 else "away", ""),
         ("max |q2|", f"{pd.max_abs_q2:.3f}", "rad"),
         ("max |tau2|", f"{pd.max_abs_tau2:.2f}", "N m"),
