@@ -194,3 +194,43 @@ def test_parameters_whose_constants_overflow_name_the_parameter():
     base = AcrobotParams.seed_example().to_dict()
     with pytest.raises(ParameterError, match=r"m1=1e\+300.*overflow"):
         AcrobotParams(**{**base, "m1": 1e300})
+
+
+def _seed_text(**replace) -> str:
+    """SEED as TOML lines, keys renamed by ``replace`` {old: new}."""
+    return "\n".join(f"{replace.get(k, k)} = {v!r}" for k, v in SEED.items()) + "\n"
+
+
+@pytest.mark.parametrize("text, says", [
+    (_seed_text(Lc2="Lc_2"), ["unknown parameter(s) Lc_2 (did you mean Lc2?)", "missing parameter(s) Lc2"]),
+    (_seed_text(Ic1="ic1"), ["unknown parameter(s) ic1 (did you mean Ic1?)", "missing parameter(s) Ic1"]),
+    (_seed_text() + "G = 9.8\n", ["unknown parameter(s) G (did you mean g?)"]),
+    (_seed_text() + "robt = 'atlas'\n", ["unknown parameter(s) robt (did you mean robot?)"]),
+    (_seed_text() + "colour = 3\n", ["unknown parameter(s) colour (the parameters: m1, m2"]),
+])
+def test_a_misspelt_key_is_named_with_a_did_you_mean_beside_the_missing_one(tmp_path, text, says):
+    f = tmp_path / "p.toml"
+    f.write_text(text)
+    with pytest.raises(ParameterError) as err:
+        AcrobotParams.from_file(f)
+    message = str(err.value)
+    for s in says:
+        assert s in message, (s, message)
+    if "colour" in text:
+        assert "did you mean" not in message  # nothing close: no guess
+
+
+def test_a_top_level_file_may_carry_an_identification_table(tmp_path):
+    f = tmp_path / "p.toml"
+    f.write_text(_seed_text() + "\n[identification]\nstance = 'left'\n")
+    assert AcrobotParams.from_file(f) == AcrobotParams(**SEED)
+
+
+def test_a_folder_given_as_parameters_is_called_a_folder(tmp_path):
+    named = tmp_path / "robot.toml"
+    named.mkdir()
+    for spec in (tmp_path, named):
+        with pytest.raises(ParameterError, match="is a folder"):
+            load_params(str(spec))
+    with pytest.raises(ParameterError, match="is a folder, not a file"):
+        AcrobotParams.from_file(named)

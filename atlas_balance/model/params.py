@@ -161,14 +161,20 @@ class AcrobotParams:
             raise ParameterError(f"{source}: expected a table of parameters, got {type(data).__name__}")
         if "acrobot" in data and isinstance(data["acrobot"], dict):
             data = data["acrobot"]
+        elif isinstance(data.get("identification"), dict):  # RobotTerms' table, beside top-level keys
+            data = {k: v for k, v in data.items() if k != "identification"}
         required = ["m1", "m2", "L1", "Lc1", "Lc2", "Ic1", "Ic2"]
+        allowed = required + ["g", "robot"]
         missing = [k for k in required if k not in data]
-        if missing:
-            raise ParameterError(f"{source}: missing parameter(s) {', '.join(missing)}")
-        allowed = set(required) | {"g", "robot"}
-        unknown = sorted(k for k in data if k not in allowed)
-        if unknown:
-            raise ParameterError(f"{source}: unknown parameter(s) {', '.join(unknown)}")
+        unknown = sorted(str(k) for k in data if k not in allowed)
+        if missing or unknown:
+            why = []
+            if unknown:
+                why.append("unknown parameter(s) " + ", ".join(
+                    k + _did_you_mean(k, missing or [a for a in allowed if a not in data]) for k in unknown))
+            if missing:
+                why.append(f"missing parameter(s) {', '.join(missing)}")
+            raise ParameterError(f"{source}: {'; '.join(why)} (the parameters: {', '.join(allowed)})")
         for k, v in data.items():
             if k == "robot":
                 if not isinstance(v, str):
@@ -189,6 +195,8 @@ class AcrobotParams:
             text = path.read_text(encoding="utf-8")
         except UnicodeDecodeError as exc:
             raise ParameterError(f"parameters file {str(path)!r} is not UTF-8 text: {exc.reason}") from None
+        except IsADirectoryError:
+            raise ParameterError(f"parameters file {str(path)!r} is a folder, not a file") from None
         except OSError as exc:
             raise ParameterError(f"cannot read parameters file {str(path)!r}: {exc.strerror}") from None
         suffix = path.suffix.lower()
@@ -231,11 +239,23 @@ class AcrobotParams:
         return AcrobotParams(**values)
 
 
+def _did_you_mean(name: str, candidates) -> str:
+    """' (did you mean X?)' for the candidate closest to ``name`` (case and '_' aside), or ''."""
+    import difflib
+
+    key = lambda k: k.lower().replace("_", "")  # noqa: E731
+    by_key = {key(c): c for c in candidates}
+    close = difflib.get_close_matches(key(name), list(by_key), n=1, cutoff=0.6)
+    return f" (did you mean {by_key[close[0]]}?)" if close else ""
+
+
 def load_params(spec: str) -> AcrobotParams:
     """``seed-example`` or a path to a TOML/JSON file."""
     if spec in ("seed-example", "seed_example", "seed"):
         return AcrobotParams.seed_example()
     p = Path(spec)
+    if p.is_dir():
+        raise ParameterError(f"parameters {spec!r} is a folder, not a .toml/.json file")
     if p.suffix.lower() not in (".toml", ".json"):
         raise ParameterError(
             f"unknown parameters preset {spec!r} (use 'seed-example' or a .toml/.json file)"
