@@ -233,3 +233,42 @@ def test_save_frames_video(tmp_path):
     images = [np.full((40, 32, 3), 20 * k, np.uint8) for k in range(5)]
     save_frames_video(images, tmp_path / "v.mp4", fps=5)
     assert (tmp_path / "v.mp4").stat().st_size > 0
+
+
+def _small_robot(without: str = "") -> str:
+    """A URDF with the joints identify and atlas stand on (both ankle rolls, back_bkx), one
+    of them (``without``) left out."""
+    inertial = "<inertial><mass value='1'/><inertia ixx='0.1' iyy='0.1' izz='0.1'/></inertial>"
+    links = "".join(f"<link name='{n}'>{inertial}</link>" for n in ("pelvis", "utorso", "r_foot", "l_foot"))
+    joints = {"back_bkx": ("pelvis", "utorso"), "r_leg_akx": ("pelvis", "r_foot"), "l_leg_akx": ("pelvis", "l_foot")}
+    text = "".join(f"<joint name='{n}' type='revolute'><parent link='{p}'/><child link='{c}'/><axis xyz='1 0 0'/>"
+                   f"<limit lower='-1' upper='1' effort='100' velocity='5'/></joint>"
+                   for n, (p, c) in joints.items() if n != without)
+    return f"<robot name='small'>{links}{text}</robot>"
+
+
+@pytest.mark.parametrize("cmd", ["identify", "atlas"])
+@pytest.mark.parametrize("without, stance, words", [
+    ("back_bkx", "right", ["has no joint 'back_bkx'", "waist"]),
+    ("r_leg_akx", "right", ["has no joint 'r_leg_akx'", "right ankle roll"]),
+    ("l_leg_akx", "left", ["has no joint 'l_leg_akx'", "left ankle roll", "--stance left"]),
+])
+def test_a_urdf_without_a_joint_the_acrobot_needs_names_the_joint(cmd, without, stance, words, tmp_path, capsys):
+    if cmd == "atlas":
+        pytest.importorskip("mujoco")
+    path = tmp_path / "robot.urdf"
+    path.write_text(_small_robot(without))
+    assert main([cmd, "--urdf", str(path), "--stance", stance]) == 2
+    line = _err(capsys)
+    assert "root link" not in line and str(path) in line
+    for w in words:
+        assert w in line, (w, line)
+
+
+@pytest.mark.parametrize("cmd", ["identify", "atlas"])
+def test_a_folder_given_as_urdf_is_called_a_folder(cmd, tmp_path, capsys):
+    if cmd == "atlas":
+        pytest.importorskip("mujoco")
+    assert main([cmd, "--urdf", str(tmp_path)]) == 2
+    line = _err(capsys)
+    assert "is a folder" in line and "does not exist" not in line

@@ -235,3 +235,36 @@ def test_plot_identification_figure(tmp_path):
     given = plt.figure()
     assert plot_identification(static, moves, fig=given) is given and len(given.axes) == 4
     plt.close(given)
+
+
+def test_a_urdf_that_is_not_one_tree_names_the_loose_links():
+    inertial = "<inertial><mass value='1'/><inertia ixx='1' iyy='1' izz='1'/></inertial>"
+    text = f"<robot name='r'><link name='pelvis'>{inertial}</link><link name='arm'>{inertial}</link></robot>"
+    with pytest.raises(UrdfError, match=r"is not one tree: 2 links have no parent joint \('pelvis', 'arm'\)"):
+        parse_urdf(text, "r.urdf")
+
+
+@pytest.mark.parametrize("joint, stance", [("back_bkx", "right"), ("r_leg_akx", "right"), ("l_leg_akx", "left")])
+def test_the_atlas_urdf_without_a_needed_joint_names_it(atlas_urdf, tmp_path, joint, stance):
+    """The Atlas URDF with the waist or a stance ankle cut out: the loader names the joint, not
+    the two roots the cut leaves; another foot's ankle is not needed."""
+    import re
+
+    from atlas_balance.identification import load_robot
+
+    text = atlas_urdf.read_text()
+    cut = re.sub(rf'<joint name="{joint}".*?</joint>', "", text, count=1, flags=re.S)
+    assert cut != text
+    path = tmp_path / "cut.urdf"
+    path.write_text(cut)
+    with pytest.raises(UrdfError, match=rf"has no joint '{joint}' \(the {'waist' if joint == 'back_bkx' else stance}"):
+        load_robot(path, stance)
+    if joint != "back_bkx":  # standing on the other foot, the tree is what is wrong
+        other = "left" if stance == "right" else "right"
+        with pytest.raises(UrdfError, match="is not one tree"):
+            load_robot(path, other)
+
+
+def test_a_folder_given_as_posture_is_called_a_folder(atlas_robot, tmp_path):
+    with pytest.raises(IdentificationError, match="is a folder"):
+        posture_angles(atlas_robot, str(tmp_path))

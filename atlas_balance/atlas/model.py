@@ -24,8 +24,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..identification.reduce import SWING_LIFT, WAIST_JOINT, posture_angles, stance_names
-from ..identification.urdf import RobotModel, UrdfError, load_urdf
+from ..identification.reduce import SWING_LIFT, WAIST_JOINT, load_robot, posture_angles, stance_names
+from ..identification.urdf import RobotModel, UrdfError
 
 
 class MujocoMissingError(InputError):
@@ -94,7 +94,7 @@ def build_model(urdf: str | Path | RobotModel, stance: str = "right", posture="z
     mujoco = import_mujoco()
     names = stance_names(stance)
     if robot is None:
-        robot = load_urdf(urdf)
+        robot = load_robot(urdf, stance)
     path = Path(robot.source)
     robot.joint(names["ankle"])
     robot.joint(WAIST_JOINT)

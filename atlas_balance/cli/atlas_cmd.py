@@ -121,10 +121,10 @@ def run(args) -> int:
         os.environ.setdefault("MUJOCO_GL", "egl")  # headless offscreen rendering, if available
     from ..atlas.model import import_mujoco
     from ..atlas.sim import AtlasBalance, acrobot_prediction, recovery_limits
-    from ..identification import load_urdf
+    from ..identification import load_robot
 
     import_mujoco()
-    robot = load_urdf(args.urdf)
+    robot = load_robot(args.urdf, args.stance)
     ab = AtlasBalance(robot=robot, stance=args.stance, posture=args.posture, lift=args.lift)
     ctrl = controller_from_args(args, ab.params, names())[1] if ":" in args.controller else args.controller
     res = ab.run(ctrl, lean=lean, push=push, duration=duration, gains=gains,

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import math
 
-from ..identification import STANCES, identify, load_urdf
+from ..identification import STANCES, identify, load_robot
 from .common import UsageError, atomic_path, check_output, print_json
 
 
@@ -73,7 +73,7 @@ def run(args) -> int:
     if args.plot is not None and not args.measure:
         raise UsageError("--plot needs --measure")
     check_output("--plot", args.plot, ".png")
-    robot = load_urdf(args.urdf)
+    robot = load_robot(args.urdf, args.stance)
     ident = identify(robot, args.stance, args.posture, args.lift)
     out = ident.to_dict()
     if args.measure:

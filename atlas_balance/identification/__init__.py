@@ -3,14 +3,15 @@ on the 3D simulation (needs MuJoCo) is :mod:`atlas_balance.atlas.experiments`.""
 
 from .reduce import (
     FIT_Q1, FIT_Q2, POSTURE_PRESETS, STANCES, Bodies, Identification, IdentificationError,
-    PlanarRobot, bodies_from_mujoco, composite_roll, identify, identify_planar, planar_robot,
-    posture_angles, reduce_planar, stance_names,
+    PlanarRobot, bodies_from_mujoco, composite_roll, identify, identify_planar, load_robot, planar_robot,
+    posture_angles, reduce_planar, required_joints, stance_names,
 )
 from .urdf import RobotModel, UrdfError, load_urdf, parse_urdf
 
 __all__ = [
     "FIT_Q1", "FIT_Q2", "POSTURE_PRESETS", "STANCES", "Bodies", "Identification",
     "IdentificationError", "PlanarRobot", "bodies_from_mujoco", "composite_roll", "identify",
-    "identify_planar", "planar_robot", "posture_angles", "reduce_planar", "stance_names",
+    "identify_planar", "load_robot", "planar_robot", "posture_angles", "reduce_planar", "required_joints",
+    "stance_names",
     "RobotModel", "UrdfError", "load_urdf", "parse_urdf",
 ]

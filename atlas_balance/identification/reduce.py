@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InputError
 from ..model.gravity import fit_gravity_model
 from ..model.params import AcrobotParams
-from .urdf import RobotModel, UrdfError
+from .urdf import RobotModel, UrdfError, load_urdf
 
 GRAVITY = 9.81
 
@@ -67,6 +67,19 @@ def stance_names(stance: str) -> dict:
         "swing_hpy": f"{w}_leg_hpy", "swing_kny": f"{w}_leg_kny", "swing_aky": f"{w}_leg_aky",
         "swing_foot": f"{w}_foot", "swing_prefix": f"{w}_leg_",
     }
+
+
+def required_joints(stance: str = "right") -> dict:
+    """{joint: what it is} of the joints the reduction stands on: the stance ankle roll (the
+    acrobot's joint 1) and the waist roll back_bkx (joint 2)."""
+    return {stance_names(stance)["ankle"]: f"the {stance} ankle roll, the acrobot's joint 1 for --stance {stance}",
+            WAIST_JOINT: "the waist roll, the acrobot's joint 2"}
+
+
+def load_robot(path, stance: str = "right") -> RobotModel:
+    """The URDF file ``path`` for standing on ``stance`` foot: a missing stance ankle or waist
+    joint is reported by its name (:func:`required_joints`)."""
+    return load_urdf(path, required_joints(stance))
 
 
 def posture_angles(robot: RobotModel, posture: str | dict = "zero", stance: str = "right",
@@ -113,6 +126,8 @@ def posture_angles(robot: RobotModel, posture: str | dict = "zero", stance: str 
 
 def _load_posture_file(spec: str) -> dict:
     p = Path(spec)
+    if p.is_dir():
+        raise IdentificationError(f"posture {spec!r} is a folder, not a .toml/.json file of joint angles")
     if p.suffix.lower() not in (".toml", ".json"):
         raise IdentificationError(
             f"unknown posture {spec!r} (use zero, arms-down or a .toml/.json file of joint angles)")

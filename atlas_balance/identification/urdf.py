@@ -148,8 +148,9 @@ class RobotModel:
         return poses
 
 
-def load_urdf(path: str | Path) -> RobotModel:
-    """Parse a URDF file. Raises :class:`UrdfError` with a one-line reason."""
+def load_urdf(path: str | Path, required_joints=()) -> RobotModel:
+    """Parse a URDF file. Raises :class:`UrdfError` with a one-line reason; ``required_joints``
+    as in :func:`parse_urdf`."""
     if not str(path).strip():
         raise UrdfError("URDF path is empty")
     path = Path(path)
@@ -161,10 +162,21 @@ def load_urdf(path: str | Path) -> RobotModel:
         raise UrdfError(f"URDF path {str(path)!r} is a folder, not a file") from None
     except (OSError, UnicodeDecodeError) as exc:
         raise UrdfError(f"cannot read URDF file {str(path)!r}: {getattr(exc, 'strerror', None) or exc}") from None
-    return parse_urdf(text, source=str(path))
+    return parse_urdf(text, source=str(path), required_joints=required_joints)
 
 
-def parse_urdf(text: str, source: str = "<string>") -> RobotModel:
+def _missing_joint(source: str, name: str, what: str, joints) -> UrdfError:
+    # a joint whose name holds the one asked for ('back_bkx_joint'): not merely a close one
+    # ('back_bkz' is another joint)
+    holding = [j for j in joints if name.lower() in j.lower()]
+    return UrdfError(f"URDF file {source!r} has no joint {name!r}" + (f" ({what})" if what else "")
+                     + (f"; it has {', '.join(map(repr, holding[:3]))}" if holding else ""))
+
+
+def parse_urdf(text: str, source: str = "<string>", required_joints=()) -> RobotModel:
+    """The :class:`RobotModel` of a URDF text. ``required_joints``: the joints the caller needs,
+    names or a mapping {name: what it is}; a missing one is reported by its name (before the
+    tree is checked: a missing joint leaves its child link without a parent)."""
     try:
         root = ET.fromstring(text)
     except ET.ParseError as exc:
@@ -251,7 +263,15 @@ def parse_urdf(text: str, source: str = "<string>") -> RobotModel:
         joints[name] = j
         children.setdefault(parent, []).append(name)
         parent_joint[child] = name
+    needed = required_joints if isinstance(required_joints, dict) else dict.fromkeys(required_joints, "")
+    for jn, what in needed.items():
+        if jn not in joints:
+            raise _missing_joint(source, jn, what, joints)
     roots = [l for l in links if l not in parent_joint]
-    if len(roots) != 1:
-        raise UrdfError(f"URDF file {source!r} must have exactly one root link, found {len(roots)}")
+    if not roots:
+        raise UrdfError(f"URDF file {source!r} has no root link: its joints form a loop")
+    if len(roots) > 1:
+        shown = ", ".join(repr(r) for r in roots[:6]) + (f" and {len(roots) - 6} more" if len(roots) > 6 else "")
+        raise UrdfError(f"URDF file {source!r} is not one tree: {len(roots)} links have no parent joint ({shown}); "
+                        "a joint attaching all but one of them is missing")
     return RobotModel(root.get("name", ""), links, joints, roots[0], source, children, parent_joint)
