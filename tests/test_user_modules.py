@@ -241,3 +241,12 @@ def test_a_broken_entry_point_is_one_warning_line_and_the_command_runs(entry_poi
     warned = [line for line in r.stderr.splitlines() if "warning" in line.lower()]
     assert len(warned) == 1 and warned[0].startswith("atlas-balance: warning: the controller entry point gone"), r.stderr
     assert "no_such_plugin_module" in warned[0] and "Traceback" not in r.stderr
+
+
+@pytest.mark.parametrize("given, words", [
+    ("userpd.py:factory", ["give the module's name, not a file: userpd:factory"]),
+    ("sub/userpd.py:factory", ["give the module's name, not a file: userpd:factory"]),
+    ("nopkg.mod:factory", ["no module 'nopkg' in the current folder"]),
+])
+def test_a_file_name_or_a_missing_package_is_named_as_such(user_folder, given, words):
+    error_line(run_main("simulate", "--controller", given, cwd=user_folder), *words)

@@ -274,12 +274,14 @@ def where_raised(exc: BaseException) -> str:
     """'file.py:LINE' where a user's code raised ``exc``: the innermost frame of its traceback in
     a module :func:`load_factory` loaded, else the innermost outside this package and the import
     machinery; '' when there is none (a call that failed on its signature)."""
+    import importlib
     import os
     import traceback
 
-    package = os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep
+    machinery = (os.path.dirname(os.path.dirname(os.path.abspath(__file__))) + os.sep,  # this package
+                 os.path.dirname(os.path.abspath(importlib.__file__)) + os.sep)
     frames = [f for f in traceback.extract_tb(exc.__traceback__)
-              if not f.filename.startswith("<frozen") and not os.path.abspath(f.filename).startswith(package)]
+              if not f.filename.startswith("<frozen") and not os.path.abspath(f.filename).startswith(machinery)]
     own = [f for f in frames if os.path.abspath(f.filename) in USER_MODULE_FILES]
     f = (own or frames or [None])[-1]
     return "" if f is None else f"{os.path.basename(f.filename)}:{f.lineno}"
@@ -289,9 +291,8 @@ def user_code_failure(exc: BaseException) -> str | None:
     """The one-line report of ``exc`` when it was raised in a module of a ``module:factory``
     (a user's controller failing as it runs), else None (not the user's code: a traceback)."""
     import os
-    import traceback
-
     import re
+    import traceback
 
     frames = [(f.filename, f.lineno) for f in traceback.extract_tb(exc.__traceback__)]
     remote = getattr(exc.__cause__, "tb", None)  # raised on a worker process: its traceback's text
@@ -329,12 +330,17 @@ def load_factory(path: str, flag: str = "--controller"):
     module, _, attr = path.partition(":")
     if not module or not attr:
         raise UsageError(f"{flag} {path!r}: an import path must look like module:factory")
+    if module.endswith(".py") or "/" in module or os.sep in module:
+        name = os.path.basename(module)[:-3] if module.endswith(".py") else os.path.basename(module)
+        raise UsageError(f"{flag} {path!r}: give the module's name, not a file: {name}:{attr}, run from the "
+                         "folder that holds the file")
     _look_in_current_folder()
     try:
         mod = importlib.import_module(module)
     except ImportError as exc:
-        if getattr(exc, "name", None) == module:
-            raise UsageError(f"{flag} {path!r}: no module {module!r} in the current folder {os.getcwd()!r} "
+        missing = getattr(exc, "name", None) or ""
+        if isinstance(exc, ModuleNotFoundError) and (module == missing or module.startswith(missing + ".")):
+            raise UsageError(f"{flag} {path!r}: no module {missing!r} in the current folder {os.getcwd()!r} "
                              "nor on the import path") from None
         raise UsageError(f"{flag} {path!r}: importing {module!r} failed ({_raised(exc)})") from None
     except Exception as exc:  # the user's module fails as it is imported (SyntaxError, NameError, ...)
