@@ -250,3 +250,13 @@ def test_a_broken_entry_point_is_one_warning_line_and_the_command_runs(entry_poi
 ])
 def test_a_file_name_or_a_missing_package_is_named_as_such(user_folder, given, words):
     error_line(run_main("simulate", "--controller", given, cwd=user_folder), *words)
+
+
+def test_a_name_or_a_class_given_as_a_controller_says_how_to_build_one(seed_params):
+    import atlas_balance as ab
+    from atlas_balance.controllers import ControllerInterfaceError, SlidingModePD
+
+    with pytest.raises(ControllerInterfaceError, match=r"is a name.*make_controller\('sliding-pd', params\)"):
+        ab.simulate(seed_params, "sliding-pd", (0.01, 0, 0, 0), 0.1)
+    with pytest.raises(ControllerInterfaceError, match=r"SlidingModePD is a class.*SlidingModePD\(params\)"):
+        ab.simulate(seed_params, SlidingModePD, (0.01, 0, 0, 0), 0.1)

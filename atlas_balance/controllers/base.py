@@ -274,6 +274,12 @@ _INTERFACE = {"reset": ("t0", "q", "qd", "dt"), "__call__": ("t", "q", "qd")}
 def check_controller(controller) -> None:
     """ControllerInterfaceError naming what ``controller`` lacks of the interface: a method, or
     a method that cannot be called with the interface's arguments."""
+    if isinstance(controller, str):
+        raise ControllerInterfaceError(f"controller {controller!r} is a name, not a controller object: "
+                                       f"make_controller({controller!r}, params) builds it")
+    if isinstance(controller, type):
+        raise ControllerInterfaceError(f"controller {controller.__name__} is a class, not a controller object: "
+                                       f"build one, e.g. {controller.__name__}(params)")
     missing = [m for m in _INTERFACE if not callable(getattr(controller, m, None))]
     if missing:
         raise ControllerInterfaceError(
