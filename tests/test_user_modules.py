@@ -144,8 +144,9 @@ def test_tune_refuses_an_import_path_naming_what_it_can_tune():
     assert "sliding-pd" in line and "oscillation" not in line  # the tunable ones, not every name
 
 
-def test_help_says_what_the_factory_is():
-    r = run_main("simulate", "--help")
+@pytest.mark.parametrize("cmd", ["simulate", "compare", "roa", "atlas"])
+def test_help_says_what_the_factory_is(cmd):
+    r = run_main(cmd, "--help")
     text = " ".join(r.stdout.split())
     assert "module:factory" in text and "module:Factory" not in text
     assert "factory(params) returns a controller object" in text and "current folder" in text

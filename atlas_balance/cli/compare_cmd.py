@@ -7,7 +7,7 @@ import math
 
 from .common import (
     stderr_progress,
-    UsageError, add_params_arg, atomic_path, check_output, factory_controller, params_from_args,
+    FACTORY_HELP, UsageError, add_params_arg, atomic_path, check_output, factory_controller, params_from_args,
     print_json,
 )
 from .limit_cmd import _settings, add_discretisation_args, add_physical_limit_args, limits_from_args, workers_from_args
@@ -22,8 +22,8 @@ def register(sub) -> None:
     add_params_arg(p)
     add_physical_limit_args(p)
     p.add_argument("--controllers", default=",".join(COMPARE_CONTROLLERS), metavar="A,B,...",
-                   help=f"controllers to compare: registered names or module:Factory for your own (called "
-                        f"with the params; docs/extending.md) (default {','.join(COMPARE_CONTROLLERS)})")
+                   help=f"controllers to compare: registered names or module:factory for your own: "
+                        f"{FACTORY_HELP} (default {','.join(COMPARE_CONTROLLERS)})")
     p.add_argument("--reference-lean", type=str, default="0.02", metavar="RAD",
                    help="lean at rest for the settle time (default 0.02 rad)")
     p.add_argument("--duration", type=str, default="8", metavar="S", help="length of each run [s] (default 8)")
