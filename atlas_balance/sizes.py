@@ -58,7 +58,8 @@ def max_workers() -> int:
     return max(8, 4 * (os.cpu_count() or 1))
 
 
-def _gb(nbytes: float) -> str:
+def memory(nbytes: float) -> str:
+    """A size for a message: 1.4 GB, 170 MB."""
     return f"{nbytes / 1e9:.2g} GB" if nbytes >= 1e8 else f"{nbytes / 1e6:.2g} MB"
 
 
@@ -74,5 +75,5 @@ def check_size(n, limit: int, what: str, bytes_each: float = 0.0, error=SizeErro
     the limit and the memory the limit implies."""
     if n <= limit:
         return
-    mem = f" (about {_gb(limit * bytes_each)})" if bytes_each else ""
+    mem = f" (about {memory(limit * bytes_each)})" if bytes_each else ""
     raise error(f"{what} exceeds the limit of {count(limit)}{mem}{'; ' + hint if hint else ''}")

@@ -7,6 +7,7 @@ import json
 
 import numpy as np
 import pytest
+from cli_helpers import error_line, run_main
 from figcheck import assert_png_size, legend_texts, png_shape
 
 from atlas_balance.cli import main
@@ -61,10 +62,8 @@ def test_unknown_stance_exit_2(cmd, atlas_urdf, capsys):
     (["--out", "p.txt"], "p.txt"),
     (["--lift", "nan"], "nan"),
 ])
-def test_identify_bad_options(argv, word, atlas_urdf, capsys, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
-    assert main(["identify", "--urdf", str(atlas_urdf), *argv]) == 2
-    assert word in _err(capsys)
+def test_identify_bad_options(argv, word, atlas_urdf, tmp_path):
+    error_line(run_main("identify", "--urdf", atlas_urdf, *argv, cwd=tmp_path), word)
 
 
 @pytest.mark.parametrize("argv, word", [
@@ -75,9 +74,8 @@ def test_identify_bad_options(argv, word, atlas_urdf, capsys, tmp_path, monkeypa
     (["--out", "run.csv"], "run.csv"),
     (["--video", "run.avi"], "run.avi"),
 ])
-def test_atlas_bad_options(argv, word, atlas_urdf, capsys):
-    assert main(["atlas", "--urdf", str(atlas_urdf), *argv]) == 2
-    assert word in _err(capsys)
+def test_atlas_bad_options(argv, word, atlas_urdf):
+    error_line(run_main("atlas", "--urdf", atlas_urdf, *argv), word)
 
 
 def test_identify_json_and_params_file(atlas_urdf, tmp_path, capsys):

@@ -382,8 +382,8 @@ def test_upper_case_suffix_writes_exactly_that_file(argv, name, folder, capsys):
 
 
 @pytest.mark.parametrize("argv,needles", [
-    (["roa", "--workers", "100000"], ("workers=100000", "limit of", "GB")),
-    (["tune", "--workers", "1000", "--budget", "1", "--grid", "2"], ("workers=1000", "limit of")),
+    (["roa", "--workers", "100000"], ("--workers", "'100000'", "whole number in [1, ", "GB")),
+    (["tune", "--workers", "1000", "--budget", "1", "--grid", "2"], ("--workers", "'1000'", "whole number in [1, ")),
     (["robustness", "--factors", ","], ("--factors", "names nothing")),
     (["limit", "--horizon", "1e300"], ("RK4 steps", "limit of 100,000")),
     (["limit", "--intervals", "1000000000", "--horizon", "1e9", "--step", "1"], ("n_intervals", "limit of 10,000")),
@@ -399,7 +399,7 @@ def test_more_bad_values(argv, needles, folder, capsys):
 
 @pytest.mark.parametrize("argv,needles", [
     (["roa", "--seed", "99999999999999999999", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3", "--duration", "0.01"],
-     ("seed=99999999999999999999", "2**62")),  # was: a numba OverflowError traceback
+     ("--seed", "'99999999999999999999'", "2**62")),  # not a numba OverflowError traceback
 ])
 def test_seed_beyond_64_bits_is_refused(argv, needles, folder, capsys):
     rc, _, err = run(argv, capsys)
@@ -421,5 +421,5 @@ def test_too_many_limit_rays_are_refused_before_the_nlp_is_built(folder, capsys)
     code): the count is checked first."""
     rc, _, err = run(["roa", "--limit-rays", "100000", "--limit-overlay", "--grid", "q1=-0.1:0.1:3,q1d=-0.5:0.5:3",
                       "--duration", "0.01", "--plot", "x.png"], capsys)
-    assert rc == 2 and "--limit-rays 100000" in err and "360" in err
+    assert_one_line_error(rc, err, "--limit-rays", "'100000'", "360")
     assert not (folder / "x.png").exists()

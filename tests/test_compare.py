@@ -138,7 +138,7 @@ def test_a_user_controller_object_gives_the_builtin_row(seed_params):
 def test_compare_rejects_bad_settings(seed_params):
     with pytest.raises(CompareError, match="physical_area"):
         compare_controllers(seed_params, Limits(), physical_area="guess", physical=FAKE_PHYSICAL)
-    with pytest.raises(CompareError, match="reference lean"):
+    with pytest.raises(CompareError, match="reference_lean"):
         compare_controllers(seed_params, Limits(), reference_lean=2.0, physical=FAKE_PHYSICAL)
     with pytest.raises(CompareError, match="not Limits"):  # a physical limit for other limits
         compare_controllers(seed_params, Limits(), physical=FAKE_PHYSICAL, physical_area="capture")

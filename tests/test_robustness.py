@@ -286,7 +286,7 @@ def test_cli_takes_a_controller_by_import_path(tmp_path):
     (["--q2d-limit", "abc"], "abc"),
     (["--levels", "delay=-0.01"], "-0.01"),
     (["--factors", "nosuch"], "nosuch"),
-    (["--mc-scale", "3"], "--mc-scale 3.0"),
+    (["--mc-scale", "3"], "--mc-scale: '3'"),
 ])
 def test_cli_bad_input_exits_2(tmp_path, args, needle):
     p = run_main("robustness", "--samples", "0", "--mc-samples", "0", "--duration", "1", *args, cwd=tmp_path)

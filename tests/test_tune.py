@@ -154,7 +154,7 @@ def test_cli_writes_report(tmp_path):
     (["--q2-limit", "-0.6"], "-0.6"),
     (["--tau-max", "0"], "--tau-max: '0'"),
     (["--q2d-limit", "fast"], "fast"),
-    (["--budget", "0"], "--budget 0"),
+    (["--budget", "0"], "--budget: '0'"),
     (["--controller", "switching"], "switching"),
     (["--grid", "3x0"], "3x0"),
     (["--params", "nofile.toml"], "nofile.toml"),
@@ -183,7 +183,7 @@ class _Stream:
 
 
 def test_line_progress_only_on_a_terminal():
-    from atlas_balance.cli.tune_cmd import LineProgress
+    from atlas_balance.cli.common import LineProgress
 
     tty, pipe, quiet = _Stream(True), _Stream(False), _Stream(True)
     for stream, q in ((tty, False), (pipe, False), (quiet, True)):

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
+from .. import rules
 from ..controllers import check_controller, names
 from ..errors import InputError
 from ..model.limits import WAIST_FIELDS, WaistLimits
@@ -40,6 +41,8 @@ from .limit import (
 )
 from .robustness import run_states
 
+#: the lean at rest of the settle time: a lean (|q1| < pi/2), and not upright
+REFERENCE_LEAN = rules.LEAN & rules.Rule("must be non-zero (a lean to recover from)", lambda v: v != 0)
 STANDARD_SLICE = {"axes": ("q1", "q1d"), "q1": (-0.1, 0.1), "q1d": (-0.5, 0.5), "n": 41}
 
 
@@ -275,14 +278,10 @@ def compare_controllers(
     limits = limits or Limits()
     if physical_area not in ("rays", "capture"):
         raise CompareError(f"physical_area={physical_area!r} must be 'rays' or 'capture'")
-    if not (math.isfinite(reference_lean) and 0 < abs(reference_lean) < math.pi / 2):
-        raise CompareError(f"reference lean {reference_lean!r} must be in (0, pi/2) in magnitude")
-    if not (math.isfinite(duration) and duration > 0):
-        raise CompareError(f"duration={duration!r} must be a finite number > 0")
-    if not (isinstance(workers, (int, np.integer)) and workers >= 1):
-        raise CompareError(f"workers={workers!r} must be a whole number >= 1")
-    if not (math.isfinite(resolution) and resolution > 0):
-        raise CompareError(f"resolution={resolution!r} must be a finite number > 0")
+    REFERENCE_LEAN(reference_lean, "reference_lean", CompareError)
+    rules.DURATION(duration, "duration", CompareError)
+    rules.WORKERS(workers, "workers", CompareError)
+    rules.POSITIVE(resolution, "resolution", CompareError)
     limit_settings = limit_settings or LimitSettings()
     # registered controllers plan with the bounds the simulations will have (limit-aware)
     ctrls = _controllers(params, controllers, same_rules_options(limits, effective_bounds(limits, limit_settings),

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from .. import rules
 from ..sizes import BYTES_PER_GRID_POINT, MAX_GRID_POINTS, check_size, count
 from ..simulation.batch import BatchResult, simulate_batch
 from ..simulation.status import STATUS_NAMES
@@ -135,8 +136,9 @@ def _base_state(fixed: dict, swept: list[str]) -> np.ndarray:
 
 
 def _check_lean(x: np.ndarray) -> None:
-    if x.size and np.max(np.abs(x[:, 0])) >= math.pi / 2:
-        raise RoaError("q1 values must satisfy |q1| < pi/2 (the robot would be lying down)")
+    lying = ~rules.LEAN.holds(x[:, 0])
+    if lying.any():
+        rules.LEAN(float(x[np.flatnonzero(lying)[0], 0]), "q1", RoaError)
 
 
 @dataclass

@@ -38,6 +38,7 @@ from ..controllers.sliding_mode import generated_gains
 from ..errors import InputError
 from ..model.params import AcrobotParams
 from ..simulation.simulate import SimulationOptions
+from .. import rules
 from ..sizes import BYTES_PER_TUNE_STATE, MAX_TUNE_EVALUATIONS, MAX_TUNE_STATES, check_size, count
 from .capture import capture_constants, capture_lean_bound
 from .robustness import run_states
@@ -113,10 +114,8 @@ def _grid_shape(n) -> tuple[int, int]:
 def grid_states(q1_span: float, q1d_span: float, n) -> np.ndarray:
     """Grid of n_q1 x n_q1d states on [-q1_span, q1_span] x [-q1d_span, q1d_span] with
     q2 = q2_dot = 0; ``n`` is one size for both axes or a pair (n_q1, n_q1d)."""
-    if not (math.isfinite(q1_span) and 0 < q1_span < math.pi / 2):
-        raise TuneError(f"q1 span {q1_span!r} must be in (0, pi/2) rad")
-    if not (math.isfinite(q1d_span) and q1d_span >= 0):
-        raise TuneError(f"q1_dot span {q1d_span!r} must be a finite number >= 0")
+    rules.LEAN_SPAN(q1_span, "q1_span", TuneError)
+    rules.NON_NEGATIVE(q1d_span, "q1d_span", TuneError)
     n1, n2 = _grid_shape(n)
     q1 = np.linspace(-q1_span, q1_span, n1) if n1 > 1 else np.array([q1_span])
     w = np.linspace(-q1d_span, q1d_span, n2) if n2 > 1 else np.array([0.0])
@@ -345,10 +344,8 @@ def tune(
     tune_space(controller_name)  # a tunable controller, or an error naming the tunable ones
     if method not in METHODS:
         raise TuneError(f"search method {method!r} is unknown (choose from {', '.join(METHODS)})")
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise TuneError(f"budget {budget!r} must be a whole number >= 1")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise TuneError(f"seed {seed!r} must be a whole number >= 0")
+    rules.whole_in(1)(budget, "budget", TuneError)
+    rules.SEED(seed, "seed", TuneError)
     options = options or SimulationOptions()
     spec = get(controller_name)
     space = tuple(space or default_space(controller_name))

@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
+from .. import rules
 from ..errors import InputError
 from .sim import largest_recovered
 
@@ -184,8 +185,7 @@ def atlas_robustness(ab, controller="limit-aware", cases=DEFAULT_CASES, hi: floa
         raise AtlasRobustnessError(f"hi={hi!r} must be in (0, 0.2) rad")
     if not (isinstance(iterations, int) and 1 <= iterations <= 20):
         raise AtlasRobustnessError(f"iterations={iterations!r} must be an integer in [1, 20]")
-    if not (math.isfinite(duration) and duration > 0.0):
-        raise AtlasRobustnessError(f"duration={duration!r} must be > 0 s")
+    rules.DURATION(duration, "duration", AtlasRobustnessError)
     if not (isinstance(seeds, int) and seeds >= 1):
         raise AtlasRobustnessError(f"seeds={seeds!r} must be an integer >= 1")
     name = controller if isinstance(controller, str) else type(controller).__name__

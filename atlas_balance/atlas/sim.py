@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import rules
 from ..controllers import check_controller, get as get_controller
 from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
@@ -36,6 +37,8 @@ from .model import AtlasModel, build_model, import_mujoco, place, talus_referenc
 
 STATUSES = ST.STATUS_NAMES
 FALL_BOUND = 0.3  # rad of q1
+#: an initial lean of the 3D robot [rad]: |lean| < FALL_BOUND
+LEAN_RULE = rules.lean_within(FALL_BOUND)
 FOOT_TIP_BOUND = 0.05  # rad of stance-foot roll
 PELVIS_DROP = 0.3  # m: the pelvis this far below its start counts as fallen
 PUSH_DURATION = 0.05  # s
@@ -133,8 +136,7 @@ class AtlasBalance:
 
     def __init__(self, urdf=None, stance="right", posture="zero", lift=SWING_LIFT, physics_dt=0.001,
                  control_rate=1000.0, model: AtlasModel | None = None, robot=None):
-        if not (math.isfinite(control_rate) and control_rate > 0):
-            raise AtlasSimError(f"control_rate={control_rate!r} must be > 0")
+        rules.CONTROL_RATE(control_rate, "control_rate", AtlasSimError)
         self.am = model or build_model(urdf, stance, posture, lift, physics_dt, robot=robot)
         # am.posture already holds the swing-leg lift: identify it as it is (lift 0 on top)
         self.ident: Identification = identify(self.am.robot, self.am.stance, self.am.posture, lift=0.0)
@@ -229,10 +231,8 @@ class AtlasBalance:
                 raise AtlasSimError(f"{nm}={v!r} must be a finite standard deviation >= 0")
         if not math.isfinite(lean_bias) or abs(lean_bias) >= FALL_BOUND:
             raise AtlasSimError(f"lean_bias={lean_bias!r} must be finite, |lean_bias| < {FALL_BOUND} rad")
-        if abs(lean) >= FALL_BOUND:
-            raise AtlasSimError(f"lean={lean!r} must satisfy |lean| < {FALL_BOUND} rad")
-        if duration <= 0:
-            raise AtlasSimError(f"duration={duration!r} must be > 0")
+        LEAN_RULE(lean, "lean", AtlasSimError)
+        rules.DURATION(duration, "duration", AtlasSimError)
         am, m, ids = self.am, self.am.model, self.am.ids
         ctrl, g = self.controller(controller, **(gains or {}))
         name = controller if isinstance(controller, str) else describe_controller(ctrl)["controller"]
@@ -498,8 +498,7 @@ class AtlasStepper:
         for nm, v in (("lean", lean), ("push", push)):
             if not math.isfinite(v):
                 raise AtlasSimError(f"{nm}={v!r} is not finite")
-        if abs(lean) >= FALL_BOUND:
-            raise AtlasSimError(f"lean={lean!r} must satisfy |lean| < {FALL_BOUND} rad")
+        LEAN_RULE(lean, "lean", AtlasSimError)
         self.ab, self.mj = ab, mujoco
         am, m, ids = ab.am, ab.am.model, ab.am.ids
         self.m, self.ids = m, ids

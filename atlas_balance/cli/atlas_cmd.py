@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 from ..controllers import get as get_controller, names
 from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
 from .common import (
-    UsageError, add_controller_args, atomic_path, check_output, controller_from_args, gains_from_args, print_json,
+    UsageError, add_controller_args, atomic_path, check_output, controller_from_args, duration_3d_arg, gains_from_args,
+    lean_3d_arg, lift_arg, print_json, push_arg,
 )
 
 
@@ -20,15 +20,15 @@ def register(sub) -> None:
     p = sub.add_parser("atlas", help="3D single-support balance of the URDF robot (MuJoCo)")
     p.add_argument("--urdf", required=True, metavar="PATH", help="robot description (URDF)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--lean", type=str, default=None, metavar="RAD",
+    g.add_argument("--lean", type=lean_3d_arg, default=None, metavar="RAD",
                    help=f"initial lean from the balanced pose [rad] (+ = to the robot's left; default {DEFAULT_LEAN} "
                         "unless --push is given)")
-    g.add_argument("--push", type=str, default=None, metavar="N*S",
+    g.add_argument("--push", type=push_arg, default=None, metavar="N*S",
                    help="lateral impulse on the torso [N s] over 0.05 s (+ = toward the left)")
-    p.add_argument("--duration", type=str, default="6", metavar="S", help="simulated time [s] (default 6)")
+    p.add_argument("--duration", type=duration_3d_arg, default=6.0, metavar="S", help="simulated time [s] (default 6)")
     p.add_argument("--stance", default="right", metavar="right|left")
     p.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE")
-    p.add_argument("--lift", type=float, default=SWING_LIFT, metavar="RAD",
+    p.add_argument("--lift", type=lift_arg, default=SWING_LIFT, metavar="RAD",
                    help=f"swing-leg lift (default {SWING_LIFT}, as identify's)")
     p.add_argument("--limits", action="store_true",
                    help="also find the largest recoverable lean and push (3D and acrobot, bisection)")
@@ -48,16 +48,6 @@ def register(sub) -> None:
                         "ankle angle with the foot flat, as the ROS node can (docs/ros2.md)")
     add_controller_args(p, names())
     p.set_defaults(func=run)
-
-
-def _number(name, text):
-    try:
-        v = float(text)
-    except (TypeError, ValueError):
-        raise UsageError(f"--{name} {text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise UsageError(f"--{name} {text!r} is not finite")
-    return v
 
 
 def _video_target(path: str) -> tuple[Path, str]:
@@ -99,17 +89,9 @@ def run(args) -> int:
     if args.lean_source not in LEAN_SOURCES:
         raise UsageError(f"--lean-source {args.lean_source!r} must be one of {', '.join(LEAN_SOURCES)}")
     # with neither --lean nor --push, a lean the robot recovers (from upright "balanced" would say nothing)
-    lean = _number("lean", args.lean) if args.lean is not None else (DEFAULT_LEAN if args.push is None else 0.0)
-    push = _number("push", args.push) if args.push is not None else 0.0
-    duration = _number("duration", args.duration)
-    if duration <= 0 or duration > 600:
-        raise UsageError(f"--duration {args.duration!r} must be in (0, 600] s")
-    if abs(lean) >= 0.3:
-        raise UsageError(f"--lean {args.lean!r} must satisfy |lean| < 0.3 rad")
-    if abs(push) > 1e4:
-        raise UsageError(f"--push {args.push!r} must satisfy |push| <= 1e4 N s")
-    if not math.isfinite(args.lift) or abs(args.lift) > 1.0:
-        raise UsageError(f"--lift {args.lift!r} must be a finite angle within +-1 rad")
+    lean = args.lean if args.lean is not None else (DEFAULT_LEAN if args.push is None else 0.0)
+    push = args.push if args.push is not None else 0.0
+    duration = args.duration
     check_output("--out", args.out, ".npz")
     check_output("--plot", args.plot, ".png")
     check_output("--video", args.video, ".gif", ".mp4", ".png")
@@ -160,7 +142,7 @@ def run(args) -> int:
         return 0
     s = summary
     a = s["acrobot_prediction"]
-    print(f"{args.controller} on the {args.stance} foot, lean {lean:+.4f} rad, push {push:+.2f} N s, {duration} s")
+    print(f"{args.controller} on the {args.stance} foot, lean {lean:+.4f} rad, push {push:+.2f} N s, {duration:g} s")
     print(f"  3D       status {s['status']} ({s['message']})")
     print(f"  acrobot  status {a['status']}")
     print(f"  max |back_bkx| {s['max_abs_back_bkx']:.4f} rad (limit {s['waist_limits'][1]:.4f}), "

@@ -14,19 +14,23 @@ import json
 import math
 import sys
 
+from .. import rules
 from ..errors import InputError
-from ..model.limits import RULE as LIMIT_RULE
-from ..model.limits import WaistLimitError, WaistLimits, waist_limit
+from ..model.limits import WAIST_LIMIT, WaistLimits
 from ..model.params import AcrobotParams, load_params
 from ..output import (
     OutputPathError, atomic_path, atomic_write, check_output_folder, check_output_path, json_clean, save_json,
 )
 
 __all__ = [
-    "UsageError", "USER_ERRORS", "ArgumentParser", "finite_float", "check_suffix",
-    "positive_float", "positive_int", "add_params_arg", "add_limit_args", "waist_limits_from_args", "waist_limit_arg",
-    "add_rate_args",
-    "params_from_args", "print_json", "fail", "check_output", "nonempty", "name_list",
+    "UsageError", "USER_ERRORS", "ArgumentParser", "check_suffix", "add_params_arg", "add_limit_args",
+    "waist_limits_from_args", "limit_options", "add_rate_args", "params_from_args", "print_json", "fail",
+    "check_output", "nonempty", "name_list", "LineProgress", "stderr_progress",
+    # number types (atlas_balance.rules)
+    "ruled", "library_rule", "whole_number", "number_in", "positive_at_most", "numbers", "number", "finite_float", "positive_float",
+    "nonnegative_float", "positive_int", "fraction", "duration_arg", "control_rate_arg", "lean_arg", "lean_span_arg",
+    "fall_bound_arg", "seed_arg", "workers_arg", "waist_limit_arg", "lean_3d_arg", "duration_3d_arg", "push_arg",
+    "lift_arg",
     # atlas_balance.output's, for the commands
     "OutputPathError", "atomic_path", "atomic_write", "check_output_folder", "check_output_path", "json_clean",
     "save_json",
@@ -63,6 +67,140 @@ class ArgumentParser(argparse.ArgumentParser):
         self.exit(2, f"atlas-balance: error: {message}\n")
 
 
+# ---------------------------------------------------------------- numbers on the command line
+# Every number flag's argparse type reads the text as a number and holds it to a rule of
+# atlas_balance.rules: the library's own rule where a library function takes the value, so each
+# rule is written once. A refused value is one line naming the flag and its text, exit 2:
+# "atlas-balance: error: argument --duration: '-1' must be a finite number > 0".
+
+
+class _Refused(InputError):
+    """A rule's refusal inside an argument type; its ``why`` becomes argparse's message."""
+
+
+def ruled(rule: rules.Rule, name: str = "number"):
+    """The argparse type of a value under ``rule`` (an ``atlas_balance.rules.Rule``, combined
+    with ``&``): the text read as a number (a whole number for a whole-number rule), then held to
+    the rule. E.g. ``type=ruled(rules.POSITIVE & rules.at_most(10, "s"))``."""
+    whole = rule.kind is rules.whole
+
+    def parse(text: str):
+        try:
+            value = int(text) if whole else float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {'whole number' if whole else 'number'}") from None
+        try:
+            return rule(value, "value", _Refused)
+        except _Refused as exc:
+            raise argparse.ArgumentTypeError(f"{text!r} {exc.why}") from None
+
+    parse.__name__ = name
+    return parse
+
+
+def library_rule(module: str, name: str):
+    """The argparse type of the rule ``name`` of the library module ``module`` (an absolute
+    import path), imported when a value is given: the command line starts without it."""
+    def parse(text: str):
+        import importlib
+
+        return ruled(getattr(importlib.import_module(module), name))(text)
+
+    parse.__name__ = "number"
+    return parse
+
+
+def whole_number(low: int, high: int | None = None):
+    """A whole number >= low (and <= high)."""
+    return ruled(rules.whole_in(low, high), "whole number")
+
+
+def number_in(low: float, high: float, low_open: bool = False, high_open: bool = False, unit: str = ""):
+    """A finite number in [low, high] (either end open)."""
+    return ruled(rules.between(low, high, low_open, high_open, unit))
+
+
+def positive_at_most(high: float, unit: str = ""):
+    """A finite number > 0 and <= high."""
+    return ruled(rules.POSITIVE & rules.at_most(high, unit))
+
+
+def numbers(length: int | None = None, rule: rules.Rule = rules.NUMBER):
+    """A comma-separated list of numbers (exactly ``length`` of them, when given), each under
+    ``rule``, as a tuple."""
+    what = f"{length} comma-separated numbers" if length else "comma-separated numbers"
+
+    def parse(text: str) -> tuple:
+        try:
+            vals = tuple(float(v) for v in text.split(","))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} must be {what}") from None
+        if length is not None and len(vals) != length:
+            raise argparse.ArgumentTypeError(f"{text!r} must be {what}, got {len(vals)}")
+        for v in vals:
+            try:
+                rule(v, "value", _Refused)
+            except _Refused as exc:
+                raise argparse.ArgumentTypeError(f"{text!r}: {v!r} {exc.why}") from None
+        return vals
+
+    parse.__name__ = "numbers"
+    return parse
+
+
+#: any number, inf and nan too (a gain: its gains dataclass checks it)
+number = ruled(rules.NUMBER)
+finite_float = ruled(rules.FINITE)
+positive_float = ruled(rules.POSITIVE)
+nonnegative_float = ruled(rules.NON_NEGATIVE)
+positive_int = whole_number(1)
+fraction = ruled(rules.FRACTION)
+#: the library's rules of the values several commands take
+duration_arg = ruled(rules.DURATION)
+control_rate_arg = ruled(rules.CONTROL_RATE)
+lean_arg = ruled(rules.LEAN)
+lean_span_arg = ruled(rules.LEAN_SPAN)
+fall_bound_arg = ruled(rules.FALL_BOUND)
+seed_arg = ruled(rules.SEED, "whole number")
+workers_arg = ruled(rules.WORKERS, "whole number")
+#: the waist limits' rule (model.limits.waist_limit: > 0, inf for none)
+waist_limit_arg = ruled(WAIST_LIMIT)
+#: the 3D runs of ``atlas`` and ``ros sim``: the 3D robot's lean rule (atlas.sim.FALL_BOUND), at
+#: most 600 s simulated, a push of at most 1e4 N s, a swing-leg lift within +-1 rad
+duration_3d_arg = ruled(rules.DURATION & rules.at_most(600, "s"))
+push_arg = ruled(rules.magnitude_below(1e4, "|push|", "N s", strict=False))
+lift_arg = number_in(-1.0, 1.0, unit="rad")
+lean_3d_arg = library_rule("atlas_balance.atlas.sim", "LEAN_RULE")
+
+
+class LineProgress:
+    """``progress(done, total, text)`` as lines on stderr, at most one a second, only when stderr
+    is a terminal (and not ``quiet``)."""
+
+    def __init__(self, label: str, quiet: bool = False, stream=None, every: float = 1.0):
+        import time
+
+        self.stream = stream if stream is not None else sys.stderr
+        isatty = getattr(self.stream, "isatty", None)
+        self.enabled = (not quiet) and bool(isatty and isatty())
+        self.label = label
+        self.every = every
+        self._last = -math.inf
+        self.t0 = time.perf_counter()
+
+    def __call__(self, done: int, total: int, text: str = "") -> None:
+        import time
+
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if done < total and now - self._last < self.every:
+            return
+        self._last = now
+        self.stream.write(f"{self.label}: {done}/{total} ({now - self.t0:.0f} s) {text}\n")
+        self.stream.flush()
+
+
 def stderr_progress(label: str, quiet: bool = False):
     """A progress callable printing time-stamped lines on stderr (None when ``quiet``): long
     commands report where they are by default."""
@@ -76,16 +214,6 @@ def stderr_progress(label: str, quiet: bool = False):
         print(f"[{label} {time.perf_counter() - start:6.1f} s] {msg}", file=sys.stderr, flush=True)
 
     return say
-
-
-def finite_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise argparse.ArgumentTypeError(f"{text!r} is not finite")
-    return v
 
 
 def check_suffix(flag: str, path: str | None, *suffixes: str) -> None:
@@ -125,39 +253,9 @@ def name_list(flag: str, text: str | None) -> list[str] | None:
     return names
 
 
-def positive_float(text: str) -> float:
-    v = finite_float(text)
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return v
-
-
-def positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
-    return v
-
-
 def add_params_arg(p: argparse.ArgumentParser) -> None:
     p.add_argument("--params", default="seed-example", metavar="seed-example|FILE",
                    help="acrobot parameters: the note's example or a TOML/JSON file")
-
-
-def waist_limit_arg(text: str) -> float:
-    """argparse type of a waist limit flag: a number under the waist limits' rule
-    (model.limits.waist_limit: > 0, inf for none)."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    try:
-        return waist_limit("value", v)
-    except WaistLimitError:
-        raise argparse.ArgumentTypeError(f"{text!r} {LIMIT_RULE}") from None
 
 
 #: WaistLimits field -> its flag, metavar and help
@@ -182,10 +280,17 @@ def waist_limits_from_args(args) -> WaistLimits:
     return WaistLimits(**{name: getattr(args, name, math.inf) for name in LIMIT_FLAGS})
 
 
+def limit_options(args):
+    """simulate's default options with the waist limit flags."""
+    from ..simulation import SimulationOptions
+
+    return SimulationOptions().with_limits(waist_limits_from_args(args))
+
+
 def add_rate_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--control-rate", type=finite_float, default=1000.0, metavar="HZ",
+    p.add_argument("--control-rate", type=control_rate_arg, default=1000.0, metavar="HZ",
                    help="controller rate [Hz] (default 1000)")
-    p.add_argument("--physics-dt", type=finite_float, default=None, metavar="S",
+    p.add_argument("--physics-dt", type=positive_float, default=None, metavar="S",
                    help="integrator step [s] (default: control period / 4)")
 
 
@@ -203,27 +308,6 @@ def fail(message: str) -> int:
 
 
 # ---------------------------------------------------------------- controllers from the registry
-
-
-def _number(text: str) -> float:
-    """A float; inf is accepted (limits), anything else is checked by the gains dataclass."""
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-
-
-def _numbers(length):
-    def parse(text: str) -> tuple:
-        try:
-            vals = tuple(float(v) for v in text.split(","))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{text!r} must be {length} comma-separated numbers") from None
-        if len(vals) != length:
-            raise argparse.ArgumentTypeError(f"{text!r} must be {length} comma-separated numbers, got {len(vals)}")
-        return vals
-
-    return parse
 
 
 def gain_flag(name: str) -> str:
@@ -254,9 +338,9 @@ def add_controller_args(p: argparse.ArgumentParser, choices: tuple[str, ...], de
         if isinstance(f.default, bool):
             g.add_argument(*flags, dest=gname, action="store_true", default=None, help=text)
         elif "length" in meta:
-            g.add_argument(*flags, dest=gname, type=_numbers(meta["length"]), metavar="A,B,...", help=text)
+            g.add_argument(*flags, dest=gname, type=numbers(meta["length"]), metavar="A,B,...", help=text)
         else:
-            g.add_argument(*flags, dest=gname, type=_number, metavar="X", help=text)
+            g.add_argument(*flags, dest=gname, type=number, metavar="X", help=text)
     p.set_defaults(_gain_names=tuple(fields_by_name))
 
 

@@ -2,15 +2,13 @@
 
 from __future__ import annotations
 
-
 import math
 
 from .common import (
-    stderr_progress,
-    FACTORY_HELP, UsageError, add_params_arg, atomic_path, check_output, factory_controller, params_from_args,
-    print_json,
+    FACTORY_HELP, UsageError, add_params_arg, atomic_path, check_output, duration_arg, factory_controller,
+    library_rule, params_from_args, print_json, stderr_progress, whole_number,
 )
-from .limit_cmd import _settings, add_discretisation_args, add_physical_limit_args, limits_from_args, workers_from_args
+from .limit_cmd import add_discretisation_args, add_physical_limit_args, limit_settings, limits_from_args
 
 
 def register(sub) -> None:
@@ -24,15 +22,15 @@ def register(sub) -> None:
     p.add_argument("--controllers", default=",".join(COMPARE_CONTROLLERS), metavar="A,B,...",
                    help=f"controllers to compare: registered names or module:factory for your own: "
                         f"{FACTORY_HELP} (default {','.join(COMPARE_CONTROLLERS)})")
-    p.add_argument("--reference-lean", type=str, default="0.02", metavar="RAD",
+    p.add_argument("--reference-lean", type=library_rule("atlas_balance.analysis.compare", "REFERENCE_LEAN"), default=0.02, metavar="RAD",
                    help="lean at rest for the settle time (default 0.02 rad)")
-    p.add_argument("--duration", type=str, default="8", metavar="S", help="length of each run [s] (default 8)")
-    p.add_argument("--grid", type=str, default="41", metavar="N",
+    p.add_argument("--duration", type=duration_arg, default=8.0, metavar="S", help="length of each run [s] (default 8)")
+    p.add_argument("--grid", type=whole_number(3, 401), default=41, metavar="N",
                    help="points per axis of the standard slice q1 in [-0.1, 0.1], q1_dot in [-0.5, 0.5] (default 41)")
     p.add_argument("--physical-area", choices=("rays", "capture"), default="rays",
                    help="physical area on the slice: optimised boundary rays (default) or the linear capture band")
-    p.add_argument("--rays", type=str, default="16", metavar="N", help="number of boundary rays (default 16)")
-    p.add_argument("--refine-rays", type=str, default="8", metavar="N",
+    p.add_argument("--rays", type=whole_number(3, 360), default=16, metavar="N", help="number of boundary rays (default 16)")
+    p.add_argument("--refine-rays", type=whole_number(0, 360), default=8, metavar="N",
                    help="extra adaptive boundary rays where the region is thin (default 8)")
     import os
 
@@ -43,18 +41,6 @@ def register(sub) -> None:
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (progress is shown by default)")
     p.set_defaults(func=run)
-
-
-def _num(flag, text, kind=float, low=None, high=None):
-    try:
-        v = kind(text)
-    except ValueError:
-        raise UsageError(f"{flag} {text!r} is not a {'whole number' if kind is int else 'number'}") from None
-    if isinstance(v, float) and not math.isfinite(v):
-        raise UsageError(f"{flag} {text!r} is not finite")
-    if (low is not None and v < low) or (high is not None and v > high):
-        raise UsageError(f"{flag} {text!r} must be in [{low}, {high}]")
-    return v
 
 
 def run(args) -> int:
@@ -73,20 +59,12 @@ def run(args) -> int:
         else:
             get(n, registered())
             controllers.append(n)
-    ref = _num("--reference-lean", args.reference_lean)
-    if not (0 < abs(ref) < math.pi / 2):
-        raise UsageError(f"--reference-lean {args.reference_lean!r} must be non-zero with |q1| < pi/2")
-    duration = _num("--duration", args.duration)
-    if duration <= 0:
-        raise UsageError(f"--duration {args.duration!r} must be > 0")
-    n = _num("--grid", args.grid, int, 3, 401)
-    rays = _num("--rays", args.rays, int, 3, 360)
-    refine = _num("--refine-rays", args.refine_rays, int, 0, 360)
+    ref, duration, n, rays, refine = args.reference_lean, args.duration, args.grid, args.rays, args.refine_rays
     plot = None if args.no_plot else ("compare.png" if args.plot is None else args.plot)
     check_output("--plot", plot, ".png")
     spec = dict(STANDARD_SLICE, n=n)
-    settings = _settings(args)
-    workers = workers_from_args(args)
+    settings = limit_settings(args)
+    workers = args.workers
     res = compare_controllers(params, limits, controllers, reference_lean=ref, duration=duration, slice_spec=spec,
                               physical_area=args.physical_area, n_rays=rays, refine_rays=refine, limit_settings=settings,
                               progress=None if args.quiet else stderr_progress("compare"), workers=workers,

@@ -7,10 +7,8 @@ import json
 import math
 
 from ..identification import STANCES, identify, load_robot
-from .common import UsageError, atomic_path, check_output, print_json
-
-
 from ..identification.reduce import FIT_Q1, FIT_Q2, SWING_LIFT
+from .common import UsageError, atomic_path, check_output, lift_arg, print_json
 
 
 def register(sub) -> None:
@@ -20,7 +18,7 @@ def register(sub) -> None:
     p.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE",
                    help="frozen posture: every joint at zero (default), arms down, or a TOML/JSON "
                         "file of joint angles [rad]")
-    p.add_argument("--lift", type=float, default=SWING_LIFT, metavar="RAD",
+    p.add_argument("--lift", type=lift_arg, default=SWING_LIFT, metavar="RAD",
                    help=f"bend the swing leg by this much (hip -lift, knee 2 lift, ankle -lift; default {SWING_LIFT}, "
                         "as the 3D loop of `atlas`)")
     p.add_argument("--out", metavar="FILE.toml|FILE.json", help="write the parameters (usable with --params)")
@@ -66,8 +64,6 @@ def params_file_text(ident, fmt: str) -> str:
 def run(args) -> int:
     if args.stance not in STANCES:
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
-    if not math.isfinite(args.lift) or abs(args.lift) > 1.0:
-        raise UsageError(f"--lift {args.lift!r} must be a finite angle within +-1 rad")
     check_output("--out", args.out, ".toml", ".json")
     fmt = "." + args.out.rsplit(".", 1)[-1].lower() if args.out else None
     if args.plot is not None and not args.measure:

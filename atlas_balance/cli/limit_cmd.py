@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import math
 
+from .. import rules
 from ..errors import InputError
 from .common import (
-    UsageError, add_limit_args, add_params_arg, params_from_args, print_json, stderr_progress, waist_limits_from_args,
+    UsageError, add_limit_args, add_params_arg, nonnegative_float, numbers, params_from_args, positive_float,
+    print_json, stderr_progress, waist_limits_from_args, whole_number, workers_arg,
 )
 
 
@@ -26,20 +28,20 @@ def add_discretisation_args(p, prefix: str = "", workers: int = 1) -> None:
     from ..analysis.limit import LimitSettings
 
     d = LimitSettings()
-    p.add_argument("--horizon", type=str, default=f"{d.horizon:g}", metavar="S",
+    p.add_argument("--horizon", type=positive_float, default=d.horizon, metavar="S",
                    help=f"{prefix}horizon T of the terminal condition x(T) = 0 [s] (default {d.horizon:g})")
-    p.add_argument("--intervals", type=str, default=str(d.n_intervals), metavar="N",
+    p.add_argument("--intervals", type=whole_number(2), default=d.n_intervals, metavar="N",
                    help=f"{prefix}number of equal zero-order-hold torque intervals of the horizon, the coarse "
                         f"grid (default {d.n_intervals}: {d.interval * 1e3:g} ms)")
-    p.add_argument("--fine-time", type=str, default=f"{d.fine_time:g}", metavar="S",
+    p.add_argument("--fine-time", type=nonnegative_float, default=d.fine_time, metavar="S",
                    help=f"{prefix}the first S seconds get intervals of --fine-interval instead, where the optimal "
                         f"torque switches (default {d.fine_time:g}; 0: uniform grid)")
-    p.add_argument("--fine-interval", type=str, default=f"{d.fine_interval:g}", metavar="S",
+    p.add_argument("--fine-interval", type=positive_float, default=d.fine_interval, metavar="S",
                    help=f"{prefix}interval of the fine part [s]: whole RK4 steps, or shorter than --step and then "
                         f"its own RK4 step (default {d.fine_interval:g})")
-    p.add_argument("--step", type=str, default=f"{d.step:g}", metavar="S",
+    p.add_argument("--step", type=positive_float, default=d.step, metavar="S",
                    help=f"{prefix}RK4 step inside the NLP and in the replay [s] (default {d.step:g})")
-    p.add_argument("--workers", type=str, default=str(workers), metavar="N",
+    p.add_argument("--workers", type=workers_arg, default=workers, metavar="N",
                    help=f"local worker processes for the independent NLP searches (default {workers})")
     p.add_argument("--no-symmetry", action="store_true",
                    help="solve both directions even when the model is symmetric under q -> -q (default: "
@@ -51,7 +53,7 @@ def register(sub) -> None:
     add_params_arg(p)
     add_physical_limit_args(p)
     add_discretisation_args(p)
-    p.add_argument("--x0", type=str, default=None, metavar="Q1,Q2,Q1D,Q2D",
+    p.add_argument("--x0", type=numbers(4, rules.FINITE), default=None, metavar="Q1,Q2,Q1D,Q2D",
                    help="instead of the lean at rest: is this initial state recoverable, and by what "
                         "margin (largest recoverable multiple of it)?")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -59,68 +61,32 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def workers_from_args(args) -> int:
-    from ..sizes import max_workers
-
-    try:
-        w = int(args.workers)
-    except ValueError:
-        raise UsageError(f"--workers {args.workers!r} is not a whole number") from None
-    if not 1 <= w <= max_workers():
-        raise UsageError(f"--workers {args.workers!r} must be in [1, {max_workers()}] (each worker holds its own "
-                         f"NLPs, about 0.3 GB)")
-    return w
-
-
-def _settings(args):
+def limit_settings(args):
+    """The optimiser's grid of the discretisation flags, each a number of its own kind (their
+    argparse types), checked together here: whole RK4 steps per interval, a fine part of whole
+    intervals, then LimitSettings' own checks (its size caps)."""
     from ..analysis.limit import LimitSettings
 
-    try:
-        T = float(args.horizon)
-    except ValueError:
-        raise UsageError(f"--horizon {args.horizon!r} is not a number") from None
-    if not (math.isfinite(T) and T > 0):
-        raise UsageError(f"--horizon {args.horizon!r} must be a finite number > 0")
-    try:
-        n = int(args.intervals)
-    except ValueError:
-        raise UsageError(f"--intervals {args.intervals!r} is not a whole number") from None
-    if n < 2:
-        raise UsageError(f"--intervals {args.intervals!r} must be >= 2")
-    try:
-        h = float(args.step)
-    except ValueError:
-        raise UsageError(f"--step {args.step!r} is not a number") from None
-    if not (math.isfinite(h) and 0 < h <= T / n):
-        raise UsageError(f"--step {args.step!r} must be > 0 and at most the interval {T / n:g} s")
+    T, n, h, ft, fi = args.horizon, args.intervals, args.step, args.fine_time, args.fine_interval
+    if h > T / n:
+        raise UsageError(f"--step {h!r} must be at most the interval {T / n:g} s")
     k = T / n / h
     if abs(k - round(k)) > 1e-6:
-        raise UsageError(f"--step {args.step!r} must divide the interval horizon/intervals = {T / n:g} s")
+        raise UsageError(f"--step {h!r} must divide the interval horizon/intervals = {T / n:g} s")
     try:  # the uniform grid's own checks (its size caps) before those of the fine part
         LimitSettings(horizon=T, n_intervals=n, step=h, replay_rate=1.0 / h, fine_time=0.0)
     except InputError as exc:
         raise UsageError(str(exc)) from None
-    try:
-        ft = float(args.fine_time)
-    except ValueError:
-        raise UsageError(f"--fine-time {args.fine_time!r} is not a number") from None
-    if not (math.isfinite(ft) and 0 <= ft <= T):
-        raise UsageError(f"--fine-time {args.fine_time!r} must be in [0, horizon {T:g}] s")
+    if ft > T:
+        raise UsageError(f"--fine-time {ft!r} must be in [0, horizon {T:g}] s")
     k = ft / (T / n)
     if abs(k - round(k)) > 1e-6:
-        raise UsageError(f"--fine-time {args.fine_time!r} must be a whole number of intervals {T / n:g} s")
-    try:
-        fi = float(args.fine_interval)
-    except ValueError:
-        raise UsageError(f"--fine-interval {args.fine_interval!r} is not a number") from None
-    if not (math.isfinite(fi) and fi > 0):
-        raise UsageError(f"--fine-interval {args.fine_interval!r} must be a finite number > 0")
+        raise UsageError(f"--fine-time {ft!r} must be a whole number of intervals {T / n:g} s")
     k = fi / h
     if fi > h and abs(k - round(k)) > 1e-6:
-        raise UsageError(f"--fine-interval {args.fine_interval!r} must be a whole number of steps {h:g} s "
-                         "(or shorter than one step)")
+        raise UsageError(f"--fine-interval {fi!r} must be a whole number of steps {h:g} s (or shorter than one step)")
     if ft > 0 and abs(ft / fi - round(ft / fi)) > 1e-6:
-        raise UsageError(f"--fine-interval {args.fine_interval!r} must divide --fine-time {args.fine_time}")
+        raise UsageError(f"--fine-interval {fi!r} must divide --fine-time {ft!r}")
     try:
         return LimitSettings(horizon=T, n_intervals=n, step=h, replay_rate=1.0 / h, fine_time=ft, fine_interval=fi)
     except InputError as exc:
@@ -140,17 +106,10 @@ def run(args) -> int:
 
     params = params_from_args(args)
     limits = limits_from_args(args)
-    settings = _settings(args)
+    settings = limit_settings(args)
     if args.x0 is not None:
-        parts = args.x0.split(",")
-        try:
-            x0 = [float(v) for v in parts]
-        except ValueError:
-            raise UsageError(f"--x0 {args.x0!r} must be four comma-separated numbers") from None
-        if len(x0) != 4 or not all(math.isfinite(v) for v in x0):
-            raise UsageError(f"--x0 {args.x0!r} must be four finite comma-separated numbers")
-        if abs(x0[0]) >= math.pi / 2:
-            raise UsageError(f"--x0 q1={x0[0]!r} must satisfy |q1| < pi/2")
+        x0 = list(args.x0)
+        rules.LEAN(x0[0], "--x0 q1", UsageError)
         r = recoverable(params, x0, limits, settings)
         out = {"x0": x0, "recoverable": r.recoverable, "limits": limits.to_dict(),
                "settings": settings.to_dict()}
@@ -170,7 +129,7 @@ def run(args) -> int:
             print(f"max scale     {_fmt(out.get('max_scale'), '.4f')}  (largest s with s*x0 recoverable)")
         return 0
 
-    workers = workers_from_args(args)
+    workers = args.workers
     res = physical_limit(params, limits, settings, progress=stderr_progress("limit", args.quiet),
                          symmetry=not args.no_symmetry, workers=workers)
     if args.json:

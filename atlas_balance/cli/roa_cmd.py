@@ -15,10 +15,11 @@ import sys
 from ..controllers import names
 from ..errors import InputError
 from ..simulation import SimulationOptions
+from ..simulation.executors import TIMEOUT as DASK_TIMEOUT
 from .common import (
     UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_output,
-    controller_from_args, finite_float, nonempty, params_from_args, positive_int, print_json,
-    stderr_progress, waist_limits_from_args,
+    controller_from_args, duration_arg, fall_bound_arg, nonempty, params_from_args, positive_int, print_json, ruled,
+    seed_arg, stderr_progress, waist_limits_from_args, whole_number, workers_arg,
 )
 
 _ADDRESS = re.compile(r"^(?:(tcp|tls|inproc|ws|wss|ucx)://)?(?:[^\s/:\[\]]+|\[[0-9A-Fa-f:.]+\])(?::\d{1,5})?$")
@@ -37,17 +38,17 @@ def register(sub) -> None:
                    help='box for --samples (default "q1=-0.1:0.1,q1d=-0.5:0.5")')
     p.add_argument("--fixed", default=None, metavar='"q2=0,q2d=0"',
                    help="values of the axes not swept (default 0)")
-    p.add_argument("--seed", type=int, default=0, help="seed of --samples and of sensor noise (default 0)")
-    p.add_argument("--duration", type=str, default="3", metavar="S", help="seconds per run (default 3)")
+    p.add_argument("--seed", type=seed_arg, default=0, help="seed of --samples and of sensor noise (default 0)")
+    p.add_argument("--duration", type=duration_arg, default=3.0, metavar="S", help="seconds per run (default 3)")
     add_rate_args(p)
     add_limit_args(p)
-    p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",
+    p.add_argument("--fall-bound", type=fall_bound_arg, default=math.pi / 2, metavar="RAD",
                    help="|q1| at which the robot counts as fallen [rad] (default pi/2)")
-    p.add_argument("--workers", type=positive_int, default=1, metavar="N",
+    p.add_argument("--workers", type=workers_arg, default=1, metavar="N",
                    help="local processes (default 1: this process)")
     p.add_argument("--dask-scheduler", metavar="ADDRESS",
                    help="send chunks to an existing Dask cluster, e.g. tcp://10.0.0.5:8786 or tcp://[::1]:8786")
-    p.add_argument("--dask-timeout", type=finite_float, default=5.0, metavar="S",
+    p.add_argument("--dask-timeout", type=ruled(DASK_TIMEOUT), default=5.0, metavar="S",
                    help="seconds to wait for the Dask scheduler to connect, and for a lost scheduler or "
                         "a cluster without workers during the sweep before giving up (default 5)")
     p.add_argument("--chunk-size", type=positive_int, default=None, metavar="N",
@@ -57,22 +58,12 @@ def register(sub) -> None:
     p.add_argument("--limit-overlay", action="store_true",
                    help="also draw the optimal-control limit of analysis/limit.py on the map "
                         "(one trajectory optimisation per ray: minutes)")
-    p.add_argument("--limit-rays", type=positive_int, default=8, metavar="N",
-                   help="rays of --limit-overlay (default 8, at least 3)")
+    p.add_argument("--limit-rays", type=whole_number(3, 360), default=8, metavar="N",
+                   help="rays of --limit-overlay, each an NLP solve of 10-30 s (default 8, at least 3, at most 360)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     add_controller_args(p, names())
     p.set_defaults(func=run)
-
-
-def _duration(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise UsageError(f"--duration {text!r} is not a number") from None
-    if not (math.isfinite(v) and v > 0):
-        raise UsageError(f"--duration {text!r} must be a finite number > 0")
-    return v
 
 
 def _quiet_dask_logging() -> None:
@@ -92,8 +83,6 @@ def _quiet_dask_logging() -> None:
 def _dask_client(address: str, timeout: float):
     if not _ADDRESS.match(address.strip()):
         raise UsageError(f"--dask-scheduler {address!r} is not an address like tcp://HOST:PORT")
-    if not 0 < timeout <= 86400:
-        raise UsageError(f"--dask-timeout {timeout!r} must be > 0 and at most 86400 s")
     from ..simulation.executors import connect_dask
 
     _quiet_dask_logging()
@@ -109,19 +98,12 @@ def run(args) -> int:
     from ..analysis import roa as R
 
     params = params_from_args(args)
-    duration = _duration(args.duration)
+    duration = args.duration
     check_output("--out", args.out, ".npz")
     check_output("--plot", args.plot, ".png")
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed!r} must be >= 0")
-    if args.fall_bound <= 0 or args.fall_bound > math.pi / 2:
-        raise UsageError(f"--fall-bound {args.fall_bound!r} must be in (0, pi/2]")
     fixed = R.parse_fixed(nonempty("--fixed", args.fixed))
     if args.limit_overlay and (args.samples is not None or args.plot is None):
         raise UsageError("--limit-overlay draws on the --plot of a --grid: give --plot and no --samples")
-    if args.limit_overlay and not 3 <= args.limit_rays <= 360:
-        raise UsageError(f"--limit-rays {args.limit_rays!r} must be between 3 and 360 (each ray is an NLP solve of "
-                         "10-30 s)")
     if args.samples is None:
         if args.box is not None:
             raise UsageError("--box goes with --samples (a grid takes --grid)")

@@ -9,36 +9,36 @@ from dataclasses import replace
 
 from ..controllers import names
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output,
-    controller_from_args, name_list, params_from_args, save_json,
+    LineProgress, add_controller_args, add_limit_args, add_params_arg, atomic_path, check_output, controller_from_args,
+    duration_arg, fraction, lean_span_arg, limit_options, name_list, numbers, params_from_args, positive_float,
+    save_json, seed_arg, whole_number, workers_arg,
 )
-from .tune_cmd import LineProgress, _float_arg, _int_arg, check_run_args, limit_options
 
 
 def register(sub) -> None:
     p = sub.add_parser("robustness", help="success rate vs model error, noise, delay, friction, servo, torque limit")
     add_params_arg(p)
     add_limit_args(p)
-    p.add_argument("--lean", type=_float_arg, default=0.03, metavar="RAD",
+    p.add_argument("--lean", type=lean_span_arg, default=0.03, metavar="RAD",
                    help="test leans at rest +-RAD (default 0.03)")
-    p.add_argument("--samples", type=_int_arg, default=8, metavar="N",
+    p.add_argument("--samples", type=whole_number(0), default=8, metavar="N",
                    help="extra seeded test states, |q1| <= lean, |q1_dot| <= lean (default 8)")
-    p.add_argument("--duration", type=_float_arg, default=5.0, metavar="S", help="run length [s] (default 5)")
-    p.add_argument("--settle-angle-tol", type=_float_arg, default=0.01, metavar="RAD",
+    p.add_argument("--duration", type=duration_arg, default=5.0, metavar="S", help="run length [s] (default 5)")
+    p.add_argument("--settle-angle-tol", type=positive_float, default=0.01, metavar="RAD",
                    help="upright band on |q1|, |q2| for 'balanced' (default 0.01)")
-    p.add_argument("--settle-rate-tol", type=_float_arg, default=0.05, metavar="RAD/S",
+    p.add_argument("--settle-rate-tol", type=positive_float, default=0.05, metavar="RAD/S",
                    help="band on |q1_dot|, |q2_dot| for 'balanced' (default 0.05; noise makes the true rates jitter)")
     p.add_argument("--factors", default=None, metavar="LIST",
                    help="comma-separated subset of factors (default all; e.g. param:m2,delay,angle_noise)")
-    p.add_argument("--levels", action="append", default=[], metavar="FACTOR=V1,V2,...",
+    p.add_argument("--levels", action="append", type=levels_arg, default=[], metavar="FACTOR=V1,V2,...",
                    help="override sweep levels (repeatable; FACTOR may be 'param' for all seven; "
                         "delay in seconds; torque_limit as fractions of the nominal peak torque)")
-    p.add_argument("--mc-samples", type=_int_arg, default=100, metavar="N",
+    p.add_argument("--mc-samples", type=whole_number(0), default=100, metavar="N",
                    help="Monte Carlo samples, each over all test states (default 100; 0: none)")
-    p.add_argument("--mc-scale", type=_float_arg, default=0.2, metavar="F",
+    p.add_argument("--mc-scale", type=fraction, default=0.2, metavar="F",
                    help="Monte Carlo range as a fraction of each sweep range (0..1, default 0.2)")
-    p.add_argument("--seed", type=_int_arg, default=0, metavar="S", help="seed of test states, noise, Monte Carlo")
-    p.add_argument("--workers", type=_int_arg, default=1, metavar="N", help="batch worker processes (default 1)")
+    p.add_argument("--seed", type=seed_arg, default=0, metavar="S", help="seed of test states, noise, Monte Carlo")
+    p.add_argument("--workers", type=workers_arg, default=1, metavar="N", help="batch worker processes (default 1)")
     p.add_argument("--out", metavar="FILE.json", help="write the numbers here")
     p.add_argument("--plot", metavar="FILE.png", help="write the curves here")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -46,43 +46,31 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _parse_levels(items) -> dict:
-    out = {}
-    for item in items:
-        if "=" not in item:
-            raise UsageError(f"--levels {item!r} must look like FACTOR=V1,V2,...")
-        name, values = item.split("=", 1)
-        try:
-            vals = tuple(float(v) for v in values.split(",") if v.strip())
-        except ValueError:
-            raise UsageError(f"--levels {item!r}: the values must be comma-separated numbers") from None
-        if not vals:
-            raise UsageError(f"--levels {item!r} has no values")
-        out[name.strip()] = vals
-    return out
+def levels_arg(text: str) -> tuple[str, tuple]:
+    """FACTOR=V1,V2,...: a factor's name and its sweep levels."""
+    import argparse
+
+    name, eq, values = text.partition("=")
+    if not eq or not name.strip():
+        raise argparse.ArgumentTypeError(f"{text!r} must look like FACTOR=V1,V2,...")
+    values = ",".join(v for v in values.split(",") if v.strip())
+    if not values:
+        raise argparse.ArgumentTypeError(f"{text!r} has no values")
+    try:
+        return name.strip(), numbers()(values)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"{text!r}: the values must be comma-separated numbers") from None
 
 
 def run(args) -> int:
     from ..analysis.robustness import make_test_states, robustness_study
 
-    if not (math.isfinite(args.lean) and 0 < args.lean < math.pi / 2):
-        raise UsageError(f"--lean {args.lean!r} must be in (0, pi/2) rad")
-    if args.samples < 0:
-        raise UsageError(f"--samples {args.samples!r} must be >= 0")
-    if args.mc_samples < 0:
-        raise UsageError(f"--mc-samples {args.mc_samples!r} must be >= 0")
-    if not (math.isfinite(args.mc_scale) and 0 <= args.mc_scale <= 1):
-        raise UsageError(f"--mc-scale {args.mc_scale!r} must be in [0, 1]")
-    check_run_args(args)
-    for flag, v in (("--settle-angle-tol", args.settle_angle_tol), ("--settle-rate-tol", args.settle_rate_tol)):
-        if not (math.isfinite(v) and v > 0):
-            raise UsageError(f"{flag} {v!r} must be a finite number > 0")
     check_output("--out", args.out, ".json")
     check_output("--plot", args.plot, ".png")
     params = params_from_args(args)
     _, controller = controller_from_args(args, params, names(), limits=limit_options(args))
     factors = name_list("--factors", args.factors)
-    levels = _parse_levels(args.levels)
+    levels = dict(args.levels)
     states = make_test_states(args.lean, args.samples, seed=args.seed)
     options = replace(limit_options(args), settle_angle_tol=args.settle_angle_tol,
                       settle_rate_tol=args.settle_rate_tol)

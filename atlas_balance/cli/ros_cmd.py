@@ -6,21 +6,20 @@ command exits 2 with the install line."""
 
 from __future__ import annotations
 
-import math
 import os
 import random
 import signal
 import subprocess
 import sys
-import time
 
 from ..controllers import get as get_controller, names
 from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
 from ..model.limits import planning_limits
 from .common import (
-    UsageError, add_controller_args, atomic_path, check_output, controller_from_args, gain_flag, gains_from_args,
-    print_json,
+    UsageError, add_controller_args, atomic_path, check_output, controller_from_args, duration_3d_arg, gain_flag,
+    gains_from_args, lean_3d_arg, lift_arg, number_in, positive_at_most, positive_float, print_json, push_arg,
+    whole_number,
 )
 
 LEAN_SOURCES = ("imu", "ankle")
@@ -38,17 +37,17 @@ def register(sub) -> None:
     c.add_argument("--stance", default=None, metavar="right|left", help="stance foot (default: the params file's)")
     c.add_argument("--lean-source", default="imu", metavar="imu|ankle",
                    help="q1 from the pelvis IMU (default) or the stance ankle angle with the foot flat")
-    c.add_argument("--rate", type=str, default=None, metavar="HZ",
+    c.add_argument("--rate", type=positive_at_most(10000, "Hz"), default=None, metavar="HZ",
                    help="command on a timer at this rate (default: once per state received)")
-    c.add_argument("--period", type=str, default=None, metavar="S",
+    c.add_argument("--period", type=positive_at_most(1, "s"), default=None, metavar="S",
                    help="the control period the controller is reset with (default: from the first two state stamps)")
-    c.add_argument("--timeout", type=str, default="0.02", metavar="S",
+    c.add_argument("--timeout", type=positive_at_most(10, "s"), default=0.02, metavar="S",
                    help="watchdog: hold when no fresh state for this long, steady clock (default 0.02)")
-    c.add_argument("--max-age", type=str, default=None, metavar="S",
+    c.add_argument("--max-age", type=positive_float, default=None, metavar="S",
                    help="a state older than this (node clock) is stale (default: the timeout)")
-    c.add_argument("--pair-tolerance", type=str, default="0", metavar="S",
+    c.add_argument("--pair-tolerance", type=number_in(0, 1, unit="s"), default=0.0, metavar="S",
                    help="joint_states and imu stamps this close make a pair (default 0: equal)")
-    c.add_argument("--hold-damping", type=str, default=None, metavar="NMS/RAD",
+    c.add_argument("--hold-damping", type=number_in(0, 1e9), default=None, metavar="NMS/RAD",
                    help="damping of a hold (default: the PD servo damping of the robot's default sliding-pd gains)")
     c.add_argument("--use-sim-time", action="store_true", help="the node clock is /clock")
     c.add_argument("--inactive", action="store_true",
@@ -56,7 +55,7 @@ def register(sub) -> None:
                         "activates the node")
     c.add_argument("--no-feed-forward", action="store_true",
                    help="leave out the params file's waist gravity feed-forward")
-    c.add_argument("--duration", type=str, default=None, metavar="S",
+    c.add_argument("--duration", type=positive_float, default=None, metavar="S",
                    help="stop after this long (default: run until stopped)")
     c.add_argument("--io", default="waitset", metavar="waitset|executor",
                    help="how the states are waited for: rclpy's wait set alone (default, fastest) or rclpy's "
@@ -81,9 +80,9 @@ def register(sub) -> None:
                    help="the acrobot's parameters (without --urdf; default seed-example)")
     _sim_args(d)
     d.add_argument("--lean-source", default="imu", metavar="imu|ankle")
-    d.add_argument("--domain-id", type=int, default=None, metavar="N",
+    d.add_argument("--domain-id", type=whole_number(0, 200), default=None, metavar="N",
                    help="ROS domain (default: a random one in 1..200)")
-    d.add_argument("--timeout", type=str, default=None, metavar="S",
+    d.add_argument("--timeout", type=positive_at_most(10, "s"), default=None, metavar="S",
                    help="the controller's watchdog timeout (default 0.02 s; 1 s with --lockstep, where sim time "
                         "stops while the simulator waits)")
     d.add_argument("--json", action="store_true", help="print the report as one JSON object")
@@ -94,17 +93,17 @@ def register(sub) -> None:
 
 def _sim_args(s) -> None:
     g = s.add_mutually_exclusive_group()
-    g.add_argument("--lean", type=str, default=None, metavar="RAD",
+    g.add_argument("--lean", type=lean_3d_arg, default=None, metavar="RAD",
                    help="initial lean [rad] (+ = left; default 0.02 on the acrobot, 0.01 on the Atlas)")
-    g.add_argument("--push", type=str, default=None, metavar="N*S", help="lateral impulse on the torso [N s] (3D only)")
-    s.add_argument("--duration", type=str, default="4", metavar="S", help="simulated time [s] (default 4)")
+    g.add_argument("--push", type=push_arg, default=None, metavar="N*S", help="lateral impulse on the torso [N s] (3D only)")
+    s.add_argument("--duration", type=duration_3d_arg, default=4.0, metavar="S", help="simulated time [s] (default 4)")
     s.add_argument("--lockstep", action="store_true",
                    help="wait for the command answering each state (deterministic, sim time)")
-    s.add_argument("--resend", type=str, default="0.1", metavar="S",
+    s.add_argument("--resend", type=positive_float, default=0.1, metavar="S",
                    help="lockstep: re-publish a state whose answer has not come within this long (default 0.1)")
     s.add_argument("--stance", default="right", metavar="right|left")
     s.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE")
-    s.add_argument("--lift", type=float, default=SWING_LIFT, metavar="RAD")
+    s.add_argument("--lift", type=lift_arg, default=SWING_LIFT, metavar="RAD")
     s.add_argument("--out", metavar="FILE.npz", help="save the simulated trajectory (t, q, qd)")
     s.add_argument("--io", default="waitset", metavar="waitset|executor",
                    help="how commands are waited for (and, in demo, the controller's states; executor: rclpy's "
@@ -114,22 +113,6 @@ def _sim_args(s) -> None:
 def _no_node(p) -> int:
     p.print_help()
     return 2
-
-
-def _num(flag, text, lo=None, hi=None, positive=False, allow_none=True):
-    if text is None and allow_none:
-        return None
-    try:
-        v = float(text)
-    except (TypeError, ValueError):
-        raise UsageError(f"{flag} {text!r} is not a number") from None
-    if not math.isfinite(v):
-        raise UsageError(f"{flag} {text!r} is not finite")
-    if positive and v <= 0:
-        raise UsageError(f"{flag} {text!r} must be > 0")
-    if lo is not None and v < lo or hi is not None and v > hi:
-        raise UsageError(f"{flag} {text!r} must be in [{lo:g}, {hi:g}]")
-    return v
 
 
 def _controller(args, params, terms=None):
@@ -150,20 +133,10 @@ def controller_setup(args):
         raise UsageError(f"--lean-source {args.lean_source!r} must be imu or ankle")
     if args.io not in ("waitset", "executor"):
         raise UsageError(f"--io {args.io!r} must be waitset or executor")
-    rate = _num("--rate", args.rate, positive=True)
-    if rate is not None and rate > 10000:
-        raise UsageError(f"--rate {args.rate!r} must be at most 10000 Hz")
-    period = _num("--period", args.period, positive=True)
-    if period is not None and period > 1.0:
-        raise UsageError(f"--period {args.period!r} must be at most 1 s")
+    rate, period, timeout, max_age = args.rate, args.period, args.timeout, args.max_age
     if rate is not None and period is not None:
         raise UsageError("--period is the timer's period with --rate: give one of them")
-    timeout = _num("--timeout", args.timeout, positive=True)
-    if timeout > 10:
-        raise UsageError(f"--timeout {args.timeout!r} must be at most 10 s")
-    max_age = _num("--max-age", args.max_age, positive=True)
-    tol = _num("--pair-tolerance", args.pair_tolerance, lo=0.0, hi=1.0)
-    duration = _num("--duration", args.duration, positive=True)
+    tol, duration = args.pair_tolerance, args.duration
     params = load_params(args.params)
     terms = load_robot_terms(args.params)
     if args.stance is not None:
@@ -177,7 +150,7 @@ def controller_setup(args):
         terms = replace(terms, stance=args.stance)
     name, ctrl = _controller(args, params, terms)
     if args.hold_damping is not None:
-        hold_damping = _num("--hold-damping", args.hold_damping, lo=0.0, hi=1e9)
+        hold_damping = args.hold_damping
     else:
         hold_damping = float(get_controller("sliding-pd").default_gains(params)["kv"])
     for flag, topic in (("--joint-states-topic", args.joint_states_topic), ("--imu-topic", args.imu_topic),
@@ -219,24 +192,14 @@ def sim_setup(args):
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
     if args.io not in ("waitset", "executor"):
         raise UsageError(f"--io {args.io!r} must be waitset or executor")
-    duration = _num("--duration", args.duration, positive=True)
-    if duration > 600:
-        raise UsageError(f"--duration {args.duration!r} must be in (0, 600] s")
-    resend = _num("--resend", args.resend, positive=True)
-    push = _num("--push", args.push)
+    duration, resend, push = args.duration, args.resend, args.push
     check_output("--out", args.out, ".npz")
     urdf = getattr(args, "urdf", None)
     kind = "atlas" if urdf else "acrobot"
-    lean = _num("--lean", args.lean)
+    lean = args.lean
     if lean is None:
         lean = 0.0 if push is not None else DEMO_LEAN[kind]
-    if abs(lean) >= 0.3:
-        raise UsageError(f"--lean {args.lean!r} must satisfy |lean| < 0.3 rad")
     if urdf:
-        if not math.isfinite(args.lift) or abs(args.lift) > 1.0:
-            raise UsageError(f"--lift {args.lift!r} must be a finite angle within +-1 rad")
-        if push is not None and abs(push) > 1e4:
-            raise UsageError(f"--push {args.push!r} must satisfy |push| <= 1e4 N s")
         from ..atlas.model import import_mujoco
         from ..identification import load_urdf
 
@@ -318,12 +281,8 @@ def run_demo_cmd(args) -> int:
         raise UsageError("--params is the acrobot's; with --urdf the parameters are identified from the URDF")
     if args.lean_source not in LEAN_SOURCES:
         raise UsageError(f"--lean-source {args.lean_source!r} must be imu or ankle")
-    if args.domain_id is not None and not 0 <= args.domain_id <= 200:
-        raise UsageError(f"--domain-id {args.domain_id!r} must be in 0..200")
     sim_setup(args)  # every simulator flag checked here, before any process starts
-    timeout = _num("--timeout", args.timeout, positive=True)
-    if timeout is not None and timeout > 10:
-        raise UsageError(f"--timeout {args.timeout!r} must be at most 10 s")
+    timeout = args.timeout
     gains = gains_from_args(args.controller, args)
     if ":" not in args.controller:
         get_controller(args.controller, names())
@@ -348,7 +307,7 @@ def run_demo_cmd(args) -> int:
             ctrl_cmd += ["--timeout", "1.0"]  # sim time stops while the simulator waits: no hold meanwhile
         for k, v in gains.items():
             ctrl_cmd += [f"{gain_flag(k)}={','.join(map(str, v)) if isinstance(v, tuple) else v}"]
-        sim_cmd = py + ["sim", "--json", "--duration", args.duration, "--resend", args.resend, "--io", args.io]
+        sim_cmd = py + ["sim", "--json", "--duration", repr(args.duration), "--resend", repr(args.resend), "--io", args.io]
         sim_cmd += ["--urdf", args.urdf, "--stance", args.stance, "--posture", args.posture, "--lift", str(args.lift)] \
             if args.urdf else ["--params", params_file]
         for flag in ("lean", "push", "out"):

@@ -8,22 +8,25 @@ from ..controllers import names
 from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
-    UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_output,
-    controller_from_args, finite_float, params_from_args, positive_int, print_json, waist_limits_from_args,
+    add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_output, controller_from_args,
+    duration_arg, fall_bound_arg, finite_float, lean_arg, params_from_args, positive_int, print_json,
+    waist_limits_from_args,
 )
+
 
 def register(sub) -> None:
     p = sub.add_parser("simulate", help="simulate one run of the acrobot")
     add_params_arg(p)
+    p.add_argument("--q1", type=lean_arg, default=0.05,
+                   help="initial lean [rad] (default 0.05: the note's example, leaning left at rest)")
     for name, default, help_ in (
-            ("q1", 0.05, "initial lean [rad] (default 0.05: the note's example, leaning left at rest)"),
             ("q2", 0.0, "initial waist angle [rad] (default 0)"), ("q1d", 0.0, "initial lean rate [rad/s] (default 0)"),
             ("q2d", 0.0, "initial waist rate [rad/s] (default 0)")):
         p.add_argument(f"--{name}", type=finite_float, default=default, help=help_)
-    p.add_argument("--duration", type=finite_float, default=5.0, metavar="S", help="simulated time [s] (default 5)")
+    p.add_argument("--duration", type=duration_arg, default=5.0, metavar="S", help="simulated time [s] (default 5)")
     add_rate_args(p)
     add_limit_args(p)
-    p.add_argument("--fall-bound", type=finite_float, default=math.pi / 2, metavar="RAD",
+    p.add_argument("--fall-bound", type=fall_bound_arg, default=math.pi / 2, metavar="RAD",
                    help="|q1| at which the robot counts as fallen [rad] (default pi/2)")
     p.add_argument("--integrator", choices=("rk4", "scipy"), default="rk4",
                    help="fixed-step RK4, or scipy's adaptive DOP853 as an accuracy reference")
@@ -38,20 +41,13 @@ def register(sub) -> None:
 def run(args) -> int:
     params = params_from_args(args)
     x0 = [getattr(args, n) for n in ("q1", "q2", "q1d", "q2d")]
-    if abs(x0[0]) >= math.pi / 2:
-        raise UsageError(f"--q1 {x0[0]!r} must satisfy |q1| < pi/2")
-    duration = args.duration
-    if duration <= 0:
-        raise UsageError(f"--duration {args.duration!r} must be > 0")
-    if args.control_rate <= 0:
-        raise UsageError(f"--control-rate {args.control_rate!r} must be > 0")
     check_output("--out", args.out, ".csv", ".npz")
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, integrator=args.integrator,
         fall_bound=args.fall_bound,
     ).with_limits(waist_limits_from_args(args))
     _, controller = controller_from_args(args, params, names(balance=None), limits=options)
-    result = simulate(params, controller, x0, duration, options, record_every=args.record_every)
+    result = simulate(params, controller, x0, args.duration, options, record_every=args.record_every)
     if args.out:
         save_result(result, args.out)
     summary = result.summary()

@@ -3,60 +3,15 @@ torque / waist-angle / waist-rate limits (analysis.tune, docs/tuning.md)."""
 
 from __future__ import annotations
 
-import math
-import sys
-import time
-
 from ..controllers import names, tune_space
 from .common import (
-    UsageError, add_limit_args, add_params_arg, atomic_path, check_output, gain_flag, params_from_args,
-    save_json, waist_limits_from_args,
+    LineProgress, UsageError, add_limit_args, add_params_arg, atomic_path, check_output, duration_arg, gain_flag,
+    lean_span_arg, limit_options, nonnegative_float, params_from_args, positive_int, save_json, seed_arg, workers_arg,
 )
 
 
-
-class LineProgress:
-    """Line-based progress on stderr, only when stderr is a terminal (and not --quiet)."""
-
-    def __init__(self, label: str, quiet: bool = False, stream=None, every: float = 1.0):
-        self.stream = stream if stream is not None else sys.stderr
-        isatty = getattr(self.stream, "isatty", None)
-        self.enabled = (not quiet) and bool(isatty and isatty())
-        self.label = label
-        self.every = every
-        self._last = -math.inf
-        self.t0 = time.perf_counter()
-
-    def __call__(self, done: int, total: int, text: str = "") -> None:
-        if not self.enabled:
-            return
-        now = time.perf_counter()
-        if done < total and now - self._last < self.every:
-            return
-        self._last = now
-        self.stream.write(f"{self.label}: {done}/{total} ({now - self.t0:.0f} s) {text}\n")
-        self.stream.flush()
-
-
-def _int_arg(text: str) -> int:
-    import argparse
-
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
-
-
-def _float_arg(text: str) -> float:
-    import argparse
-
-    try:
-        return float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-
-
-def _grid_arg(text: str):
+def grid_arg(text: str) -> tuple[int, int]:
+    """N or NxM: a test grid of N x N or N x M states (whole numbers >= 1)."""
     import argparse
 
     parts = text.lower().split("x")
@@ -69,41 +24,24 @@ def _grid_arg(text: str):
     return vals * 2 if len(vals) == 1 else vals
 
 
-def check_run_args(args) -> None:
-    """--seed >= 0, --workers >= 1, --duration finite > 0 (shared by tune and robustness)."""
-    if args.seed < 0:
-        raise UsageError(f"--seed {args.seed!r} must be >= 0")
-    if args.workers < 1:
-        raise UsageError(f"--workers {args.workers!r} must be >= 1")
-    if not (math.isfinite(args.duration) and args.duration > 0):
-        raise UsageError(f"--duration {args.duration!r} must be a finite number > 0")
-
-
-def limit_options(args):
-    """simulate's default options with the waist limit flags."""
-    from ..simulation import SimulationOptions
-
-    return SimulationOptions().with_limits(waist_limits_from_args(args))
-
-
 def register(sub) -> None:
     p = sub.add_parser("tune", help="search gains for the largest recoverable region under limits")
     add_params_arg(p)
     p.add_argument("--controller", default="sliding-pd", metavar="NAME",
                    help=f"controller whose gains to search: {', '.join(names(tunable=True))} (default sliding-pd)")
     add_limit_args(p)
-    p.add_argument("--budget", type=_int_arg, default=40, metavar="N", help="candidates to evaluate (default 40)")
-    p.add_argument("--seed", type=_int_arg, default=0, metavar="S", help="search seed (default 0)")
+    p.add_argument("--budget", type=positive_int, default=40, metavar="N", help="candidates to evaluate (default 40)")
+    p.add_argument("--seed", type=seed_arg, default=0, metavar="S", help="search seed (default 0)")
     p.add_argument("--method", default="random-local", metavar="random|random-local|de",
                    help="search method (default random-local)")
-    p.add_argument("--grid", type=_grid_arg, default=(21, 7), metavar="N|NxM",
+    p.add_argument("--grid", type=grid_arg, default=(21, 7), metavar="N|NxM",
                    help="test grid of N q1 values x M q1_dot values, q2 = q2_dot = 0 (default 21x7)")
-    p.add_argument("--q1-span", type=_float_arg, default=None, metavar="RAD",
+    p.add_argument("--q1-span", type=lean_span_arg, default=None, metavar="RAD",
                    help="grid half-width in q1 (default 1.2 x capture bound, or 0.2 without q2 limit)")
-    p.add_argument("--q1d-span", type=_float_arg, default=None, metavar="RAD/S",
+    p.add_argument("--q1d-span", type=nonnegative_float, default=None, metavar="RAD/S",
                    help="grid half-width in q1_dot (default omega x q1 span)")
-    p.add_argument("--duration", type=_float_arg, default=5.0, metavar="S", help="run length [s] (default 5)")
-    p.add_argument("--workers", type=_int_arg, default=1, metavar="N", help="batch worker processes (default 1)")
+    p.add_argument("--duration", type=duration_arg, default=5.0, metavar="S", help="run length [s] (default 5)")
+    p.add_argument("--workers", type=workers_arg, default=1, metavar="N", help="batch worker processes (default 1)")
     p.add_argument("--no-lean-scan", action="store_true", help="skip the lean-at-rest scan of default and best")
     p.add_argument("--out", metavar="FILE.json", help="write the full report (every candidate) here")
     p.add_argument("--plot", metavar="FILE.png", help="write the search history and the default/best maps here")
@@ -117,13 +55,6 @@ def run(args) -> int:
     tune_space(args.controller)
     if args.method not in METHODS:
         raise UsageError(f"--method {args.method!r} is unknown (choose from {', '.join(METHODS)})")
-    if args.budget < 1:
-        raise UsageError(f"--budget {args.budget!r} must be >= 1")
-    check_run_args(args)
-    if args.q1_span is not None and not (math.isfinite(args.q1_span) and 0 < args.q1_span < math.pi / 2):
-        raise UsageError(f"--q1-span {args.q1_span!r} must be in (0, pi/2)")
-    if args.q1d_span is not None and not (math.isfinite(args.q1d_span) and args.q1d_span >= 0):
-        raise UsageError(f"--q1d-span {args.q1d_span!r} must be a finite number >= 0")
     check_output("--out", args.out, ".json")
     check_output("--plot", args.plot, ".png")
     params = params_from_args(args)

@@ -15,7 +15,6 @@ a controller can count on).
 from __future__ import annotations
 
 import math
-import numbers
 import os
 import sys
 import warnings
@@ -24,6 +23,7 @@ from dataclasses import asdict, dataclass
 from typing import ClassVar
 
 from ..errors import InputError
+from ..rules import Rule
 
 
 class WaistLimitError(InputError):
@@ -51,12 +51,14 @@ def deprecated(message: str) -> None:
     warnings.warn(message, DeprecationWarning, stacklevel=level)
 
 
+#: the rule of every waist limit (atlas_balance.rules.Rule: the command line's flags use it too)
+WAIST_LIMIT = Rule(RULE, lambda v: v > 0)
+
+
 def waist_limit(name: str, value, error: type = WaistLimitError) -> float:
     """``value`` as a float when it is a number > 0 (inf allowed: no limit); else ``error``
-    naming ``name`` and the value. The one rule of every waist limit."""
-    if isinstance(value, bool) or not isinstance(value, numbers.Real) or not float(value) > 0:
-        raise error(f"{name}={value!r} {RULE}")
-    return float(value)
+    naming ``name`` and the value."""
+    return WAIST_LIMIT(value, name, error)
 
 
 @dataclass(frozen=True)
@@ -163,4 +165,4 @@ def planning_limits(terms, joint_margin: float = JOINT_MARGIN) -> WaistLimits:
 
 
 __all__ = ["WaistLimits", "WaistLimitError", "waist_limit", "joint_limits", "planning_limits", "JOINT_MARGIN",
-           "WAIST_FIELDS", "OPTION_NAMES", "UNITS", "RULE"]
+           "WAIST_FIELDS", "OPTION_NAMES", "UNITS", "RULE", "WAIST_LIMIT"]

@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import rules
 from ..controllers.base import check_controller, compiled_kernel
 from ..controllers.kernels import KernelLaw
 from ..model.params import AcrobotParams
@@ -43,7 +44,6 @@ from . import status as ST
 from .executors import run_dask, run_local, run_processes
 from .loop import run_python
 from .status import STATUS_NAMES
-from ..sizes import BYTES_PER_WORKER, check_size, max_workers
 from .simulate import SimulationError, SimulationOptions, _check_duration, control_steps, with_overrides
 
 DEFAULT_CHUNK = 1024
@@ -135,17 +135,11 @@ def _check_states(x0) -> np.ndarray:
     if bad.any():
         i = int(np.flatnonzero(bad)[0])
         raise SimulationError(f"initial state x0[{i}]={x[i].tolist()!r} is not finite")
-    lying = np.abs(x[:, 0]) >= math.pi / 2
+    lying = ~rules.LEAN.holds(x[:, 0])
     if lying.any():
         i = int(np.flatnonzero(lying)[0])
-        raise SimulationError(f"initial q1={x[i, 0]!r} (x0[{i}]) must satisfy |q1| < pi/2")
+        rules.LEAN(float(x[i, 0]), f"initial q1 of x0[{i}]", SimulationError)
     return np.ascontiguousarray(x)
-
-
-def _check_int(name, v, low):
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-        raise SimulationError(f"{name}={v!r} must be a whole number >= {low}")
-    return int(v)
 
 
 # ---------------------------------------------------------------- chunk worker
@@ -285,8 +279,7 @@ def simulate_batch(
     check_controller(controller)
     x = _check_states(x0)
     duration = _check_duration(duration)
-    workers = _check_int("workers", workers, 1)
-    check_size(workers, max_workers(), f"workers={workers}", BYTES_PER_WORKER, SimulationError)
+    workers = rules.WORKERS(workers, "workers", SimulationError)
     n_steps = control_steps(duration, options, recorded=keep is not None)  # kept runs are recorded
     seed = int(options.seed)  # run i uses seed + i (SimulationOptions keeps seed <= 2**62: a 64-bit integer)
     n = x.shape[0]
@@ -297,7 +290,7 @@ def simulate_batch(
         if progress not in (None, False):  # about 50 updates of the bar
             chunk = max(256, min(chunk, -(-n // 50)))
     else:
-        chunk = _check_int("chunk_size", chunk_size, 1)
+        chunk = rules.whole_in(1)(chunk_size, "chunk_size", SimulationError)
     keep_idx = []
     if keep is not None:
         try:

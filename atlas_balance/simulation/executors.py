@@ -6,6 +6,7 @@ Each executor takes an iterable of picklable tasks and a ``collect(result)`` cal
 
 from __future__ import annotations
 
+from ..rules import POSITIVE, at_most
 from .simulate import SimulationError
 
 
@@ -108,6 +109,8 @@ class DaskUnavailable(SimulationError):
 
 
 DEFAULT_DASK_TIMEOUT = 5.0  # s: connecting, and how long a sweep waits without workers/scheduler
+#: the rule of that timeout: a day at most
+TIMEOUT = POSITIVE & at_most(86400, "s")
 _POLL = 0.5  # s between checks of a running sweep
 
 
@@ -180,8 +183,7 @@ def connect_dask(address: str, timeout: float = DEFAULT_DASK_TIMEOUT):
         raise DaskUnavailable("--dask-scheduler needs the Dask extra: pip install 'atlas-balance[dask]'") from None
     if not isinstance(address, str) or not address.strip():
         raise DaskUnavailable(f"dask scheduler address {address!r} is empty")
-    if not (isinstance(timeout, (int, float)) and timeout > 0 and timeout < 1e6):
-        raise DaskUnavailable(f"dask timeout {timeout!r} must be a number of seconds > 0")
+    timeout = TIMEOUT(timeout, "dask timeout", DaskUnavailable)
     address = address.strip()
     t0 = time.monotonic()
     _probe(address, timeout)

@@ -9,6 +9,7 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 
+from .. import rules
 from ..controllers.base import check_controller, compiled_kernel, describe_controller
 from ..controllers.kernels import INTERNAL_NAMES, N_OUT, OUT_SIGMA
 from ..errors import InputError
@@ -31,7 +32,7 @@ class SimulationLimitError(SimulationError, WaistLimitError):
 
 
 MAX_SUBSTEPS = 10_000  # integrator steps per control period
-MAX_SEED = 2**62  # run i of a batch uses seed + i, a 64-bit integer in the compiled loops
+MAX_SEED = rules.MAX_SEED
 
 
 def control_steps(duration: float, options, recorded: bool, record_every: int = 1) -> int:
@@ -102,14 +103,9 @@ class SimulationOptions:
         def bad(name, why):
             raise SimulationError(f"{name}={getattr(self, name)!r} {why}")
 
-        for name in ("control_rate",):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                bad(name, "must be a finite number > 0")
+        rules.CONTROL_RATE(self.control_rate, "control_rate", SimulationError)
         if self.physics_dt is not None:
-            v = self.physics_dt
-            if not (math.isfinite(v) and v > 0):
-                bad("physics_dt", "must be a finite number > 0")
+            v = rules.POSITIVE(self.physics_dt, "physics_dt", SimulationError)
             ratio = (1.0 / self.control_rate) / v
             if ratio > MAX_SUBSTEPS + 0.5:
                 bad("physics_dt", f"gives {ratio:.3g} integrator steps per control period (at most {MAX_SUBSTEPS})")
@@ -121,18 +117,12 @@ class SimulationOptions:
             object.__setattr__(self, name, waist_limit(name, getattr(self, name), SimulationLimitError))
         if math.isnan(self.ankle_tau_max) or self.ankle_tau_max < 0:
             bad("ankle_tau_max", "must be >= 0")
-        if not (0 < self.fall_bound <= math.pi / 2):
-            bad("fall_bound", "must be in (0, pi/2]")
+        rules.FALL_BOUND(self.fall_bound, "fall_bound", SimulationError)
         for name in ("settle_angle_tol", "settle_rate_tol", "reach_fraction"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                bad(name, "must be a finite number > 0")
+            rules.POSITIVE(getattr(self, name), name, SimulationError)
         for name in ("settle_hold", "viscous", "coulomb", "angle_noise", "rate_noise", "delay"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0):
-                bad(name, "must be a finite number >= 0")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed <= MAX_SEED:
-            bad("seed", "must be a whole number in [0, 2**62]")
+            rules.NON_NEGATIVE(getattr(self, name), name, SimulationError)
+        rules.SEED(self.seed, "seed", SimulationError)
         if round(self.delay * self.control_rate) > SK.MAX_DELAY:
             bad("delay", f"exceeds {SK.MAX_DELAY} control periods")
 
@@ -251,29 +241,18 @@ def _check_state(x0) -> np.ndarray:
     x = np.asarray(x0, dtype=float).reshape(-1)
     if x.shape != (4,):
         raise SimulationError(f"initial state {x0!r} must have 4 entries (q1, q2, q1_dot, q2_dot)")
-    names = ("q1", "q2", "q1_dot", "q2_dot")
-    for n, v in zip(names, x):
-        if not math.isfinite(v):
-            raise SimulationError(f"initial {n}={v!r} is not finite")
-    if abs(x[0]) >= math.pi / 2:
-        raise SimulationError(f"initial q1={x[0]!r} must satisfy |q1| < pi/2 (the robot would be lying down)")
+    for n, v in zip(("q1", "q2", "q1_dot", "q2_dot"), x):
+        rules.FINITE(float(v), f"initial {n}", SimulationError)
+    rules.LEAN(float(x[0]), "initial q1", SimulationError)
     return x
 
 
 def _check_record_every(v) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-        raise SimulationError(f"record_every={v!r} must be a whole number >= 1")
-    return int(v)
+    return rules.whole_in(1)(v, "record_every", SimulationError)
 
 
 def _check_duration(duration) -> float:
-    try:
-        d = float(duration)
-    except (TypeError, ValueError):
-        raise SimulationError(f"duration={duration!r} is not a number") from None
-    if not (math.isfinite(d) and d > 0):
-        raise SimulationError(f"duration={duration!r} must be a finite number > 0")
-    return d
+    return rules.DURATION(duration, "duration", SimulationError)
 
 
 def with_overrides(options: SimulationOptions | None, overrides: dict) -> SimulationOptions:

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hashlib
 import math
-import numbers
 import os
 import shutil
 from collections import OrderedDict
@@ -20,6 +19,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from ... import rules
 from ...errors import InputError
 from ...model.dynamics import inertia_terms
 from ...model.limits import WaistLimitError, WaistLimits
@@ -60,12 +60,7 @@ class Limits(WaistLimits):
 
     def __post_init__(self):
         super().__post_init__()
-        v = self.q1_max
-        if isinstance(v, bool) or not isinstance(v, numbers.Real):
-            raise LimitError(f"limit q1_max={v!r} is not a number")
-        if not 0 < v <= math.pi / 2:
-            raise LimitError(f"limit q1_max={v!r} must be in (0, pi/2] (beyond pi/2 the robot would be lying down)")
-        object.__setattr__(self, "q1_max", float(v))
+        object.__setattr__(self, "q1_max", rules.FALL_BOUND(self.q1_max, "limit q1_max", LimitError))
 
 
 @dataclass(frozen=True)
@@ -123,30 +118,19 @@ class LimitSettings:
     def __post_init__(self):
         for name in ("horizon", "step", "tau_cap", "q2_cap", "q2d_cap", "q1d_cap", "ipopt_tol",
                      "replay_rate"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v > 0):
-                raise LimitError(f"setting {name}={getattr(self, name)!r} must be a finite number > 0")
+            rules.POSITIVE(getattr(self, name), f"setting {name}", LimitError)
         for name in ("n_intervals", "max_iter"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, np.integer)) and v >= 1):
-                raise LimitError(f"setting {name}={v!r} must be a whole number >= 1")
-        v = float(self.fine_time)
-        if not (math.isfinite(v) and v >= 0):
-            raise LimitError(f"setting fine_time={self.fine_time!r} must be a finite number >= 0 (0: uniform grid)")
+            rules.whole_in(1)(getattr(self, name), f"setting {name}", LimitError)
+        rules.NON_NEGATIVE(self.fine_time, "setting fine_time", LimitError)
         if self.fine_interval is not None:
-            v = float(self.fine_interval)
-            if not (math.isfinite(v) and v > 0):
-                raise LimitError(f"setting fine_interval={self.fine_interval!r} must be a finite number > 0 "
-                                 "(None: one RK4 step)")
+            rules.POSITIVE(self.fine_interval, "setting fine_interval", LimitError)
         check_size(self.n_intervals, MAX_NLP_INTERVALS, f"n_intervals={self.n_intervals}", 0, LimitError,
                    "the NLP grows with every interval (default 150)")
         check_size(self.horizon / self.step, MAX_NLP_STEPS,
                    f"horizon/step = {self.horizon:g}/{self.step:g} = {count(self.horizon / self.step)} RK4 steps", 0,
                    LimitError, "the NLP grows with every step (default 1500)")
         for name in ("terminal_tol", "effort_weight"):
-            v = float(getattr(self, name))
-            if not (math.isfinite(v) and v >= 0):
-                raise LimitError(f"setting {name}={getattr(self, name)!r} must be a finite number >= 0")
+            rules.NON_NEGATIVE(getattr(self, name), f"setting {name}", LimitError)
         ratio = self.interval * self.replay_rate
         if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
             raise LimitError(

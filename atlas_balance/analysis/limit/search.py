@@ -9,6 +9,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from ... import rules
 from ...model.params import AcrobotParams
 from ..capture import CaptureConstants
 from .problem import LimitError, Limits, LimitSettings, LimitSolution, _check_vec, _solve, effective_bounds, prepare_nlp
@@ -340,6 +341,7 @@ def physical_limit(
 
     limits = limits or Limits()
     settings = settings or LimitSettings()
+    workers = rules.WORKERS(workers, "workers", LimitError)
     mirrored = bool(symmetry) and is_mirror_symmetric(params)
     keys = ("positive",) if mirrored else ("positive", "negative")
     prepare_nlp(settings, progress)

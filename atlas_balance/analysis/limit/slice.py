@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ... import rules
 from ...model.params import AcrobotParams
 from .problem import LimitError, Limits, LimitSettings, prepare_nlp
 from .search import _capture_hint, _default_s_max, max_recoverable_scale
@@ -134,8 +135,7 @@ def limit_boundary_on_slice(
     ia, ib = _slice_index(axes[0]), _slice_index(axes[1])
     if not (isinstance(n_rays, (int, np.integer)) and n_rays >= 3):
         raise LimitError(f"n_rays={n_rays!r} must be a whole number >= 3")
-    if not (isinstance(workers, (int, np.integer)) and workers >= 1):
-        raise LimitError(f"workers={workers!r} must be a whole number >= 1")
+    rules.WORKERS(workers, "workers", LimitError)
     if not (isinstance(refine_batch, (int, np.integer)) and refine_batch >= 1):
         raise LimitError(f"refine_batch={refine_batch!r} must be a whole number >= 1")
     fixed = dict(fixed or {})

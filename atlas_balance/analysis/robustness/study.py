@@ -20,6 +20,7 @@ from ...controllers.base import describe_controller
 from ...model.params import AcrobotParams
 from ...simulation.batch import BatchResult, simulate_batch
 from ...simulation.simulate import SimulationOptions
+from ... import rules
 from ...sizes import BYTES_PER_ROBUSTNESS_RUN, MAX_ROBUSTNESS_RUNS, check_size, count
 from .._controller import resolve_controller
 from .families import (
@@ -250,15 +251,11 @@ def make_test_states(lean: float = 0.03, n_sample: int = 8, seed: int = 0,
                      rate_span: float | None = None) -> np.ndarray:
     """Leans at rest (+lean, -lean) and ``n_sample`` seeded states with q1 in [-lean, lean],
     q1_dot in [-rate_span, rate_span] (default: lean [rad/s]), q2 = q2_dot = 0."""
-    if not (math.isfinite(lean) and 0 < lean < math.pi / 2):
-        raise RobustnessError(f"test lean {lean!r} must be in (0, pi/2) rad")
-    if n_sample < 0:
-        raise RobustnessError(f"number of sampled test states {n_sample!r} must be >= 0")
+    rules.LEAN_SPAN(lean, "test lean", RobustnessError)
+    rules.whole_in(0)(n_sample, "number of sampled test states", RobustnessError)
     check_size(n_sample + 2, MAX_ROBUSTNESS_RUNS, f"a set of {count(n_sample + 2)} test states", BYTES_PER_ROBUSTNESS_RUN,
                RobustnessError)
-    rate_span = lean if rate_span is None else float(rate_span)
-    if not (math.isfinite(rate_span) and rate_span >= 0):
-        raise RobustnessError(f"test rate span {rate_span!r} must be a finite number >= 0")
+    rate_span = lean if rate_span is None else rules.NON_NEGATIVE(rate_span, "test rate span", RobustnessError)
     rows = [[lean, 0.0, 0.0, 0.0], [-lean, 0.0, 0.0, 0.0]]
     rng = np.random.default_rng(seed)
     for _ in range(n_sample):
@@ -335,10 +332,9 @@ def robustness_study(
     states = np.atleast_2d(np.asarray(states, dtype=float))
     if states.shape[1] != 4 or states.shape[0] < 1:
         raise RobustnessError(f"test states must be an (N, 4) array, got shape {states.shape}")
-    if not (isinstance(mc_samples, int) and mc_samples >= 0):
-        raise RobustnessError(f"Monte Carlo sample count {mc_samples!r} must be a whole number >= 0")
-    if not (math.isfinite(mc_scale) and 0 <= mc_scale <= 1):
-        raise RobustnessError(f"Monte Carlo scale {mc_scale!r} must be in [0, 1]")
+    rules.whole_in(0)(mc_samples, "Monte Carlo sample count", RobustnessError)
+    rules.FRACTION(mc_scale, "Monte Carlo scale", RobustnessError)
+    rules.SEED(seed, "seed", RobustnessError)
     label, ctrl, spec = resolve_controller(params, controller, gains)
     if factors is None:
         chosen = [f for f in FAMILIES if f.unavailable(spec) is None]
