@@ -241,8 +241,8 @@ def grid_states(axes, fixed) -> np.ndarray:
 
 def sample_states(box, fixed, n: int, seed: int) -> np.ndarray:
     """n states uniform in the box (numpy default_rng(seed), axes drawn in box order)."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise RoaError(f"--samples {n!r} must be a whole number >= 1")
+    rules.whole_in(1)(n, "samples", RoaError)
+    rules.SEED(seed, "seed", RoaError)
     _check_points(n, "--samples")
     base = _base_state(fixed, [b[0] for b in box])
     rng = np.random.default_rng(seed)

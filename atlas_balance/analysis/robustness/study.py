@@ -253,6 +253,7 @@ def make_test_states(lean: float = 0.03, n_sample: int = 8, seed: int = 0,
     q1_dot in [-rate_span, rate_span] (default: lean [rad/s]), q2 = q2_dot = 0."""
     rules.LEAN_SPAN(lean, "test lean", RobustnessError)
     rules.whole_in(0)(n_sample, "number of sampled test states", RobustnessError)
+    rules.SEED(seed, "seed", RobustnessError)
     check_size(n_sample + 2, MAX_ROBUSTNESS_RUNS, f"a set of {count(n_sample + 2)} test states", BYTES_PER_ROBUSTNESS_RUN,
                RobustnessError)
     rate_span = lean if rate_span is None else rules.NON_NEGATIVE(rate_span, "test rate span", RobustnessError)
@@ -327,6 +328,7 @@ def robustness_study(
     ``progress(done, total, text)`` is called after each condition.
     """
     options = options or SimulationOptions()
+    rules.SEED(seed, "seed", RobustnessError)
     if states is None:
         states = make_test_states(seed=seed)
     states = np.atleast_2d(np.asarray(states, dtype=float))
@@ -334,7 +336,6 @@ def robustness_study(
         raise RobustnessError(f"test states must be an (N, 4) array, got shape {states.shape}")
     rules.whole_in(0)(mc_samples, "Monte Carlo sample count", RobustnessError)
     rules.FRACTION(mc_scale, "Monte Carlo scale", RobustnessError)
-    rules.SEED(seed, "seed", RobustnessError)
     label, ctrl, spec = resolve_controller(params, controller, gains)
     if factors is None:
         chosen = [f for f in FAMILIES if f.unavailable(spec) is None]
