@@ -1,15 +1,9 @@
-"""The linear capture bound (docs/capture-bound.md).
-
-Linearised about upright with the waist moved quickly (so D and h change only through gravity,
-d1 ~ 0), eqs. 15-16 give  D_ddot = omega^2 D + b4 q2  with  omega^2 = Kg1/M11.  The unstable
-mode z = D + h/omega obeys  z_dot = omega z + (b4/omega) q2, so with |q2| <= q2_max it can be
-brought back only if
-
-    |D + h/omega| < |b4| q2_max / omega^2.
-
-At rest (h = 0, q2 = 0, D = M11 q1) the largest recoverable lean is |b4| q2_max / Kg1.
-All quantities are evaluated at q2 = 0 (M11, M12, b4 of the upright robot).
-"""
+"""The linear capture bound (docs/capture-bound.md). Linearised about upright with the waist moved
+fast (D and h change only through gravity, d1 ~ 0), eqs. 15-16 give D_ddot = omega^2 D + b4 q2,
+omega^2 = Kg1/M11; the unstable mode z = D + h/omega obeys z_dot = omega z + (b4/omega) q2, so
+with |q2| <= q2_max it can be brought back only if |D + h/omega| < |b4| q2_max / omega^2. At
+rest (h = 0, q2 = 0, D = M11 q1) the largest recoverable lean is |b4| q2_max / Kg1. M11, M12
+and b4 are the upright robot's (q2 = 0)."""
 
 from __future__ import annotations
 

@@ -1,24 +1,12 @@
-"""Comparison of the controllers against the physical limit (issue 3, "Compare").
+"""The controllers against the physical limit (docs/physical-limit.md, "Controllers against the limit"): for each,
+the largest recoverable lean at rest in each direction (:func:`max_recoverable_lean`), the
+area of its region of attraction on the standard slice, each as a fraction of the physical
+limit (:mod:`.limit`), and the settle time from a reference lean; every run bounded as the
+optimiser is (:func:`same_rules_options`).
 
-For every controller: the largest recoverable lean at rest in each direction, the area of its
-region of attraction (ROA) on a standard slice, each as a fraction of the physical limit
-(:mod:`.limit`), and the settle time from a reference lean.
-
-* Largest recoverable lean: a geometric scan of q1 in (0, 1.5] rad (``n_scan`` runs, batch),
-  then bisection (single runs) between the last balanced and the first failed lean of the
-  scan until the bracket is at most ``resolution`` (0.1 mrad): the edge of the recoverable
-  interval that contains q1 = 0.
-* Same rules: every run is bounded as the optimiser is (:func:`same_rules_options`).
-* Standard slice: (q1, q1_dot) with q2 = q2_dot = 0, q1 in [-0.1, 0.1] rad, q1_dot in
-  [-0.5, 0.5] rad/s, a 41 x 41 grid; "recovered" = status ``balanced`` within ``duration``.
-* The physical area on the slice: grid points inside the star polygon through the optimised
-  boundary rays (:func:`.limit.limit_boundary_on_slice`, 16 uniform rays plus up to 8 adaptive
-  ones, clipped to the slice), united with the grid points some controller recovers (each such
-  run is itself an admissible torque history, so the union is still a certified lower bound
-  of the physical set up to the polygon's interpolation); or,
-  with ``physical_area="capture"``, inside the linear capture band |D + h/omega| <
-  |b4| q2_max / omega^2 clipped to the slice.
-"""
+The physical area on the slice is the grid points inside the star polygon of the optimised
+boundary rays, united with those some controller recovers (such a run is itself an admissible
+torque history), or with ``physical_area="capture"`` the linear capture band on the slice."""
 
 from __future__ import annotations
 
@@ -50,7 +38,7 @@ class CompareError(InputError):
     """A comparison setting that cannot be used."""
 
 
-LEAN_RESOLUTION = 1e-4  # rad: the bisection's bracket on the largest lean (issue 10 asks <= 0.2 mrad)
+LEAN_RESOLUTION = 1e-4  # rad: the bisection's bracket on the largest lean
 
 
 def max_recoverable_lean(params, controller, sign, options, duration=8.0, q1_max=1.5,
@@ -252,24 +240,14 @@ def compare_controllers(
     symmetry: bool = True,
     resolution: float = LEAN_RESOLUTION,
 ) -> ComparisonResult:
-    """Compare ``controllers`` under ``limits`` (a :class:`.limit.Limits`).
-
-    ``controllers``: None (every registered balance controller with its default gains for the
-    robot), a sequence of registered names and controller objects (rows labelled by the name,
-    or the object's ``name`` attribute, else what ``describe_controller`` records), or a mapping
-    label -> controller object. Labels must differ.
-
-    Same rules: the simulations use ``options`` (default: the simulator's defaults, 1 kHz)
-    with exactly the bounds the optimiser imposes (:func:`same_rules_options`: the limits,
-    and where a limit is free the optimiser's stated cap, e.g. 1962 N m, |q2| <= 3 rad,
-    100 rad/s), so a controller is never allowed what the physical limit was not. Leans are
-    bisected to ``resolution`` rad (default 0.1 mrad; each row states its final bracket).
-    ``physical`` may pass a precomputed :func:`.limit.physical_limit` result for the same
-    limits and settings. The NLP searches run on ``workers`` local processes; with
-    ``symmetry`` a model found symmetric under q -> -q has its negative lean and half its
-    boundary rays mirrored instead of solved (:func:`.limit.is_mirror_symmetric`).
-    ``progress(message)`` is called as the stages finish.
-    """
+    """Compare ``controllers`` under ``limits`` (a :class:`.limit.Limits`): None (every registered
+    balance controller, default gains), registered names and controller objects (labelled by the
+    name, the object's ``name``, else what ``describe_controller`` records), or a mapping label ->
+    controller; labels must differ. The runs use ``options`` under the optimiser's bounds
+    (:func:`same_rules_options`), so no controller is allowed what the physical limit was not.
+    ``physical``: a precomputed :func:`.limit.physical_limit` for the same limits and settings.
+    Leans are bisected to ``resolution`` (each row states its bracket); ``workers`` and
+    ``symmetry`` are :func:`.limit.physical_limit`'s; ``progress(message)`` hears each stage."""
 
     def say(msg):
         if progress is not None:

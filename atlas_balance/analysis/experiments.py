@@ -1,22 +1,11 @@
-"""The note's simulation experiments as pure functions (Figs 6-16).
-
-Each returns plain results (SimulationResult and numbers); plotting lives in
+"""The note's simulation experiments as pure functions (Figs 6-16); plotting is in
 :mod:`atlas_balance.plotting.figures`.
 
-The runs are the note's for the note's example and *scaled to the model* for any other robot
-(``figures --params``), so that a figure of an identified Atlas shows the same experiment
-rather than the example's numbers applied to a 174 kg robot:
-
-* controllers: :func:`~atlas_balance.controllers.make_controller`, i.e. the registry's default
-  gains for the robot kind (``params.robot``; docs/gains.md), never the example's gains;
-* the start of Figs 8-16 (:func:`figure_start`): the note's lean 0.05 rad for the note's
-  example; for another model half the linear capture bound |b4| q2_max / Kg1 at the note's
-  waist range q2_max = 0.6 rad (:mod:`.capture`), a lean its controllers can be expected to
-  recover (Atlas v5 arms-down: 0.015 rad);
-* the square wave of Figs 6-7 (:func:`oscillation_gains`): amplitude, hold gain and torque
-  limit scaled by the waist inertia felt with the ankle free, b_eff = det M(0) / M11(0), so the
-  waist swings through the same angles (x1 for the example).
-"""
+For another robot than the note's example (``figures --params``) the runs are scaled to it, so
+that an identified Atlas shows the same experiment: the registry's default gains for its kind
+(docs/gains.md), the start :func:`figure_start` and the square wave :func:`oscillation_gains`
+scaled by the waist inertia felt with the ankle free, b_eff = det M(0) / M11(0) (the waist
+swings through the same angles)."""
 
 from __future__ import annotations
 
@@ -72,9 +61,10 @@ def is_note_example(params: AcrobotParams) -> bool:
 
 
 def figure_start(params: AcrobotParams) -> tuple[float, float, float, float]:
-    """The start (q1, q2, q1_dot, q2_dot) of Figs 8-16 for ``params``: the note's NOTE_X0 for
-    the note's example, else at rest leaning START_CAPTURE_FRACTION of the linear capture
-    bound |b4| q2_max / Kg1 with q2_max = NOTE_WAIST_RANGE (see the module docstring)."""
+    """The start (q1, q2, q1_dot, q2_dot) of Figs 8-16 for ``params``: the note's NOTE_X0 for the
+    note's example, else at rest leaning START_CAPTURE_FRACTION of the linear capture bound
+    |b4| q2_max / Kg1 with q2_max = NOTE_WAIST_RANGE, a lean its controllers can be expected to
+    recover (Atlas v5 arms-down: 0.015 rad)."""
     if is_note_example(params):
         return NOTE_X0
     from .capture import capture_lean_bound

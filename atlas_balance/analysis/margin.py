@@ -1,14 +1,9 @@
-"""The limit-aware controller's margin setting (``aim``, docs/limit-aware.md): how much of the
-physically recoverable range it claims at the nominal model against how much of that claim
-survives model error and delay.
-
-For each aim: the largest lean at rest it recovers on the nominal model in each direction
-(:func:`~.compare.max_recoverable_lean`), then the same controller (its nominal model) on
-perturbed plants — upper-body mass m2 and centre-of-mass distance Lc2 each scaled by
-1 -+ ``model_error``, one at a time, every run with a measurement ``delay`` — from leans at
-``fractions`` of that nominal range in both directions; success = fraction of those runs that
-balance.
-"""
+"""The limit-aware controller's margin (``aim``, docs/limit-aware.md): how much of the physically
+recoverable range it claims on the nominal model against how much of that claim survives model
+error and delay. For each aim, the largest lean at rest it recovers nominally in each direction
+(:func:`~.compare.max_recoverable_lean`), then the same controller on plants with m2 and Lc2
+each scaled by 1 -+ ``model_error`` and a measurement ``delay``, from ``fractions`` of that
+range; success: the fraction of those runs that balance."""
 
 from __future__ import annotations
 

@@ -1,14 +1,9 @@
-"""Region of attraction (ROA): which initial states a controller brings back upright.
-
-A 2-D slice of the 4-D state (q1, q2, q1d, q2d) [rad, rad/s] is swept on a grid, the other
-two coordinates held fixed, or states are drawn at random (seeded) in a box.  Every state is
-one run of :func:`atlas_balance.simulate_batch` (the same loop as ``simulate``); *success*
-means the run ends ``balanced``, which also means no limit was broken (reaching the waist
-position or rate limit ends a run as ``joint_limit``, |q1| reaching the fall bound as ``fell``).
-
-``area`` = success fraction x slice (or box) area, in the product of the swept axes' units
-(e.g. rad * rad/s for q1 x q1d): a grid cell-count estimate, not an integral of a boundary.
-"""
+"""Region of attraction (ROA): which initial states a controller brings back upright
+(docs/roa.md). A 2-D slice of (q1, q2, q1d, q2d) [rad, rad/s] is swept on a grid, the other two
+fixed, or states are drawn (seeded) in a box; each state is one run of
+:func:`atlas_balance.simulate_batch`. Success is ending ``balanced``, so no limit was broken
+(a waist limit ends a run as ``joint_limit``, the fall bound as ``fell``). ``area`` = success
+fraction x slice (or box) area in the swept axes' units: a cell count, not a boundary integral."""
 
 from __future__ import annotations
 

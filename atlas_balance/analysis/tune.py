@@ -1,28 +1,10 @@
-"""Gain tuning for the largest recoverable region under limits (docs/tuning.md).
+"""Gain tuning for the largest recoverable region under limits (docs/tuning.md: the objective,
+the default test box and the search methods, with measured results).
 
-Objective: the *success fraction* on a fixed grid of test states on the (q1, q1_dot) slice with
-q2 = q2_dot = 0 — n_q1 x n_q1d points (default 21 x 7) on [-q1_span, q1_span] x
-[-q1d_span, q1d_span]. A run
-succeeds when it ends ``balanced`` under the given torque, waist-angle and waist-rate limits.
-Ties are broken by the mean settle time of the successful runs (shorter is better); the scalar
-minimised by the optimisers is ``-(fraction - 1e-3 * mean_settle / duration)``.
-
-Default box: with a finite waist limit q2_limit, q1_span = 1.2 x the linear capture bound
-|b4| q2_limit / Kg1 (analysis.capture) and q1d_span = omega q1_span, so the linear capture band
-|q1 + q1_dot/omega| < bound crosses the whole grid diagonally; without a waist limit
-q1_span = 0.2 rad.
-
-Search (seeded, so the same seed gives the same candidates and scores):
-
-* ``random``: candidate 0 is the controller's default gains; the rest uniform in the
-  (log-scaled) box.
-* ``random-local`` (default): half the budget as ``random``, the other half Gaussian steps
-  around the incumbent in the unit cube, with a step shrinking from 0.15 to 0.02.
-* ``de``: scipy ``differential_evolution`` (seeded, no polish, default gains in the initial
-  population), stopped after ``budget`` evaluations.
-
-Every evaluated candidate is kept in the report with its score.
-"""
+A candidate's score is its success fraction (runs that end ``balanced`` under the limits) on a
+fixed grid of test states on the (q1, q1_dot) slice, ties broken by the mean settle time. The
+searches are seeded (the same seed gives the same candidates and scores) and every evaluated
+candidate is kept in the report."""
 
 from __future__ import annotations
 
@@ -127,7 +109,9 @@ def grid_states(q1_span: float, q1d_span: float, n) -> np.ndarray:
 
 
 def default_box(params: AcrobotParams, q2_limit: float) -> tuple[float, float]:
-    """(q1_span, q1d_span) of the default test grid (see the module docstring)."""
+    """(q1_span, q1d_span) of the default test grid: with a finite waist limit 1.2 x the linear
+    capture bound |b4| q2_limit / Kg1 (at most 1.2 rad), else 0.2 rad; q1d_span = omega q1_span, so
+    the capture band |q1 + q1_dot/omega| < bound crosses the grid diagonally."""
     k = capture_constants(params)
     if math.isfinite(q2_limit):
         span = min(1.2 * capture_lean_bound(params, q2_limit), 1.2)

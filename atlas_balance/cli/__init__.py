@@ -1,19 +1,12 @@
 """The ``atlas-balance`` command: a thin layer that parses, calls one library function, writes
-files and returns an exit code. Each subcommand lives in its own module here.
+files and returns the exit status: 0 done; 2 bad input (one line on stderr) or Ctrl-C; 143
+(128 + SIGTERM, as a shell reports it) when terminated, e.g. by a job scheduler or ``timeout``.
 
-Exit status: 0 done; 2 bad input (one line on stderr), or interrupted (Ctrl-C); 143 (128 +
-SIGTERM, what a shell reports for a terminated process) when terminated by SIGTERM, e.g. by a
-job scheduler or ``timeout``. SIGTERM is handled like Ctrl-C: it raises :class:`Terminated` (a
-KeyboardInterrupt) in the main thread, so every cleanup of an interrupt runs (temporary output
-files removed, local worker processes stopped, Dask futures cancelled) and one line is printed:
-``atlas-balance: error: terminated (SIGTERM)``. After a SIGTERM no output is committed any more
-(:func:`atlas_balance.output.request_stop`: code that swallows the interrupt, as casadi's
-callbacks do, cannot publish a result after it), and if the orderly stop has not ended the
-process within ``GRACE`` seconds (the interrupt swallowed and the work going on), a watchdog
-thread woken by the signal itself (``signal.set_wakeup_fd``) removes the temporaries,
-terminates the workers, prints the same line and exits 143. Compiled code that holds the GIL
-(a numba chunk, at most 1024 states: about a second at the defaults) delays both until it
-returns; no temporary exists while it runs."""
+SIGTERM raises :class:`Terminated` (a KeyboardInterrupt) in the main thread, so every cleanup of
+an interrupt runs; from then on no output is committed (:func:`atlas_balance.output.request_stop`:
+code that swallows the interrupt, as casadi's callbacks do, publishes nothing). A watchdog thread
+woken by the signal itself (``signal.set_wakeup_fd``) exits 143 after ``GRACE`` s if the orderly
+stop has not. Compiled code holding the GIL (a numba chunk: about a second) delays both."""
 
 from __future__ import annotations
 

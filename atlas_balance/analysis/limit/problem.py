@@ -1,10 +1,6 @@
-"""The physical-limit NLP (docs/physical-limit.md): limits and settings, the casadi model of
-the dynamics, the multiple-shooting problem, its cache and one IPOPT solve.
-
-Decision vector, constraints and objective are described at :func:`_build_nlp`, the cache
-above :func:`_builder`; the search for the largest lean is in :mod:`.search`, the replay in
-:mod:`.replay`.
-"""
+"""The physical-limit NLP (docs/physical-limit.md): limits and settings, the casadi model of the
+dynamics, the multiple-shooting problem (:func:`_build_nlp`), its cache (:func:`_builder`) and
+one IPOPT solve."""
 
 from __future__ import annotations
 
@@ -65,55 +61,36 @@ class Limits(WaistLimits):
 
 @dataclass(frozen=True)
 class LimitSettings:
-    """Discretisation and solver settings of the physical-limit problem.
+    """Discretisation and solver settings of the physical-limit problem (SI). The defaults are
+    the converged grid of docs/physical-limit.md, "Convergence": 0.5 ms intervals for the first
+    0.1 s, then 20 ms intervals of 2 ms RK4 steps to T = 3 s (345 intervals)."""
 
-    horizon:      s, T of the terminal condition x(T) = 0.
-    n_intervals:  number of equal zero-order-hold torque intervals the horizon is cut into (the
-                  coarse grid; interval T/n must be a whole number of replay control periods).
-    fine_time:    s, the first ``fine_time`` seconds of the horizon (a whole number of coarse
-                  intervals) are cut into intervals of ``fine_interval`` instead: the optimal
-                  torque switches early (bang-bang strokes of the waist) and is smooth late,
-                  so the grid is graded (0: uniform).
-    fine_interval: s, interval of the fine part: a whole number of RK4 steps, or shorter than
-                  ``step``, and then one RK4 step of its own length (the stroke at 100 rad/s
-                  needs a finer integrator than the tail: at 2 ms steps the NLP gains 0.6 %
-                  from integration error); None: one RK4 step ``step``.
-    step:         s, the classical RK4 step inside the NLP *and* in the replay (the replay runs
-                  the simulator's kernel with the NLP's steps), so that the replay integrates
-                  exactly the NLP's equations.
-    tau_cap:      N m, torque bound used when tau_max is inf (stated in the results).
-    q2_cap:       rad, waist bound used when q2_max is inf (|q2| < pi: the trunk cannot pass
-                  through the leg).
-    q2d_cap:      rad/s, waist-rate bound used when q2d_max is inf.
-    q1d_cap:      rad/s, a box on |q1_dot| (numerical only; never active in practice).
-    terminal_tol: max-norm tolerance on x(T) (0: equality).
-    ipopt_tol:    IPOPT convergence tolerance (1e-6: the limit agrees with 1e-9's to 1e-8 rad
-                  on the note's example at a third of the CPU time; the closed-loop replay
-                  certifies it); max_iter: IPOPT iteration limit.
-    effort_weight: weight of the mean squared normalised torque added to the objective
-                  (regularisation; small enough not to move the optimum measurably).
-    replay_rate:  Hz, control rate of the replay (500 Hz with one 2 ms RK4 step per period: the
-                  simulator's kernel run at the NLP's step).
-
-    The defaults are the converged discretisation of docs/physical-limit.md ("Convergence"):
-    0.5 ms intervals (one RK4 step of 0.5 ms each) for the first 0.1 s, then 20 ms intervals
-    (RK4 steps of 2 ms) to T = 3 s: 345 intervals.
-    """
-
-    horizon: float = 3.0
+    horizon: float = 3.0  # s: T of the terminal condition x(T) = 0
+    #: equal zero-order-hold torque intervals of the horizon (the coarse grid; each a whole
+    #: number of replay periods)
     n_intervals: int = 150
+    #: s: the RK4 step inside the NLP and in the replay, so that the replay (the simulator's
+    #: kernel at this step) integrates exactly the NLP's equations
     step: float = 2e-3
+    #: s: the first fine_time (whole coarse intervals; 0: a uniform grid) is cut into intervals
+    #: of fine_interval instead: the optimal torque switches early (bang-bang waist strokes)
     fine_time: float = 0.1
+    #: s: whole RK4 steps, or shorter than ``step`` and then one RK4 step of its own length (the
+    #: 100 rad/s stroke needs it: at 2 ms the NLP gains 0.6 % from integration error); None: step
     fine_interval: float | None = 5e-4
-    tau_cap: float = 2000.0
-    q2_cap: float = 3.0
-    q2d_cap: float = 100.0
-    q1d_cap: float = 50.0
-    terminal_tol: float = 0.0
+    tau_cap: float = 2000.0  # N m: the torque bound where tau_max is inf (stated in the results)
+    q2_cap: float = 3.0  # rad: where q2_max is inf (|q2| < pi: the trunk cannot pass the leg)
+    q2d_cap: float = 100.0  # rad/s: where q2d_max is inf
+    q1d_cap: float = 50.0  # rad/s: a numerical box on |q1_dot|, never active in practice
+    terminal_tol: float = 0.0  # max-norm tolerance on x(T) (0: equality)
+    #: IPOPT's tolerance: 1e-6 agrees with 1e-9 to 1e-8 rad on the note's example at a third of
+    #: the CPU time (the closed-loop replay certifies it)
     ipopt_tol: float = 1e-6
-    max_iter: int = 3000
+    max_iter: int = 3000  # IPOPT's iteration limit
+    #: weight of the mean squared normalised torque in the objective (regularisation, too small
+    #: to move the optimum measurably)
     effort_weight: float = 1e-7
-    replay_rate: float = 500.0
+    replay_rate: float = 500.0  # Hz: the replay's control rate (one 2 ms RK4 step a period)
 
     def __post_init__(self):
         for name in ("horizon", "step", "tau_cap", "q2_cap", "q2d_cap", "q1d_cap", "ipopt_tol",
@@ -290,31 +267,24 @@ def _step_function(h: float):
 
 @dataclass(frozen=True, eq=False)
 class LimitSolution:
-    """One solve of the physical-limit NLP.
+    """One solve of the physical-limit NLP; :meth:`to_json` is the ``solver`` entry of the JSON
+    reports (no trajectories)."""
 
-    scale: the s of x0 = base + s * direction (1 for a feasibility solve); x0 (4,);
-    t (n+1,) node times [s], x (n+1, 4) node states, tau (n,) held torques [N m];
-    success: IPOPT converged; return_status: IPOPT's word; iterations; bounds: imposed bounds;
-    settings: horizon and tolerances; terminal_error: max |x(T)| of the NLP solution;
-    solve_seconds: IPOPT's wall time; extra: how the search got there (``at_s_max``,
-    ``start_scale``, ``maximisation_status``); t_steps (N+1,), x_steps (N+1, 4): the state at
-    every RK4 step node of the lifted NLP (what a warm start on another grid interpolates). :meth:`to_json` is the ``solver`` entry of the
-    JSON reports (no trajectories).
-    """
-
-    scale: float
-    x0: np.ndarray
-    t: np.ndarray
-    x: np.ndarray
-    tau: np.ndarray
-    success: bool
-    return_status: str
+    scale: float  # the s of x0 = base + s * direction (1 for a feasibility solve)
+    x0: np.ndarray  # (4,)
+    t: np.ndarray  # (n+1,) interval node times [s]
+    x: np.ndarray  # (n+1, 4) node states
+    tau: np.ndarray  # (n,) held torques [N m]
+    success: bool  # IPOPT converged
+    return_status: str  # IPOPT's word
     iterations: int
-    bounds: dict
-    settings: dict
-    terminal_error: float
-    solve_seconds: float = 0.0
-    extra: dict = field(default_factory=dict)
+    bounds: dict  # the bounds imposed
+    settings: dict  # horizon and tolerances
+    terminal_error: float  # max |x(T)| of the NLP solution
+    solve_seconds: float = 0.0  # IPOPT's wall time
+    extra: dict = field(default_factory=dict)  # how the search got there: at_s_max, start_scale, ...
+    #: (N+1,), (N+1, 4): the state at every RK4 step node of the lifted NLP (what a warm start
+    #: on another grid interpolates)
     t_steps: np.ndarray | None = None
     x_steps: np.ndarray | None = None
 
@@ -513,18 +483,13 @@ def interval_nodes(settings: LimitSettings) -> np.ndarray:
 
 
 def _build_nlp(settings: LimitSettings) -> dict:
-    """The symbolic NLP for a grid (``settings``), as nlpsol's problem dict; the model is a
-    parameter, so one NLP (and one compiled library) serves every model.
-
-    Every RK4 step is a shooting node (the lifted form: each generated function is one RK4 step,
-    small enough to compile in seconds, see :func:`compiled_library`).
-    Decision vector w = (s, X (4 x N+1, column-major), V (n)), tau_k = tau_scale V_k held over
-    the steps of interval k. Parameters p = (base (4), direction (4), w_max, tau_scale, model
-    constants (a, b, c, d, e)).
-    Constraints g = (X_0 - base - s direction, X_{j+1} - f_h(X_j, tau_k(j)), X_N). The waist
-    limits are bounds on the node states. Objective -w_max s + effort_weight mean(V^2) (mean over
-    intervals, weighted by their length on a graded grid).
-    """
+    """The symbolic NLP for a grid as nlpsol's problem dict; the model is a parameter, so one NLP
+    (and one compiled library) serves every model. Every RK4 step is a shooting node (the lifted
+    form: each generated function is one step, quick to compile, :func:`compiled_library`).
+    w = (s, X (4 x N+1, column-major), V (n)), tau_k = tau_scale V_k held over interval k's steps;
+    p = (base (4), direction (4), w_max, tau_scale, a, b, c, d, e); g = (X_0 - base - s direction,
+    X_{j+1} - f_h(X_j, tau_k(j)), X_N); the waist limits bound the node states. Objective
+    -w_max s + effort_weight mean(V^2) (weighted by interval length on a graded grid)."""
     ca = _casadi()
     n = settings.n_total
     idx = step_index(settings)

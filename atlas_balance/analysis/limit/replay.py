@@ -103,24 +103,15 @@ def replay_run(
     feedback: bool = True,
     refine: int = 1,
 ) -> ReplayResult:
-    """One replay of ``solution.tau`` (zero-order hold on its intervals) from ``solution.x0`` with the
-    simulator's compiled RK4 (:func:`atlas_balance.model.kernels.advance`) at the NLP's RK4
-    steps, using the plant vector of :class:`SimulationOptions` (states recorded at every step).
-
-    Upright is unstable (two unstable modes), so an open-loop replay drifts from the NLP's
-    trajectory as exp(7 t) times the NLP's own defects (its constraint tolerance): fine for a
-    solve converged to 1e-9, not for one IPOPT stopped at its acceptable level. With
-    ``feedback`` (default) the replay is closed loop: the held torque of each interval plus
-    a stabiliser on the deviation from the NLP's trajectory, tau = tau_k + K (x_ref - x)
-    (:func:`tracking_gain`; x_ref integrated by the same kernel from the interval's node under
-    tau_k), saturated at the imposed torque bound. The replayed run is then itself the
-    admissible torque history that is certified (its torques, angles and rates are checked
-    against the limits); ``max_abs_correction`` says how far it departs from the NLP's torques.
-
-    ``refine`` > 1 splits every NLP step into that many simulator steps (e.g. 8: the
-    simulator's own 0.25 ms physics for a 2 ms NLP step): a check that the limit is physics,
-    not an artefact of the NLP's integrator (with ``feedback``, which absorbs the mismatch).
-    """
+    """One replay of ``solution.tau`` (held on its intervals) from ``solution.x0`` with the
+    simulator's compiled RK4 (:func:`atlas_balance.model.kernels.advance`) at the NLP's steps and
+    :class:`SimulationOptions`' plant vector. Upright is unstable, so an open-loop replay drifts as
+    exp(7 t) times the NLP's defects; with ``feedback`` (default) each interval's torque gets a
+    stabiliser on the deviation from the NLP's trajectory, tau = tau_k + K (x_ref - x)
+    (:func:`tracking_gain`), saturated at the torque bound: the replayed run is then the certified
+    torque history (``max_abs_correction``: how far it departs from the NLP's). ``refine`` > 1
+    splits every NLP step into that many simulator steps (a check that the limit is physics, not
+    the NLP's integrator)."""
     from ...model.kernels import CMD_WAIST, S_TAU_FF, advance, command_vector
     from ...simulation import SimulationOptions
 

@@ -89,25 +89,15 @@ def max_recoverable_scale(
     coarse: bool = True,
     progress=None,
 ) -> LimitSolution:
-    """Largest s such that base + s * direction is physically recoverable.
-
-    One NLP maximising s, warm-started from a feasible solve at ``s_hint`` (default: 0.7 times
-    the linear capture estimate along the ray, at most 0.05 when q2 is unlimited; divided by 3 up
-    to four times until feasible; those feasibility solves stop after ``feasibility_max_iter``
-    IPOPT iterations). With ``try_s_max`` a feasibility solve at s_max (at most
-    :data:`EDGE_MAX_ITER` iterations) comes first, and if it succeeds that is the answer
-    (``extra["at_s_max"]``: the ray leaves the region of interest
-    before it leaves the recoverable set). ``guess`` (e.g. the solution of a neighbouring ray)
-    initialises the first feasibility solve. The solution carries the
-    torque history; check it with :func:`replay`. ``success`` is False when no feasible start
-    was found (then ``scale`` is 0) or the maximisation did not converge.
-
-    Coarse to fine: with a graded grid (``settings.fine_time`` > 0) the search above runs on
-    the coarse grid alone (:attr:`LimitSettings.coarse`: the fine part in coarse intervals;
-    ``coarse=True``, default; a much smaller NLP), and its
-    optimum, regridded, starts one maximisation on the graded grid. ``progress(message)``
-    hears about each stage.
-    """
+    """Largest s such that base + s * direction is physically recoverable: one NLP maximising s,
+    warm-started from a feasible solve at ``s_hint`` (default 0.7 x the linear capture estimate
+    along the ray, at most 0.05 with q2 free; divided by 3 up to four times until feasible, each
+    try at most ``feasibility_max_iter`` IPOPT iterations). ``try_s_max`` first tries s_max itself
+    (``extra["at_s_max"]``: the ray leaves the region of interest first); ``guess`` (e.g. a
+    neighbouring ray's solution) starts the first solve. With a graded grid and ``coarse`` the
+    search runs on the coarse grid and its optimum, regridded, starts one maximisation on the
+    graded one. ``success`` is False (``scale`` 0) without a feasible start or convergence;
+    :func:`replay` checks the torque history. ``progress(message)`` hears each stage."""
     limits = limits or Limits()
     settings = settings or LimitSettings()
     base = _check_vec("base state", base)
@@ -325,17 +315,13 @@ def physical_limit(
     symmetry: bool = True,
     workers: int = 1,
 ) -> PhysicalLimit:
-    """Largest lean at rest in each direction (q1 with q2 = q1_dot = q2_dot = 0) from which the
-    robot can be brought to rest upright, next to the linear capture bound |b4| q2_max / Kg1
-    (with ``gravity``, default the fitted model; the tangent model's bound too), with the solver
-    status and (verify=True) the replay check of each direction. ``progress(message)`` is
-    told where the search is (the command line prints it on stderr).
-
-    With ``symmetry`` (default) and a model that :func:`is_mirror_symmetric` finds odd, the
-    negative direction is the mirror image of the positive one's solution (one search instead
-    of two; ``extra["mirrored"]``); it is replayed like a solved one. Otherwise the two
-    searches run on ``workers`` local processes (:func:`.tasks.run_tasks`) when workers > 1.
-    """
+    """Largest lean at rest in each direction from which the robot can be brought to rest upright,
+    beside the linear capture bound |b4| q2_max / Kg1 (``gravity``: default the fitted model; the
+    tangent model's too), with the solver status and (``verify``) each direction's replay. With
+    ``symmetry`` and a model :func:`is_mirror_symmetric` finds odd, the negative direction is the
+    mirror image of the positive solution (``extra["mirrored"]``), replayed like a solved one;
+    else the two searches run on ``workers`` local processes. ``progress(message)`` hears where
+    the search is."""
     from .tasks import run_tasks
     from ..capture import capture_constants, capture_lean_bound
 

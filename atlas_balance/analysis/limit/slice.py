@@ -106,26 +106,14 @@ def limit_boundary_on_slice(
     message=None,
 ) -> SliceBoundary:
     """Boundary of the physically recoverable set on a 2-D slice, along ``n_rays`` rays from the
-    slice's origin (the fixed state with zeros on ``axes``).
-
-    Ray j has angle theta_j = 2 pi j / n_rays in the slice scaled by ``scales`` = (sa, sb)
-    (default: 0.1 rad for angles, 0.5 rad/s for rates), i.e. direction (sa cos, sb sin).
-    ``box`` = ((a_lo, a_hi), (b_lo, b_hi)) clips the rays to a region of interest (e.g. the
-    plotted slice): a ray that is still recoverable at the box edge ends there, flagged in
-    ``clipped`` (see :class:`SliceBoundary`).
-    With ``refine`` > 0, up to that many extra rays are added, in rounds of ``refine_batch``
-    new rays, each halving the angle between two neighbouring rays whose radii differ most
-    (ratio > ``refine_ratio``): thin regions such as the capture strip of a limited waist are
-    otherwise cut by the polygon's chords.
-
-    Symmetry: when the origin is upright (every fixed value 0), the box is symmetric about it,
-    n_rays is even and :func:`.search.is_mirror_symmetric` holds, the ray at theta + pi is the
-    mirror image of the ray at theta: half the rays are solved (refinement inserts mirror
-    pairs). ``workers`` > 1 solves the rays of each round in that many local processes; every
-    ray is an independent NLP (no warm start from a neighbour), so the answer is the same for
-    any number of workers. ``progress(done, total)`` counts solved rays; ``message(text)``
-    hears of anything else (the NLP's compilation, :func:`.problem.prepare_nlp`).
-    """
+    slice's origin (the fixed state, zeros on ``axes``): ray j at theta_j = 2 pi j / n_rays in the
+    slice scaled by ``scales`` (default 0.1 rad for angles, 0.5 rad/s for rates), clipped to ``box``
+    (a ray still recoverable at the edge ends there, flagged ``clipped``). ``refine`` adds up to
+    that many rays, ``refine_batch`` a round, halving the angle where neighbouring radii differ
+    most (ratio > ``refine_ratio``): the polygon's chords would cut thin regions. With ``symmetry``,
+    an upright origin, a symmetric box, even n_rays and a mirror-symmetric model, half the rays are
+    solved. Every ray is an independent NLP, so ``workers`` never changes the answer.
+    ``progress(done, total)`` counts solved rays; ``message(text)`` hears the rest."""
     from .search import is_mirror_symmetric
 
     limits = limits or Limits()

@@ -1,18 +1,8 @@
-"""Robustness of a balance controller (docs/robustness.md).
-
-A fixed set of *test states* (leans at rest of one magnitude in both directions, plus a small
-seeded sample) is simulated under one perturbation at a time, each swept over levels, and under
-all perturbations together at random (Monte Carlo). Every condition reports the success rate
-(status ``balanced``) and the median settle time of the successful runs.
-
-* :mod:`.families`: one object per perturbation family (:data:`FAMILIES`): plant parameter
-  errors ``param:<name>``, sensor noise, delay, waist friction, servo bandwidth, torque limit;
-* :mod:`.study`: :func:`robustness_study` and its result dataclasses
-  (:class:`RobustnessReport`; ``to_json()`` is the JSON report).
-
-The controller is a registered name or any controller object; only the servo-bandwidth family
-needs a registered controller (it rebuilds it with scaled servo gains).
-"""
+"""Robustness of a balance controller (docs/robustness.md): a fixed set of test states (leans at
+rest in both directions and a small seeded sample) simulated under one perturbation at a time,
+each swept over levels, and under all of them at random (Monte Carlo); each condition reports
+the success rate and the median settle time. The controller is a registered name or any
+controller object; only the servo-bandwidth family needs a registered one (it rebuilds it)."""
 
 from .families import (
     FAMILIES, PARAM_NAMES, Condition, Delay, Family, Friction, ParamScale, RobustnessError, SensorNoise,

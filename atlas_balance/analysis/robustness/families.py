@@ -1,16 +1,9 @@
-"""The perturbation families of a robustness study (docs/robustness.md): one small frozen
-object per factor, collected in :data:`FAMILIES`.
-
-Each has its ``name`` (the factor name on the command line and in the report: ``param:m2``,
-``delay``, ...), ``unit``, ``default_levels``, ``zero_level`` (the nominal condition) and
-``levels_key`` (the key of ``levels`` that also sets it: ``param`` for all seven parameters),
-and says how a level becomes a perturbed :class:`Condition` (``condition``), which levels a
-sweep runs, what the report adds to its sweep, and how Monte Carlo draws it.
-
-Every family but one perturbs the plant or the simulation options, so it applies to any
-controller object. :class:`ServoBandwidth` rebuilds the controller with scaled servo gains from
-its registered spec, so it needs a controller whose class is registered with ``servo=True``.
-"""
+"""The perturbation families of a robustness study (docs/robustness.md), one small frozen object
+per factor, in :data:`FAMILIES`: its ``name`` (``param:m2``, ``delay``, ...), ``unit``,
+``default_levels``, ``zero_level`` (nominal) and ``levels_key`` (``param`` sets all seven
+parameters), and how a level becomes a :class:`Condition`, a sweep and a Monte Carlo draw.
+All but :class:`ServoBandwidth` perturb the plant or the options, so they apply to any
+controller object; that one rebuilds the controller from a spec registered with ``servo=True``."""
 
 from __future__ import annotations
 

@@ -1,12 +1,7 @@
-"""The robustness study (docs/robustness.md): the test states under each perturbation family on
-its own (:mod:`.families`), swept over levels, and under all of them together at random (Monte
-Carlo); every condition reports the success rate (status ``balanced``), the upright rate and
-the median settle time of the successful runs.
-
-With every factor at its zero level the runs are exactly the nominal runs (same options, same
-controller, a parameter copy scaled by 1.0), so the zero level reproduces plain
-:func:`atlas_balance.simulate` bit for bit.
-"""
+"""The robustness study (docs/robustness.md): the test states under each family of
+:mod:`.families` on its own and under all of them at random. With every factor at its zero
+level the runs are the nominal runs (same options and controller, the parameters scaled by
+1.0): the zero level reproduces plain :func:`atlas_balance.simulate` bit for bit."""
 
 from __future__ import annotations
 
@@ -315,18 +310,13 @@ def robustness_study(
 ) -> RobustnessReport:
     """Sweep each factor on its own, then Monte Carlo over all together.
 
-    ``controller``: a registered name (built for ``params`` with its default gains, ``gains``
-    overriding them) or any controller object (docs/extending.md). ``factors`` (default: every
-    one that applies, :func:`factor_names`) are family names (:mod:`.families`); asking for
-    ``servo_bandwidth`` with a controller it cannot rebuild raises RobustnessError saying why.
-    ``levels`` overrides sweep levels per factor name or family (``"param"`` for all seven;
-    ``torque_limit`` levels are fractions of the nominal peak torque). Monte Carlo draws every
-    chosen factor independently within [zero level, extreme level] on each side, shrunk toward
-    the zero level by ``mc_scale`` (0 = nominal, 1 = full sweep range): parameters and
-    friction/noise/delay uniformly, the servo ratio log-uniformly, the torque limit as
-    tau = peak / r with r uniform in [0, mc_scale * peak / min level].
-    ``progress(done, total, text)`` is called after each condition.
-    """
+    ``controller``: a registered name (default gains for ``params``, ``gains`` overriding them) or
+    any controller object. ``factors`` (default :func:`factor_names`) are family names; ``levels``
+    overrides sweep levels by factor or family (``"param"``: all seven; ``torque_limit``: fractions
+    of the nominal peak torque). Monte Carlo draws each chosen factor within [zero level, extreme
+    level] shrunk by ``mc_scale`` (0: nominal, 1: the sweep's range): uniformly, the servo ratio
+    log-uniformly, the torque limit as peak / r, r uniform in [0, mc_scale peak / min level].
+    ``progress(done, total, text)`` after each condition."""
     options = options or SimulationOptions()
     rules.SEED(seed, "seed", RobustnessError)
     if states is None:
