@@ -27,10 +27,10 @@ __all__ = [
     "waist_limits_from_args", "limit_options", "add_rate_args", "params_from_args", "print_json", "fail",
     "check_output", "nonempty", "name_list", "LineProgress", "stderr_progress",
     # number types (atlas_balance.rules)
-    "ruled", "library_rule", "whole_number", "number_in", "positive_at_most", "numbers", "number", "finite_float", "positive_float",
-    "nonnegative_float", "positive_int", "fraction", "duration_arg", "control_rate_arg", "lean_arg", "lean_span_arg",
-    "fall_bound_arg", "seed_arg", "workers_arg", "waist_limit_arg", "lean_3d_arg", "duration_3d_arg", "push_arg",
-    "lift_arg",
+    "ruled", "library_rule", "whole_number", "number_in", "positive_at_most", "numbers", "number", "finite_float",
+    "positive_float", "nonnegative_float", "positive_int", "fraction", "duration_arg", "control_rate_arg", "lean_arg",
+    "lean_span_arg", "fall_bound_arg", "seed_arg", "workers_arg", "waist_limit_arg", "lean_3d_arg", "duration_3d_arg",
+    "push_arg", "lift_arg",
     # atlas_balance.output's, for the commands
     "OutputPathError", "atomic_path", "atomic_write", "check_output_folder", "check_output_path", "json_clean",
     "save_json",
@@ -72,6 +72,11 @@ class ArgumentParser(argparse.ArgumentParser):
 # atlas_balance.rules: the library's own rule where a library function takes the value, so each
 # rule is written once. A refused value is one line naming the flag and its text, exit 2:
 # "atlas-balance: error: argument --duration: '-1' must be a finite number > 0".
+# For a new flag: a plain kind (finite_float, positive_float, nonnegative_float, fraction,
+# positive_int, whole_number(low, high), number_in(low, high), positive_at_most(high, unit),
+# numbers(n)), a value the library also takes (duration_arg, lean_arg, seed_arg, workers_arg,
+# ...), ruled(rule) for a rule a library module defines, or library_rule("module", "NAME")
+# for one whose module the command line should import only when the flag is given.
 
 
 class _Refused(InputError):

@@ -22,14 +22,16 @@ def register(sub) -> None:
     p.add_argument("--controllers", default=",".join(COMPARE_CONTROLLERS), metavar="A,B,...",
                    help=f"controllers to compare: registered names or module:factory for your own: "
                         f"{FACTORY_HELP} (default {','.join(COMPARE_CONTROLLERS)})")
-    p.add_argument("--reference-lean", type=library_rule("atlas_balance.analysis.compare", "REFERENCE_LEAN"), default=0.02, metavar="RAD",
+    p.add_argument("--reference-lean", type=library_rule("atlas_balance.analysis.compare", "REFERENCE_LEAN"),
+                   default=0.02, metavar="RAD",
                    help="lean at rest for the settle time (default 0.02 rad)")
     p.add_argument("--duration", type=duration_arg, default=8.0, metavar="S", help="length of each run [s] (default 8)")
     p.add_argument("--grid", type=whole_number(3, 401), default=41, metavar="N",
                    help="points per axis of the standard slice q1 in [-0.1, 0.1], q1_dot in [-0.5, 0.5] (default 41)")
     p.add_argument("--physical-area", choices=("rays", "capture"), default="rays",
                    help="physical area on the slice: optimised boundary rays (default) or the linear capture band")
-    p.add_argument("--rays", type=whole_number(3, 360), default=16, metavar="N", help="number of boundary rays (default 16)")
+    p.add_argument("--rays", type=whole_number(3, 360), default=16, metavar="N",
+                   help="number of boundary rays (default 16)")
     p.add_argument("--refine-rays", type=whole_number(0, 360), default=8, metavar="N",
                    help="extra adaptive boundary rays where the region is thin (default 8)")
     import os

@@ -84,7 +84,8 @@ def limit_settings(args):
         raise UsageError(f"--fine-time {ft!r} must be a whole number of intervals {T / n:g} s")
     k = fi / h
     if fi > h and abs(k - round(k)) > 1e-6:
-        raise UsageError(f"--fine-interval {fi!r} must be a whole number of steps {h:g} s (or shorter than one step)")
+        raise UsageError(f"--fine-interval {fi!r} must be a whole number of steps {h:g} s "
+                         "(or shorter than one step)")
     if ft > 0 and abs(ft / fi - round(ft / fi)) > 1e-6:
         raise UsageError(f"--fine-interval {fi!r} must divide --fine-time {ft!r}")
     try:

@@ -95,7 +95,8 @@ def _sim_args(s) -> None:
     g = s.add_mutually_exclusive_group()
     g.add_argument("--lean", type=lean_3d_arg, default=None, metavar="RAD",
                    help="initial lean [rad] (+ = left; default 0.02 on the acrobot, 0.01 on the Atlas)")
-    g.add_argument("--push", type=push_arg, default=None, metavar="N*S", help="lateral impulse on the torso [N s] (3D only)")
+    g.add_argument("--push", type=push_arg, default=None, metavar="N*S",
+                   help="lateral impulse on the torso [N s] (3D only)")
     s.add_argument("--duration", type=duration_3d_arg, default=4.0, metavar="S", help="simulated time [s] (default 4)")
     s.add_argument("--lockstep", action="store_true",
                    help="wait for the command answering each state (deterministic, sim time)")
@@ -307,7 +308,8 @@ def run_demo_cmd(args) -> int:
             ctrl_cmd += ["--timeout", "1.0"]  # sim time stops while the simulator waits: no hold meanwhile
         for k, v in gains.items():
             ctrl_cmd += [f"{gain_flag(k)}={','.join(map(str, v)) if isinstance(v, tuple) else v}"]
-        sim_cmd = py + ["sim", "--json", "--duration", repr(args.duration), "--resend", repr(args.resend), "--io", args.io]
+        sim_cmd = py + ["sim", "--json", "--duration", repr(args.duration), "--resend", repr(args.resend),
+                        "--io", args.io]
         sim_cmd += ["--urdf", args.urdf, "--stance", args.stance, "--posture", args.posture, "--lift", str(args.lift)] \
             if args.urdf else ["--params", params_file]
         for flag in ("lean", "push", "out"):
