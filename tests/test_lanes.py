@@ -69,9 +69,7 @@ def test_lanes_bit_identical_to_run_one(seed_params, name, delay):
     assert len(np.unique(steps)) > 2, "runs should end at different ticks for the refill to be exercised"
 
 
-def test_run_batch_paths(seed_params):
-    """run_batch (threads, blocks of lanes) and run_batch_serial give run_one's answers on the
-    lane path (also with delay) and on the fallback (noise, Coulomb friction)."""
+def _check_batch_kernel(kernel, seed_params):
     ctrl = make_controller("sliding-pd", seed_params)
     x0 = _states(300)
     for opts in (SimulationOptions(), SimulationOptions(coulomb=0.5, viscous=0.3),
@@ -80,10 +78,22 @@ def test_run_batch_paths(seed_params):
         uses_lanes = SK.lanes_apply(sensor, plant)
         assert uses_lanes == (opts.coulomb == 0 and opts.angle_noise == 0)
         ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, 300, seed=4)
-        for kernel in (SK.run_batch, SK.run_batch_serial):
-            final, res = np.empty_like(x0), np.zeros((300, SK.N_RES))
-            kernel(*_kernel(ctrl), plant, so, sensor, x0, 300, 4, final, res)
-            assert _same(final, ref_final) and _same(res, ref_res), (kernel.__name__, opts)
+        final, res = np.empty_like(x0), np.zeros((300, SK.N_RES))
+        kernel(*_kernel(ctrl), plant, so, sensor, x0, 300, 4, final, res)
+        assert _same(final, ref_final) and _same(res, ref_res), (kernel.__name__, opts)
+
+
+def test_run_batch_serial_paths(seed_params):
+    """run_batch_serial (blocks of lanes: what every batch runs) gives run_one's answers on the
+    lane path (also with delay) and on the fallback (noise, Coulomb friction)."""
+    _check_batch_kernel(SK.run_batch_serial, seed_params)
+
+
+@pytest.mark.slow  # compiles numba's parallel run_batch, which no batch path calls: ~15 s cold
+def test_run_batch_threaded_paths(seed_params):
+    """run_batch (numba threads over the blocks) gives the same answers, and is cacheable."""
+    _check_batch_kernel(SK.run_batch, seed_params)
+    _check_cacheable("run_batch")
 
 
 def test_rk4_on_scalars_equals_general_step(seed_params):
@@ -127,17 +137,22 @@ c = make_controller("sliding-pd", p)
 o = SimulationOptions()
 x0 = np.zeros((40, 4)); x0[:, 0] = np.linspace(-0.02, 0.02, 40)
 law, cm, gains = c.kernel
-for kernel in (SK.run_batch, SK.run_batch_serial):
+for kernel in (getattr(SK, name) for name in KERNELS):
     final, res = np.empty_like(x0), np.zeros((40, SK.N_RES))
     kernel(*law.functions, cm, gains, o.plant(p), o.option_vector(), o.sensor_vector(), x0, 20, 0, final, res)
 """
 
 
-def test_batch_kernels_are_cacheable():
-    """numba must be able to cache the batch kernels (a kernel that reads a dynamic global, such
-    as numba.get_num_threads(), silently recompiles in every process and worker)."""
+def _check_cacheable(*kernels):
     import subprocess
     import sys
 
-    p = subprocess.run([sys.executable, "-c", _CACHE_CHILD], capture_output=True, text=True, timeout=600)
+    child = f"KERNELS = {kernels!r}\n" + _CACHE_CHILD
+    p = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
+
+
+def test_batch_kernels_are_cacheable():
+    """numba must be able to cache the batch kernel (a kernel that reads a dynamic global, such
+    as numba.get_num_threads(), silently recompiles in every process and worker)."""
+    _check_cacheable("run_batch_serial")

@@ -72,6 +72,7 @@ def test_compiled_library_solves_as_the_virtual_machine(compiled, seed_params, m
     assert c2.scale != pytest.approx(c.scale, rel=1e-3)  # the model is really a parameter
 
 
+@pytest.mark.slow  # two C compilations (~8 s cold): the cache, not the NLP's answers
 @needs_cc
 def test_library_is_compiled_once_per_grid_and_reused(compiled, seed_params):
     """A second process (here: an emptied in-process cache) loads the library from the cache

@@ -274,7 +274,9 @@ def test_bad_parameters_exit_2_with_one_line(argv, word):
     assert len(lines) == 1 and word in lines[0] and "Traceback" not in r.stderr
 
 
-@pytest.mark.parametrize("node", ["controller --params seed-example", "sim --params seed-example", "demo"])
+@pytest.mark.parametrize("node", [  # a process each (~3 s): the controller's in the fast suite
+    "controller --params seed-example", pytest.param("sim --params seed-example", marks=pytest.mark.slow),
+    pytest.param("demo", marks=pytest.mark.slow)])
 def test_without_the_wheels_the_command_says_how_to_install(node):
     """A process in which rclpy cannot be imported (as without the wheels): exit 2, the install
     line, no traceback, for every node (each is checked up to its first rclpy import)."""

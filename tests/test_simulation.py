@@ -222,7 +222,7 @@ def test_batch_kernel_matches_single_runs(seed_params):
     final = np.zeros((4, 4))
     res = np.zeros((4, SK.N_RES))
     law, cm, gains = c.kernel
-    SK.run_batch(*law.functions, cm, gains, o.plant(seed_params), o.option_vector(),
+    SK.run_batch_serial(*law.functions, cm, gains, o.plant(seed_params), o.option_vector(),
                  o.sensor_vector(), x0.copy(), n_steps, 0, final, res)
     for i in range(4):
         r = simulate(seed_params, c, x0[i], n_steps * o.control_dt, o)

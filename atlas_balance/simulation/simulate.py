@@ -32,7 +32,6 @@ class SimulationLimitError(SimulationError, WaistLimitError):
 
 
 MAX_SUBSTEPS = 10_000  # integrator steps per control period
-MAX_SEED = rules.MAX_SEED
 
 
 def control_steps(duration: float, options, recorded: bool, record_every: int = 1) -> int:
