@@ -197,4 +197,4 @@ def test_bad_parameters_of_a_real_process_exit_2_with_one_line():
     r = subprocess.run(PY + ["controller", "--params", "seed-example", "--rate", "0"], env=ros_env(),
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
-    assert r.stderr.strip().splitlines() == ["atlas-balance: error: --rate '0' must be > 0"]
+    assert r.stderr.strip().splitlines() == ["atlas-balance: error: argument --rate: '0' must be a finite number > 0"]
