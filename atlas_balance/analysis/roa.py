@@ -1,14 +1,9 @@
-"""Region of attraction (ROA): which initial states a controller brings back upright.
-
-A 2-D slice of the 4-D state (q1, q2, q1d, q2d) [rad, rad/s] is swept on a grid, the other
-two coordinates held fixed, or states are drawn at random (seeded) in a box.  Every state is
-one run of :func:`atlas_balance.simulate_batch` (the same loop as ``simulate``); *success*
-means the run ends ``balanced``, which also means no limit was broken (reaching the waist
-position or rate limit ends a run as ``joint_limit``, |q1| reaching the fall bound as ``fell``).
-
-``area`` = success fraction x slice (or box) area, in the product of the swept axes' units
-(e.g. rad * rad/s for q1 x q1d): a grid cell-count estimate, not an integral of a boundary.
-"""
+"""Region of attraction (ROA): which initial states a controller brings back upright
+(docs/roa.md). A 2-D slice of (q1, q2, q1d, q2d) [rad, rad/s] is swept on a grid, the other two
+fixed, or states are drawn (seeded) in a box; each state is one run of
+:func:`atlas_balance.simulate_batch`. Success is ending ``balanced``, so no limit was broken
+(a waist limit ends a run as ``joint_limit``, the fall bound as ``fell``). ``area`` = success
+fraction x slice (or box) area in the swept axes' units: a cell count, not a boundary integral."""
 
 from __future__ import annotations
 
@@ -18,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
+from .. import rules
 from ..sizes import BYTES_PER_GRID_POINT, MAX_GRID_POINTS, check_size, count
 from ..simulation.batch import BatchResult, simulate_batch
 from ..simulation.status import STATUS_NAMES
@@ -135,8 +131,9 @@ def _base_state(fixed: dict, swept: list[str]) -> np.ndarray:
 
 
 def _check_lean(x: np.ndarray) -> None:
-    if x.size and np.max(np.abs(x[:, 0])) >= math.pi / 2:
-        raise RoaError("q1 values must satisfy |q1| < pi/2 (the robot would be lying down)")
+    lying = ~rules.LEAN.holds(x[:, 0])
+    if lying.any():
+        rules.LEAN(float(x[np.flatnonzero(lying)[0], 0]), "q1", RoaError)
 
 
 @dataclass
@@ -239,8 +236,8 @@ def grid_states(axes, fixed) -> np.ndarray:
 
 def sample_states(box, fixed, n: int, seed: int) -> np.ndarray:
     """n states uniform in the box (numpy default_rng(seed), axes drawn in box order)."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise RoaError(f"--samples {n!r} must be a whole number >= 1")
+    rules.whole_in(1)(n, "samples", RoaError)
+    rules.SEED(seed, "seed", RoaError)
     _check_points(n, "--samples")
     base = _base_state(fixed, [b[0] for b in box])
     rng = np.random.default_rng(seed)

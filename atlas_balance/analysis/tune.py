@@ -1,28 +1,10 @@
-"""Gain tuning for the largest recoverable region under limits (docs/tuning.md).
+"""Gain tuning for the largest recoverable region under limits (docs/tuning.md: the objective,
+the default test box and the search methods, with measured results).
 
-Objective: the *success fraction* on a fixed grid of test states on the (q1, q1_dot) slice with
-q2 = q2_dot = 0 — n_q1 x n_q1d points (default 21 x 7) on [-q1_span, q1_span] x
-[-q1d_span, q1d_span]. A run
-succeeds when it ends ``balanced`` under the given torque, waist-angle and waist-rate limits.
-Ties are broken by the mean settle time of the successful runs (shorter is better); the scalar
-minimised by the optimisers is ``-(fraction - 1e-3 * mean_settle / duration)``.
-
-Default box: with a finite waist limit q2_limit, q1_span = 1.2 x the linear capture bound
-|b4| q2_limit / Kg1 (analysis.capture) and q1d_span = omega q1_span, so the linear capture band
-|q1 + q1_dot/omega| < bound crosses the whole grid diagonally; without a waist limit
-q1_span = 0.2 rad.
-
-Search (seeded, so the same seed gives the same candidates and scores):
-
-* ``random``: candidate 0 is the controller's default gains; the rest uniform in the
-  (log-scaled) box.
-* ``random-local`` (default): half the budget as ``random``, the other half Gaussian steps
-  around the incumbent in the unit cube, with a step shrinking from 0.15 to 0.02.
-* ``de``: scipy ``differential_evolution`` (seeded, no polish, default gains in the initial
-  population), stopped after ``budget`` evaluations.
-
-Every evaluated candidate is kept in the report with its score.
-"""
+A candidate's score is its success fraction (runs that end ``balanced`` under the limits) on a
+fixed grid of test states on the (q1, q1_dot) slice, ties broken by the mean settle time. The
+searches are seeded (the same seed gives the same candidates and scores) and every evaluated
+candidate is kept in the report."""
 
 from __future__ import annotations
 
@@ -38,6 +20,7 @@ from ..controllers.sliding_mode import generated_gains
 from ..errors import InputError
 from ..model.params import AcrobotParams
 from ..simulation.simulate import SimulationOptions
+from .. import rules
 from ..sizes import BYTES_PER_TUNE_STATE, MAX_TUNE_EVALUATIONS, MAX_TUNE_STATES, check_size, count
 from .capture import capture_constants, capture_lean_bound
 from .robustness import run_states
@@ -113,10 +96,8 @@ def _grid_shape(n) -> tuple[int, int]:
 def grid_states(q1_span: float, q1d_span: float, n) -> np.ndarray:
     """Grid of n_q1 x n_q1d states on [-q1_span, q1_span] x [-q1d_span, q1d_span] with
     q2 = q2_dot = 0; ``n`` is one size for both axes or a pair (n_q1, n_q1d)."""
-    if not (math.isfinite(q1_span) and 0 < q1_span < math.pi / 2):
-        raise TuneError(f"q1 span {q1_span!r} must be in (0, pi/2) rad")
-    if not (math.isfinite(q1d_span) and q1d_span >= 0):
-        raise TuneError(f"q1_dot span {q1d_span!r} must be a finite number >= 0")
+    rules.LEAN_SPAN(q1_span, "q1_span", TuneError)
+    rules.NON_NEGATIVE(q1d_span, "q1d_span", TuneError)
     n1, n2 = _grid_shape(n)
     q1 = np.linspace(-q1_span, q1_span, n1) if n1 > 1 else np.array([q1_span])
     w = np.linspace(-q1d_span, q1d_span, n2) if n2 > 1 else np.array([0.0])
@@ -128,7 +109,9 @@ def grid_states(q1_span: float, q1d_span: float, n) -> np.ndarray:
 
 
 def default_box(params: AcrobotParams, q2_limit: float) -> tuple[float, float]:
-    """(q1_span, q1d_span) of the default test grid (see the module docstring)."""
+    """(q1_span, q1d_span) of the default test grid: with a finite waist limit 1.2 x the linear
+    capture bound |b4| q2_limit / Kg1 (at most 1.2 rad), else 0.2 rad; q1d_span = omega q1_span, so
+    the capture band |q1 + q1_dot/omega| < bound crosses the grid diagonally."""
     k = capture_constants(params)
     if math.isfinite(q2_limit):
         span = min(1.2 * capture_lean_bound(params, q2_limit), 1.2)
@@ -345,10 +328,8 @@ def tune(
     tune_space(controller_name)  # a tunable controller, or an error naming the tunable ones
     if method not in METHODS:
         raise TuneError(f"search method {method!r} is unknown (choose from {', '.join(METHODS)})")
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 1:
-        raise TuneError(f"budget {budget!r} must be a whole number >= 1")
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise TuneError(f"seed {seed!r} must be a whole number >= 0")
+    rules.whole_in(1)(budget, "budget", TuneError)
+    rules.SEED(seed, "seed", TuneError)
     options = options or SimulationOptions()
     spec = get(controller_name)
     space = tuple(space or default_space(controller_name))

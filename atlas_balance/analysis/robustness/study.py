@@ -1,12 +1,7 @@
-"""The robustness study (docs/robustness.md): the test states under each perturbation family on
-its own (:mod:`.families`), swept over levels, and under all of them together at random (Monte
-Carlo); every condition reports the success rate (status ``balanced``), the upright rate and
-the median settle time of the successful runs.
-
-With every factor at its zero level the runs are exactly the nominal runs (same options, same
-controller, a parameter copy scaled by 1.0), so the zero level reproduces plain
-:func:`atlas_balance.simulate` bit for bit.
-"""
+"""The robustness study (docs/robustness.md): the test states under each family of
+:mod:`.families` on its own and under all of them at random. With every factor at its zero
+level the runs are the nominal runs (same options and controller, the parameters scaled by
+1.0): the zero level reproduces plain :func:`atlas_balance.simulate` bit for bit."""
 
 from __future__ import annotations
 
@@ -20,6 +15,7 @@ from ...controllers.base import describe_controller
 from ...model.params import AcrobotParams
 from ...simulation.batch import BatchResult, simulate_batch
 from ...simulation.simulate import SimulationOptions
+from ... import rules
 from ...sizes import BYTES_PER_ROBUSTNESS_RUN, MAX_ROBUSTNESS_RUNS, check_size, count
 from .._controller import resolve_controller
 from .families import (
@@ -250,15 +246,12 @@ def make_test_states(lean: float = 0.03, n_sample: int = 8, seed: int = 0,
                      rate_span: float | None = None) -> np.ndarray:
     """Leans at rest (+lean, -lean) and ``n_sample`` seeded states with q1 in [-lean, lean],
     q1_dot in [-rate_span, rate_span] (default: lean [rad/s]), q2 = q2_dot = 0."""
-    if not (math.isfinite(lean) and 0 < lean < math.pi / 2):
-        raise RobustnessError(f"test lean {lean!r} must be in (0, pi/2) rad")
-    if n_sample < 0:
-        raise RobustnessError(f"number of sampled test states {n_sample!r} must be >= 0")
+    rules.LEAN_SPAN(lean, "test lean", RobustnessError)
+    rules.whole_in(0)(n_sample, "number of sampled test states", RobustnessError)
+    rules.SEED(seed, "seed", RobustnessError)
     check_size(n_sample + 2, MAX_ROBUSTNESS_RUNS, f"a set of {count(n_sample + 2)} test states", BYTES_PER_ROBUSTNESS_RUN,
                RobustnessError)
-    rate_span = lean if rate_span is None else float(rate_span)
-    if not (math.isfinite(rate_span) and rate_span >= 0):
-        raise RobustnessError(f"test rate span {rate_span!r} must be a finite number >= 0")
+    rate_span = lean if rate_span is None else rules.NON_NEGATIVE(rate_span, "test rate span", RobustnessError)
     rows = [[lean, 0.0, 0.0, 0.0], [-lean, 0.0, 0.0, 0.0]]
     rng = np.random.default_rng(seed)
     for _ in range(n_sample):
@@ -317,28 +310,22 @@ def robustness_study(
 ) -> RobustnessReport:
     """Sweep each factor on its own, then Monte Carlo over all together.
 
-    ``controller``: a registered name (built for ``params`` with its default gains, ``gains``
-    overriding them) or any controller object (docs/extending.md). ``factors`` (default: every
-    one that applies, :func:`factor_names`) are family names (:mod:`.families`); asking for
-    ``servo_bandwidth`` with a controller it cannot rebuild raises RobustnessError saying why.
-    ``levels`` overrides sweep levels per factor name or family (``"param"`` for all seven;
-    ``torque_limit`` levels are fractions of the nominal peak torque). Monte Carlo draws every
-    chosen factor independently within [zero level, extreme level] on each side, shrunk toward
-    the zero level by ``mc_scale`` (0 = nominal, 1 = full sweep range): parameters and
-    friction/noise/delay uniformly, the servo ratio log-uniformly, the torque limit as
-    tau = peak / r with r uniform in [0, mc_scale * peak / min level].
-    ``progress(done, total, text)`` is called after each condition.
-    """
+    ``controller``: a registered name (default gains for ``params``, ``gains`` overriding them) or
+    any controller object. ``factors`` (default :func:`factor_names`) are family names; ``levels``
+    overrides sweep levels by factor or family (``"param"``: all seven; ``torque_limit``: fractions
+    of the nominal peak torque). Monte Carlo draws each chosen factor within [zero level, extreme
+    level] shrunk by ``mc_scale`` (0: nominal, 1: the sweep's range): uniformly, the servo ratio
+    log-uniformly, the torque limit as peak / r, r uniform in [0, mc_scale peak / min level].
+    ``progress(done, total, text)`` after each condition."""
     options = options or SimulationOptions()
+    rules.SEED(seed, "seed", RobustnessError)
     if states is None:
         states = make_test_states(seed=seed)
     states = np.atleast_2d(np.asarray(states, dtype=float))
     if states.shape[1] != 4 or states.shape[0] < 1:
         raise RobustnessError(f"test states must be an (N, 4) array, got shape {states.shape}")
-    if not (isinstance(mc_samples, int) and mc_samples >= 0):
-        raise RobustnessError(f"Monte Carlo sample count {mc_samples!r} must be a whole number >= 0")
-    if not (math.isfinite(mc_scale) and 0 <= mc_scale <= 1):
-        raise RobustnessError(f"Monte Carlo scale {mc_scale!r} must be in [0, 1]")
+    rules.whole_in(0)(mc_samples, "Monte Carlo sample count", RobustnessError)
+    rules.FRACTION(mc_scale, "Monte Carlo scale", RobustnessError)
     label, ctrl, spec = resolve_controller(params, controller, gains)
     if factors is None:
         chosen = [f for f in FAMILIES if f.unavailable(spec) is None]
