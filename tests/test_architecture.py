@@ -1,6 +1,6 @@
 """The import rules of docs/architecture.md, read from the source (function-local imports too):
 matplotlib only in plotting/, the CLI imported by nothing outside cli/, identification/ free of
-atlas/."""
+atlas/, atlas/ free of ros/."""
 
 from __future__ import annotations
 
@@ -59,6 +59,13 @@ def test_nothing_outside_cli_imports_the_cli(path):
 @pytest.mark.parametrize("path", sorted((PACKAGE / "identification").glob("*.py")), ids=lambda p: p.name)
 def test_identification_does_not_import_atlas(path):
     assert not [n for n in _imports(path) if n.startswith("atlas_balance.atlas")]
+
+
+@pytest.mark.parametrize("path", sorted((PACKAGE / "atlas").glob("*.py")), ids=lambda p: p.name)
+def test_atlas_does_not_import_ros(path):
+    """ros/ drives the 3D loop (ros.plants.AtlasPlant), never the reverse: the joint mapping
+    both use lives below both (identification.mapping)."""
+    assert not [n for n in _imports(path) if n == "atlas_balance.ros" or n.startswith("atlas_balance.ros.")]
 
 
 ROS_NODE_MODULES = {"ros/controller_node.py", "ros/sim_node.py", "ros/fastio.py"}

@@ -12,9 +12,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from atlas_balance.identification import mapping as M
 from atlas_balance.model.params import ParameterError, RobotTerms, load_robot_terms
 from atlas_balance.ros import logic as L
-from atlas_balance.ros import mapping as M
 
 from cli_helpers import run_main
 
@@ -79,6 +79,18 @@ def test_joint_angles_and_acrobot_state_are_inverse(q1, q2, q1d, q2d):
     theta, thd = M.lean_from_ankle(TERMS, akx, akxd)
     x = M.acrobot_state(TERMS, bkx, bkxd, theta, thd)
     assert x == pytest.approx((q1, q2, q1d, q2d), abs=1e-12)
+
+
+def test_ros_mapping_is_the_identification_mapping():
+    """The ROS side imports the one mapping (the names its users import from ros.mapping are the
+    same objects), and the waist joint is the identification's."""
+    from atlas_balance.identification.reduce import WAIST_JOINT
+    from atlas_balance.ros import mapping as RM
+
+    assert set(M.__all__) <= set(RM.__all__)
+    for name in M.__all__:
+        assert getattr(RM, name) is getattr(M, name), name
+    assert M.WAIST_JOINT is WAIST_JOINT
 
 
 def test_signs_of_the_joint_mapping():

@@ -220,7 +220,7 @@ class AtlasBalance:
         ``lean_source`` is how the controller measures q1 (the status always uses the talus):
         ``talus`` (the talus's absolute roll, default), ``imu`` (the pelvis orientation and
         body rate, as the ROS node reads /imu/data) or ``ankle`` (the stance ankle angle with
-        the foot assumed flat): atlas_balance.ros.mapping. ``lean_bias`` [rad] is added to that
+        the foot assumed flat): identification.mapping. ``lean_bias`` [rad] is added to that
         measured lean and white noise of std ``lean_noise`` [rad] and ``lean_rate_noise`` [rad/s]
         (one draw per control tick, numpy generator seeded with ``seed``) to the lean and its
         rate: the sensor errors of an IMU-derived lean (atlas_balance.atlas.robustness)."""
@@ -394,8 +394,8 @@ def plant_fault(d, xpos, root, root_z0, foot_roll, k, swing_list) -> tuple[int, 
 
 def measured_lean(ab: "AtlasBalance", d, lean_source: str) -> tuple[float, float]:
     """(q1, q1_dot) as the ROS controller node measures them from what the simulator publishes
-    (atlas_balance.ros.mapping): the pelvis IMU, or the stance ankle angle with the foot flat."""
-    from ..ros.mapping import lean_from_ankle, lean_from_imu
+    (identification.mapping): the pelvis IMU, or the stance ankle angle with the foot flat."""
+    from ..identification.mapping import lean_from_ankle, lean_from_imu
 
     ids = ab.am.ids
     if lean_source == "imu":
@@ -598,7 +598,7 @@ def lean_sources(ab: AtlasBalance, controller="sliding-pd", lean: float = 0.01, 
     st = AtlasStepper(ab, lean=lean)
     n = int(round(duration / ab.control_dt))
     rows = []
-    from ..ros.mapping import waist_command
+    from ..identification.mapping import waist_command
 
     ctrl.reset(0.0, st.state()[:2], st.state()[2:], ab.control_dt)
     cmdv, last = np.zeros(N_CMD), np.zeros(N_CMD)

@@ -355,7 +355,7 @@ class Identification:
     #: by the 3D loop and by the ROS controller node
     waist_gravity_ff: float = 0.0
     #: the IMU link (the URDF root, the pelvis) and its world orientation (w, x, y, z) at the
-    #: posture with the stance foot flat: the zero of the IMU lean (atlas_balance.ros.mapping)
+    #: posture with the stance foot flat: the zero of the IMU lean (identification.mapping)
     imu_link: str = ""
     imu_reference: tuple = (1.0, 0.0, 0.0, 0.0)
 

@@ -1,8 +1,9 @@
 """The balance controller as a ROS 2 node, and the simulators as ROS 2 nodes (docs/ros2.md).
 
 rclpy is imported only inside this subpackage's node modules (``controller_node``,
-``sim_node``), never at import time of this module: :mod:`.mapping` and :mod:`.logic` (the
-joint mapping, validation, pairing, watchdog: everything the nodes decide) are plain Python.
+``sim_node``), never at import time of this module: :mod:`.logic` (validation, pairing,
+watchdog: everything the nodes decide) and the joint mapping it uses
+(:mod:`atlas_balance.identification.mapping`) are plain Python.
 
 The ROS 2 Python wheels (the ``ros`` extra) keep their shared libraries in
 ``site-packages/ros_*.libs`` and ``<prefix>/lib``, which the dynamic loader must be told about

@@ -1,4 +1,4 @@
-"""The controller node (rclpy): a thin shell over atlas_balance.ros.logic and .mapping.
+"""The controller node (rclpy): a thin shell over atlas_balance.ros.logic and identification.mapping.
 
 Lifecycle node ``atlas_balance_controller``: subscriptions to /joint_states and /imu/data
 (best-effort, keep-last 1), a lifecycle publisher of /back_bkx_controller/commands (reliable,
@@ -27,12 +27,12 @@ from rosgraph_msgs.msg import Clock as Clock_
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
+from ..identification.mapping import WaistCommand, hold_command, waist_command
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..model.params import AcrobotParams, RobotTerms
 from . import logic as L
 from .logic import ControllerConfig
 from .fastio import SubscriptionWaiter
-from .mapping import WaistCommand, hold_command, waist_command
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)

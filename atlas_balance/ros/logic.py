@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from dataclasses import asdict, dataclass, field
 
+from ..identification.mapping import WAIST_JOINT, acrobot_state, lean_from_ankle, lean_from_imu
 from ..model.params import RobotTerms
-from .mapping import WAIST_JOINT, acrobot_state, lean_from_ankle, lean_from_imu
 
 NS = 1_000_000_000
 #: a quaternion whose norm differs from 1 by more than this is rejected

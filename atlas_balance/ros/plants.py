@@ -4,8 +4,8 @@ takes back_bkx's command and advances one control period.
 
 * :class:`AcrobotPlant`: the package's acrobot (the compiled RK4 ``model.kernels.advance``, the
   waist servo and the one command guard, the one status rule), as ``simulate`` runs it; the
-  joints and IMU it publishes are the inverse of the controller's mapping (mapping.joint_angles,
-  mapping.lean_quaternion), so a lockstep run over ROS reproduces the in-process run.
+  joints and IMU it publishes are the inverse of the controller's mapping (identification.mapping's
+  joint_angles, lean_quaternion), so a lockstep run over ROS reproduces the in-process run.
 * :class:`AtlasPlant`: the 3D MuJoCo Atlas (atlas.sim.AtlasStepper), every joint published.
 """
 
@@ -15,11 +15,11 @@ import math
 
 import numpy as np
 
+from ..identification.mapping import WAIST_JOINT, WaistCommand, acrobot_command, joint_angles, lean_quaternion, quat_matrix
 from ..model.kernels import N_CMD, advance, command_vector, guard_command, servo_torque
 from ..model.params import AcrobotParams, RobotTerms
 from ..simulation import SimulationOptions
 from ..simulation import status as ST
-from .mapping import WAIST_JOINT, WaistCommand, acrobot_command, joint_angles, lean_quaternion, quat_matrix
 
 
 class AcrobotPlant:

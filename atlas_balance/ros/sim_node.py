@@ -26,10 +26,10 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_msgs.msg import Float64MultiArray
 
+from ..identification.mapping import WaistCommand
 from . import logic as L
 from .controller_node import parse_label
 from .fastio import SubscriptionWaiter
-from .mapping import WaistCommand
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
 # the simulator keeps every command it has not read yet (a hold arriving just after an answer
