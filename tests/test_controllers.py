@@ -333,3 +333,22 @@ def test_explicit_gains_far_from_the_robots_defaults_warn(seed_params):
         make_controller("sliding-pd", atlas_like)
         make_controller("sliding-pd", seed_params, sigma_lin=12.0)
         SlidingModePD(seed_params, SlidingModeGains())
+
+
+def test_only_zero_control_does_not_drive_the_waist():
+    """ControllerSpec.drives_waist: True by default (every built-in but "none"); drives_waist()
+    reads it for a name or an object of a registered class, True for any other object."""
+    from atlas_balance.controllers import ControllerSpec, Passive, drives_waist, get, names
+
+    assert ControllerSpec("x", Passive, None, "").drives_waist
+    assert [n for n in names(balance=None) if not get(n).drives_waist] == ["none"]
+    assert all(drives_waist(n) == (n != "none") for n in names(balance=None))
+
+    class Mine:
+        def reset(self, t0, q, qd, dt):
+            pass
+
+        def __call__(self, t, q, qd):
+            return None
+
+    assert drives_waist(Mine())

@@ -13,8 +13,8 @@ from .lqr import LQR, LQRGains, linearize_upright, lqr_gain
 from .lqr import atlas_defaults as _lqr_atlas
 from .open_loop import Oscillation, OscillationGains
 from .registry import (
-    ControllerSpec, GainRange, UnknownControllerError, default_gains, get, make_controller, names, register,
-    spec_of, specs, tune_space, waist_limits,
+    ControllerSpec, GainRange, UnknownControllerError, default_gains, drives_waist, get, make_controller, names,
+    register, spec_of, specs, tune_space, waist_limits,
 )
 from .sliding_mode import SlidingModeGains, SlidingModePD, SlidingModeTorque
 from .sliding_mode import atlas_defaults as _sm_atlas
@@ -28,7 +28,7 @@ _SLIDING_SPACE = (
 )
 
 register(ControllerSpec(
-    "none", Passive, None, "no control: zero waist torque"))
+    "none", Passive, None, "no control: zero waist torque", drives_waist=False))
 register(ControllerSpec(
     "lqr", LQR, LQRGains, "torque LQR on the upright linearisation",
     tune_space=(GainRange("Q_q1", 1e-2, 1e4), GainRange("Q_q2", 1e-2, 1e4), GainRange("Q_q1d", 1e-2, 1e4),
@@ -63,6 +63,7 @@ __all__ = [
     "Command", "JointCommand", "Controller", "KernelController", "ControllerInterfaceError", "GainError", "Passive",
     "LimitAware", "LimitAwareGains", "LQR", "LQRGains", "Oscillation", "OscillationGains", "SlidingModeGains", "SlidingModePD", "SlidingModeTorque",
     "Switching", "SwitchingGains", "make_controller", "linearize_upright", "lqr_gain", "UnknownControllerError",
-    "ControllerSpec", "GainRange", "register", "specs", "names", "get", "default_gains", "spec_of", "tune_space", "waist_limits",
+    "ControllerSpec", "GainRange", "register", "specs", "names", "get", "default_gains", "spec_of", "drives_waist",
+    "tune_space", "waist_limits",
     "check_controller", "compiled_kernel",
 ]

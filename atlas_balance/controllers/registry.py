@@ -6,7 +6,8 @@ its name and class, its gains dataclass (whose fields carry unit and help text; 
 line makes a flag of each), whether it is a balance controller (every balance command offers
 it) or an open-loop experiment, whether it drives the joint PD servo (its kp, kv are the
 servo's; robustness varies the servo bandwidth), whether it reports the sliding variable sigma
-(reaching time), its tuning space, and its default gains for each kind of robot.
+(reaching time), whether it drives the waist at all (zero control does not: the 3D loop gives
+it no gravity feed-forward), its tuning space, and its default gains for each kind of robot.
 
 Default gains: one rule per controller and robot kind (``AcrobotParams.robot``): ``"acrobot"``
 for a rigid two-link model given by its mass properties (the note's example), ``"atlas"`` for a
@@ -76,6 +77,9 @@ class ControllerSpec:
     #: the run's waist limits (tau_max, q2_max, q2d_max) -> the gains they set by default: a
     #: controller that plans with the limits gets the run's own unless its gains are given
     limit_gains: dict = field(default_factory=dict)
+    #: False for zero control: no waist torque at all, so the 3D loop adds no gravity
+    #: feed-forward either (a controller object without a spec drives the waist)
+    drives_waist: bool = True
 
     @property
     def compiled(self) -> bool:
@@ -229,6 +233,13 @@ def spec_of(controller) -> ControllerSpec | None:
     return None
 
 
+def drives_waist(controller) -> bool:
+    """Whether ``controller`` (a registered name or a controller object) drives the waist:
+    its spec's ``drives_waist``; True for an object of no registered class."""
+    spec = get(controller) if isinstance(controller, str) else spec_of(controller)
+    return spec.drives_waist if spec is not None else True
+
+
 def tune_space(name: str) -> tuple[GainRange, ...]:
     spec = get(name)
     if not spec.tunable:
@@ -237,4 +248,4 @@ def tune_space(name: str) -> tuple[GainRange, ...]:
 
 
 __all__ = ["ControllerSpec", "GainRange", "register", "specs", "names", "get", "make_controller",
-           "default_gains", "spec_of", "tune_space", "UnknownControllerError"]
+           "default_gains", "spec_of", "drives_waist", "tune_space", "UnknownControllerError"]
