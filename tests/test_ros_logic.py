@@ -363,3 +363,37 @@ def test_the_three_lean_sources_agree_on_the_rigid_placed_robot(atlas_balance_v5
     assert talus == pytest.approx(lean, abs=1e-9)
     assert measured_lean(ab, d, "imu")[0] == pytest.approx(lean, abs=1e-9)
     assert measured_lean(ab, d, "ankle")[0] == pytest.approx(lean, abs=1e-12)
+
+
+def test_the_3d_simulator_plant_with_the_node_mapping_is_the_in_process_loop(atlas_balance_v5):
+    """The ROS simulator's plant (ros.plants.AtlasPlant: the same AtlasStepper) driven with what
+    the controller node does with its messages (validation, the IMU lean, the guard,
+    waist_command) follows AtlasBalance.run(lean_source="imu") to rounding: the same loop, the
+    same mapping. The plant's record has the run's instants; its last has no torque."""
+    from atlas_balance.model.kernels import N_CMD, guard_command, plant_vector
+    from atlas_balance.ros.plants import AtlasPlant
+
+    ab = atlas_balance_v5
+    ctrl, _ = ab.controller("sliding-pd")
+    plant = AtlasPlant(ab, lean=0.01)
+    pv = plant_vector(ab.params, tau_max=ab.am.waist_effort)
+    cmdv, last = np.zeros(N_CMD), np.zeros(N_CMD)
+    n = 1000
+    for k in range(n + 1):
+        status = plant.observe()
+        names, pos, vel, _, quat, omega = plant.messages()
+        x = L.measured_state(ab.terms, L.joint_sample(ab.terms, k, names, pos, vel), L.imu_sample(k, quat, omega), "imu")
+        if status >= 0 or k == n:
+            break
+        if k == 0:
+            ctrl.reset(0.0, x[:2], x[2:], ab.control_dt)
+        ctrl(plant.t, x[:2], x[2:]).to_vector(cmdv)
+        guard_command(pv, cmdv, last)
+        plant.step(M.waist_command(ab.terms, *cmdv[:5].tolist()))
+    fin = plant.finish()
+    traj = plant.trajectory()
+    r = ab.run("sliding-pd", lean=0.01, duration=1.0, lean_source="imu")
+    assert fin["status"] == r.status and traj.shape == (len(r.t), 5)
+    assert np.array_equal(traj[:, 0], r.t)
+    assert np.max(np.abs(traj[:, 1:3] - r.q)) < 1e-12 and np.max(np.abs(traj[:, 3:5] - r.qd)) < 1e-10
+    assert fin["max_abs_back_torque"] == pytest.approx(np.max(np.abs(r.back_torque[:-1])), rel=1e-9)

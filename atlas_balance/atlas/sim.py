@@ -1,6 +1,7 @@
 """Whole-robot single-support balance in MuJoCo, with the acrobot controllers on back_bkx.
 
-The loop (1 kHz control by default, physics step 1 ms):
+The loop (1 kHz control by default, physics step 1 ms), :class:`AtlasStepper`, the one loop of
+:meth:`AtlasBalance.run` and of the ROS simulator node:
 
 1. place the robot at the posture, stance ankle roll at akx_posture + theta0 + lean, foot flat;
 2. settle 0.3 s with the stance ankle locked by a stiff servo (contact comes to rest);
@@ -19,12 +20,13 @@ link line), the real upper body does (its COM is ~0.09 rad off the link-1 line).
 from __future__ import annotations
 
 import math
+import struct
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..controllers import check_controller, get as get_controller
+from ..controllers import check_controller, drives_waist, get as get_controller
 from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
 from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, identify
@@ -208,14 +210,19 @@ class AtlasBalance:
             rate_tol: float = 0.05, waist_tol: float = 0.05, record_frames: int = 0,
             lean_source: str = "talus", lean_noise: float = 0.0, lean_rate_noise: float = 0.0,
             lean_bias: float = 0.0, seed: int = 0) -> AtlasResult:
-        """One run of ``controller`` (a registered name or any controller object). The status
-        is the package's one rule (simulation.status) with this robot's parameters: fall bound
-        FALL_BOUND on q1, the URDF waist range, the settle band |q1| <= angle_tol,
-        |q2| <= waist_tol (the waist may come to rest a little off its posture, on the
-        equilibrium line g = 0: the 3D robot's small model errors move the rest pose there),
-        rates <= rate_tol for ``settle_hold`` s; and the 3D plant's faults: ``fell`` when the
-        pelvis drops PELVIS_DROP or the lifted foot touches the ground, ``foot_tipped`` when the
-        stance foot rolls FOOT_TIP_BOUND onto its edge.
+        """One run of ``controller`` (a registered name or any controller object): the
+        :class:`AtlasStepper` loop with the controller, its measurement and the command guard in
+        the loop. The status is the package's one rule (simulation.status) with this robot's
+        parameters: fall bound FALL_BOUND on q1, the URDF waist range, the settle band
+        |q1| <= angle_tol, |q2| <= waist_tol (the waist may come to rest a little off its
+        posture, on the equilibrium line g = 0: the 3D robot's small model errors move the rest
+        pose there), rates <= rate_tol for ``settle_hold`` s; and the 3D plant's faults:
+        ``fell`` when the pelvis drops PELVIS_DROP or the lifted foot touches the ground,
+        ``foot_tipped`` when the stance foot rolls FOOT_TIP_BOUND onto its edge.
+
+        The waist command is the controller's, guarded, plus the static gravity feed-forward
+        (``gravity_ff``; none for a controller whose registry spec does not drive the waist),
+        applied unclipped (MuJoCo limits the joint's force to its effort).
 
         ``lean_source`` is how the controller measures q1 (the status always uses the talus):
         ``talus`` (the talus's absolute roll, default), ``imu`` (the pelvis orientation and
@@ -224,98 +231,42 @@ class AtlasBalance:
         measured lean and white noise of std ``lean_noise`` [rad] and ``lean_rate_noise`` [rad/s]
         (one draw per control tick, numpy generator seeded with ``seed``) to the lean and its
         rate: the sensor errors of an IMU-derived lean (atlas_balance.atlas.robustness)."""
-        mujoco = import_mujoco()
+        import_mujoco()
         if lean_source not in LEAN_SOURCES:
             raise AtlasSimError(f"lean_source={lean_source!r} must be one of {', '.join(LEAN_SOURCES)}")
-        for nm, v in (("lean", lean), ("push", push), ("duration", duration), ("settle", settle)):
-            if not math.isfinite(v):
-                raise AtlasSimError(f"{nm}={v!r} is not finite")
+        check_case(lean, push, settle)
+        if not math.isfinite(duration):
+            raise AtlasSimError(f"duration={duration!r} is not finite")
+        if duration <= 0:
+            raise AtlasSimError(f"duration={duration!r} must be > 0")
         for nm, v in (("lean_noise", lean_noise), ("lean_rate_noise", lean_rate_noise)):
             if not (math.isfinite(v) and v >= 0.0):
                 raise AtlasSimError(f"{nm}={v!r} must be a finite standard deviation >= 0")
         if not math.isfinite(lean_bias) or abs(lean_bias) >= FALL_BOUND:
             raise AtlasSimError(f"lean_bias={lean_bias!r} must be finite, |lean_bias| < {FALL_BOUND} rad")
-        if abs(lean) >= FALL_BOUND:
-            raise AtlasSimError(f"lean={lean!r} must satisfy |lean| < {FALL_BOUND} rad")
-        if duration <= 0:
-            raise AtlasSimError(f"duration={duration!r} must be > 0")
-        am, m, ids = self.am, self.am.model, self.am.ids
         ctrl, g = self.controller(controller, **(gains or {}))
         name = controller if isinstance(controller, str) else describe_controller(ctrl)["controller"]
-        d = am.new_data()
-        ankle0 = self.ankle_post + self.theta0 + lean
-        place(am, d, ankle0, self.waist_post)
-        wa, aa = ids["waist_act"], ids["ankle_act"]
-        # settle: ankle locked, waist held
-        kp_h, kv_h = 2.0e4, 1.0e3
-        m.actuator_biasprm[wa, 1:3] = (-kp_h, -kv_h)
-        d.ctrl[wa] = kp_h * self.waist_post - self.waist_gravity
-        m.actuator_gainprm[aa, 0] = 2.0e4
-        m.actuator_biasprm[aa, 1:3] = (-2.0e4, -1.0e3)
-        d.ctrl[aa] = ankle0
-        for _ in range(int(round(settle / m.opt.timestep))):
-            mujoco.mj_step(m, d)
-        # release the ankle: zero torque from now on
-        m.actuator_gainprm[aa, 0] = 0.0
-        m.actuator_biasprm[aa, :] = 0.0
-        d.ctrl[aa] = 0.0
-        d.time = 0.0
+        # zero control (a spec that does not drive the waist) gets no feed-forward either
+        drives = drives_waist(controller if isinstance(controller, str) else ctrl)
+        ff = self.waist_gravity if (gravity_ff and drives) else 0.0
         n = int(round(duration / self.control_dt))
-        rec = np.full((n + 1, 12), np.nan)
-        frames = []
-        frame_every = max(1, (n + 1) // record_frames) if record_frames else 0
-        mujoco.mj_step1(m, d)
-        q = self.measure(d)
-        rule = ST.StatusTracker(self.options_vector(angle_tol, waist_tol, rate_tol, settle_hold), 0.0, q[1])
-        lo, hi = am.waist_range
-        push_force = push / PUSH_DURATION
-        # "none" is zero control: no waist torque at all, not even the feed-forward
-        ff = self.waist_gravity if (gravity_ff and name != "none") else 0.0
-        status, message = -1, ""
-        root_z0 = float(d.xpos[ids["root"], 2])
-        swing = set(ids["swing_geoms"])
+        st = AtlasStepper(self, lean, push, settle, settle_hold, angle_tol, rate_tol, waist_tol,
+                          frame_every=max(1, (n + 1) // record_frames) if record_frames else 0, capacity=n + 1)
+        d = st.data
         # hot loop: local names, plain floats
-        xmat, cvel, qpos, qvel = d.xmat, d.cvel, d.qpos, d.qvel
-        scom, xanchor, xpos = d.subtree_com, d.xanchor, d.xpos
-        act_force, qfrc_passive, ctrl_arr, biasprm = d.actuator_force, d.qfrc_passive, d.ctrl, m.actuator_biasprm
-        talus, foot, root, utorso = ids["talus"], ids["foot"], ids["root"], ids["utorso"]
-        wq, wd, aq, ad, aj = ids["waist_qpos"], ids["waist_dof"], ids["ankle_qpos"], ids["ankle_dof"], ids["ankle_jnt"]
-        Rr = self.R_ref.tolist()
-        th0, wpost, dt = self.theta0, self.waist_post, self.control_dt
-        n_extra = self.n_sub - 1
-        swing_list = list(swing)
-        atan2 = math.atan2
-        observe, after_control = rule.observe, rule.after_control
-        mj_step, mj_step1, mj_step2 = mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2
-        pushing = push_force != 0.0
+        wpost, dt = self.waist_post, self.control_dt
+        observe, step = st.observe, st.step
         sensor_error = lean_noise > 0.0 or lean_rate_noise > 0.0 or lean_bias != 0.0
         rng = np.random.default_rng(seed)
         compiled = compiled_kernel(ctrl) is not None
         step_into = ctrl.step_into if compiled else None
-        plant = plant_vector(self.params, tau_max=am.waist_effort)
+        plant = plant_vector(self.params, tau_max=self.am.waist_effort)
         cmdv, last, held, guard = np.zeros(N_CMD), np.zeros(N_CMD), 0, guard_command
-        warm_status_and_guard(rule.so, plant)  # compile (first run) or load the kernels before the clock starts
+        warm_status_and_guard(st.rule.so, plant)  # compile (first run) or load the kernels before the clock starts
         t0 = time.perf_counter()
         c0 = time.process_time()
-        k = 0
         for k in range(n + 1):
-            t = k * dt
-            r_t = xmat[talus].tolist()
-            # rotation of the talus relative to its reference, about world x (row 2 of R R_ref^T)
-            s21 = r_t[6] * Rr[1][0] + r_t[7] * Rr[1][1] + r_t[8] * Rr[1][2]
-            s22 = r_t[6] * Rr[2][0] + r_t[7] * Rr[2][1] + r_t[8] * Rr[2][2]
-            q1 = -atan2(s21, s22) - th0
-            q1d = -float(cvel[talus, 0])
-            bkx = float(qpos[wq])
-            q2 = wpost - bkx
-            q2d = -float(qvel[wd])
-            r_f = xmat[foot].tolist()
-            foot_roll = atan2(r_f[7], r_f[8])
-            com_y = float(scom[root, 1]) - float(xanchor[aj, 1])
-            if frame_every and k % frame_every == 0:
-                frames.append((t, xpos.copy(), qpos.copy()))
-            # the plant's own faults, then the one status rule
-            fault, why = plant_fault(d, xpos, root, root_z0, foot_roll, k, swing_list)
+            status, q1, q2, q1d, q2d = observe()
             if lean_source != "talus":  # the controller measures the lean as the ROS node does
                 q1m, q1dm = measured_lean(self, d, lean_source)
             else:
@@ -323,61 +274,51 @@ class AtlasBalance:
             if sensor_error:
                 q1m += lean_bias + lean_noise * rng.standard_normal()
                 q1dm += lean_rate_noise * rng.standard_normal()
-            status = observe(t, q1, q2, q1d, q2d, fault)
-            if status >= 0:
-                message = why if status == fault else {
-                    ST.STATUS_FELL: f"|q1| reached {FALL_BOUND} rad",
-                    ST.STATUS_JOINT_LIMIT: "back_bkx reached its position limit",
-                }.get(status, ST.MESSAGES[STATUSES[status]])
             if k == 0:
-                ctrl.reset(0.0, (q1m, q2), (q1dm, q2d), self.control_dt)
+                ctrl.reset(0.0, (q1m, q2), (q1dm, q2d), dt)
             if compiled:  # the same compiled law as ctrl(t, q, qd), without building a Command
-                cmdv[:] = step_into(t, q1m, q2, q1dm, q2d)[:N_CMD]
+                cmdv[:] = step_into(k * dt, q1m, q2, q1dm, q2d)[:N_CMD]
             else:
-                ctrl(t, (q1m, q2), (q1dm, q2d)).to_vector(cmdv)
+                ctrl(k * dt, (q1m, q2), (q1dm, q2d)).to_vector(cmdv)
             held += guard(plant, cmdv, last)  # the one command guard: non-finite held, all bounded
             tau_ff, q2r, q2dr, kp, kv = cmdv[:5].tolist()
-            after_control(k, t, math.nan)  # (the 3D run reports no reaching time)
-            biasprm[wa, 1] = -kp
-            biasprm[wa, 2] = -kv
-            ctrl_arr[wa] = -(tau_ff + ff) + kp * (wpost - q2r) - kv * q2dr
-            if pushing:
-                d.xfrc_applied[utorso, 1] = push_force if t < PUSH_DURATION else 0.0
-            mj_step2(m, d)
-            rec[k] = (t, q1, q2, q1d, q2d, bkx, float(qpos[aq]), float(act_force[wa]),
-                      float(act_force[aa]) + float(qfrc_passive[ad]), com_y, foot_roll, 0.0)
-            if status >= 0 or k == n:
+            end = status >= 0 or k == n
+            # the acrobot servo in back_bkx's sign (identification.mapping), with the feed-forward
+            step(wpost - q2r, -q2dr, -(tau_ff + ff), kp, kv, end)
+            if end:
                 break
-            for _ in range(n_extra):
-                mj_step(m, d)
-                if act_force[aa] != 0.0 or qfrc_passive[ad] != 0.0:
-                    rec[k, 11] = 1.0
-            mj_step1(m, d)
         cpu = time.process_time() - c0
         wall = time.perf_counter() - t0
-        r = rec[: k + 1]
-        t_end = float(r[-1, 0])
-        res = rule.finish()
-        status_name = STATUSES[int(res[ST.R_STATUS])]
-        if status < 0:
-            message = ST.MESSAGES[status_name]
-        # reset the shared model's waist servo
-        m.actuator_biasprm[wa, :] = 0.0
+        fin = st.finish()
+        r = st.record()
+        c = RECORD_INDEX
+        t_end = float(r[-1, c["t"]])
         out = AtlasResult(
-            t=r[:, 0], q=r[:, 1:3], qd=r[:, 3:5], back_bkx=r[:, 5], ankle=r[:, 6], back_torque=r[:, 7],
-            ankle_torque=r[:, 8], com_y=r[:, 9], foot_roll=r[:, 10], status=status_name, message=message,
-            controller=name, gains=g, lean=float(lean), push=float(push),
-            foot_edges=tuple(self.ident.foot_y), waist_limits=(lo, hi), wall_time=wall, sim_time=t_end,
-            settle_time=float(res[ST.R_SETTLE]),
+            t=r[:, c["t"]], q=r[:, c["q1"]:c["q2"] + 1], qd=r[:, c["q1_dot"]:c["q2_dot"] + 1],
+            back_bkx=r[:, c["back_bkx"]], ankle=r[:, c["ankle"]], back_torque=r[:, c["back_torque"]],
+            ankle_torque=r[:, c["ankle_torque"]], com_y=r[:, c["com_y"]], foot_roll=r[:, c["foot_roll"]],
+            status=fin["status"], message=fin["message"], controller=name, gains=g, lean=float(lean),
+            push=float(push), foot_edges=tuple(self.ident.foot_y), waist_limits=tuple(self.am.waist_range),
+            wall_time=wall, sim_time=t_end, settle_time=fin["settle_time"],
         )
         out.extra["held_commands"] = held
-        out.extra["ankle_torque_nonzero_substeps"] = int(np.nansum(r[:, 11]))
+        out.extra["ankle_torque_nonzero_substeps"] = int(np.sum(r[:, c["ankle_torque_in_substeps"]]))
         out.extra["cpu_real_time_factor"] = t_end / cpu if cpu > 0 else math.inf
         out.extra["posture_offset"] = self.theta0
         out.extra["waist_gravity_ff"] = ff
-        if frames:
-            out.extra["frames"] = frames
+        if st.frames:
+            out.extra["frames"] = st.frames
         return out
+
+
+def check_case(lean: float, push: float, settle: float) -> None:
+    """The 3D case a run starts from (AtlasStepper): finite lean, push and settle time, the lean
+    within the fall bound."""
+    for nm, v in (("lean", lean), ("push", push), ("settle", settle)):
+        if not math.isfinite(v):
+            raise AtlasSimError(f"{nm}={v!r} is not finite")
+    if abs(lean) >= FALL_BOUND:
+        raise AtlasSimError(f"lean={lean!r} must satisfy |lean| < {FALL_BOUND} rad")
 
 
 def plant_fault(d, xpos, root, root_z0, foot_roll, k, swing_list) -> tuple[int, str]:
@@ -489,22 +430,43 @@ def robot_terms(ident: Identification):
                       imu_reference=ident.imu_reference)
 
 
+#: the columns of AtlasStepper.record(), one row per control instant t: the true acrobot state
+#: (talus roll), back_bkx, the lateral COM from the stance ankle axis [m] and the stance foot's
+#: roll at t (observe); then what the instant's command gave (step, after mj_step2): the stance
+#: ankle angle after that physics step's integration (one physics step after t), back_bkx's
+#: actuator torque and the stance ankle's torque (actuator + passive) in that step (NaN when no
+#: command was applied), and whether a later physics step of the period saw a nonzero ankle
+#: torque (1.0) or not (0.0)
+RECORD_COLUMNS = ("t", "q1", "q2", "q1_dot", "q2_dot", "back_bkx", "com_y", "foot_roll",
+                  "ankle", "back_torque", "ankle_torque", "ankle_torque_in_substeps")
+RECORD_INDEX = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+#: a record row's two parts, packed straight into the record's buffer by observe() and step():
+#: half the cost of a numpy row assignment, and no Python floats kept alive per row
+_OBSERVED = struct.Struct(f"{RECORD_COLUMNS.index('ankle')}d")
+_APPLIED = struct.Struct(f"{len(RECORD_COLUMNS) - RECORD_COLUMNS.index('ankle')}d")
+
+
 class AtlasStepper:
-    """The 3D loop of :meth:`AtlasBalance.run` one control period at a time, for a simulator
-    driven from outside (the ROS simulator node): the same placement, settling, ankle release,
-    waist servo (joint-space set-points written each period, force-limited by MuJoCo to the URDF
-    effort), push, faults and status rule. Between :meth:`observe` (status of the current
-    state) and :meth:`step` (apply a back_bkx command and advance one period) the caller reads
-    the state (``data``) and decides the command."""
+    """The 3D loop, one control period at a time: the one loop of :meth:`AtlasBalance.run` and
+    of the ROS simulator node (ros.plants.AtlasPlant). It places the robot at the lean, settles
+    the contact ``settle`` s with the stance ankle locked by a stiff servo and the waist held,
+    releases the ankle (servo gains exactly zero: zero ankle torque from then on), and then runs
+    the back_bkx servo (joint-space set-points written each period, force-limited by MuJoCo to
+    the URDF effort; the passive command until the first one), the push, the plant's faults, the
+    status rule and its messages, and records every control instant (:data:`RECORD_COLUMNS`).
+
+    Each period: :meth:`observe` (the status of the current state, and that state), the caller
+    reads ``data`` and decides the command, :meth:`step` (apply it, advance one period), and at
+    the end :meth:`finish`. The command is the joint's, in the URDF's sign; turning an acrobot
+    command into it (the gravity feed-forward, the guard, any clipping) is the caller's.
+    ``frame_every``: keep (t, xpos, qpos) of every such instant in ``frames`` (0: none);
+    ``capacity``: the instants the record holds before it grows (the run's length, if known)."""
 
     def __init__(self, ab: AtlasBalance, lean: float = 0.0, push: float = 0.0, settle: float = 0.3,
-                 settle_hold: float = 0.5, angle_tol: float = 0.01, rate_tol: float = 0.05, waist_tol: float = 0.05):
+                 settle_hold: float = 0.5, angle_tol: float = 0.01, rate_tol: float = 0.05, waist_tol: float = 0.05,
+                 frame_every: int = 0, capacity: int = 4096):
         mujoco = import_mujoco()
-        for nm, v in (("lean", lean), ("push", push)):
-            if not math.isfinite(v):
-                raise AtlasSimError(f"{nm}={v!r} is not finite")
-        if abs(lean) >= FALL_BOUND:
-            raise AtlasSimError(f"lean={lean!r} must satisfy |lean| < {FALL_BOUND} rad")
+        check_case(lean, push, settle)
         self.ab, self.mj = ab, mujoco
         am, m, ids = ab.am, ab.am.model, ab.am.ids
         self.m, self.ids = m, ids
@@ -512,6 +474,7 @@ class AtlasStepper:
         ankle0 = ab.ankle_post + ab.theta0 + lean
         place(am, d, ankle0, ab.waist_post)
         wa, aa = ids["waist_act"], ids["ankle_act"]
+        # settle: ankle locked, waist held against its static gravity torque
         kp_h, kv_h = 2.0e4, 1.0e3
         m.actuator_biasprm[wa, 1:3] = (-kp_h, -kv_h)
         d.ctrl[wa] = kp_h * ab.waist_post - ab.waist_gravity
@@ -520,11 +483,12 @@ class AtlasStepper:
         d.ctrl[aa] = ankle0
         for _ in range(int(round(settle / m.opt.timestep))):
             mujoco.mj_step(m, d)
+        # release the ankle: zero torque from now on
         m.actuator_gainprm[aa, 0] = 0.0
         m.actuator_biasprm[aa, :] = 0.0
         d.ctrl[aa] = 0.0
         d.time = 0.0
-        # the servo holds the posture until the first command: the passive command (no torque)
+        # the waist servo applies the passive command (no torque) until the first command
         m.actuator_biasprm[wa, 1:3] = 0.0
         d.ctrl[wa] = 0.0
         mujoco.mj_step1(m, d)
@@ -533,59 +497,137 @@ class AtlasStepper:
         self.rule = ST.StatusTracker(ab.options_vector(angle_tol, waist_tol, rate_tol, settle_hold), 0.0,
                                      ab.measure(d)[1])
         self.push_force = push / PUSH_DURATION
+        self.dt = ab.control_dt
         self.k = 0
         self.status, self.message = -1, ""
-        self.max_abs = {"q1": 0.0, "q2": 0.0, "back_torque": 0.0}
+        self.refused = 0  # commands with a non-finite entry, applied as the passive command
+        self._rec = np.full((max(1, int(capacity)), len(RECORD_COLUMNS)), math.nan)
+        self._rec_buffer = self._rec.data.cast("B")
+        self._rows = 0  # instants observed
+        self._applied = 0  # instants whose command was applied
+        self.frames: list[tuple] = []  # (t, xpos, qpos) every ``frame_every`` instants
+        # what observe() and step() read each period, unpacked into local names there
+        self._observe_refs = (d, d.xmat, d.cvel, d.qpos, d.qvel, d.subtree_com, d.xanchor, d.xpos,
+                              ids["talus"], ids["foot"], ids["root"], ids["waist_qpos"], ids["waist_dof"],
+                              ids["ankle_jnt"], ab.R_ref.tolist(), ab.theta0, ab.waist_post, self.dt,
+                              int(frame_every), self.root_z0, self.swing, math.atan2, plant_fault,
+                              self.rule.observe, _OBSERVED.pack_into, _OBSERVED.size + _APPLIED.size)
+        self._step_refs = (m, d, wa, aa, ids["ankle_dof"], ids["ankle_qpos"], ids["utorso"], m.actuator_biasprm,
+                           d.ctrl, d.actuator_force, d.qfrc_passive, d.qpos, d.xfrc_applied, self.push_force,
+                           self.dt, mujoco.mj_step, mujoco.mj_step1, mujoco.mj_step2, ab.n_sub - 1,
+                           self.rule.after_control, _APPLIED.pack_into, _OBSERVED.size + _APPLIED.size,
+                           _OBSERVED.size)
 
     @property
     def t(self) -> float:
-        return self.k * self.ab.control_dt
+        return self.k * self.dt
 
     def state(self) -> tuple[float, float, float, float]:
         """The true acrobot state (talus roll), as the status rule sees it."""
         return self.ab.measure(self.data)
 
-    def observe(self) -> int:
-        """The status of the current state (>= 0: the run ends here)."""
-        d, ids = self.data, self.ids
-        q = self.state()
-        r_f = d.xmat[ids["foot"]]
-        foot_roll = math.atan2(float(r_f[7]), float(r_f[8]))
-        fault, why = plant_fault(d, d.xpos, ids["root"], self.root_z0, foot_roll, self.k, self.swing)
-        self.status = self.rule.observe(self.t, *q, fault)
-        self.max_abs["q1"] = max(self.max_abs["q1"], abs(q[0]))
-        self.max_abs["q2"] = max(self.max_abs["q2"], abs(q[1]))
-        if self.status >= 0:
-            self.message = why if self.status == fault else {
+    def observe(self) -> tuple[int, float, float, float, float]:
+        """(status, q1, q2, q1_dot, q2_dot): the status of the current true state (>= 0: the
+        run ends here, ``message`` says why) and that state (talus roll)."""
+        (d, xmat, cvel, qpos, qvel, scom, xanchor, xpos, talus, foot, root, wq, wd, aj, Rr, th0, wpost, dt,
+         frame_every, root_z0, swing, atan2, fault_of, rule_observe, pack_row, row_size) = self._observe_refs
+        k = self.k
+        t = k * dt
+        r_t = xmat[talus].tolist()
+        # rotation of the talus relative to its reference, about world x (row 2 of R R_ref^T)
+        s21 = r_t[6] * Rr[1][0] + r_t[7] * Rr[1][1] + r_t[8] * Rr[1][2]
+        s22 = r_t[6] * Rr[2][0] + r_t[7] * Rr[2][1] + r_t[8] * Rr[2][2]
+        q1 = -atan2(s21, s22) - th0
+        q1d = -float(cvel[talus, 0])
+        bkx = float(qpos[wq])
+        q2 = wpost - bkx
+        q2d = -float(qvel[wd])
+        r_f = xmat[foot].tolist()
+        foot_roll = atan2(r_f[7], r_f[8])
+        com_y = float(scom[root, 1]) - float(xanchor[aj, 1])
+        if frame_every and k % frame_every == 0:
+            self.frames.append((t, xpos.copy(), qpos.copy()))
+        # the plant's own faults, then the one status rule
+        fault, why = fault_of(d, xpos, root, root_z0, foot_roll, k, swing)
+        status = rule_observe(t, q1, q2, q1d, q2d, fault)
+        if status >= 0:
+            self.message = why if status == fault else {
                 ST.STATUS_FELL: f"|q1| reached {FALL_BOUND} rad",
                 ST.STATUS_JOINT_LIMIT: "back_bkx reached its position limit",
-            }.get(self.status, ST.MESSAGES[STATUSES[self.status]])
-        return self.status
+            }.get(status, ST.MESSAGES[STATUSES[status]])
+        self.status = status
+        if k >= len(self._rec):
+            self._grow()
+        pack_row(self._rec_buffer, k * row_size, t, q1, q2, q1d, q2d, bkx, com_y, foot_roll)
+        self._rows = k + 1
+        return status, q1, q2, q1d, q2d
 
-    def step(self, position: float, velocity: float, effort: float, stiffness: float, damping: float) -> None:
+    def step(self, position: float, velocity: float, effort: float, stiffness: float, damping: float,
+             last: bool = False) -> None:
         """Apply back_bkx's command (URDF sign: tau = effort + stiffness (position - q) +
-        damping (velocity - q_dot), force-limited by MuJoCo) and advance one control period."""
-        m, d, wa, mj = self.m, self.data, self.ids["waist_act"], self.mj
-        self.rule.after_control(self.k, self.t, math.nan)
-        m.actuator_biasprm[wa, 1] = -stiffness
-        m.actuator_biasprm[wa, 2] = -damping
-        d.ctrl[wa] = effort + stiffness * position + damping * velocity
-        if self.push_force != 0.0:
-            d.xfrc_applied[self.ids["utorso"], 1] = self.push_force if self.t < PUSH_DURATION else 0.0
-        mj.mj_step2(m, d)
-        self.max_abs["back_torque"] = max(self.max_abs["back_torque"], abs(float(d.actuator_force[wa])))
-        for _ in range(self.ab.n_sub - 1):
-            mj.mj_step(m, d)
-        mj.mj_step1(m, d)
-        self.k += 1
+        damping (velocity - q_dot), force-limited by MuJoCo; a command with a non-finite entry
+        is the passive command, counted in ``refused``) and advance one control period.
+        ``last``: the run ends at this instant; the command is applied only for the torque it
+        gives (recorded), the state stays."""
+        (m, d, wa, aa, ad, aq, utorso, biasprm, ctrl, act_force, qfrc_passive, qpos, xfrc, push_force, dt,
+         mj_step, mj_step1, mj_step2, n_extra, after_control, pack_applied, row_size, observed_size) = self._step_refs
+        k = self.k
+        t = k * dt
+        after_control(k, t, math.nan)  # (the 3D run reports no reaching time)
+        u = effort + stiffness * position + damping * velocity
+        if not (u - u == 0.0 and stiffness - stiffness == 0.0 and damping - damping == 0.0):
+            u = stiffness = damping = 0.0  # nothing non-finite reaches the actuator
+            self.refused += 1
+        biasprm[wa, 1] = -stiffness
+        biasprm[wa, 2] = -damping
+        ctrl[wa] = u
+        if push_force != 0.0:
+            xfrc[utorso, 1] = push_force if t < PUSH_DURATION else 0.0
+        mj_step2(m, d)
+        ankle, back_torque = float(qpos[aq]), float(act_force[wa])
+        ankle_torque = float(act_force[aa]) + float(qfrc_passive[ad])
+        in_substeps = 0.0
+        if not last:
+            for _ in range(n_extra):
+                mj_step(m, d)
+                if act_force[aa] != 0.0 or qfrc_passive[ad] != 0.0:
+                    in_substeps = 1.0
+            mj_step1(m, d)
+            self.k = k + 1
+        pack_applied(self._rec_buffer, k * row_size + observed_size, ankle, back_torque, ankle_torque, in_substeps)
+        self._applied = k + 1
+
+    def _grow(self) -> None:
+        rec = np.full((2 * len(self._rec), len(RECORD_COLUMNS)), math.nan)
+        rec[: len(self._rec)] = self._rec
+        self._rec, self._rec_buffer = rec, rec.data.cast("B")
+
+    def record(self) -> np.ndarray:
+        """(n, len(RECORD_COLUMNS)): every recorded control instant."""
+        return self._rec[: self._rows].copy()
 
     def finish(self) -> dict:
+        """The run's status, message, settle time and extremes. The last observed instant is
+        recorded, with NaN for what its command would have given when none was applied."""
+        if self._rows > self._applied:  # observed, no command applied (the simulator node's last instant)
+            i = RECORD_INDEX
+            self._rec[self._rows - 1, [i["ankle"], i["ankle_torque_in_substeps"]]] = (
+                float(self.data.qpos[self.ids["ankle_qpos"]]), 0.0)
+            self._applied = self._rows
         res = self.rule.finish()
         name = STATUSES[int(res[ST.R_STATUS])]
-        self.m.actuator_biasprm[self.ids["waist_act"], :] = 0.0
+        self.m.actuator_biasprm[self.ids["waist_act"], :] = 0.0  # the shared model's waist servo
+        r = self.record()
         return {"status": name, "message": self.message or ST.MESSAGES[name], "settle_time": float(res[ST.R_SETTLE]),
-                "upright": bool(ST.upright(name)), "settled": bool(ST.settled(name)),
-                "duration": self.t, **{f"max_abs_{k}": v for k, v in self.max_abs.items()}}
+                "upright": bool(ST.upright(name)), "settled": bool(ST.settled(name)), "duration": self.t,
+                **{f"max_abs_{c}": _max_abs(r[:, RECORD_INDEX[c]]) for c in ("q1", "q2", "back_torque")},
+                "refused_commands": self.refused}
+
+
+def _max_abs(column: np.ndarray) -> float:
+    """The largest |value| of a record column, ignoring NaN (0 when there is none)."""
+    a = np.abs(column[~np.isnan(column)])
+    return float(max(0.0, a.max())) if a.size else 0.0
 
 
 def lean_sources(ab: AtlasBalance, controller="sliding-pd", lean: float = 0.01, duration: float = 6.0) -> dict:
@@ -594,30 +636,29 @@ def lean_sources(ab: AtlasBalance, controller="sliding-pd", lean: float = 0.01, 
     every control instant, q1 and its rate from the talus, the pelvis IMU and the ankle angle
     (foot assumed flat) and the stance foot's roll; then one run per source with the
     controller on it (``AtlasBalance.run(lean_source=...)``) gives its status."""
+    from ..identification.mapping import waist_command
+
     ctrl, _ = ab.controller(controller)
     st = AtlasStepper(ab, lean=lean)
     n = int(round(duration / ab.control_dt))
-    rows = []
-    from ..identification.mapping import waist_command
-
-    ctrl.reset(0.0, st.state()[:2], st.state()[2:], ab.control_dt)
+    measured = []
     cmdv, last = np.zeros(N_CMD), np.zeros(N_CMD)
     plant = plant_vector(ab.params, tau_max=ab.am.waist_effort)
     for k in range(n + 1):
-        q = st.state()
-        d = st.data
-        imu = measured_lean(ab, d, "imu")
-        ank = measured_lean(ab, d, "ankle")
-        r_f = d.xmat[ab.am.ids["foot"]]
-        rows.append((q[0], q[2], imu[0], imu[1], ank[0], ank[1], math.atan2(float(r_f[7]), float(r_f[8]))))
-        if st.observe() >= 0 or k == n:
+        status, q1, q2, q1d, q2d = st.observe()
+        if k == 0:
+            ctrl.reset(0.0, (q1, q2), (q1d, q2d), ab.control_dt)
+        measured.append(measured_lean(ab, st.data, "imu") + measured_lean(ab, st.data, "ankle"))
+        if status >= 0 or k == n:
             break
-        ctrl(st.t, q[:2], q[2:]).to_vector(cmdv)
+        ctrl(st.t, (q1, q2), (q1d, q2d)).to_vector(cmdv)
         guard_command(plant, cmdv, last)
         tau_ff, q2r, q2dr, kp, kv = cmdv[:5].tolist()
         st.step(*waist_command(ab.terms, tau_ff, q2r, q2dr, kp, kv).to_list())
     base = st.finish()
-    r = np.array(rows)
+    rec, c = st.record(), RECORD_INDEX
+    # columns: talus q1, its rate, imu q1, rate, ankle q1, rate, the stance foot's roll
+    r = np.column_stack([rec[:, c["q1"]], rec[:, c["q1_dot"]], np.array(measured), rec[:, c["foot_roll"]]])
     out = {"controller": describe_controller(ctrl)["controller"], "lean": lean, "duration": duration,
            "talus_run_status": base["status"],
            "imu_minus_talus_max": float(np.max(np.abs(r[:, 2] - r[:, 0]))),

@@ -99,14 +99,13 @@ class AtlasPlant:
         self.act_of = ab.am.ids["act_of"]
         self.root = ab.am.ids["root"]
         self.dt = ab.control_dt
-        self.rows = []
 
     @property
     def t(self) -> float:
         return self.st.t
 
     def observe(self) -> int:
-        return self.st.observe()
+        return self.st.observe()[0]
 
     def messages(self):
         d = self.st.data
@@ -119,19 +118,20 @@ class AtlasPlant:
         return names, pos, vel, eff, quat, omega
 
     def step(self, cmd: WaistCommand | None) -> None:
-        self.rows.append((self.t, *self.st.state()))
+        """Advance one control period under ``cmd`` (None: the passive command; the stepper
+        applies a command with a non-finite entry as the passive one)."""
         c = cmd if cmd is not None else WaistCommand(0.0, 0.0, 0.0, 0.0, 0.0)
-        vals = c.to_list()
-        if not all(math.isfinite(v) for v in vals):  # never reaches the actuator: no torque
-            vals = [0.0] * 5
-        self.st.step(*vals)
+        self.st.step(*c.to_list())
 
     def finish(self) -> dict:
-        self.rows.append((self.t, *self.st.state()))
         return self.st.finish()
 
     def trajectory(self) -> np.ndarray:
-        return np.array(self.rows)
+        """(n, 5): t, q1, q2, q1_dot, q2_dot at every control instant (the stepper's record)."""
+        from ..atlas.sim import RECORD_INDEX
+
+        c = RECORD_INDEX
+        return self.st.record()[:, [c["t"], c["q1"], c["q2"], c["q1_dot"], c["q2_dot"]]]
 
 
 def acrobot_options(params: AcrobotParams, terms: RobotTerms, control_rate: float = 1000.0) -> SimulationOptions:
