@@ -503,6 +503,7 @@ class AtlasStepper:
         self.refused = 0  # commands with a non-finite entry, applied as the passive command
         self._rec = np.full((max(1, int(capacity)), len(RECORD_COLUMNS)), math.nan)
         self._rec_buffer = self._rec.data.cast("B")
+        self._capacity = len(self._rec)
         self._rows = 0  # instants observed
         self._applied = 0  # instants whose command was applied
         self.frames: list[tuple] = []  # (t, xpos, qpos) every ``frame_every`` instants
@@ -556,7 +557,7 @@ class AtlasStepper:
                 ST.STATUS_JOINT_LIMIT: "back_bkx reached its position limit",
             }.get(status, ST.MESSAGES[STATUSES[status]])
         self.status = status
-        if k >= len(self._rec):
+        if k >= self._capacity:
             self._grow()
         pack_row(self._rec_buffer, k * row_size, t, q1, q2, q1d, q2d, bkx, com_y, foot_roll)
         self._rows = k + 1
@@ -600,7 +601,7 @@ class AtlasStepper:
     def _grow(self) -> None:
         rec = np.full((2 * len(self._rec), len(RECORD_COLUMNS)), math.nan)
         rec[: len(self._rec)] = self._rec
-        self._rec, self._rec_buffer = rec, rec.data.cast("B")
+        self._rec, self._rec_buffer, self._capacity = rec, rec.data.cast("B"), len(rec)
 
     def record(self) -> np.ndarray:
         """(n, len(RECORD_COLUMNS)): every recorded control instant."""
