@@ -39,9 +39,6 @@ ALLOWED = {
     # MP4 encoding of the rendered MuJoCo frames is matplotlib's (its ffmpeg writer), which only
     # plotting/ imports; render_run imports it inside the function, for an .mp4 target only
     ("atlas/render.py", "atlas_balance.plotting.atlas_plots"): "MP4 encoding is plotting's",
-    # TEMPORARY: the lean mapping moves down to identification/mapping.py (another branch); the
-    # lead removes this entry when that branch lands
-    ("atlas/sim.py", "atlas_balance.ros.mapping"): "the lean mapping, until it moves below both",
 }
 
 #: the extras: imported only inside the functions that need them (ROS: the node modules too)

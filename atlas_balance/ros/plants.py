@@ -4,8 +4,8 @@ takes back_bkx's command and advances one control period.
 
 * :class:`AcrobotPlant`: the package's acrobot (the compiled RK4 ``model.kernels.advance``, the
   waist servo and the one command guard, the one status rule), as ``simulate`` runs it; the
-  joints and IMU it publishes are the inverse of the controller's mapping (mapping.joint_angles,
-  mapping.lean_quaternion), so a lockstep run over ROS reproduces the in-process run.
+  joints and IMU it publishes are the inverse of the controller's mapping (identification.mapping's
+  joint_angles, lean_quaternion), so a lockstep run over ROS reproduces the in-process run.
 * :class:`AtlasPlant`: the 3D MuJoCo Atlas (atlas.sim.AtlasStepper), every joint published.
 """
 
@@ -15,12 +15,12 @@ import math
 
 import numpy as np
 
+from ..identification.mapping import WAIST_JOINT, WaistCommand, acrobot_command, joint_angles, lean_quaternion, quat_matrix
 from ..model.kernels import N_CMD, advance, command_vector, guard_command, servo_torque
 from ..model.limits import WaistLimits, joint_limits
 from ..model.params import AcrobotParams, RobotTerms
 from ..simulation import SimulationOptions
 from ..simulation import status as ST
-from .mapping import WAIST_JOINT, WaistCommand, acrobot_command, joint_angles, lean_quaternion, quat_matrix
 
 
 class AcrobotPlant:
@@ -100,14 +100,13 @@ class AtlasPlant:
         self.act_of = ab.am.ids["act_of"]
         self.root = ab.am.ids["root"]
         self.dt = ab.control_dt
-        self.rows = []
 
     @property
     def t(self) -> float:
         return self.st.t
 
     def observe(self) -> int:
-        return self.st.observe()
+        return self.st.observe()[0]
 
     def messages(self):
         d = self.st.data
@@ -120,19 +119,20 @@ class AtlasPlant:
         return names, pos, vel, eff, quat, omega
 
     def step(self, cmd: WaistCommand | None) -> None:
-        self.rows.append((self.t, *self.st.state()))
+        """Advance one control period under ``cmd`` (None: the passive command; the stepper
+        applies a command with a non-finite entry as the passive one)."""
         c = cmd if cmd is not None else WaistCommand(0.0, 0.0, 0.0, 0.0, 0.0)
-        vals = c.to_list()
-        if not all(math.isfinite(v) for v in vals):  # never reaches the actuator: no torque
-            vals = [0.0] * 5
-        self.st.step(*vals)
+        self.st.step(*c.to_list())
 
     def finish(self) -> dict:
-        self.rows.append((self.t, *self.st.state()))
         return self.st.finish()
 
     def trajectory(self) -> np.ndarray:
-        return np.array(self.rows)
+        """(n, 5): t, q1, q2, q1_dot, q2_dot at every control instant (the stepper's record)."""
+        from ..atlas.sim import RECORD_INDEX
+
+        c = RECORD_INDEX
+        return self.st.record()[:, [c["t"], c["q1"], c["q2"], c["q1_dot"], c["q2_dot"]]]
 
 
 def acrobot_options(params: AcrobotParams, terms: RobotTerms, control_rate: float = 1000.0) -> SimulationOptions:
