@@ -37,11 +37,25 @@ from ..errors import InputError
 from .sim import largest_recovered
 
 __all__ = ["RobustnessCase", "DEFAULT_CASES", "upper_body", "perturb_upper_body", "atlas_robustness",
-           "AtlasRobustness"]
+           "AtlasRobustness", "UPPER_BODY_SCALE_RANGE", "check_upper_body_scales"]
 
 
 class AtlasRobustnessError(InputError):
     """A bad robustness case or setting."""
+
+
+#: the upper-body scales a perturbation may have (mass and inertia; centre-of-mass height)
+UPPER_BODY_SCALE_RANGE = (0.5, 1.5)
+
+
+def check_upper_body_scales(mass_scale: float = 1.0, com_height_scale: float = 1.0,
+                            names=("mass_scale", "com_height_scale")) -> None:
+    """AtlasRobustnessError unless both scales are finite numbers in UPPER_BODY_SCALE_RANGE
+    (``names``: how the message calls them, e.g. the command line's flags)."""
+    lo, hi = UPPER_BODY_SCALE_RANGE
+    for name, v in zip(names, (mass_scale, com_height_scale)):
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and lo <= v <= hi):
+            raise AtlasRobustnessError(f"{name} {v!r} must be a number in [{lo}, {hi}]")
 
 
 @dataclass(frozen=True)
@@ -99,21 +113,25 @@ def upper_body(ab) -> list[int]:
 
 
 def _balanced_data(ab):
-    """MjData at the nominal balanced pose (the pose a run starts from at zero lean)."""
+    """MjData at the URDF robot's balanced pose (its identification's, whatever model the
+    controller has: the perturbation is of the robot)."""
     from .model import import_mujoco, place
 
     mujoco = import_mujoco()
     d = ab.am.new_data()
-    place(ab.am, d, ab.ankle_post + ab.theta0, ab.waist_post)
+    place(ab.am, d, ab.ankle_post + ab.ident.posture_offset, ab.waist_post)
     mujoco.mj_forward(ab.am.model, d)
     return d
 
 
 @contextlib.contextmanager
 def perturb_upper_body(ab, mass_scale: float = 1.0, com_height_scale: float = 1.0):
-    """Within the block, ``ab``'s MuJoCo model has the perturbed upper body (module docstring);
-    the nominal model is restored on exit, also after an exception. The identification (the
-    controller's model) is not touched."""
+    """Within the block, ``ab``'s MuJoCo model has the perturbed upper body (module docstring;
+    the centre-of-mass heights are taken at the URDF robot's balanced pose); the nominal model is
+    restored on exit, also after an exception. The controller's model (``ab.params``,
+    ``ab.theta0``, ``ab.waist_gravity``: the URDF identification or a params file) is not
+    touched. Scales outside [0.5, 1.5] are refused (:func:`check_upper_body_scales`)."""
+    check_upper_body_scales(mass_scale, com_height_scale)
     m = ab.am.model
     bodies = upper_body(ab)
     saved = (m.body_mass.copy(), m.body_inertia.copy(), m.body_ipos.copy())

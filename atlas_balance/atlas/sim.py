@@ -21,6 +21,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -129,10 +130,21 @@ class AtlasResult(ST.StatusFlags):
 
 
 class AtlasBalance:
-    """A compiled single-support model with its identification: run many balance trials."""
+    """A compiled single-support model with its identification: run many balance trials.
+
+    Two models live here. The *simulated robot* is the URDF's, compiled into MuJoCo (``am``;
+    ``atlas.robustness.perturb_upper_body`` changes it in place), with ``ident`` its
+    identification (the reduction of the URDF's mass properties). The *controller's model* is
+    what the controllers are built from and what the loop measures the lean against:
+    ``params`` (the acrobot parameters), ``theta0`` (the balanced pose's lean offset),
+    ``waist_gravity`` (the static waist feed-forward) and ``terms`` (the params file's
+    [identification] terms, from which the planning limits come). By default it is the URDF's
+    identification; ``params=`` (or :meth:`use_params`) takes it from a params file written by
+    ``identify`` or ``calibrate`` instead, the simulated robot staying the URDF's.
+    """
 
     def __init__(self, urdf=None, stance="right", posture="zero", lift=SWING_LIFT, physics_dt=0.001,
-                 control_rate=1000.0, model: AtlasModel | None = None, robot=None):
+                 control_rate=1000.0, model: AtlasModel | None = None, robot=None, params=None):
         if not (math.isfinite(control_rate) and control_rate > 0):
             raise AtlasSimError(f"control_rate={control_rate!r} must be > 0")
         self.am = model or build_model(urdf, stance, posture, lift, physics_dt, robot=robot)
@@ -146,16 +158,55 @@ class AtlasBalance:
                 f"({self.am.model.opt.timestep!r} s)")
         self.control_dt = ctrl_dt
         self.R_ref = talus_reference(self.am)
-        pr = self.ident.planar
-        self.theta0 = self.ident.posture_offset
-        self.waist_gravity = self.ident.waist_gravity_ff  # the static waist gravity torque at the balanced pose
         self.ankle_post = self.am.posture.get(self.am.names["ankle"], 0.0)
         self.waist_post = self.am.posture.get(WAIST_JOINT, 0.0)
-        self.terms = robot_terms(self.ident)
+        self._set_model(self.ident.params, robot_terms(self.ident), "URDF identification")
+        if params is not None:
+            self.use_params(params)
+
+    def _set_model(self, params, terms, source: str) -> None:
+        self._model_params = params
+        self.terms = terms
+        self.theta0 = terms.posture_offset
+        self.waist_gravity = terms.waist_gravity_ff  # the static waist gravity torque at the balanced pose
+        self.model_source = source
 
     @property
     def params(self):
-        return self.ident.params
+        """The controller's acrobot parameters (the URDF identification's unless :meth:`use_params`)."""
+        return self._model_params
+
+    def use_params(self, params, terms=None) -> None:
+        """Build the controllers from another model of this robot: ``params`` a params file
+        (TOML/JSON as ``identify --out`` and ``calibrate --out`` write it: its [acrobot] table
+        and the [identification] terms posture_offset, waist_gravity_ff, the waist limits, the
+        IMU reference), an :class:`~atlas_balance.model.params.AcrobotParams` with its
+        ``terms`` (a :class:`~atlas_balance.model.params.RobotTerms`), or an object with both
+        as ``.params`` and ``.terms`` (an ``atlas.calibration.Calibration``). The simulated
+        robot does not change. The terms must be of this robot's stance and posture (the zero
+        of the joints the lean and the waist are measured from)."""
+        from ..model.params import AcrobotParams, RobotTerms, load_params, load_robot_terms
+
+        if isinstance(params, (str, Path)):
+            source = f"params file {str(params)!r}"
+            terms, params = load_robot_terms(str(params)), load_params(str(params))
+        elif hasattr(params, "params") and hasattr(params, "terms") and terms is None:
+            source = f"{type(params).__name__}"
+            params, terms = params.params, params.terms
+        else:
+            source = "given parameters"
+        if not isinstance(params, AcrobotParams) or not isinstance(terms, RobotTerms):
+            raise AtlasSimError("params must be a params file, AcrobotParams with their RobotTerms, or an object "
+                                f"with .params and .terms (got {type(params).__name__} and {type(terms).__name__})")
+        if terms.stance != self.am.stance:
+            raise AtlasSimError(f"{source} is for standing on the {terms.stance} foot; this robot stands on its "
+                                f"{self.am.stance} foot")
+        for joint in sorted(set(terms.posture) | set(self.am.posture)):
+            mine, theirs = self.am.posture.get(joint, 0.0), terms.posture.get(joint, 0.0)
+            if abs(mine - theirs) > 1e-9:
+                raise AtlasSimError(f"{source} is for another posture ({joint} {theirs!r} rad there, {mine!r} rad "
+                                    "here): write it with the same --posture and --lift")
+        self._set_model(params, terms, source)
 
     def measure(self, data) -> tuple[float, float, float, float]:
         """(q1, q2, q1_dot, q2_dot) of the current state (after mj_step1 / mj_forward)."""

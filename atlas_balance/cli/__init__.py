@@ -30,7 +30,7 @@ from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values, use
 
 # subcommand modules, in the order shown by --help
 SUBCOMMANDS = ("demo", "simulate", "reproduce", "figures", "roa", "limit", "compare", "tune",
-               "robustness", "identify", "atlas", "ros")
+               "robustness", "identify", "calibrate", "atlas", "ros")
 
 
 def build_parser() -> ArgumentParser:

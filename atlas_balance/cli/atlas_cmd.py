@@ -6,8 +6,10 @@ import math
 from pathlib import Path
 
 from ..controllers import get as get_controller, names
+from ..errors import InputError
 from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
+from .calibrate_cmd import add_upper_body_args, upper_body_from_args
 from .common import (
     UsageError, add_controller_args, atomic_path, check_output, controller_from_args, gains_from_args, print_json,
 )
@@ -46,6 +48,12 @@ def register(sub) -> None:
     p.add_argument("--lean-source", default="talus", metavar="talus|imu|ankle",
                    help="how the controller measures q1: the talus roll (default), the pelvis IMU or the stance "
                         "ankle angle with the foot flat, as the ROS node can (docs/ros2.md)")
+    p.add_argument("--params", metavar="FILE.toml|FILE.json",
+                   help="the controller's model from this params file (identify --out, calibrate --out: its acrobot "
+                        "parameters and [identification] posture_offset and waist_gravity_ff) instead of the URDF's "
+                        "identification; the simulated robot stays the URDF's, and --lean is measured from the file's "
+                        "balanced pose")
+    add_upper_body_args(p, "the simulated robot changes, the controller keeps its model (the URDF's or --params)")
     add_controller_args(p, names())
     p.set_defaults(func=run)
 
@@ -115,6 +123,14 @@ def run(args) -> int:
     check_output("--video", args.video, ".gif", ".mp4", ".png")
     if args.video is not None and _video_target(args.video)[0] != Path(args.video):  # the GIF written instead
         check_output("--video", str(_video_target(args.video)[0]))
+    mass_scale, com_scale = upper_body_from_args(args)
+    model = None
+    if args.params is not None:
+        from ..model.params import load_params, load_robot_terms
+
+        if not args.params.strip():
+            raise UsageError("--params is empty (give a params file)")
+        model = (load_params(args.params), load_robot_terms(args.params))
     import os
 
     if args.video:
@@ -123,27 +139,39 @@ def run(args) -> int:
     from ..atlas.sim import AtlasBalance, acrobot_prediction, recovery_limits
     from ..identification import load_robot
 
+    from ..atlas.robustness import perturb_upper_body
+
     import_mujoco()
     robot = load_robot(args.urdf, args.stance)
     ab = AtlasBalance(robot=robot, stance=args.stance, posture=args.posture, lift=args.lift)
+    if model is not None:
+        try:
+            ab.use_params(*model)
+        except InputError as exc:
+            raise UsageError(f"--params {args.params!r}: {exc}") from None
     ctrl = controller_from_args(args, ab.params, names())[1] if ":" in args.controller else args.controller
-    res = ab.run(ctrl, lean=lean, push=push, duration=duration, gains=gains,
-                 record_frames=60 if args.video else 0, lean_source=args.lean_source)
-    summary = res.summary()
-    frames = summary.pop("frames", None)
-    summary["acrobot_prediction"] = acrobot_prediction(ab, ctrl, lean, push, duration, gains=gains)
-    summary["identified_params"] = ab.params.to_dict()
-    if args.limits:
-        summary["limits"] = {
-            "lean": recovery_limits(ab, ctrl, "lean", duration, gains=gains),
-            "push": recovery_limits(ab, ctrl, "push", duration, gains=gains),
-        }
-    if args.robustness:
-        from ..atlas.robustness import atlas_robustness
-        from .common import stderr_progress
+    with perturb_upper_body(ab, mass_scale, com_scale):
+        res = ab.run(ctrl, lean=lean, push=push, duration=duration, gains=gains,
+                     record_frames=60 if args.video else 0, lean_source=args.lean_source)
+        summary = res.summary()
+        frames = summary.pop("frames", None)
+        summary["acrobot_prediction"] = acrobot_prediction(ab, ctrl, lean, push, duration, gains=gains)
+        summary["identified_params"] = ab.params.to_dict()
+        summary["controller_model"] = {"source": args.params if args.params is not None else "URDF identification",
+                                       "params": ab.params.to_dict(), "posture_offset": ab.theta0,
+                                       "waist_gravity_ff": ab.waist_gravity}
+        summary["upper_body"] = {"mass_scale": mass_scale, "com_height_scale": com_scale}
+        if args.limits:
+            summary["limits"] = {
+                "lean": recovery_limits(ab, ctrl, "lean", duration, gains=gains),
+                "push": recovery_limits(ab, ctrl, "push", duration, gains=gains),
+            }
+        if args.robustness:
+            from ..atlas.robustness import atlas_robustness
+            from .common import stderr_progress
 
-        summary["robustness"] = atlas_robustness(ab, ctrl, gains=gains,
-                                                 progress=stderr_progress("robustness", args.quiet)).to_json()
+            summary["robustness"] = atlas_robustness(ab, ctrl, gains=gains,
+                                                     progress=stderr_progress("robustness", args.quiet)).to_json()
     if args.out:
         with atomic_path(args.out) as tmp:
             res.save_npz(tmp, summary)
@@ -161,6 +189,9 @@ def run(args) -> int:
     s = summary
     a = s["acrobot_prediction"]
     print(f"{args.controller} on the {args.stance} foot, lean {lean:+.4f} rad, push {push:+.2f} N s, {duration} s")
+    if args.params is not None or (mass_scale, com_scale) != (1.0, 1.0):
+        print(f"  controller's model: {s['controller_model']['source']}; simulated upper body: mass x{mass_scale:g}, "
+              f"centre-of-mass height x{com_scale:g}")
     print(f"  3D       status {s['status']} ({s['message']})")
     print(f"  acrobot  status {a['status']}")
     print(f"  max |back_bkx| {s['max_abs_back_bkx']:.4f} rad (limit {s['waist_limits'][1]:.4f}), "

@@ -3,10 +3,10 @@ with ``--measure``, also measure them on the 3D simulation (MuJoCo) and compare.
 
 from __future__ import annotations
 
-import json
 import math
 
 from ..identification import STANCES, identify, load_robot
+from ..identification.params_file import params_file_text
 from .common import UsageError, atomic_path, check_output, print_json
 
 
@@ -29,38 +29,6 @@ def register(sub) -> None:
     p.add_argument("--plot", metavar="FILE.png", help="figure of the measurements (with --measure)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
-
-
-def _toml_value(v):
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(float(v)) if math.isfinite(v) else '"nan"'
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    return json.dumps(str(v))
-
-
-def params_file_text(ident, fmt: str) -> str:
-    info = {k: v for k, v in ident.to_dict().items()
-            if k not in ("L1", "m1", "Lc1", "Ic1", "m2", "Lc2", "Ic2", "g", "a", "b", "c", "d", "e")}
-    if fmt == ".json":
-        return json.dumps({"acrobot": ident.params.to_dict(), "identification": info}, indent=2) + "\n"
-    lines = [ident.params.to_toml().rstrip("\n"), "", "# what the reduction found (ignored by --params)",
-             "[identification]"]
-    tables = {}
-    for k, v in info.items():
-        if isinstance(v, dict):
-            tables[k] = v
-        else:
-            lines.append(f"{k} = {_toml_value(v)}")
-    for name, tab in tables.items():
-        lines += ["", f"[identification.{name}]"]
-        for k, v in tab.items():
-            lines.append(f"{json.dumps(k) if not k.replace('_', '').isalnum() else k} = {_toml_value(v)}")
-    return "\n".join(lines) + "\n"
 
 
 def run(args) -> int:
