@@ -304,6 +304,20 @@ def test_atlas_params_uses_the_file(perturbed, tmp_path, atlas_urdf):
     assert s["waist_gravity_ff"] == cal.value("waist_gravity_ff")  # fed forward by the loop
 
 
+def test_the_ros_controller_reads_the_calibrated_file(perturbed, tmp_path):
+    """``ros controller --params robot.toml``: the node's controller is built from the file's
+    parameters and its terms (checked before rclpy starts)."""
+    from atlas_balance.cli import build_parser, ros_cmd
+
+    cal, _ = perturbed
+    path = tmp_path / "robot.toml"
+    cal.write(path)
+    args = build_parser().parse_args(["ros", "controller", "--params", str(path), "--controller", "limit-aware"])
+    ctrl, params, terms, *_ = ros_cmd.controller_setup(args)
+    assert params == cal.params and terms == cal.terms
+    assert ctrl.params == cal.params
+
+
 def test_atlas_upper_body_flags_change_the_robot_not_the_model(atlas_urdf, ab):
     base = ("atlas", "--urdf", atlas_urdf, "--controller", "none", "--lean", "0.005", "--duration", "0.3", "--json")
     runs = {}

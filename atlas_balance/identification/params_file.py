@@ -33,7 +33,8 @@ def params_file_text(ident, fmt: str) -> str:
     info = {k: v for k, v in ident.to_dict().items() if k not in _ACROBOT_KEYS}
     if fmt == ".json":
         return json.dumps({"acrobot": ident.params.to_dict(), "identification": info}, indent=2) + "\n"
-    lines = [ident.params.to_toml().rstrip("\n"), "", "# what the reduction found (ignored by --params)",
+    lines = [ident.params.to_toml().rstrip("\n"), "", "# what the reduction found (--params of atlas and of the ROS controller read the robot's terms: stance,",
+             "# posture, posture_offset, waist_gravity_ff, waist_limits, imu_*; the rest is information)",
              "[identification]"]
     tables = {}
     for k, v in info.items():

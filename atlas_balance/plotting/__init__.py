@@ -12,7 +12,8 @@ Conventions, python-control style; every plotting function returns its ``Figure`
   axes would not do: None makes a new figure; given an empty ``Figure`` (or ``SubFigure``), it
   adds its panels there (their layout is then the caller's: call ``fig.tight_layout()`` or make
   the figure with a layout engine). ``fig_states``, ``fig_angles_difference``, ``run_figure`` (:mod:`.figures`),
-  ``plot_atlas_run``, ``plot_identification`` (:mod:`.atlas_plots`), ``plot_comparison``
+  ``plot_atlas_run``, ``plot_identification`` (:mod:`.atlas_plots`), ``plot_calibration``
+  (:mod:`.calibration_plots`), ``plot_comparison``
   (:mod:`.compare_plots`), ``plot_robustness`` (:mod:`.robustness_plots`) and ``plot_tuning``
   (:mod:`.tune_plots`; one panel or three, so it too takes ``fig``).
 * A function with a ``path`` argument also saves the figure there (PNG, its own dpi) when
