@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 
@@ -38,6 +39,8 @@ def main(argv=None) -> int:
     ap.add_argument("--iterations", type=int, default=6)
     ap.add_argument("--duration", type=float, default=6.0)
     ap.add_argument("--cases", default=",".join(c[0] for c in CASES))
+    ap.add_argument("--scan-step", type=float, default=0.0, help="also run every lean at this step [rad] (0: no scan)")
+    ap.add_argument("--scan-to", type=float, default=0.016, help="largest lean of the scan [rad]")
     args = ap.parse_args(argv)
 
     from atlas_balance.atlas import AtlasBalance
@@ -80,7 +83,18 @@ def main(argv=None) -> int:
 
                         v = largest_recovered(caught, args.hi, args.iterations)
                         row[f"{model_name}.{src}.{side}"] = v
-                        say(f"{key}: {model_name} model, {src} lean, {side}: {v:.4f} rad")
+                        scan = ""
+                        if args.scan_step > 0:
+                            leans = [args.scan_step * (i + 1) for i in range(int(round(args.scan_to / args.scan_step)))]
+                            ok = [caught(lean) for lean in leans]
+                            scan = "".join("o" if c else "." for c in ok)
+                            first_fail = next((lean for lean, c in zip(leans, ok) if not c), math.inf)
+                            row[f"{model_name}.{src}.{side}.scan"] = scan
+                            row[f"{model_name}.{src}.{side}.all_caught_below"] = (
+                                first_fail - args.scan_step if math.isfinite(first_fail) else leans[-1])
+                            row[f"{model_name}.{src}.{side}.largest_caught"] = max(
+                                (lean for lean, c in zip(leans, ok) if c), default=0.0)
+                        say(f"{key}: {model_name} model, {src} lean, {side}: {v:.4f} rad {scan}")
         out["cases"].append(row)
     out["wall_s"] = time.perf_counter() - t_start
     save_json(args.out, out)
@@ -93,6 +107,12 @@ def main(argv=None) -> int:
         for src in sources:
             print(f"  caught [rad], {src} lean: URDF model {row[f'urdf.{src}.left']:.4f} / {row[f'urdf.{src}.right']:.4f}"
                   f"   calibrated {row[f'calibrated.{src}.left']:.4f} / {row[f'calibrated.{src}.right']:.4f}")
+            for model_name in ("urdf", "calibrated"):
+                for side in ("left", "right"):
+                    k = f"{model_name}.{src}.{side}"
+                    if f"{k}.scan" in row:
+                        print(f"    scan {model_name:10s} {side:5s} {row[k + '.scan']}  all caught below "
+                              f"{row[k + '.all_caught_below']:.4f}, largest caught {row[k + '.largest_caught']:.4f}")
     print(json.dumps({"wall_s": out["wall_s"]}))
     return 0
 

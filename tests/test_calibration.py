@@ -161,6 +161,22 @@ def test_the_written_parameters_reproduce_the_fitted_constants(perturbed, ab):
     assert cal.terms.waist_gravity_ff == cal.value("waist_gravity_ff")
 
 
+def test_c_is_not_identifiable_from_the_moves(perturbed):
+    """Why c comes from e and L1: in the moves its regressor is nearly a combination of a's and
+    b's (the lean follows the waist), so a free fit of it would be ill-conditioned."""
+    from atlas_balance.atlas import calibration as C
+
+    cal, _ = perturbed
+    for mv in cal.moves:
+        rec = np.stack([mv[k] for k in ("t", "q1", "q2", "q1_dot", "q2_dot", "tau2")], 1)
+        A, _, _ = C._momentum_rows(rec, np.array(cal.gravity), cal.value("c"), 50, free_c=True)
+        coef, *_ = np.linalg.lstsq(A[:, :2], A[:, 2], rcond=None)
+        unexplained = np.sum((A[:, 2] - A[:, :2] @ coef) ** 2) / np.sum((A[:, 2] - A[:, 2].mean()) ** 2)
+        assert unexplained < 0.02
+        scaled = A / np.linalg.norm(A, axis=0)
+        assert np.linalg.cond(scaled) > 5 * np.linalg.cond(scaled[:, :2])
+
+
 _pos = st.floats(0.05, 200.0)
 
 

@@ -27,37 +27,42 @@ Kg1, Kg2 of eq. 4 as ``identify`` fits them (the acrobot's g = -g(1) over the FI
 ``Kg1_multibody``, ``Kg2_multibody``: the fitted sinusoids themselves over the same box).
 
 **2. Waist moves with the ankle free** (Figs 6-7). From the measured balanced pose, the ankle
-released (zero torque) and a square-wave waist torque of ``move_amplitude`` reversing every
-``move_half_period`` s (the first segment half as long), twice with opposite signs, on top of a
-stabilising LQR built from the measured gravity and the URDF's inertia (an open-loop run of this
-length falls: the upright is unstable). The waist torque, the lean and the waist angle then obey
-the acrobot's equations of motion, written in momentum form so that no acceleration is
-differentiated (M depends on q2 only, and the ankle's torque is exactly zero):
+released (zero torque), a square-wave waist torque (the first segment half as long). First the
+note's fast moves (FAST_MOVES: 0.8 x the effort reversing every 0.1 s, open loop, started half a
+swing to the side so that the waist swings about its posture), then two slow ones of
+``move_amplitude`` reversing every ``move_half_period`` s (both signs) on top of a stabilising
+LQR built from the measured gravity and the fast moves' inertia (an open-loop run that long
+falls: the upright is unstable; an LQR of the URDF's inertia chatters at the torque limit on a
+robot whose inertia differs). The waist torque, the lean and the waist angle obey the acrobot's
+equations of motion, written in momentum form so that no acceleration is differentiated (M
+depends on q2 only, and the ankle's torque is exactly zero):
 
     d/dt (M11 q1d + M12 q2d) = -g(1),
     d/dt (M12 q1d + b q2d) = tau2 - g(2) - c sin q2 (q1d^2 + q1d q2d),
 
 with M11 = a + b + 2c cos q2, M12 = b + c cos q2. With the gravity of step 1 and c = -e L1 / g,
-both are linear in (a, b): one least-squares fit of their increments over ``MOMENTUM_LAG``. Then
-M12/M11 at upright and the waist's authority b4 = Kg2 - Kg1 M12/M11 (eq. 15). Why this
-experiment: the ankle held cannot move the waist fast enough to measure its inertia (the ankle
-torque M12 q2dd must stay within what the foot's centre of pressure carries, about
-m g x 0.05 m = 85 N m: waist accelerations of ~1 rad/s^2, and the foot rocks even so), while
-the free ankle carries no torque at all. The note's own 0.1 s square wave measures a coupling
-~4 % stronger than the rigid reduction's (the compliant posture servos of link 1, the hip roll
-most, respond at its frequency); at 0.5 s it is ~1-2 %.
+both are linear in (a, b): one least-squares fit of their increments over ``MOMENTUM_LAG``, over
+the slow moves (the fast ones' fit is reported as ``M12_M11_fast``). Then M12/M11 at upright
+and the waist's authority b4 = Kg2 - Kg1 M12/M11 (eq. 15). Why these experiments: with the
+ankle held the waist cannot move fast enough to show its inertia (the ankle torque M12 q2dd
+must stay within what the foot's centre of pressure carries, about m g x 0.05 m: waist
+accelerations of ~1 rad/s^2, and the foot rocks even so), while the free ankle carries no
+torque at all; and at the note's 0.1 s the compliant posture servos of link 1 (the stance hip
+roll most) answer, so the fast moves read a coupling stronger than the rigid robot's, which the
+slow moves do not (scripts/calibration_study.py measures both against the truth).
 
 **Identifiable.** The statics give d, e, the balanced pose and the waist feed-forward; the
-dynamics give a and b; c is not independent once L1 is known (c = m2 L1 Lc2 = -e L1 / g; the
-free fit of c is reported as ``c_free``, a consistency check). L1 is kinematics (the joint
-positions), taken from the URDF. The seven mass properties are not identifiable from these
-experiments: a..e fix m2 Lc2, Ic2 + m2 Lc2^2, m1 Lc1 + m2 L1 and Ic1 + m1 Lc1^2 + m2 L1^2,
-not how the mass splits between the links. **Gauge** (what the params file holds): L1 and m2 of
-the URDF, Lc2 = -e / (m2 g), Ic2 = b - m2 Lc2^2, and for link 1 the URDF's shape
-rho = Ic1 / (m1 Lc1^2) with m1 Lc1 = -d/g - m2 L1 and (1 + rho) m1 Lc1^2 = a - m2 L1^2. These
-reproduce a..e exactly (and so everything the controllers use); m1, Lc1, Lc2, Ic1, Ic2
-individually are not measurements. When no such set exists (b < m2 Lc2^2, a <= m2 L1^2,
-link 1's centre of mass at or below the ankle) :class:`CalibrationError` says which.
+dynamics give a and b; c is not independent once L1 is known (c = m2 L1 Lc2 = -e L1 / g; a free
+fit of c from the moves is ill-conditioned: its regressors are nearly a combination of those of
+a and b, the lean following the waist as q1d ~ -(M12/M11) q2d). L1 is kinematics (the joint positions), taken from the URDF. The seven mass
+properties are not identifiable from these experiments: a..e fix m2 Lc2, Ic2 + m2 Lc2^2,
+m1 Lc1 + m2 L1 and Ic1 + m1 Lc1^2 + m2 L1^2, not how the mass splits between the links.
+**Gauge** (what the params file holds): L1 and m2 of the URDF, Lc2 = -e / (m2 g),
+Ic2 = b - m2 Lc2^2, and for link 1 the URDF's shape rho = Ic1 / (m1 Lc1^2) with
+m1 Lc1 = -d/g - m2 L1 and (1 + rho) m1 Lc1^2 = a - m2 L1^2. These reproduce a..e exactly (and
+so everything the controllers use); m1, Lc1, Lc2, Ic1, Ic2 individually are not measurements.
+When no such set exists (b < m2 Lc2^2, a <= m2 L1^2, link 1's centre of mass at or below the
+ankle) :class:`CalibrationError` says which.
 """
 
 from __future__ import annotations
@@ -66,13 +71,14 @@ import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 
 from ..errors import InputError
 from ..identification.reduce import FIT_Q1, FIT_Q2, GRAVITY, WAIST_JOINT, Identification
 from ..model.kernels import N_CMD, guard_command, plant_vector
-from ..model.params import AcrobotParams, ParameterError
+from ..model.params import AcrobotParams, ParameterError, RobotTerms
 
 __all__ = ["Calibration", "CalibrationError", "Estimate", "calibrate", "simulated_identification",
            "params_in_gauge", "TORQUE_NOISE"]
@@ -124,11 +130,11 @@ class Calibration:
     with the fitted posture_offset and waist_gravity_ff); identification: the URDF's
     Identification with the fitted values in place (what the params file's [identification]
     holds); estimates: name -> :class:`Estimate`; residuals: rms of each fit; poses: the static
-    poses (measured and fitted joint torques); moves: the waist-move records (t, q1, q2, rates,
-    tau2, and both sides of the fitted momentum equations); settings; cpu_time [s]."""
+    poses (measured and fitted joint torques); moves: the slow waist moves' records (t, q1, q2,
+    rates, tau2, and both sides of the fitted momentum equations); settings; cpu_time [s]."""
 
     params: AcrobotParams
-    terms: object
+    terms: RobotTerms
     identification: Identification
     estimates: dict
     residuals: dict
@@ -137,10 +143,13 @@ class Calibration:
     settings: dict
     rejected: dict = field(default_factory=dict)
     cpu_time: float = math.nan
+    #: the static fit's (u1, v1, u2, v2) of the gravity form in the module docstring (q1 from the
+    #: URDF's balanced pose)
+    gravity: tuple = ()
 
-    IDENTIFIABLE = ("d", "e", "posture_offset", "waist_gravity_ff", "Kg1", "Kg2", "a", "b",
-                    "M12_M11", "b4")
-    GAUGE = ("L1 and m2 from the URDF; Lc2 = -e/(m2 g), Ic2 = b - m2 Lc2^2; link 1 keeps the URDF's "
+    IDENTIFIABLE: ClassVar[tuple] = ("d", "e", "posture_offset", "waist_gravity_ff", "Kg1", "Kg2", "a", "b",
+                                     "M12_M11", "b4")
+    GAUGE: ClassVar[str] = ("L1 and m2 from the URDF; Lc2 = -e/(m2 g), Ic2 = b - m2 Lc2^2; link 1 keeps the URDF's "
              "Ic1/(m1 Lc1^2) with m1 Lc1 = -d/g - m2 L1; c = -e L1/g")
 
     def value(self, name: str) -> float:
@@ -662,7 +671,8 @@ def calibrate(ab, torque_noise: float = TORQUE_NOISE, seed: int = 0, grid: tuple
     moves = []
     for sign, rec in zip((1.0, -1.0), records):
         _, _, (X1, X2, Y1, Y2, c1, c2) = _momentum_rows(rec, x, c, lag)
-        moves.append({"sign": sign, "t": rec[:, 0], "q1": rec[:, 1], "q2": rec[:, 2], "tau2": rec[:, 5],
+        moves.append({"sign": sign, "t": rec[:, 0], "q1": rec[:, 1], "q2": rec[:, 2], "q1_dot": rec[:, 3],
+                      "q2_dot": rec[:, 4], "tau2": rec[:, 5],
                       "p1_impulse": Y1 + c * c1, "p1_fit": a * X1[0] + b * X1[1] + c * c1,
                       "p2_impulse": Y2 + c * c2, "p2_fit": b * X2[1] + c * c2,
                       "max_abs_q1": float(np.abs(rec[:, 1] - st["q_star"]).max()),
@@ -677,4 +687,4 @@ def calibrate(ab, torque_noise: float = TORQUE_NOISE, seed: int = 0, grid: tuple
                  "poses": int(len(rows)), "poses_tried": int(n_targets)}
     return Calibration(params=params, terms=robot_terms(calibrated), identification=calibrated,
                        estimates=estimates, residuals=residuals, poses=poses, moves=moves, settings=settings,
-                       rejected=rejected, cpu_time=time.process_time() - c0)
+                       rejected=rejected, cpu_time=time.process_time() - c0, gravity=tuple(float(v) for v in x))
