@@ -6,6 +6,11 @@ runs, no noise, bisection as atlas.robustness: [0, hi] in ``--iterations`` halvi
 upright within the limits for the whole run). Needs MuJoCo and the Atlas URDF.
 
     python scripts/calibration_study.py --urdf ../shared/atlas/atlas_v5.urdf --out calibration_study.json
+    python scripts/calibration_study.py ... --scan-step 0.0005   # also every lean to 16 mrad: the holes
+
+The bisection assumes every lean below a caught one is caught; limit-aware's 3D range has holes
+(leans it does not catch below ones it does), so ``--scan-step`` also runs every lean on a grid and
+reports the largest caught lean and the largest below which all are caught.
 
 Progress on stderr; the JSON is written atomically at the end.
 """

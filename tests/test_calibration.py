@@ -389,7 +389,7 @@ def test_atlas_params_of_another_stance_exits_2(perturbed, tmp_path, atlas_urdf)
     path.write_text(cal.params_file_text(".toml").replace('stance = "right"', 'stance = "left"'))
     r = run_main("atlas", "--urdf", atlas_urdf, "--params", path, "--duration", "0.1")
     line = _one_line(r)
-    assert "--params" in line and "left foot" in line
+    assert "left.toml" in line and "left foot" in line
 
 
 def test_plot_calibration(perturbed, tmp_path):

@@ -6,7 +6,6 @@ import math
 from pathlib import Path
 
 from ..controllers import get as get_controller, names
-from ..errors import InputError
 from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
 from .calibrate_cmd import add_upper_body_args, upper_body_from_args
@@ -125,7 +124,7 @@ def run(args) -> int:
         check_output("--video", str(_video_target(args.video)[0]))
     mass_scale, com_scale = upper_body_from_args(args)
     model = None
-    if args.params is not None:
+    if args.params is not None:  # read (and so checked) before any work; AtlasBalance.use_params checks the rest
         from ..model.params import load_params, load_robot_terms
 
         if not args.params.strip():
@@ -145,10 +144,7 @@ def run(args) -> int:
     robot = load_robot(args.urdf, args.stance)
     ab = AtlasBalance(robot=robot, stance=args.stance, posture=args.posture, lift=args.lift)
     if model is not None:
-        try:
-            ab.use_params(*model)
-        except InputError as exc:
-            raise UsageError(f"--params {args.params!r}: {exc}") from None
+        ab.use_params(args.params)
     ctrl = controller_from_args(args, ab.params, names())[1] if ":" in args.controller else args.controller
     with perturb_upper_body(ab, mass_scale, com_scale):
         res = ab.run(ctrl, lean=lean, push=push, duration=duration, gains=gains,
