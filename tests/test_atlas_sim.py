@@ -81,7 +81,6 @@ def test_bad_options(ab):
         ab.run("pid")
 
 
-<<<<<<< HEAD
 def test_the_planning_limits_are_the_urdf_terms_less_what_the_loop_and_the_status_take(ab):
     """AtlasBalance.limits is model.limits.planning_limits of the robot's URDF terms, and those
     terms are the compiled MuJoCo model's own: the effort less the feed-forward the loop adds,
@@ -103,7 +102,8 @@ def test_the_planning_limits_are_the_urdf_terms_less_what_the_loop_and_the_statu
     assert (gains["q2_bound"], gains["tau_bound"], gains["q2d_bound"]) == (
         ab.limits.q2_max, ab.limits.tau_max, ab.limits.q2d_max) == (
         ctrl.gains.q2_bound, ctrl.gains.tau_bound, ctrl.gains.q2d_bound)
-=======
+
+
 # ------------------------------------------------------------------ one 3D loop: run is the stepper
 
 
@@ -219,4 +219,3 @@ def test_zero_control_gets_no_feed_forward_by_its_spec_not_its_name(ab, monkeypa
     r = ab.run(NamedNone(ab.params), lean=0.004, duration=0.3)
     assert r.extra["waist_gravity_ff"] == ab.waist_gravity != 0.0
     assert r.back_torque[0] == pytest.approx(-ab.waist_gravity)
->>>>>>> loop3d
