@@ -293,3 +293,13 @@ def test_refine_starts_from_the_best_stroke_at_the_first_unrecovered_lean():
     out = L.refine(fake, r.to_json(), evaluations=200, restarts=1, quiet=True)
     assert out["lean"] == pytest.approx(-0.017625) and not out["search"]["feasible"]
     assert out["estimate"] == out["estimate_before"] == pytest.approx(r.estimate)
+
+
+def test_a_vanishing_segment_moves_at_a_finite_rate():
+    """A segment a denormal number of seconds long (found by hypothesis) gives a finite rate."""
+    from atlas_balance.atlas.limit3d import Stroke
+
+    s = Stroke(a1=0.5, t1=1e-311, a2=0.2, t2=0.05)
+    for t in (0.0, 5e-312, 1e-311, 0.01):
+        q, qd = s.setpoint(t, 1.0, 0.5)
+        assert math.isfinite(q) and math.isfinite(qd)

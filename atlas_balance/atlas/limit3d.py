@@ -50,6 +50,10 @@ class Limit3DError(InputError):
     pass
 
 
+#: s: the shortest segment whose rate is its own (shorter ones, down to 0, move at this one's)
+MIN_SEGMENT = 1e-6
+
+
 @dataclass(frozen=True)
 class Stroke:
     """A waist set-point stroke: set-point ``a_i`` (fraction of the waist range q2_max, positive
@@ -98,10 +102,11 @@ class Stroke:
             if t < t_begin + d:
                 tau = min(max((t - t_begin) / d, 0.0), 1.0)
                 delta = target - start
+                rd = max(d, MIN_SEGMENT)  # a segment shorter than a microsecond moves at a finite rate
                 if tau < 0.5:
-                    q, qd = start + 2.0 * delta * tau * tau, 4.0 * delta * tau / d
+                    q, qd = start + 2.0 * delta * tau * tau, 4.0 * delta * tau / rd
                 else:
-                    q, qd = target - 2.0 * delta * (1.0 - tau) ** 2, 4.0 * delta * (1.0 - tau) / d
+                    q, qd = target - 2.0 * delta * (1.0 - tau) ** 2, 4.0 * delta * (1.0 - tau) / rd
                 return float(min(max(q, -q2_max), q2_max)), float(qd)
             t_begin += d
             start = target
