@@ -32,6 +32,8 @@ class Probe(Node):
 
     def on_cmd(self, msg):
         label = msg.layout.dim[0].label if msg.layout.dim else ""
+        if not self.log:  # a test waiting for the loop reads this line (stderr, unbuffered)
+            print("first command", file=sys.stderr, flush=True)
         self.log.append({"t": time.monotonic(), "phase": self.phase, "label": label, "data": list(msg.data)})
 
     def state(self, stamp_ns, bkx=0.0, lean=0.0):

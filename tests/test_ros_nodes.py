@@ -93,13 +93,11 @@ def test_watchdog_holds_when_the_simulator_dies():
     try:
         probe = subprocess.Popen([sys.executable, str(HERE / "ros_probe.py"), "listen", "60"], env=env,
                                  stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-        # wait for the loop to run: the controller logs once a second
+        # wait until the probe itself has heard the loop's commands: on a loaded machine its own
+        # discovery can take longer than the controller's first 'running' report
         deadline = time.monotonic() + 120
-        while time.monotonic() < deadline:
-            time.sleep(1.0)
-            if sim.poll() is not None:
-                break
-            if _running(ctrl):
+        while time.monotonic() < deadline and sim.poll() is None:
+            if _first_command(probe, 1.0):
                 break
         time.sleep(1.0)
         sim.kill()  # mid-run, no goodbye
@@ -124,15 +122,13 @@ def _lines_json(text):
     raise AssertionError(f"the probe printed no JSON: {text[-500:]!r}")
 
 
-def _running(ctrl) -> bool:
-    """Whether the controller has logged a 'running' report (non-blocking read of stderr)."""
+def _first_command(probe, timeout) -> bool:
+    """Whether the probe has reported its first command (a blocking read of its stderr, at most
+    ``timeout`` s)."""
     import select
 
-    r, _, _ = select.select([ctrl.stderr], [], [], 0)
-    if r:
-        line = ctrl.stderr.readline()
-        _running.seen = getattr(_running, "seen", "") + line
-    return "running:" in getattr(_running, "seen", "")
+    r, _, _ = select.select([probe.stderr], [], [], timeout)
+    return bool(r) and "first command" in probe.stderr.readline()
 
 
 def test_nan_and_stale_states_are_answered_with_holds_and_a_warning():
