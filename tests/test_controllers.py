@@ -245,7 +245,8 @@ def test_controller_uses_the_fitted_gravity_model_by_default(seed_params):
     c = make_controller("sliding-torque", seed_params)
     fit = fit_gravity_model(seed_params).model
     assert (c.gravity.Kg1, c.gravity.Kg2) == (fit.Kg1, fit.Kg2)
-    np.testing.assert_array_equal(c.model_vector, [*seed_params.constants, fit.Kg1, fit.Kg2])
+    # then the estimator's uncertainty of the fall: none (a perfectly known state) until one runs
+    np.testing.assert_array_equal(c.model_vector, [*seed_params.constants, fit.Kg1, fit.Kg2, 0.0, 0.0, 0.0])
 
 
 def test_lqr_gain_and_sign_convention(seed_params):

@@ -32,6 +32,7 @@ from ..controllers import check_controller, drives_waist, get as get_controller
 from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
 from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, identify
+from ..estimation.estimator import EstimatedInput, EstimatorError, KalmanSettings, estimator_settings
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..model.limits import JOINT_MARGIN, WaistLimits, joint_limits, planning_limits
 from ..simulation import status as ST
@@ -60,7 +61,9 @@ class AtlasResult(ST.StatusFlags):
     q, qd: acrobot coordinates (q1 = lean from the balanced pose, q2 = waist), rad, rad/s;
     back_bkx, ankle: URDF joint angles; back_torque, ankle_torque: joint torques applied in the
     step [N m]; com_y: lateral COM relative to the stance ankle axis [m] (+ = left);
-    foot_edges: (right, left) sole edges relative to the ankle axis [m].
+    foot_edges: (right, left) sole edges relative to the ankle axis [m]. estimate: with an
+    estimator, what it handed the controller at each instant and its uncertainty (by
+    ESTIMATE_NAMES: q1_hat, q1_dot_hat, offset_hat and their stds, (n,) each); empty without.
     """
 
     t: np.ndarray
@@ -84,6 +87,7 @@ class AtlasResult(ST.StatusFlags):
     sim_time: float
     settle_time: float = math.nan
     extra: dict = field(default_factory=dict)
+    estimate: dict = field(default_factory=dict)
 
     @property
     def real_time_factor(self) -> float:
@@ -115,6 +119,7 @@ class AtlasResult(ST.StatusFlags):
             "waist_limits": list(self.waist_limits),
             "foot_edges": list(self.foot_edges),
             "real_time_factor": num(self.real_time_factor),
+            "final_estimate": ({k: num(v[-1]) for k, v in self.estimate.items()} if self.estimate else None),
             **self.extra,
         }
 
@@ -131,7 +136,8 @@ class AtlasResult(ST.StatusFlags):
         np.savez(path, t=self.t, q=self.q, qd=self.qd, back_bkx=self.back_bkx, ankle=self.ankle,
                  back_torque=self.back_torque, ankle_torque=self.ankle_torque, com_y=self.com_y,
                  foot_roll=self.foot_roll, foot_edges=np.array(self.foot_edges),
-                 status=np.array(self.status), header=np.array(json.dumps(json_clean(meta))))
+                 status=np.array(self.status), header=np.array(json.dumps(json_clean(meta))),
+                 **{f"estimate_{k}": v for k, v in self.estimate.items()})
 
 
 class AtlasBalance:
@@ -256,7 +262,7 @@ class AtlasBalance:
             gravity_ff: bool = True, settle_hold: float = 0.5, angle_tol: float = 0.01,
             rate_tol: float = 0.05, waist_tol: float = 0.05, record_frames: int = 0,
             lean_source: str = "talus", lean_noise: float = 0.0, lean_rate_noise: float = 0.0,
-            lean_bias: float = 0.0, seed: int = 0) -> AtlasResult:
+            lean_bias: float = 0.0, seed: int = 0, estimator="none") -> AtlasResult:
         """One run of ``controller`` (a registered name or any controller object): the
         :class:`AtlasStepper` loop with the controller, its measurement and the command guard in
         the loop. The status is the package's one rule (simulation.status) with this robot's
@@ -277,7 +283,11 @@ class AtlasBalance:
         the foot assumed flat): identification.mapping. ``lean_bias`` [rad] is added to that
         measured lean and white noise of std ``lean_noise`` [rad] and ``lean_rate_noise`` [rad/s]
         (one draw per control tick, numpy generator seeded with ``seed``) to the lean and its
-        rate: the sensor errors of an IMU-derived lean (atlas_balance.atlas.robustness)."""
+        rate: the sensor errors of an IMU-derived lean (atlas_balance.atlas.robustness).
+
+        ``estimator`` ("none", "kf" or an estimation.KalmanSettings) puts the state estimator
+        between that measurement and the controller (estimation.EstimatedInput; its model the
+        controller's, its noise the lean noise given here); the result's ``estimate`` records it."""
         import_mujoco()
         if lean_source not in LEAN_SOURCES:
             raise AtlasSimError(f"lean_source={lean_source!r} must be one of {', '.join(LEAN_SOURCES)}")
@@ -288,7 +298,13 @@ class AtlasBalance:
                 raise AtlasSimError(f"{nm}={v!r} must be a finite standard deviation >= 0")
         if not math.isfinite(lean_bias) or abs(lean_bias) >= FALL_BOUND:
             raise AtlasSimError(f"lean_bias={lean_bias!r} must be finite, |lean_bias| < {FALL_BOUND} rad")
+        try:
+            kf = estimator_settings(estimator)
+        except EstimatorError as err:
+            raise AtlasSimError(str(err)) from None
         ctrl, g = self.controller(controller, **(gains or {}))
+        est = None if kf is None else EstimatedInput(ctrl, getattr(ctrl, "params", self.params), kf,
+                                                     lean_noise, lean_rate_noise)
         name = controller if isinstance(controller, str) else describe_controller(ctrl)["controller"]
         # zero control (a spec that does not drive the waist) gets no feed-forward either
         drives = drives_waist(controller if isinstance(controller, str) else ctrl)
@@ -318,12 +334,15 @@ class AtlasBalance:
             if sensor_error:
                 q1m += lean_bias + lean_noise * rng.standard_normal()
                 q1dm += lean_rate_noise * rng.standard_normal()
+            q2m, q2dm = q2, q2d
+            if est is not None:
+                q1m, q2m, q1dm, q2dm = est(k, q1m, q2, q1dm, q2d, dt)
             if k == 0:
-                ctrl.reset(0.0, (q1m, q2), (q1dm, q2d), dt)
+                ctrl.reset(0.0, (q1m, q2m), (q1dm, q2dm), dt)
             if compiled:  # the same compiled law as ctrl(t, q, qd), without building a Command
-                cmdv[:] = step_into(k * dt, q1m, q2, q1dm, q2d)[:N_CMD]
+                cmdv[:] = step_into(k * dt, q1m, q2m, q1dm, q2dm)[:N_CMD]
             else:
-                ctrl(k * dt, (q1m, q2), (q1dm, q2d)).to_vector(cmdv)
+                ctrl(k * dt, (q1m, q2m), (q1dm, q2dm)).to_vector(cmdv)
             held += guard(plant, cmdv, last)  # the one command guard: non-finite held, all bounded
             tau_ff, q2r, q2dr, kp, kv = cmdv[:5].tolist()
             end = status >= 0 or k == n
@@ -333,6 +352,8 @@ class AtlasBalance:
                 break
         cpu = time.process_time() - c0
         wall = time.perf_counter() - t0
+        if est is not None:
+            est.close()
         fin = st.finish()
         r = st.record()
         c = RECORD_INDEX
@@ -346,6 +367,10 @@ class AtlasBalance:
             wall_time=wall, sim_time=t_end, settle_time=fin["settle_time"],
         )
         out.extra["held_commands"] = held
+        out.extra["estimator"] = "none" if kf is None else ("kf" if kf == KalmanSettings() else kf.to_dict())
+        if est is not None:
+            out.estimate = est.record()
+            out.extra["held_measurements"] = est.last.held if est.last is not None else 0
         out.extra["ankle_torque_nonzero_substeps"] = int(np.sum(r[:, c["ankle_torque_in_substeps"]]))
         out.extra["cpu_real_time_factor"] = t_end / cpu if cpu > 0 else math.inf
         out.extra["posture_offset"] = self.theta0

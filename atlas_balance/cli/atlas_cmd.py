@@ -53,7 +53,7 @@ def register(sub) -> None:
                         "identification; the simulated robot stays the URDF's, and --lean is measured from the file's "
                         "balanced pose")
     add_upper_body_args(p, "the simulated robot changes, the controller keeps its model (the URDF's or --params)")
-    add_controller_args(p, names())
+    add_controller_args(p, names(), robot=True)
     p.set_defaults(func=run)
 
 

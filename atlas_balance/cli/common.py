@@ -24,7 +24,7 @@ from ..output import (
 
 __all__ = [
     "UsageError", "USER_ERRORS", "ArgumentParser", "check_suffix", "add_params_arg", "add_limit_args",
-    "waist_limits_from_args", "limit_options", "add_rate_args", "params_from_args", "print_json", "fail",
+    "waist_limits_from_args", "limit_options", "add_estimator_arg", "estimator_from_args", "sensor_error", "add_rate_args", "params_from_args", "print_json", "fail",
     "check_output", "nonempty", "name_list", "LineProgress", "stderr_progress",
     # number types (atlas_balance.rules)
     "ruled", "library_rule", "whole_number", "number_in", "positive_at_most", "numbers", "number", "finite_float",
@@ -286,10 +286,35 @@ def waist_limits_from_args(args) -> WaistLimits:
 
 
 def limit_options(args):
-    """simulate's default options with the waist limit flags."""
+    """simulate's default options with the waist limit flags (and --estimator, where given)."""
     from ..simulation import SimulationOptions
 
-    return SimulationOptions().with_limits(waist_limits_from_args(args))
+    return SimulationOptions(estimator=estimator_from_args(args)).with_limits(waist_limits_from_args(args))
+
+
+ESTIMATOR_CHOICES = ("auto", "kf", "none")
+
+
+def add_estimator_arg(p: argparse.ArgumentParser, robot: bool = False) -> None:
+    """--estimator auto|kf|none: the state estimator between the measurement and the controller."""
+    auto = ("kf (a robot's sensors are never perfect)" if robot else
+            "kf when the run has sensor noise, bias or delay, none for a perfect sensor")
+    p.add_argument("--estimator", choices=ESTIMATOR_CHOICES, default="auto",
+                   help=f"the controller reads the Kalman filter's estimate (kf) or the raw measurement (none); "
+                        f"auto: {auto} (docs/estimation.md)")
+
+
+def sensor_error(args) -> bool:
+    """Whether the flags give the measurement noise, a bias or a delay."""
+    return any(getattr(args, n, None) for n in ("lean_noise", "lean_rate_noise", "lean_bias", "delay"))
+
+
+def estimator_from_args(args, sensor_error: bool = False, robot: bool = False) -> str:
+    """--estimator resolved: auto is kf on a robot or with sensor errors, else none."""
+    v = getattr(args, "estimator", "none")
+    if v == "auto":
+        return "kf" if (robot or sensor_error) else "none"
+    return v
 
 
 def add_rate_args(p: argparse.ArgumentParser) -> None:
@@ -320,7 +345,7 @@ def gain_flag(name: str) -> str:
 
 
 def add_controller_args(p: argparse.ArgumentParser, choices: tuple[str, ...], default: str | None = "sliding-pd",
-                        flag: str = "--controller") -> None:
+                        flag: str = "--controller", robot: bool = False) -> None:
     """--controller (a registered name among ``choices`` or an import path module:factory) and a
     flag for every gain of those controllers, generated from their gains dataclasses."""
     from ..controllers import get
@@ -329,6 +354,7 @@ def add_controller_args(p: argparse.ArgumentParser, choices: tuple[str, ...], de
         p.add_argument(flag, default=default, metavar="NAME",
                        help=f"controller: {', '.join(choices)}, or module:factory for your own: "
                             f"{FACTORY_HELP} (default: {default})")
+        add_estimator_arg(p, robot=robot)
     g = p.add_argument_group("gains (flags of every controller; defaults scale with the robot: docs/gains.md)")
     seen: dict[str, list[str]] = {}
     fields_by_name = {}

@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 
 from .common import (
-    FACTORY_HELP, UsageError, add_params_arg, atomic_path, check_output, duration_arg, factory_controller,
-    library_rule, params_from_args, print_json, stderr_progress, whole_number,
+    FACTORY_HELP, UsageError, add_estimator_arg, add_params_arg, atomic_path, check_output, duration_arg,
+    estimator_from_args, factory_controller, library_rule, params_from_args, print_json, stderr_progress, whole_number,
 )
 from .limit_cmd import add_discretisation_args, add_physical_limit_args, limit_settings, limits_from_args
 
@@ -42,12 +42,14 @@ def register(sub) -> None:
     p.add_argument("--no-plot", action="store_true", help="do not write the figure")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr (progress is shown by default)")
+    add_estimator_arg(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     from ..analysis.compare import STANDARD_SLICE, compare_controllers, format_table
     from ..controllers import get, names as registered
+    from ..simulation import SimulationOptions
 
     params = params_from_args(args)
     limits = limits_from_args(args)
@@ -70,7 +72,8 @@ def run(args) -> int:
     res = compare_controllers(params, limits, controllers, reference_lean=ref, duration=duration, slice_spec=spec,
                               physical_area=args.physical_area, n_rays=rays, refine_rays=refine, limit_settings=settings,
                               progress=None if args.quiet else stderr_progress("compare"), workers=workers,
-                              symmetry=not args.no_symmetry)
+                              symmetry=not args.no_symmetry,
+                              options=SimulationOptions(estimator=estimator_from_args(args)))
     if plot is not None:
         from ..plotting import close_figure
         from ..plotting.compare_plots import plot_comparison

@@ -18,7 +18,8 @@ from ..simulation import SimulationOptions
 from ..simulation.executors import TIMEOUT as DASK_TIMEOUT
 from .common import (
     UsageError, add_controller_args, add_limit_args, add_params_arg, add_rate_args, atomic_path, check_output,
-    controller_from_args, duration_arg, fall_bound_arg, nonempty, params_from_args, positive_int, print_json, ruled,
+    controller_from_args, duration_arg, estimator_from_args, fall_bound_arg, nonempty, params_from_args, positive_int,
+    print_json, ruled,
     seed_arg, stderr_progress, waist_limits_from_args, whole_number, workers_arg,
 )
 
@@ -113,6 +114,7 @@ def run(args) -> int:
     limits = waist_limits_from_args(args)
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, fall_bound=args.fall_bound, seed=args.seed,
+        estimator=estimator_from_args(args),
     ).with_limits(limits)
     _, controller = controller_from_args(args, params, names(), limits=options)
     client = _dask_client(args.dask_scheduler, args.dask_timeout) if args.dask_scheduler is not None else None

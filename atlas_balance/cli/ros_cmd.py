@@ -63,7 +63,7 @@ def register(sub) -> None:
     c.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
     c.add_argument("--imu-topic", default="/imu/data", metavar="TOPIC")
     c.add_argument("--command-topic", default="/back_bkx_controller/commands", metavar="TOPIC")
-    add_controller_args(c, names())
+    add_controller_args(c, names(), robot=True)
     c.set_defaults(func=run_controller_cmd)
 
     s = rs.add_parser("sim", help="the 3D MuJoCo Atlas (--urdf) or the acrobot (--params) as a ROS 2 node")
@@ -86,7 +86,7 @@ def register(sub) -> None:
                    help="the controller's watchdog timeout (default 0.02 s; 1 s with --lockstep, where sim time "
                         "stops while the simulator waits)")
     d.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    add_controller_args(d, names())
+    add_controller_args(d, names(), robot=True)
     d.set_defaults(func=run_demo_cmd)
     p.set_defaults(func=lambda args: _no_node(p))
 

@@ -9,8 +9,8 @@ from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
     add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_output, controller_from_args,
-    duration_arg, fall_bound_arg, finite_float, lean_arg, params_from_args, positive_int, print_json,
-    waist_limits_from_args,
+    duration_arg, estimator_from_args, fall_bound_arg, finite_float, lean_arg, params_from_args, positive_int,
+    print_json, sensor_error, waist_limits_from_args,
 )
 
 
@@ -44,7 +44,7 @@ def run(args) -> int:
     check_output("--out", args.out, ".csv", ".npz")
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, integrator=args.integrator,
-        fall_bound=args.fall_bound,
+        fall_bound=args.fall_bound, estimator=estimator_from_args(args, sensor_error=sensor_error(args)),
     ).with_limits(waist_limits_from_args(args))
     _, controller = controller_from_args(args, params, names(balance=None), limits=options)
     result = simulate(params, controller, x0, args.duration, options, record_every=args.record_every)

@@ -11,7 +11,11 @@ Vectors (float64, read through the index constants, never by bare numbers):
 
 * ``cm`` (float64[N_CM]), the controller's model — which may differ from the plant's
   (robustness studies): ``CM_A`` … ``CM_E`` (a…e of eqs. 1-3), ``CM_KG1``, ``CM_KG2`` (the
-  gravity-load model g = Kg1 q1 + Kg2 q2, eq. 4 with g = -g(1), docs/conventions.md).
+  gravity-load model g = Kg1 q1 + Kg2 q2, eq. 4 with g = -g(1), docs/conventions.md), then
+  what the state estimator leaves uncertain about the fall: ``CM_P_QQ``, ``CM_P_QH``,
+  ``CM_P_HH``, the covariance of the reduced lean Q and the momentum h
+  (estimation.kalman.mode_covariance; 0: the state is known exactly). The loop writes them
+  each tick when an estimator runs.
 * ``gains`` (float64[N_GAINS]): the controller's own layout, named by its ``gain_layout``
   (index constants in its module); unused entries are 0.
 * ``cs`` (float64[N_CSTATE]): the controller's internal state between calls (its module names
@@ -19,8 +23,9 @@ Vectors (float64, read through the index constants, never by bare numbers):
 * ``out`` (float64[N_OUT]): the servo command (``N_CMD`` entries: the waist block at
   ``OUT_TAU_FF`` … ``OUT_KV``, the ankle block after it, see :mod:`atlas_balance.model.kernels`)
   then the internals ``OUT_SIGMA``, ``OUT_D``, ``OUT_H``, ``OUT_G``, ``OUT_G_DOT``, ``OUT_U``
-  (commanded q2_ddot), ``OUT_PHASE``, ``OUT_B4``. Before each step the tick sets the command to
-  0 and the internals to NaN; a law writes what it has.
+  (commanded q2_ddot), ``OUT_PHASE``, ``OUT_B4``, then the estimate ``OUT_ESTIMATE`` ...
+  (estimation.kalman.ESTIMATE_NAMES, written by the loop when an estimator runs). Before each
+  step the tick sets the command to 0 and the rest to NaN; a law writes what it has.
 """
 
 from __future__ import annotations
@@ -35,8 +40,9 @@ from numba.extending import intrinsic
 from ..model.kernels import CMD_WAIST, N_CMD, S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF, inertia_terms
 
 # controller model vector
-CM_A, CM_B, CM_C, CM_D, CM_E, CM_KG1, CM_KG2 = range(7)
-N_CM = 7
+CM_LAYOUT = ("a", "b", "c", "d", "e", "Kg1", "Kg2", "P_QQ", "P_QH", "P_HH")
+CM_A, CM_B, CM_C, CM_D, CM_E, CM_KG1, CM_KG2, CM_P_QQ, CM_P_QH, CM_P_HH = range(len(CM_LAYOUT))
+N_CM = len(CM_LAYOUT)
 
 # output vector: command, then internals
 OUT_TAU_FF = CMD_WAIST + S_TAU_FF
@@ -46,9 +52,12 @@ OUT_KP = CMD_WAIST + S_KP
 OUT_KV = CMD_WAIST + S_KV
 INTERNAL_NAMES = ("sigma", "D", "h", "g", "g_dot", "u", "phase", "b4")
 OUT_SIGMA, OUT_D, OUT_H, OUT_G, OUT_G_DOT, OUT_U, OUT_PHASE, OUT_B4 = range(N_CMD, N_CMD + 8)
-N_OUT = N_CMD + len(INTERNAL_NAMES)
+#: the state estimate the loop hands the controller, and its uncertainty (estimation.kalman fills it)
+ESTIMATE_NAMES = ("q1_hat", "q1_dot_hat", "offset_hat", "q1_sd", "q1_dot_sd", "offset_sd")
+OUT_ESTIMATE = N_CMD + len(INTERNAL_NAMES)
+N_OUT = OUT_ESTIMATE + len(ESTIMATE_NAMES)
 
-N_GAINS = 16  # room in every gains vector (the largest layout, switching's, has 10)
+N_GAINS = 20  # room in every gains vector (the largest layout, limit-aware's, has 17)
 N_CSTATE = 8
 
 _P = types.CPointer(types.float64)

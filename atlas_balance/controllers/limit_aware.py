@@ -46,7 +46,7 @@ from dataclasses import dataclass
 
 from numba import njit
 
-from ..model.kernels import inertia_terms
+from ..model.kernels import inertia_terms, reduced_lean_offset
 from ..model.limits import waist_limit
 from . import kernels as K
 from .base import GainError, KernelController, _positive, gain
@@ -83,6 +83,7 @@ class LimitAwareGains:
     bandwidth: float = gain(300.0, "rad/s", "bandwidth of the waist's approach to a target near its limit")
     gentle_bandwidth: float = gain(20.0, "rad/s", "bandwidth of the waist's approach to a target far inside its limit")
     handover: float = gain(0.3, "-", "below this fraction of the waist range the capture posture needs, the LQR stabiliser acts alone")
+    confidence: float = gain(2.0, "-", "standard deviations of the estimate's uncertainty the capture posture must exceed the handover by")
     lam: float = gain(4.0, "1/s", "pole lambda of the sliding surface of the stabiliser near upright (eq. 22)")
     uhat: float = gain(100.0, "rad/s^2", "switching gain u_hat of the stabiliser near upright (eq. 24)")
     sigma_lin: float = gain(10.0, "N m/s", "boundary-layer width sigma_lin of the stabiliser near upright (eq. 26)")
@@ -104,6 +105,7 @@ class LimitAwareGains:
             raise GainError(f"gentle_bandwidth={self.gentle_bandwidth!r} must not exceed bandwidth={self.bandwidth!r}")
         _positive("kp", self.kp, allow_zero=True)
         _positive("kv", self.kv, allow_zero=True)
+        _positive("confidence", self.confidence, allow_zero=True)
         if not (isinstance(self.handover, (int, float)) and 0.0 <= self.handover < 1.0):
             raise GainError(f"handover={self.handover!r} must be in [0, 1)")
 
@@ -140,8 +142,9 @@ def atlas_defaults(params) -> dict:
 # the first eight entries are sliding-pd's layout (sliding_mode.GAIN_LAYOUT), so the stabiliser
 # near upright is the note's law itself (sliding_mode.sliding_mode_u on this very vector)
 GAIN_LAYOUT = SM_LAYOUT + ("q2_bound", "q2d_bound", "tau_bound", "aim", "capture_rate", "bandwidth",
-                           "gentle_bandwidth", "handover")
-G_Q2B, G_Q2DB, G_TAUB, G_AIM, G_RATE, G_BW, G_BW_GENTLE, G_HANDOVER = range(len(SM_LAYOUT), len(GAIN_LAYOUT))
+                           "gentle_bandwidth", "handover", "confidence")
+G_Q2B, G_Q2DB, G_TAUB, G_AIM, G_RATE, G_BW, G_BW_GENTLE, G_HANDOVER, G_CONFIDENCE = range(len(SM_LAYOUT),
+                                                                                      len(GAIN_LAYOUT))
 G_KP, G_KV = SM_KP, SM_KV
 
 #: urgency: the approach bandwidth is URGENCY omega |target| / (limit - |target|), within
@@ -156,16 +159,6 @@ U_SOLVE_MAX = 1.5  # rad: the capture posture is searched within +-this
 @njit(cache=True, error_model="numpy", inline="always")
 def _clip(x, lim):
     return lim if x > lim else (-lim if x < -lim else x)
-
-
-@njit(cache=True, error_model="numpy", inline="always")
-def reduced_lean_offset(a, b, c, q2):
-    """Phi(q2) = integral_0^q2 M12/M11 ds in closed form (|q2| < pi):
-    q2/2 + (b - a)/2 * 2/r atan(sqrt((A-B)/(A+B)) tan(q2/2)), A = a + b, B = 2c, r = sqrt(A^2 - B^2)."""
-    A = a + b
-    B = 2.0 * c
-    r = math.sqrt(A * A - B * B)
-    return 0.5 * q2 + (b - a) / r * math.atan(math.sqrt((A - B) / (A + B)) * math.tan(0.5 * q2))
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -238,6 +231,27 @@ def stopping_speed(a, b, c, d, e, Q, q1, q2, qd1, qd2, beta, amax, taub, side, q
     return -bdt + math.sqrt(rad) if rad >= 0.0 else -math.inf
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def stroke_size(cm, gains, target, w0, m11):
+    """|target| less ``confidence`` standard deviations of it, as far as the estimator leaves the
+    fall uncertain (cm's P_QQ, P_QH, P_HH; 0 without an estimator), never below 0: the size of
+    the capture the stroke's weight reads, so that noise does not start a stroke while a real
+    fall, whose target dwarfs its uncertainty, gets the full one. To first order the capture
+    posture is u* = (Q + h / (omega M11)) / Q_eq'(0) (capture_residual), so its std is that of
+    Q + h / (omega M11) over |Q_eq'(0)|, times (1 + r) on the target."""
+    pqq, pqh, phh = cm[K.CM_P_QQ], cm[K.CM_P_QH], cm[K.CM_P_HH]
+    size = abs(target)
+    if not (pqq > 0.0 or phh > 0.0):
+        return size
+    a, b, c, d, e = cm[K.CM_A], cm[K.CM_B], cm[K.CM_C], cm[K.CM_D], cm[K.CM_E]
+    _, df0, _ = capture_residual(a, b, c, d, e, 0.0, 0.0, 0.0)
+    s = 1.0 / (w0 * m11)
+    var = pqq + 2.0 * s * pqh + s * s * phh
+    sd = math.sqrt(var if var > 0.0 else 0.0) / abs(df0) * (1.0 + gains[G_RATE])
+    size -= gains[G_CONFIDENCE] * sd
+    return size if size > 0.0 else 0.0
+
+
 @njit(cache=True, error_model="numpy")
 def limit_aware_command(cm, gains, cs, dt, q1, q2, qd1, qd2, out):
     """Fill the waist command and the internals (u: commanded q2_ddot, phase: the capture
@@ -301,7 +315,7 @@ def limit_aware_command(cm, gains, cs, dt, q1, q2, qd1, qd2, out):
     # over: weight w of the capture stroke, 0 below handover x the range, 1 above twice that
     w = 1.0
     if lim < math.inf:
-        x = (abs(target) / lim - gains[G_HANDOVER]) / max(gains[G_HANDOVER], 1e-9)
+        x = (stroke_size(cm, gains, target, w0, m11) / lim - gains[G_HANDOVER]) / max(gains[G_HANDOVER], 1e-9)
         w = 0.0 if x <= 0.0 else (1.0 if x >= 1.0 else x)
     q_plan = _clip(q2 + 0.5 * dt * qd2 + 0.125 * dt * dt * acc, min(q2b, math.pi))
     qd_plan = _clip(qd2 + 0.5 * dt * acc, q2db)

@@ -36,6 +36,17 @@ from .trig import sincos
 #: M11, M12, det M of eq. 1 (model.dynamics.inertia_terms, compiled: one expression everywhere)
 inertia_terms = njit(cache=True, error_model="numpy")(_inertia_terms)  # LLVM inlines it (see rk4_step)
 
+@njit(cache=True, error_model="numpy", inline="always")
+def reduced_lean_offset(a, b, c, q2):
+    """Phi(q2) = integral_0^q2 M12/M11 ds, the waist's part of the reduced lean Q = q1 + Phi(q2)
+    (dQ/dt = h / M11 for any waist motion: docs/limit-aware.md), in closed form (|q2| < pi):
+    q2/2 + (b - a)/2 * 2/r atan(sqrt((A-B)/(A+B)) tan(q2/2)), A = a + b, B = 2c, r = sqrt(A^2 - B^2)."""
+    A = a + b
+    B = 2.0 * c
+    r = math.sqrt(A * A - B * B)
+    return 0.5 * q2 + (b - a) / r * math.atan(math.sqrt((A - B) / (A + B)) * math.tan(0.5 * q2))
+
+
 # plant vector layout
 P_A, P_B, P_C, P_D, P_E = 0, 1, 2, 3, 4
 P_TAU_MAX = 5

@@ -11,7 +11,11 @@ loop): status of the true state (:mod:`.status`), measurement (delay, then noise
 last one held, every entry bounded), command held over the control period.
 
 Options vector ``so``: :mod:`.status`. Sensor vector ``sensor`` (float64[N_SENSOR]):
-``SE_ANGLE_NOISE`` [rad std], ``SE_RATE_NOISE`` [rad/s std], ``SE_DELAY`` [control periods].
+``SE_ANGLE_NOISE`` [rad std], ``SE_RATE_NOISE`` [rad/s std], ``SE_DELAY`` [control periods], then
+from ``SE_KF`` the state estimator's settings (estimation.kalman ``KF_*``; ``KF_ON`` 0: none).
+With an estimator the tick is: measurement, the filter's step (its reset at tick 0), the
+controller on the estimate; the filter's uncertainty of the fall goes to the controller's
+model vector (``CM_P_*``, a copy per run) and the estimate to ``out[OUT_ESTIMATE:]``.
 Result rows ``res``: :mod:`.status` (``R_*``).
 """
 
@@ -21,7 +25,11 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-from ..controllers.kernels import N_CSTATE, N_OUT, OUT_SIGMA, kernel_reset, kernel_step
+from ..controllers.kernels import (
+    CM_A, CM_B, CM_C, CM_D, CM_E, CM_P_HH, CM_P_QH, CM_P_QQ, N_CSTATE, N_OUT, OUT_ESTIMATE, OUT_SIGMA, kernel_reset,
+    kernel_step,
+)
+from ..estimation.kalman import KF_ON, N_ES, N_KF, kf_outputs, kf_reset, kf_state, kf_step, mode_covariance
 from ..model.kernels import (
     CMD_WAIST, N_CMD, P_A, P_B, P_C, P_CORIOLIS, P_COULOMB, P_D, P_E, P_TAU_MAX, P_VISCOUS, P_ANKLE_TAU_MAX,
     S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF, advance, guard_command, rk4_scalar, servo_torque,
@@ -32,7 +40,8 @@ from .status import (
 )
 
 SE_ANGLE_NOISE, SE_RATE_NOISE, SE_DELAY = 0, 1, 2
-N_SENSOR = 3
+SE_KF = 3
+N_SENSOR = SE_KF + N_KF
 MAX_DELAY = 63
 LANES = 16  # states stepped together by run_lanes. A compile-time trip count that LLVM vectorises:
 # with 8 it unrolled the loop fully instead and the kernel ran 3x slower (tests/test_lanes.py
@@ -81,6 +90,29 @@ def measure(buf, i, k, delay, noisy, sensor, q1, q2, w1, w2):
     return m0, m1, m2, m3
 
 
+@njit(cache=True, error_model="numpy", inline="always")
+def estimate(sensor, es, cm, k, dt, m0, m1, m2, m3):
+    """The state the controller gets at tick k: the filter's estimate (reset at tick 0) with its
+    uncertainty of the fall written into cm (CM_P_*), or the measurement without a filter."""
+    if sensor[SE_KF + KF_ON] == 0.0:
+        return m0, m1, m2, m3
+    kf = sensor[SE_KF:SE_KF + N_KF]
+    a, b, c, d, e = cm[CM_A], cm[CM_B], cm[CM_C], cm[CM_D], cm[CM_E]
+    if k == 0:
+        kf_reset(kf, es, a, b, c, d, e, m0, m1, m2, m3)
+        e0, e1, e2, e3 = kf_state(es, a, b, c)
+    else:
+        e0, e1, e2, e3 = kf_step(kf, es, a, b, c, d, e, dt, m0, m1, m2, m3)
+    cm[CM_P_QQ], cm[CM_P_QH], cm[CM_P_HH] = mode_covariance(es)
+    return e0, e1, e2, e3
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def record_estimate(sensor, es, cm, out, e0, e1, e2):
+    if sensor[SE_KF + KF_ON] != 0.0:
+        kf_outputs(es, cm[CM_A], cm[CM_B], cm[CM_C], e0, e1, e2, out, OUT_ESTIMATE)
+
+
 @njit(cache=True, error_model="numpy")
 def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, rec_t, rec_x, rec_tau, rec_out, seed, res):
     """Run one closed-loop simulation of the compiled law (step, reset) from state s (modified in
@@ -101,6 +133,8 @@ def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, r
     cmd = np.zeros(N_CMD)
     last = np.zeros(N_CMD)  # the last command the guard let through (none yet: passive)
     held = 0
+    es = np.zeros(N_ES)
+    cm = cm.copy()  # this run's: the estimator writes its uncertainty into it
     buf = np.zeros((1, MAX_DELAY + 1, 4))
     _fill_delay(buf, 0, s[0], s[1], s[2], s[3])
     acc = np.zeros((1, N_ACC))
@@ -109,12 +143,14 @@ def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, r
         t = t0 + k * dt
         status = observe(acc, 0, so, t, s[0], s[1], s[2], s[3], NO_FAULT)
         m0, m1, m2, m3 = measure(buf, 0, k, delay, noisy, sensor, s[0], s[1], s[2], s[3])
+        m0, m1, m2, m3 = estimate(sensor, es, cm, k, dt, m0, m1, m2, m3)
         if k == 0:
             kernel_reset(reset, cm, gains, cs, t0, m0, m1, m2, m3)
         last_tick = status >= 0 or k == n_steps
         keep = record > 0 and (k % record == 0 or last_tick)
         if status < 0 or keep:
             kernel_step(step, cm, gains, cs, t, dt, m0, m1, m2, m3, out)
+            record_estimate(sensor, es, cm, out, m0, m1, m2)
             held += guard_command(plant, out, last)
         for j in range(N_CMD):
             cmd[j] = out[j]
@@ -146,10 +182,10 @@ def recorded_rows(n_ticks: int, record: int) -> int:
 @njit(cache=True, error_model="numpy", inline="always")
 def lanes_apply(sensor, plant):
     """Whether :func:`run_lanes` can stand in for :func:`run_one`: not with sensor noise (run_one
-    draws it from one random stream per run), Coulomb friction (its tanh is a libm call) or an
-    actuated ankle (the lane loop compiles the passive ankle only)."""
+    draws it from one random stream per run), Coulomb friction (its tanh is a libm call), an
+    actuated ankle (the lane loop compiles the passive ankle only) or a state estimator."""
     return (sensor[SE_ANGLE_NOISE] == 0.0 and sensor[SE_RATE_NOISE] == 0.0 and plant[P_COULOMB] == 0.0
-            and plant[P_ANKLE_TAU_MAX] == 0.0)
+            and plant[P_ANKLE_TAU_MAX] == 0.0 and sensor[SE_KF + KF_ON] == 0.0)
 
 
 @njit(cache=True, error_model="numpy")

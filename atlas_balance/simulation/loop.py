@@ -13,7 +13,8 @@ import numpy as np
 from numba import njit
 
 from ..controllers.base import Command
-from ..controllers.kernels import INTERNAL_NAMES, N_OUT, OUT_SIGMA
+from ..controllers.kernels import CM_A, CM_B, CM_C, CM_P_HH, CM_P_QH, CM_P_QQ, INTERNAL_NAMES, N_OUT, OUT_SIGMA
+from ..estimation.kalman import N_ES
 from ..errors import InputError
 from ..model.kernels import N_CMD, accel, advance, guard_command, servo_torque
 from . import kernels as SK
@@ -33,6 +34,32 @@ def seed_noise(seed):
 @njit(cache=True, error_model="numpy")
 def _measure(buf, k, delay, noisy, sensor, q1, q2, w1, w2):
     return SK.measure(buf, 0, k, delay, noisy, sensor, q1, q2, w1, w2)
+
+
+@njit(cache=True, error_model="numpy")
+def _estimate(sensor, es, cm, k, dt, m0, m1, m2, m3):
+    return SK.estimate(sensor, es, cm, k, dt, m0, m1, m2, m3)
+
+
+@njit(cache=True, error_model="numpy")
+def _record_estimate(sensor, es, cm, out, e0, e1, e2):
+    SK.record_estimate(sensor, es, cm, out, e0, e1, e2)
+
+
+def _estimator_model(controller):
+    """The model vector the estimator reads and writes its uncertainty into: a compiled
+    controller's own (so its law sees the uncertainty, as in run_one), else one built from the
+    controller's ``params`` (an object without them cannot run behind the estimator)."""
+    from ..controllers.base import controller_model
+
+    mv = getattr(controller, "model_vector", None)
+    if isinstance(mv, np.ndarray):
+        return mv
+    params = getattr(controller, "params", None)
+    if params is None:
+        raise ControllerCallError(f"controller {getattr(controller, 'name', type(controller).__name__)!r} has no "
+                                  "'params' (AcrobotParams): the estimator runs on the controller's model")
+    return controller_model(params)[0]
 
 
 def _command_vector(cmd, out: np.ndarray, who) -> None:
@@ -95,12 +122,21 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
     cmd = np.zeros(N_CMD)
     last = np.zeros(N_CMD)
     held = 0
+    filtered = sensor[SK.SE_KF + SK.KF_ON] != 0.0
+    es = np.zeros(N_ES)
+    cm = _estimator_model(controller) if filtered else np.zeros(1)
+    cm_before = cm[[CM_P_QQ, CM_P_QH, CM_P_HH]].copy() if filtered else None
     rule = StatusTracker(so, t0, s[1])
     who = getattr(controller, "name", type(controller).__name__)
     for k in range(n_steps + 1):
         t = t0 + k * dt
         status = rule.observe(t, s[0], s[1], s[2], s[3])
         m = _measure(buf, k, delay, noisy, sensor, s[0], s[1], s[2], s[3])
+        if filtered:
+            m = _estimate(sensor, es, cm, k, dt, *m)
+            observe = getattr(controller, "observe_estimate", None)
+            if observe is not None:
+                observe(_estimate_of(es, cm, m))
         if k == 0:
             controller.reset(t0, (m[0], m[1]), (m[2], m[3]), dt)
         last_tick = status >= 0 or k == n_steps
@@ -110,6 +146,8 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
             out[N_CMD:] = math.nan
             _command_vector(controller(t, (m[0], m[1]), (m[2], m[3])), out, who)
             _internals(controller, out)
+            if filtered:
+                _record_estimate(sensor, es, cm, out, m[0], m[1], m[2])
             held += guard_command(plant, out, last)
         cmd[:] = out[:N_CMD]
         rule.after_control(k, t, out[OUT_SIGMA])
@@ -124,3 +162,17 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
         rule.note_torque(physics(plant, cmd, s, so))
     res[:] = rule.finish()
     res[R_HELD] = held
+    if filtered:  # the controller's own model vector is left as it was
+        cm[[CM_P_QQ, CM_P_QH, CM_P_HH]] = cm_before
+
+
+def _estimate_of(es, cm, m):
+    """The Estimate of this tick for a controller's ``observe_estimate`` (the same numbers the run
+    records)."""
+    from ..estimation.estimator import Estimate
+    from ..estimation.kalman import ES_HELD, N_ESTIMATE, kf_outputs
+
+    o = np.zeros(N_ESTIMATE)
+    kf_outputs(es, cm[CM_A], cm[CM_B], cm[CM_C], m[0], m[1], m[2], o, 0)
+    return Estimate((m[0], m[1]), (m[2], m[3]), float(o[2]), (float(o[3]), float(o[4]), float(o[5])),
+                    int(es[ES_HELD]))

@@ -11,8 +11,10 @@ import numpy as np
 
 from .. import rules
 from ..controllers.base import check_controller, compiled_kernel, describe_controller
-from ..controllers.kernels import INTERNAL_NAMES, N_OUT, OUT_SIGMA
+from ..controllers.kernels import INTERNAL_NAMES, N_OUT, OUT_ESTIMATE, OUT_SIGMA
 from ..errors import InputError
+from ..estimation.estimator import EstimatorError, KalmanSettings, estimator_settings
+from ..estimation.kalman import ESTIMATE_NAMES, N_KF
 from ..model.kernels import CMD_ANKLE, CMD_WAIST, SERVO_FIELDS, SERVO_SIZE, plant_vector
 from ..model.limits import OPTION_NAMES, WaistLimitError, WaistLimits, waist_limit
 from ..model.params import AcrobotParams
@@ -76,6 +78,9 @@ class SimulationOptions:
     seed: noise seed.
     ankle_tau_max: N m, stance-ankle torque limit; 0 (default): the note's passive ankle, whatever
                   the controller's ankle command.
+    estimator:    "none" (the controller reads the measurement), "kf" or a
+                  estimation.KalmanSettings (the controller reads the filter's estimate, the filter
+                  told the sensor's noise above: docs/estimation.md).
     """
 
     control_rate: float = 1000.0
@@ -97,6 +102,7 @@ class SimulationOptions:
     delay: float = 0.0
     seed: int = 0
     ankle_tau_max: float = 0.0
+    estimator: object = "none"
 
     def __post_init__(self):
         def bad(name, why):
@@ -124,6 +130,10 @@ class SimulationOptions:
         rules.SEED(self.seed, "seed", SimulationError)
         if round(self.delay * self.control_rate) > SK.MAX_DELAY:
             bad("delay", f"exceeds {SK.MAX_DELAY} control periods")
+        try:
+            estimator_settings(self.estimator)
+        except EstimatorError as err:
+            raise SimulationError(str(err)) from None
 
     @property
     def limits(self) -> WaistLimits:
@@ -159,6 +169,9 @@ class SimulationOptions:
         v = np.zeros(SK.N_SENSOR)
         v[SK.SE_ANGLE_NOISE], v[SK.SE_RATE_NOISE] = self.angle_noise, self.rate_noise
         v[SK.SE_DELAY] = float(round(self.delay * self.control_rate))
+        kf = estimator_settings(self.estimator)
+        if kf is not None:
+            v[SK.SE_KF:SK.SE_KF + N_KF] = kf.vector(self.angle_noise, self.rate_noise)
         return v
 
     def plant(self, params: AcrobotParams) -> np.ndarray:
@@ -170,6 +183,8 @@ class SimulationOptions:
     def to_dict(self) -> dict:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
         d["physics_dt"] = self.step
+        kf = estimator_settings(self.estimator)
+        d["estimator"] = "none" if kf is None else ("kf" if kf == KalmanSettings() else kf.to_dict())
         return d
 
 
@@ -182,7 +197,9 @@ class SimulationResult(ST.StatusFlags):
     q2d_ref, kp, kv (each (n,)). status in STATUS_NAMES; times in s (NaN where undefined).
     ``upright``: the run stayed upright within its limits; ``settled``: it came to rest upright
     (simulation.status). ``held_commands``: control periods whose command was non-finite, so the
-    guard held the last finite one (model.kernels.guard_command).
+    guard held the last finite one (model.kernels.guard_command). ``estimate``: with an estimator,
+    what it handed the controller and its uncertainty (estimation.kalman.ESTIMATE_NAMES: q1_hat,
+    q1_dot_hat, offset_hat and their stds, each (n,)); empty without one.
     """
 
     t: np.ndarray
@@ -203,6 +220,7 @@ class SimulationResult(ST.StatusFlags):
     message: str = ""
     held_commands: int = 0
     extra: dict = field(default_factory=dict)
+    estimate: dict = field(default_factory=dict)
 
     @property
     def final_state(self) -> np.ndarray:
@@ -226,6 +244,8 @@ class SimulationResult(ST.StatusFlags):
             "max_abs_q2": num(self.max_abs_q2),
             "max_abs_tau2": num(self.max_abs_tau2),
             "held_commands": self.held_commands,
+            "estimator": self.options.get("estimator", "none"),
+            "final_estimate": ({k: num(v[-1]) for k, v in self.estimate.items()} if self.estimate else None),
             "final_state": [num(v) for v in self.final_state],
             "duration": num(self.t[-1] - self.t[0]),
             "params": self.params.to_dict(),
@@ -312,6 +332,8 @@ def simulate(
     out = rec_out[:m]
     internals = {name: out[:, OUT_SIGMA + i].copy() for i, name in enumerate(INTERNAL_NAMES)}
     setpoints = {k: out[:, CMD_WAIST + i].copy() for i, k in enumerate(("tau_ff", "q2_ref", "q2d_ref", "kp", "kv"))}
+    estimate = ({n: out[:, OUT_ESTIMATE + i].copy() for i, n in enumerate(ESTIMATE_NAMES)}
+                if estimator_settings(options.estimator) is not None else {})
     if np.any(out[:, CMD_ANKLE:CMD_ANKLE + SERVO_SIZE]):  # an ankle command: recorded beside the waist's
         setpoints.update({f"ankle_{k}": out[:, CMD_ANKLE + i].copy() for i, k in enumerate(SERVO_FIELDS)})
     return SimulationResult(
@@ -319,7 +341,7 @@ def simulate(
         internals=internals, setpoints=setpoints, status=status, settle_time=float(res[ST.R_SETTLE]),
         reach_time=float(res[ST.R_REACH]), max_abs_q2=float(res[ST.R_MAX_Q2]), max_abs_tau2=float(res[ST.R_MAX_TAU]),
         params=plant_p, controller=_describe(controller), options=options.to_dict(),
-        plant_params=plant_params, message=MESSAGES[status], held_commands=int(res[ST.R_HELD]),
+        plant_params=plant_params, message=MESSAGES[status], held_commands=int(res[ST.R_HELD]), estimate=estimate,
     )
 
 

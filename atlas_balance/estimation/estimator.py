@@ -1,0 +1,218 @@
+"""The estimator's settings and its Python-level face (docs/estimation.md).
+
+``estimator="kf"`` (or a :class:`KalmanSettings`) puts the compiled filter of :mod:`.kalman`
+between the measurement and the controller in every loop; ``"none"`` hands the controller the
+raw measurement. :func:`estimator_settings` is the one rule reading such a value.
+:class:`StateEstimator` runs the same compiled filter from Python, for the loops that call the
+controller from Python (the 3D Atlas loop, the ROS node).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from ..errors import InputError
+from . import kalman as KF
+
+ESTIMATORS = ("none", "kf")
+#: the noise a perfect sensor is taken to have (the filter needs R > 0)
+LEAN_SD_FLOOR = 1e-5
+RATE_SD_FLOOR = 1e-4
+
+
+class EstimatorError(InputError):
+    """A bad estimator setting."""
+
+
+def _sd(name, v, allow_none=True):
+    if v is None and allow_none:
+        return None
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+        raise EstimatorError(f"{name}={v!r} must be a finite standard deviation >= 0")
+    return float(v)
+
+
+@dataclass(frozen=True)
+class KalmanSettings:
+    """The filter's noise model (SI units).
+
+    lean_sd, lean_rate_sd: the IMU lean's and its rate's noise std [rad, rad/s]; None: the run's
+        sensor noise (SimulationOptions.angle_noise / rate_noise, or the 3D run's lean noise), at
+        least LEAN_SD_FLOOR / RATE_SD_FLOOR.
+    waist_sd, waist_rate_sd: the waist encoder's [rad, rad/s]; None: as the run's sensor.
+    accel_sd: the unmodelled lean acceleration at rest, white [rad/s^2/sqrt(Hz)]: how far the
+        filter trusts the acrobot model over the measurement, and so how fast it learns the offset.
+    motion_sd: more of it per rad/s of waist rate (a whole robot is an acrobot only roughly,
+        and least so while its waist strokes).
+    coupling_sd: the relative uncertainty of the waist-to-lean coupling M12/M11, charged to the
+        measurement in proportion to Phi(q2) and M12/M11 q2_dot.
+    offset_sd: prior std of the lean offset beta [rad]; offset_drift: its random walk
+        [rad/sqrt(s)] (0: a constant offset, estimated ever more firmly).
+    """
+
+    lean_sd: float | None = None
+    lean_rate_sd: float | None = None
+    waist_sd: float | None = None
+    waist_rate_sd: float | None = None
+    accel_sd: float = 0.005
+    offset_sd: float = 0.005
+    offset_drift: float = 1e-5
+    motion_sd: float = 0.0
+    coupling_sd: float = 0.0
+    pose_sd: float = 0.0
+    learn_q2: float = 0.05
+    learn_q2d: float = 0.3
+
+    def __post_init__(self):
+        for n in ("lean_sd", "lean_rate_sd", "waist_sd", "waist_rate_sd"):
+            _sd(n, getattr(self, n))
+        for n in ("accel_sd", "offset_sd", "offset_drift", "motion_sd", "coupling_sd", "pose_sd", "learn_q2",
+                  "learn_q2d"):
+            _sd(n, getattr(self, n), allow_none=False)
+        if not self.accel_sd > 0:
+            raise EstimatorError(f"accel_sd={self.accel_sd!r} must be > 0")
+
+    def vector(self, lean_noise=0.0, rate_noise=0.0, waist_noise=None, waist_rate_noise=None) -> np.ndarray:
+        """The compiled filter's settings (kalman ``KF_*`` layout) for a sensor with these noise
+        stds (the run's; a setting given here wins)."""
+        waist_noise = lean_noise if waist_noise is None else waist_noise
+        waist_rate_noise = rate_noise if waist_rate_noise is None else waist_rate_noise
+
+        def pick(own, run, floor):
+            return max(own if own is not None else run, floor)
+
+        v = np.zeros(KF.N_KF)
+        v[KF.KF_ON] = 1.0
+        v[KF.KF_LEAN_SD] = pick(self.lean_sd, lean_noise, LEAN_SD_FLOOR)
+        v[KF.KF_RATE_SD] = pick(self.lean_rate_sd, rate_noise, RATE_SD_FLOOR)
+        v[KF.KF_Q2_SD] = pick(self.waist_sd, waist_noise, 0.0)
+        v[KF.KF_Q2D_SD] = pick(self.waist_rate_sd, waist_rate_noise, 0.0)
+        v[KF.KF_ACCEL_SD] = self.accel_sd
+        v[KF.KF_OFFSET_SD] = self.offset_sd
+        v[KF.KF_DRIFT_SD] = self.offset_drift
+        v[KF.KF_MOTION_SD] = self.motion_sd
+        v[KF.KF_COUPLING_SD] = self.coupling_sd
+        v[KF.KF_POSE_SD] = self.pose_sd
+        v[KF.KF_LEARN_Q2] = self.learn_q2
+        v[KF.KF_LEARN_Q2D] = self.learn_q2d
+        return v
+
+    def to_dict(self) -> dict:
+        return {"estimator": "kf", **asdict(self)}
+
+
+def estimator_settings(value) -> KalmanSettings | None:
+    """The one reading of an estimator setting: "none" (or None) -> None, "kf" -> the default
+    KalmanSettings, a KalmanSettings as it is; anything else is an EstimatorError naming it."""
+    if value is None or (isinstance(value, str) and value == "none"):
+        return None
+    if isinstance(value, str) and value == "kf":
+        return KalmanSettings()
+    if isinstance(value, KalmanSettings):
+        return value
+    raise EstimatorError(f"estimator={value!r} must be one of {', '.join(ESTIMATORS)} or a KalmanSettings")
+
+
+def estimator_name(value) -> str:
+    return "none" if estimator_settings(value) is None else "kf"
+
+
+class Estimate(NamedTuple):
+    """One tick's estimate: the state handed to the controller and the filter's view of it."""
+
+    q: tuple  # (q1_hat, q2) [rad]
+    qd: tuple  # (q1_dot_hat, q2_dot) [rad/s]
+    offset: float  # beta [rad]: measured lean = q1 + beta
+    sd: tuple  # (q1, q1_dot, offset) standard deviations
+    held: int  # measurements not used so far (non-finite)
+
+
+class StateEstimator:
+    """The compiled filter driven from Python: ``reset`` on the first measurement, ``update`` on
+    each later one (one control period apart), each returning the :class:`Estimate`. The model
+    is the controller's (AcrobotParams), as in the compiled loops."""
+
+    def __init__(self, params, settings: KalmanSettings | str = "kf", lean_noise=0.0, rate_noise=0.0,
+                 waist_noise=None, waist_rate_noise=None):
+        s = estimator_settings(settings)
+        if s is None:
+            raise EstimatorError("StateEstimator needs a filter: settings='kf' or a KalmanSettings")
+        self.settings = s
+        self.kf = s.vector(lean_noise, rate_noise, waist_noise, waist_rate_noise)
+        self.model = tuple(float(v) for v in params.constants)  # a, b, c, d, e
+        self.es = np.zeros(KF.N_ES)
+        self.dt = math.nan
+        self.out = np.zeros(KF.N_ESTIMATE)
+
+    def reset(self, q, qd, dt: float) -> Estimate:
+        self.dt = float(dt)
+        KF.kf_reset(self.kf, self.es, *self.model, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
+        return self._estimate(*KF.kf_state(self.es, *self.model[:3]))
+
+    def update(self, q, qd) -> Estimate:
+        r = KF.kf_step(self.kf, self.es, *self.model, self.dt, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
+        return self._estimate(*r)
+
+    def _estimate(self, q1, q2, q1d, q2d) -> Estimate:
+        KF.kf_outputs(self.es, *self.model[:3], q1, q2, q1d, self.out, 0)
+        o = self.out
+        return Estimate((q1, q2), (q1d, q2d), float(o[2]), (float(o[3]), float(o[4]), float(o[5])),
+                        int(self.es[KF.ES_HELD]))
+
+    @property
+    def mode_covariance(self) -> tuple[float, float, float]:
+        return KF.mode_covariance(self.es)
+
+    @property
+    def covariance(self) -> np.ndarray:
+        return KF.covariance(self.es)
+
+
+class EstimatedInput:
+    """The estimator between the measurement and a controller object, for the loops that call
+    the controller from Python (the 3D Atlas loop, the ROS node): ``(k, q1, q2, q1_dot, q2_dot)``
+    -> the state the controller gets (tick 0 resets the filter). As in the compiled loops, the
+    filter's uncertainty of the fall goes into a compiled controller's model vector (``CM_P_*``,
+    restored by :meth:`close`) and a controller with ``observe_estimate`` gets each
+    :class:`Estimate` before its call. ``rows`` keeps the estimate of every tick
+    (ESTIMATE_NAMES)."""
+
+    def __init__(self, controller, params, settings="kf", lean_noise=0.0, rate_noise=0.0, waist_noise=0.0,
+                 waist_rate_noise=0.0):
+        from ..controllers.kernels import CM_P_HH, CM_P_QH, CM_P_QQ
+
+        self.filter = StateEstimator(params, settings, lean_noise, rate_noise, waist_noise, waist_rate_noise)
+        mv = getattr(controller, "model_vector", None)
+        self._slots = [CM_P_QQ, CM_P_QH, CM_P_HH]
+        self._cm = mv if isinstance(mv, np.ndarray) else None
+        self._saved = self._cm[self._slots].copy() if self._cm is not None else None
+        self._observe = getattr(controller, "observe_estimate", None)
+        self.rows: list = []
+        self.last: Estimate | None = None
+
+    def __call__(self, k: int, q1, q2, q1d, q2d, dt: float):
+        f = self.filter
+        est = f.reset((q1, q2), (q1d, q2d), dt) if k == 0 else f.update((q1, q2), (q1d, q2d))
+        if self._cm is not None:
+            self._cm[self._slots] = f.mode_covariance
+        if self._observe is not None:
+            self._observe(est)
+        self.rows.append(f.out.copy())
+        self.last = est
+        return est.q[0], est.q[1], est.qd[0], est.qd[1]
+
+    def record(self) -> dict:
+        """The estimate of every tick, by name (ESTIMATE_NAMES), as arrays."""
+        from ..controllers.kernels import ESTIMATE_NAMES
+
+        a = np.array(self.rows) if self.rows else np.zeros((0, len(ESTIMATE_NAMES)))
+        return {n: a[:, i].copy() for i, n in enumerate(ESTIMATE_NAMES)}
+
+    def close(self) -> None:
+        """Give the controller's model vector back its values (no uncertainty)."""
+        if self._cm is not None:
+            self._cm[self._slots] = self._saved
