@@ -10,25 +10,9 @@ import scipy.linalg
 from numba import njit
 
 from ..model.params import AcrobotParams
+from ..model.state_space import linearize_upright
 from . import kernels as K
 from .base import GainError, KernelController, gain, no_reset
-
-
-def linearize_upright(params: AcrobotParams):
-    """(A, B) of the full acrobot about q = qd = 0 with input tau2.
-
-    M0 q_ddot + dG/dq q = [0, 1] tau2, with dG/dq = [[d + e, e], [e, e]].
-    """
-    a, b, c, d, e = params.constants
-    M0 = np.array([[a + b + 2 * c, b + c], [b + c, b]])
-    Gq = np.array([[d + e, e], [e, e]])
-    Minv = np.linalg.inv(M0)
-    A = np.zeros((4, 4))
-    A[:2, 2:] = np.eye(2)
-    A[2:, :2] = -Minv @ Gq
-    B = np.zeros((4, 1))
-    B[2:, 0] = Minv @ np.array([0.0, 1.0])
-    return A, B
 
 
 def lqr_gain(A, B, Q, R):

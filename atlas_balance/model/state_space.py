@@ -10,6 +10,9 @@ With the waist acceleration u = q2_ddot as the input (eq. 8 makes it available):
 g is the *control* gravity state, g = -g(1) ~ Kg1 q1 + Kg2 q2 (errata 2). Row 2 of eq. 16
 (dh/dt = g) is exact when g is the true -g(1) (eq. 6); with the linear gravity model it holds
 to the accuracy of the fit.
+
+The same linearisation in the joint coordinates (q1, q2, q1_dot, q2_dot) with the waist torque
+tau2 as the input is :func:`linearize_upright`.
 """
 
 from __future__ import annotations
@@ -64,6 +67,24 @@ def linear_system(params: AcrobotParams, gravity: GravityModel, q2: float = 0.0)
         [[0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0], [0.0, 0.0, float(a43), 0.0]]
     )
     B = np.array([0.0, 0.0, 0.0, float(b4)])
+    return A, B
+
+
+def linearize_upright(params: AcrobotParams):
+    """(A, B) of the full acrobot about q = qd = 0 on (q1, q2, q1_dot, q2_dot) with input tau2
+    (the torque LQR's model, ``controllers.lqr``, and the estimator's, ``estimation``).
+
+    M0 q_ddot + dG/dq q = [0, 1] tau2, with dG/dq = [[d + e, e], [e, e]].
+    """
+    a, b, c, d, e = params.constants
+    M0 = np.array([[a + b + 2 * c, b + c], [b + c, b]])
+    Gq = np.array([[d + e, e], [e, e]])
+    Minv = np.linalg.inv(M0)
+    A = np.zeros((4, 4))
+    A[:2, 2:] = np.eye(2)
+    A[2:, :2] = -Minv @ Gq
+    B = np.zeros((4, 1))
+    B[2:, 0] = Minv @ np.array([0.0, 1.0])
     return A, B
 
 
