@@ -1,8 +1,19 @@
-"""State estimation for balance: the compiled Kalman filter with its model-error state
-(:mod:`.kalman`), its settings and Python-level face (:mod:`.estimator`) and the rank test that
-chose its model-error state (:mod:`.observability`). docs/estimation.md."""
+"""State estimation for balance (docs/estimation.md): the compiled Kalman filter with its
+model-error state (:mod:`.kalman`), its settings and Python-level face (:mod:`.estimator`), and
+the rank test of the linearised robot that chose that state (:mod:`.observability`)."""
 
-from .estimator import ESTIMATORS, Estimate, EstimatorError, KalmanSettings, StateEstimator, estimator_name, estimator_settings
+from .estimator import (
+    ESTIMATORS, EstimatedInput, Estimate, EstimatorError, KalmanSettings, StateEstimator, estimator_name,
+    estimator_settings,
+)
+from .observability import (
+    MEASUREMENTS, MODEL_ERRORS, ObservabilityError, ObservabilityResult, linearised_system, observability,
+    observability_matrix, observability_table, rank_test,
+)
 
-__all__ = ["ESTIMATORS", "Estimate", "EstimatorError", "KalmanSettings", "StateEstimator", "estimator_name",
-           "estimator_settings"]
+__all__ = [
+    "ESTIMATORS", "EstimatedInput", "Estimate", "EstimatorError", "KalmanSettings", "StateEstimator",
+    "estimator_name", "estimator_settings",
+    "MEASUREMENTS", "MODEL_ERRORS", "ObservabilityError", "ObservabilityResult", "linearised_system",
+    "observability", "observability_matrix", "observability_table", "rank_test",
+]
