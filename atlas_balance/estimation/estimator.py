@@ -158,7 +158,7 @@ class StateEstimator:
         return self._estimate(*r)
 
     def _estimate(self, q1, q2, q1d, q2d) -> Estimate:
-        KF.kf_outputs(self.es, *self.model[:3], q1, q2, q1d, self.out, 0)
+        KF.kf_outputs(self.kf, self.es, *self.model[:3], q1, q2, q1d, self.out, 0)
         o = self.out
         return Estimate((q1, q2), (q1d, q2d), float(o[2]), (float(o[3]), float(o[4]), float(o[5])),
                         int(self.es[KF.ES_HELD]))

@@ -159,6 +159,10 @@ def kf_step(kf, es, a, b, c, d, e, dt, q1m, q2m, q1dm, q2dm):
     n01 += s_tau * dt * dt / (2.0 * mm)
     n11 += s_tau * dt
     n22 += kf[KF_DRIFT_SD] ** 2 * dt
+    # the encoder's noise on the gravity torque the period integrates: d(-G1)/dq2 at fixed Q
+    r_a = (b + c * math.cos(q2a)) / m11a
+    gq2 = -k * r_a - e * math.cos(q1a + q2a)
+    n11 += (dt * gq2 * kf[KF_Q2_SD]) ** 2
     if ok:
         r00, r11 = _measurement_var(kf, m11b, m12b, phib, q2dm)
         y0 = q1m + phib - (Qn + beta)
@@ -221,14 +225,15 @@ def kf_state(es, a, b, c):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def kf_outputs(es, a, b, c, q1_hat, q2, q1d_hat, out, at):
+def kf_outputs(kf, es, a, b, c, q1_hat, q2, q1d_hat, out, at):
     """Write the estimate (ESTIMATE_NAMES) into out[at:at + N_ESTIMATE]."""
-    m11, _, _ = inertia_terms(a, b, c, math.cos(q2))
+    m11, m12, _ = inertia_terms(a, b, c, math.cos(q2))
+    r = m12 / m11  # q1 = Q - Phi(q2), q1_dot = (h - M12 q2_dot) / M11: the encoder's noise adds
     out[at] = q1_hat
     out[at + 1] = q1d_hat
     out[at + 2] = es[ES_BETA]
-    out[at + 3] = math.sqrt(es[ES_P])
-    out[at + 4] = math.sqrt(es[ES_P + 4]) / m11
+    out[at + 3] = math.sqrt(es[ES_P] + (r * kf[KF_Q2_SD]) ** 2)
+    out[at + 4] = math.sqrt(es[ES_P + 4] / (m11 * m11) + (r * kf[KF_Q2D_SD]) ** 2)
     out[at + 5] = math.sqrt(es[ES_P + 8])
 
 

@@ -110,7 +110,7 @@ def estimate(sensor, es, cm, k, dt, m0, m1, m2, m3):
 @njit(cache=True, error_model="numpy", inline="always")
 def record_estimate(sensor, es, cm, out, e0, e1, e2):
     if sensor[SE_KF + KF_ON] != 0.0:
-        kf_outputs(es, cm[CM_A], cm[CM_B], cm[CM_C], e0, e1, e2, out, OUT_ESTIMATE)
+        kf_outputs(sensor[SE_KF:SE_KF + N_KF], es, cm[CM_A], cm[CM_B], cm[CM_C], e0, e1, e2, out, OUT_ESTIMATE)
 
 
 @njit(cache=True, error_model="numpy")

@@ -173,6 +173,6 @@ def _estimate_of(es, cm, m):
     from ..estimation.kalman import ES_HELD, N_ESTIMATE, kf_outputs
 
     o = np.zeros(N_ESTIMATE)
-    kf_outputs(es, cm[CM_A], cm[CM_B], cm[CM_C], m[0], m[1], m[2], o, 0)
+    kf_outputs(kf, es, cm[CM_A], cm[CM_B], cm[CM_C], m[0], m[1], m[2], o, 0)
     return Estimate((m[0], m[1]), (m[2], m[3]), float(o[2]), (float(o[3]), float(o[4]), float(o[5])),
                     int(es[ES_HELD]))
