@@ -148,6 +148,24 @@ WORKERS = Rule(f"must be a whole number in [1, {max_workers()}] (local worker pr
                lambda v: 1 <= v <= max_workers(), whole)
 
 
+def lean_bias_within(bound: float) -> Rule:
+    """A bias on the measured lean [rad] (measured q1 = true q1 + bias, docs/conventions.md) of a
+    model that counts |q1| >= ``bound`` as fallen: finite, |bias| < bound."""
+    return FINITE & Rule(f"must satisfy |lean_bias| < {bound:g} rad (the fall bound)", lambda v: abs(v) < bound)
+
+
+#: a bias on the measured lean q1 [rad] of the model (|bias| < pi/2; a run holds it to its fall bound)
+LEAN_BIAS = lean_bias_within(UPRIGHT)
+
+
+def delay_within(control_rate: float, max_periods: int) -> Rule:
+    """A measurement delay [s] at ``control_rate`` [Hz]: finite, >= 0, and at most
+    ``max_periods`` control periods once rounded to whole periods (round(delay * rate))."""
+    return NON_NEGATIVE & Rule(
+        f"exceeds {max_periods} control periods ({max_periods / control_rate:g} s at {control_rate:g} Hz)",
+        lambda v: round(v * control_rate) <= max_periods)
+
+
 def lean_within(bound: float) -> Rule:
     """An initial lean q1 [rad] of a model that counts |q1| >= ``bound`` as fallen."""
     if bound == UPRIGHT:

@@ -50,6 +50,18 @@ BAD = {
     "gain_for_wrong_controller": (["--controller", "none", "--lam", "3"], "--lam"),
     "bad_gain_value": (["--controller", "sliding-pd", "--lam", "-3"], "lam"),
     "bad_lqr_Q": (["--controller", "lqr", "--Q", "1,2"], "Q"),
+    "lean_bias_beyond_fall_bound": (["--lean-bias", "0.4", "--fall-bound", "0.3"], "lean_bias=0.4"),
+    "delay_too_many_periods_at_the_rate": (["--delay", "0.2", "--control-rate", "500"], "delay=0.2"),
+    "lean_rate_noise_nan": (["--lean-rate-noise", "nan"], "--lean-rate-noise"),
+}
+
+#: the measurement flags' refusals: (arguments, words of the one line)
+BAD_MEASUREMENT = {
+    "lean_bias_nan": (["--lean-bias", "nan"], ["--lean-bias", "'nan'"]),
+    "delay_negative": (["--delay", "-1"], ["--delay", "'-1'"]),
+    "delay_too_many_periods": (["--delay", "1"], ["delay=1.0", "63 control periods"]),
+    "seed_negative": (["--seed", "-1"], ["--seed", "'-1'"]),
+    "lean_noise_negative": (["--lean-noise", "-0.1"], ["--lean-noise", "'-0.1'"]),
 }
 
 
@@ -58,6 +70,34 @@ def test_bad_input_exits_2_with_one_line(workdir, case):
     args, needle = BAD[case]
     short = [] if "--duration" in args else ["--duration", "0.01"]  # fail fast if accepted
     error_line(run_cli(*args, *short, cwd=workdir), needle)
+
+
+@pytest.mark.parametrize("case", sorted(BAD_MEASUREMENT))
+def test_bad_measurement_flags_exit_2_and_write_nothing(workdir, case):
+    args, words = BAD_MEASUREMENT[case]
+    out = workdir / f"refused-{case}.csv"
+    error_line(run_cli(*args, "--duration", "0.01", "--out", out.name, cwd=workdir), *words)
+    assert not out.exists() and not out.with_suffix(".meta.json").exists()
+
+
+def test_measurement_flags_reach_the_run_and_the_seed_reproduces_it(workdir):
+    """--lean-noise with --seed: the same seed the same run, another seed another run; the JSON
+    options list what was measured with; the help says the noise is on both angles."""
+    def run(*extra):
+        proc = run_cli("--lean-noise", "0.001", "--duration", "1", "--json", *extra, cwd=workdir)
+        assert proc.returncode == 0, proc.stderr
+        return json.loads(proc.stdout)
+
+    a, b, c = run("--seed", "3"), run("--seed", "3"), run("--seed", "4")
+    assert a == b and a["final_state"] != c["final_state"]
+    assert (a["options"]["angle_noise"], a["options"]["seed"], c["options"]["seed"]) == (0.001, 3, 4)
+    d = run("--lean-rate-noise", "0.01", "--lean-bias", "0.002", "--delay", "0.003", "--seed", "3")
+    assert (d["options"]["rate_noise"], d["options"]["lean_bias"], d["options"]["delay"]) == (0.01, 0.002, 0.003)
+    assert d["final_state"] != a["final_state"]
+    helptext = " ".join(run_cli("--help").stdout.split())
+    from atlas_balance.simulation.kernels import MAX_DELAY
+
+    assert "both measured angles" in helptext and f"at most {MAX_DELAY} of them" in helptext
 
 
 @pytest.fixture(scope="module")

@@ -50,15 +50,18 @@ def _same(a, b):
     return bool(np.all((a == b) | (np.isnan(a) & np.isnan(b))))
 
 
-@pytest.mark.parametrize("delay", [0.0, 0.006], ids=["no-delay", "delay"])
+@pytest.mark.parametrize("delay, bias", [(0.0, 0.0), (0.006, 0.0), (0.0, 0.004), (0.006, -0.003)],
+                         ids=["no-delay", "delay", "bias", "delay+bias"])
 @pytest.mark.parametrize("name", names(balance=None, compiled=True))
-def test_lanes_bit_identical_to_run_one(seed_params, name, delay):
+def test_lanes_bit_identical_to_run_one(seed_params, name, delay, bias):
     """41 states (not a multiple of the lane count, so the last lanes idle) whose runs end at
-    different ticks (so lanes are refilled mid-run): every number equal, not just close."""
+    different ticks (so lanes are refilled mid-run): every number equal, not just close; with a
+    lean bias too (deterministic, so the lanes take it: lanes_apply)."""
     ctrl = make_controller(name, seed_params)
     opts = SimulationOptions(control_rate=500.0, tau_max=80.0, q2_limit=1.2, fall_bound=0.45, settle_hold=0.1,
-                             delay=delay)
+                             delay=delay, lean_bias=bias)
     plant, so, sensor = opts.plant(seed_params), opts.option_vector(), opts.sensor_vector()
+    assert SK.lanes_apply(sensor, plant)
     n_steps = 500
     x0 = _states(41)
     ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, n_steps)
@@ -69,14 +72,30 @@ def test_lanes_bit_identical_to_run_one(seed_params, name, delay):
     assert len(np.unique(steps)) > 2, "runs should end at different ticks for the refill to be exercised"
 
 
+def test_the_lanes_apply_the_bias(seed_params):
+    """A biased run is not the unbiased one in the lanes (the bit-identity above is not two loops
+    both ignoring it): sliding-pd drives the measured lean, so its runs end elsewhere."""
+    ctrl = make_controller("sliding-pd", seed_params)
+    x0 = _states(20)
+    finals = []
+    for bias in (0.0, 0.004):
+        opts = SimulationOptions(lean_bias=bias)
+        final, res = np.empty_like(x0), np.zeros((20, SK.N_RES))
+        SK.run_lanes(*_kernel(ctrl), opts.plant(seed_params), opts.option_vector(), opts.sensor_vector(), x0, 300,
+                     final, res)
+        finals.append(final)
+    assert not np.array_equal(finals[0][2:], finals[1][2:])
+
+
 def _check_batch_kernel(kernel, seed_params):
     ctrl = make_controller("sliding-pd", seed_params)
     x0 = _states(300)
     for opts in (SimulationOptions(), SimulationOptions(coulomb=0.5, viscous=0.3),
-                 SimulationOptions(delay=0.003), SimulationOptions(angle_noise=1e-4, seed=3)):
+                 SimulationOptions(delay=0.003), SimulationOptions(angle_noise=1e-4, seed=3),
+                 SimulationOptions(lean_bias=-0.002, delay=0.002), SimulationOptions(lean_bias=0.002, rate_noise=1e-3)):
         plant, so, sensor = opts.plant(seed_params), opts.option_vector(), opts.sensor_vector()
         uses_lanes = SK.lanes_apply(sensor, plant)
-        assert uses_lanes == (opts.coulomb == 0 and opts.angle_noise == 0)
+        assert uses_lanes == (opts.coulomb == 0 and opts.angle_noise == 0 and opts.rate_noise == 0)
         ref_final, ref_res = _looped_run_one(ctrl, plant, so, sensor, x0, 300, seed=4)
         final, res = np.empty_like(x0), np.zeros((300, SK.N_RES))
         kernel(*_kernel(ctrl), plant, so, sensor, x0, 300, 4, final, res)

@@ -85,6 +85,19 @@ def test_python_loop_equals_run_one_for_every_compiled_controller(seed_params, n
             assert (math.isnan(a) and math.isnan(b)) or a == pytest.approx(b, rel=1e-12, abs=1e-12), key
 
 
+@pytest.mark.parametrize("name", names(balance=None, compiled=True))
+def test_python_loop_equals_run_one_bit_for_bit_with_a_lean_bias(seed_params, name):
+    """The Python loop calls run_one's measure(): with a lean bias (and with delay and noise on
+    top) the two loops' runs are the same numbers, not just close."""
+    for o in (SimulationOptions(lean_bias=0.004, tau_max=80.0),
+              SimulationOptions(lean_bias=-0.003, delay=0.002, angle_noise=1e-4, rate_noise=1e-3, seed=2)):
+        ref = simulate(seed_params, make_controller(name, seed_params), (0.05, 0.0, 0.0, 0.0), 2.0, o)
+        got = simulate(seed_params, Delegating(make_controller(name, seed_params)), (0.05, 0.0, 0.0, 0.0), 2.0, o)
+        assert got.status == ref.status
+        for key in ("t", "q", "qd", "tau2"):
+            np.testing.assert_array_equal(getattr(got, key), getattr(ref, key), err_msg=key)
+
+
 def test_a_user_written_controller_balances_where_the_builtin_it_imitates_does(seed_params):
     lqr = make_controller("lqr", seed_params)
     mine = UprightLQR(lqr.gains.K)

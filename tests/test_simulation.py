@@ -171,6 +171,13 @@ def test_bad_duration_raises(seed_params, duration):
         ({"rate_noise": math.nan}, "rate_noise"),
         ({"delay": -0.001}, "delay"),
         ({"delay": 1.0}, "delay"),  # more than 63 control periods
+        ({"delay": 0.0635}, "delay"),  # 63.5 periods: rounds to 64
+        ({"lean_bias": math.nan}, "lean_bias"),
+        ({"lean_bias": -math.inf}, "lean_bias"),
+        ({"lean_bias": 2.0}, "lean_bias"),  # beyond the default fall bound pi/2
+        ({"lean_bias": 0.3, "fall_bound": 0.3}, "lean_bias"),  # the run's own fall bound
+        ({"lean_bias": "0.01"}, "lean_bias"),
+        ({"seed": -1}, "seed"),
     ],
 )
 def test_bad_options_raise_naming_the_option(kwargs, name):
@@ -212,6 +219,53 @@ def test_delay_shifts_the_measurement(seed_params):
     r = simulate(seed_params, c, X0, 0.05, delay=0.003)
     np.testing.assert_allclose(r.setpoints["tau_ff"][:4], r.setpoints["tau_ff"][0])
     assert r.setpoints["tau_ff"][4] != r.setpoints["tau_ff"][0]
+
+
+class Recorder:
+    """A controller object (the Python loop) that commands nothing and keeps what it measured."""
+
+    def __init__(self):
+        self.seen = []
+
+    def reset(self, t0, q, qd, dt):
+        pass
+
+    def __call__(self, t, q, qd):
+        from atlas_balance.controllers import Command
+
+        self.seen.append((*q, *qd))
+        return Command(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("bias", [0.0125, -0.0125])
+def test_lean_bias_shifts_the_measured_lean_by_plus_the_bias(seed_params, bias):
+    """docs/conventions.md: measured q1 = true q1 + lean_bias, at every tick; q2 and the rates
+    are the true ones. With a delay the bias is added to the delayed state."""
+    rec = Recorder()
+    r = simulate(seed_params, rec, X0, 0.2, lean_bias=bias)
+    seen = np.array(rec.seen)
+    assert len(seen) == len(r.t) > 100
+    np.testing.assert_array_equal(seen[:, 0], r.q[:, 0] + bias)
+    assert seen[0, 0] == X0[0] + bias and np.all(np.sign(seen[:, 0] - r.q[:, 0]) == np.sign(bias))
+    np.testing.assert_array_equal(seen[:, 1:], _state(r)[:, 1:])
+    rec = Recorder()
+    r = simulate(seed_params, rec, X0, 0.2, lean_bias=bias, delay=0.003)
+    seen = np.array(rec.seen)
+    np.testing.assert_array_equal(seen[3:, 0], r.q[:-3, 0] + bias)
+    np.testing.assert_array_equal(seen[:4, 0], r.q[0, 0] + bias)
+
+
+def test_lean_bias_in_the_compiled_loop_is_a_lean_measured_plus_the_bias(seed_params):
+    """The compiled run_one measures true q1 + bias: LQR's first command from q1 = 0.25 with a
+    bias of 0.125 is its command from q1 = 0.375 (both exact in binary), not from 0.125."""
+    c = make_controller("lqr", seed_params)
+
+    def first(q1, bias):
+        return simulate(seed_params, c, (q1, 0, 0, 0), 0.01, lean_bias=bias).setpoints["tau_ff"][0]
+
+    assert first(0.25, 0.125) == first(0.375, 0.0)
+    assert first(0.25, -0.125) == first(0.125, 0.0)
+    assert first(0.25, 0.125) != first(0.25, 0.0)
 
 
 def test_batch_kernel_matches_single_runs(seed_params):

@@ -30,7 +30,7 @@ __all__ = [
     "ruled", "library_rule", "whole_number", "number_in", "positive_at_most", "numbers", "number", "finite_float",
     "positive_float", "nonnegative_float", "positive_int", "fraction", "duration_arg", "control_rate_arg", "lean_arg",
     "lean_span_arg", "fall_bound_arg", "seed_arg", "workers_arg", "waist_limit_arg", "lean_3d_arg", "duration_3d_arg",
-    "push_arg", "lift_arg",
+    "push_arg", "lift_arg", "lean_bias_arg", "noise_arg", "delay_arg", "add_measurement_args",
     # atlas_balance.output's, for the commands
     "OutputPathError", "atomic_path", "atomic_write", "check_output_folder", "check_output_path", "json_clean",
     "save_json",
@@ -176,6 +176,38 @@ duration_3d_arg = ruled(rules.DURATION & rules.at_most(600, "s"))
 push_arg = ruled(rules.magnitude_below(1e4, "|push|", "N s", strict=False))
 lift_arg = number_in(-1.0, 1.0, unit="rad")
 lean_3d_arg = library_rule("atlas_balance.atlas.sim", "LEAN_RULE")
+#: a bias on the measured lean (rules.LEAN_BIAS; a run holds it to its own fall bound too)
+lean_bias_arg = ruled(rules.LEAN_BIAS)
+#: a noise's standard deviation
+noise_arg = ruled(rules.NON_NEGATIVE)
+#: a measurement delay [s]: >= 0 here; at most simulation.kernels.MAX_DELAY control periods is
+#: held where the control rate is known (rules.delay_within, in the library)
+delay_arg = ruled(rules.NON_NEGATIVE)
+
+
+def add_measurement_args(p: argparse.ArgumentParser, both_angles: bool, lean_bias=lean_bias_arg) -> None:
+    """--lean-noise, --lean-rate-noise, --lean-bias, --delay and --seed: the controller's
+    measurement errors (read as args.lean_noise, .lean_rate_noise, .lean_bias, .delay, .seed).
+    ``both_angles``: the acrobot's noise is on both measured angles and both rates (as
+    SimulationOptions.angle_noise and rate_noise are), the 3D robot's on the lean only."""
+    g = p.add_argument_group("measurement (the controller's sensor errors; the status always reads the true state)")
+    on = ("both measured angles, q1 and q2, as the library's SimulationOptions.angle_noise is"
+          if both_angles else "the lean only, not the waist angle")
+    on_rate = ("both measured rates, as SimulationOptions.rate_noise is" if both_angles
+               else "the lean rate only, not the waist rate")
+    g.add_argument("--lean-noise", type=noise_arg, default=0.0, metavar="RAD",
+                   help=f"std of white noise on the measured {'angles' if both_angles else 'lean'} [rad], one draw "
+                        f"per control tick: in the {'acrobot' if both_angles else '3D'} simulation on {on} (default 0)")
+    g.add_argument("--lean-rate-noise", type=noise_arg, default=0.0, metavar="RAD/S",
+                   help=f"std of white noise on the measured {'rates' if both_angles else 'lean rate'} [rad/s]: "
+                        f"on {on_rate} (default 0)")
+    g.add_argument("--lean-bias", type=lean_bias, default=0.0, metavar="RAD",
+                   help="bias on the measured lean [rad]: measured q1 = true q1 + bias (+ = to the robot's left; "
+                        "docs/conventions.md; default 0)")
+    g.add_argument("--delay", type=delay_arg, default=0.0, metavar="S",
+                   help="measurement delay [s], rounded to whole control periods, at most 63 of them: the "
+                        "controller sees the state of that many ticks earlier (the first one before that; default 0)")
+    g.add_argument("--seed", type=seed_arg, default=0, metavar="N", help="seed of the noise (default 0)")
 
 
 class LineProgress:

@@ -8,7 +8,7 @@ from ..controllers import names
 from ..simulation import SimulationOptions, simulate
 from ..simulation.io import save_result
 from .common import (
-    add_controller_args, add_limit_args, add_params_arg, add_rate_args, check_output, controller_from_args,
+    add_controller_args, add_limit_args, add_measurement_args, add_params_arg, add_rate_args, check_output, controller_from_args,
     duration_arg, fall_bound_arg, finite_float, lean_arg, params_from_args, positive_int, print_json,
     waist_limits_from_args,
 )
@@ -30,6 +30,7 @@ def register(sub) -> None:
                    help="|q1| at which the robot counts as fallen [rad] (default pi/2)")
     p.add_argument("--integrator", choices=("rk4", "scipy"), default="rk4",
                    help="fixed-step RK4, or scipy's adaptive DOP853 as an accuracy reference")
+    add_measurement_args(p, both_angles=True)
     p.add_argument("--out", metavar="FILE.csv|FILE.npz", help="save the recorded run")
     p.add_argument("--record-every", type=positive_int, default=1, metavar="N",
                    help="record every N-th control tick and the last (default 1: all; status and metrics use all)")
@@ -44,7 +45,8 @@ def run(args) -> int:
     check_output("--out", args.out, ".csv", ".npz")
     options = SimulationOptions(
         control_rate=args.control_rate, physics_dt=args.physics_dt, integrator=args.integrator,
-        fall_bound=args.fall_bound,
+        fall_bound=args.fall_bound, angle_noise=args.lean_noise, rate_noise=args.lean_rate_noise,
+        lean_bias=args.lean_bias, delay=args.delay, seed=args.seed,
     ).with_limits(waist_limits_from_args(args))
     _, controller = controller_from_args(args, params, names(balance=None), limits=options)
     result = simulate(params, controller, x0, args.duration, options, record_every=args.record_every)

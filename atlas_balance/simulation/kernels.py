@@ -11,7 +11,8 @@ loop): status of the true state (:mod:`.status`), measurement (delay, then noise
 last one held, every entry bounded), command held over the control period.
 
 Options vector ``so``: :mod:`.status`. Sensor vector ``sensor`` (float64[N_SENSOR]):
-``SE_ANGLE_NOISE`` [rad std], ``SE_RATE_NOISE`` [rad/s std], ``SE_DELAY`` [control periods].
+``SE_ANGLE_NOISE`` [rad std], ``SE_RATE_NOISE`` [rad/s std], ``SE_DELAY`` [control periods],
+``SE_LEAN_BIAS`` [rad, added to the measured q1: measured = true + bias].
 Result rows ``res``: :mod:`.status` (``R_*``).
 """
 
@@ -31,8 +32,8 @@ from .status import (
     after_control, finish, note_torque, observe, start,
 )
 
-SE_ANGLE_NOISE, SE_RATE_NOISE, SE_DELAY = 0, 1, 2
-N_SENSOR = 3
+SE_ANGLE_NOISE, SE_RATE_NOISE, SE_DELAY, SE_LEAN_BIAS = 0, 1, 2, 3
+N_SENSOR = 4
 MAX_DELAY = 63
 LANES = 16  # states stepped together by run_lanes. A compile-time trip count that LLVM vectorises:
 # with 8 it unrolled the loop fully instead and the kernel ran 3x slower (tests/test_lanes.py
@@ -68,11 +69,15 @@ def _delayed(buf, i, k, delay, q1, q2, w1, w2):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def measure(buf, i, k, delay, noisy, sensor, q1, q2, w1, w2):
-    """The measured state at tick k: the true state delayed by ``delay`` periods, plus noise."""
+    """The measured state at tick k: the true state delayed by ``delay`` periods, then the lean
+    bias on q1 (deterministic: also without ``noisy``, so run_lanes applies it) and noise."""
     if delay == 0:
         m0, m1, m2, m3 = q1, q2, w1, w2
     else:
         m0, m1, m2, m3 = _delayed(buf, i, k, delay, q1, q2, w1, w2)
+    bias = sensor[SE_LEAN_BIAS]
+    if bias != 0.0:  # no bias leaves q1 as it is (-0.0 + 0.0 would be +0.0)
+        m0 += bias
     if noisy:
         m0 += sensor[SE_ANGLE_NOISE] * np.random.standard_normal()
         m1 += sensor[SE_ANGLE_NOISE] * np.random.standard_normal()
@@ -161,8 +166,8 @@ def run_lanes(step, reset, cm, gains, plant, so, sensor, x0, n_steps, final, res
     (:func:`~atlas_balance.model.kernels.rk4_scalar` is branch-free once the literal coulomb = 0
     and ankle limit 0 compile their terms out). A lane whose run ends takes the next initial
     state at once, so lanes stay busy while runs end at different times. The arithmetic per
-    state is run_one's, so the results are bit-identical. Measurement delay is supported; sensor
-    noise, Coulomb friction and an actuated ankle are not (:func:`lanes_apply`), and run_batch
+    state is run_one's, so the results are bit-identical. Measurement delay and lean bias are
+    supported; sensor noise, Coulomb friction and an actuated ankle are not (:func:`lanes_apply`), and run_batch
     falls back to run_one for them.
     """
     dt = so[SO_CONTROL_DT]

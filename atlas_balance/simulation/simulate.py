@@ -72,7 +72,11 @@ class SimulationOptions:
     settle_hold:  s, time the state must stay in the band at the end to count as balanced.
     reach_fraction: sliding phase reached when |sigma| <= fraction |sigma(0)|.
     viscous, coulomb: waist friction (N m s/rad, N m); coriolis: include Coriolis terms.
-    angle_noise, rate_noise: rad, rad/s std of measurement noise; delay: s of measurement delay.
+    angle_noise, rate_noise: rad, rad/s std of white measurement noise (angle_noise on both
+                  measured angles q1 and q2, rate_noise on both rates); delay: s of measurement
+                  delay, rounded to whole control periods, at most simulation.kernels.MAX_DELAY.
+    lean_bias:    rad, a sensor bias on the measured lean: measured q1 = true q1 + lean_bias
+                  (after the delay, with the noise); |lean_bias| < fall_bound.
     seed: noise seed.
     ankle_tau_max: N m, stance-ankle torque limit; 0 (default): the note's passive ankle, whatever
                   the controller's ankle command.
@@ -97,6 +101,7 @@ class SimulationOptions:
     delay: float = 0.0
     seed: int = 0
     ankle_tau_max: float = 0.0
+    lean_bias: float = 0.0
 
     def __post_init__(self):
         def bad(name, why):
@@ -122,8 +127,8 @@ class SimulationOptions:
         for name in ("settle_hold", "viscous", "coulomb", "angle_noise", "rate_noise", "delay"):
             rules.NON_NEGATIVE(getattr(self, name), name, SimulationError)
         rules.SEED(self.seed, "seed", SimulationError)
-        if round(self.delay * self.control_rate) > SK.MAX_DELAY:
-            bad("delay", f"exceeds {SK.MAX_DELAY} control periods")
+        rules.delay_within(self.control_rate, SK.MAX_DELAY)(self.delay, "delay", SimulationError)
+        rules.lean_bias_within(self.fall_bound)(self.lean_bias, "lean_bias", SimulationError)
 
     @property
     def limits(self) -> WaistLimits:
@@ -159,6 +164,7 @@ class SimulationOptions:
         v = np.zeros(SK.N_SENSOR)
         v[SK.SE_ANGLE_NOISE], v[SK.SE_RATE_NOISE] = self.angle_noise, self.rate_noise
         v[SK.SE_DELAY] = float(round(self.delay * self.control_rate))
+        v[SK.SE_LEAN_BIAS] = self.lean_bias
         return v
 
     def plant(self, params: AcrobotParams) -> np.ndarray:
