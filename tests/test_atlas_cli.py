@@ -73,9 +73,42 @@ def test_identify_bad_options(argv, word, atlas_urdf, tmp_path):
     (["--duration", "-1"], "-1"),
     (["--out", "run.csv"], "run.csv"),
     (["--video", "run.avi"], "run.avi"),
+    (["--lean-bias", "0.3"], "--lean-bias"),
+    (["--lean-bias", "nan"], "'nan'"),
+    (["--lean-noise", "-0.1"], "--lean-noise"),
+    (["--lean-rate-noise", "inf"], "--lean-rate-noise"),
+    (["--delay", "-1"], "--delay"),
+    (["--delay", "0.1"], "delay=0.1 exceeds 63 control periods"),
+    (["--seed", "-1"], "--seed"),
 ])
 def test_atlas_bad_options(argv, word, atlas_urdf):
     error_line(run_main("atlas", "--urdf", atlas_urdf, *argv), word)
+
+
+@pytest.mark.slow  # four 3D runs with their acrobot predictions (a few seconds on a slow machine)
+def test_atlas_json_reports_the_true_final_pose_and_the_measurement(atlas_urdf, mujoco, tmp_path, capsys):
+    """atlas --json: final_q1/final_q2 are the recorded run's last lean and waist (the true ones,
+    whatever the controller measured), the measurement options are in the summary, and each
+    flag reaches the run: a 5 ms delay, a bias, a seeded noise each move the robot elsewhere."""
+    def run(*extra):
+        npz = tmp_path / "run.npz"
+        assert main(["atlas", "--urdf", str(atlas_urdf), "--lean", "0.005", "--duration", "1.5", "--json",
+                     "--out", str(npz), *extra]) == 0
+        d = json.loads(capsys.readouterr().out)
+        with np.load(npz) as r:
+            assert (d["final_q1"], d["final_q2"]) == (float(r["q"][-1, 0]), float(r["q"][-1, 1]))
+        return d
+
+    plain = run()
+    late = run("--delay", "0.005")
+    noisy = run("--lean-noise", "0.001", "--lean-rate-noise", "0.01", "--seed", "3")
+    biased = run("--lean-bias", "0.002")
+    assert plain["measurement"]["delay_ticks"] == 0 and late["measurement"]["delay_ticks"] == 5
+    assert late["measurement"]["delay"] == 0.005 and biased["measurement"]["lean_bias"] == 0.002
+    assert (noisy["measurement"]["lean_noise"], noisy["measurement"]["seed"]) == (0.001, 3)
+    assert abs(plain["final_q1"] - plain["final_state"][0]) == 0.0 and abs(plain["final_q1"]) < 0.02
+    for other in (late, noisy, biased):
+        assert (other["final_q1"], other["final_q2"]) != (plain["final_q1"], plain["final_q2"])
 
 
 def test_identify_json_and_params_file(atlas_urdf, tmp_path, capsys):

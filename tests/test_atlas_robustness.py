@@ -111,10 +111,62 @@ def test_a_positive_lean_bias_is_held_at_a_positive_lean(ab):
     ({"lean_noise": -1e-3}, "lean_noise"),
     ({"lean_rate_noise": float("nan")}, "lean_rate_noise"),
     ({"lean_bias": float("inf")}, "lean_bias"),
+    ({"lean_bias": 0.3}, "lean_bias"),  # the 3D robot's fall bound
+    ({"seed": -1}, "seed"),
+    ({"seed": 1.5}, "seed"),
+    ({"delay": -1e-3}, "delay"),
+    ({"delay": float("nan")}, "delay"),
+    ({"delay": 0.064}, "delay=0.064 exceeds 63 control periods"),  # 64 ticks at 1 kHz
+    ({"delay": "0.005"}, "delay"),
 ])
-def test_bad_sensor_errors_are_refused(ab, kw, word):
+def test_bad_sensor_errors_are_refused_before_any_work(ab, kw, word, monkeypatch):
+    import atlas_balance.atlas.sim as sim
+
+    def no_work(*a, **k):
+        raise AssertionError("the run started before its options were checked")
+
+    monkeypatch.setattr(sim, "AtlasStepper", no_work)
     with pytest.raises(InputError, match=word):
         ab.run("limit-aware", lean=0.005, duration=0.1, **kw)
+
+
+class Recorder:
+    """A controller object that holds the waist where it is and keeps what it measured."""
+
+    def __init__(self):
+        self.seen = []
+
+    def reset(self, t0, q, qd, dt):
+        pass
+
+    def __call__(self, t, q, qd):
+        from atlas_balance.controllers import Command
+
+        self.seen.append((*q, *qd))
+        return Command(0.0, 0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_delay_hands_the_controller_the_measurement_of_that_many_ticks_earlier(ab):
+    """delay = 3 ms at 1 kHz: the controller's call k gets the state observed at tick k - 3 (the
+    first one before that), q2 and the rates too; a bias is then added to the delayed lean."""
+    plain, late, biased = Recorder(), Recorder(), Recorder()
+    r0 = ab.run(plain, lean=0.005, duration=0.05)
+    r = ab.run(late, lean=0.005, duration=0.05, delay=0.003)
+    rb = ab.run(biased, lean=0.005, duration=0.05, delay=0.003, lean_bias=0.0025)
+    x0, x = np.column_stack([r0.q, r0.qd]), np.column_stack([r.q, r.qd])
+    np.testing.assert_array_equal(np.array(plain.seen), x0)  # no delay: what the talus says now
+    seen = np.array(late.seen)
+    assert len(seen) == len(r.t) > 40
+    np.testing.assert_array_equal(seen[3:], x[:-3])
+    np.testing.assert_array_equal(seen[:4], np.repeat(x[:1], 4, axis=0))
+    np.testing.assert_array_equal(r.q, r0.q)  # a controller that commands nothing: the same motion
+    sb = np.array(biased.seen)
+    np.testing.assert_array_equal(sb[:, 0], seen[:, 0] + 0.0025)
+    np.testing.assert_array_equal(sb[:, 1:], seen[:, 1:])
+    assert r.extra["measurement"] == {"lean_source": "talus", "lean_noise": 0.0, "lean_rate_noise": 0.0,
+                                      "lean_bias": 0.0, "delay": 0.003, "delay_ticks": 3, "seed": 0}
+    s = r.summary()
+    assert (s["final_q1"], s["final_q2"]) == (r.final_q1, r.final_q2) == (float(r.q[-1, 0]), float(r.q[-1, 1]))
 
 
 def test_bad_cases_are_refused_before_any_run(ab):

@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import struct
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,6 +36,7 @@ from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, ide
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..model.limits import JOINT_MARGIN, WaistLimits, joint_limits, planning_limits
 from ..simulation import status as ST
+from ..simulation.kernels import MAX_DELAY
 from ..simulation.warmup import warm_status_and_guard
 from .model import AtlasModel, build_model, import_mujoco, place, talus_reference
 
@@ -42,11 +44,14 @@ STATUSES = ST.STATUS_NAMES
 FALL_BOUND = 0.3  # rad of q1
 #: an initial lean of the 3D robot [rad]: |lean| < FALL_BOUND
 LEAN_RULE = rules.lean_within(FALL_BOUND)
+#: a bias on the measured lean of the 3D robot [rad] (measured = true + bias): |bias| < FALL_BOUND
+LEAN_BIAS_RULE = rules.lean_bias_within(FALL_BOUND)
 FOOT_TIP_BOUND = 0.05  # rad of stance-foot roll
 PELVIS_DROP = 0.3  # m: the pelvis this far below its start counts as fallen
 PUSH_DURATION = 0.05  # s
 #: how the controller measures q1 (AtlasBalance.run): the talus roll, the pelvis IMU, the ankle angle
 LEAN_SOURCES = ("talus", "imu", "ankle")
+CONTROL_RATE = 1000.0  # Hz: AtlasBalance's default
 
 
 class AtlasSimError(InputError):
@@ -61,6 +66,8 @@ class AtlasResult(ST.StatusFlags):
     back_bkx, ankle: URDF joint angles; back_torque, ankle_torque: joint torques applied in the
     step [N m]; com_y: lateral COM relative to the stance ankle axis [m] (+ = left);
     foot_edges: (right, left) sole edges relative to the ankle axis [m].
+    ``final_q1``, ``final_q2``: the true lean from the balanced pose and waist from its posture
+    at the last instant [rad] (the last row of q; the controller may have measured otherwise).
     """
 
     t: np.ndarray
@@ -84,6 +91,16 @@ class AtlasResult(ST.StatusFlags):
     sim_time: float
     settle_time: float = math.nan
     extra: dict = field(default_factory=dict)
+
+    @property
+    def final_q1(self) -> float:
+        """The true lean at the end [rad], from the balanced pose as ``lean`` is (+ = left)."""
+        return float(self.q[-1, 0])
+
+    @property
+    def final_q2(self) -> float:
+        """The true waist angle at the end [rad], from its posture (acrobot q2)."""
+        return float(self.q[-1, 1])
 
     @property
     def real_time_factor(self) -> float:
@@ -112,6 +129,8 @@ class AtlasResult(ST.StatusFlags):
             "max_abs_q2": num(np.max(np.abs(self.q[:, 1]))),
             "max_abs_foot_roll": num(np.max(np.abs(self.foot_roll))),
             "final_state": [num(v) for v in np.concatenate([self.q[-1], self.qd[-1]])],
+            "final_q1": num(self.final_q1),
+            "final_q2": num(self.final_q2),
             "waist_limits": list(self.waist_limits),
             "foot_edges": list(self.foot_edges),
             "real_time_factor": num(self.real_time_factor),
@@ -149,7 +168,7 @@ class AtlasBalance:
     """
 
     def __init__(self, urdf=None, stance="right", posture="zero", lift=SWING_LIFT, physics_dt=0.001,
-                 control_rate=1000.0, model: AtlasModel | None = None, robot=None, params=None):
+                 control_rate=CONTROL_RATE, model: AtlasModel | None = None, robot=None, params=None):
         rules.CONTROL_RATE(control_rate, "control_rate", AtlasSimError)
         self.am = model or build_model(urdf, stance, posture, lift, physics_dt, robot=robot)
         # am.posture already holds the swing-leg lift: identify it as it is (lift 0 on top)
@@ -256,7 +275,7 @@ class AtlasBalance:
             gravity_ff: bool = True, settle_hold: float = 0.5, angle_tol: float = 0.01,
             rate_tol: float = 0.05, waist_tol: float = 0.05, record_frames: int = 0,
             lean_source: str = "talus", lean_noise: float = 0.0, lean_rate_noise: float = 0.0,
-            lean_bias: float = 0.0, seed: int = 0) -> AtlasResult:
+            lean_bias: float = 0.0, seed: int = 0, delay: float = 0.0) -> AtlasResult:
         """One run of ``controller`` (a registered name or any controller object): the
         :class:`AtlasStepper` loop with the controller, its measurement and the command guard in
         the loop. The status is the package's one rule (simulation.status) with this robot's
@@ -277,17 +296,18 @@ class AtlasBalance:
         the foot assumed flat): identification.mapping. ``lean_bias`` [rad] is added to that
         measured lean and white noise of std ``lean_noise`` [rad] and ``lean_rate_noise`` [rad/s]
         (one draw per control tick, numpy generator seeded with ``seed``) to the lean and its
-        rate: the sensor errors of an IMU-derived lean (atlas_balance.atlas.robustness)."""
+        rate: the sensor errors of an IMU-derived lean (atlas_balance.atlas.robustness).
+        ``delay`` [s]: the controller gets the measurement (q1, q2 and their rates) of
+        round(delay / control_dt) control ticks earlier (the first one before that), at most
+        simulation.kernels.MAX_DELAY ticks; the bias and noise are added to the delayed
+        measurement, as the acrobot simulation's measure() does (delay, then bias and noise).
+        The result's ``extra["measurement"]`` (in its summary) records these options."""
         import_mujoco()
         if lean_source not in LEAN_SOURCES:
             raise AtlasSimError(f"lean_source={lean_source!r} must be one of {', '.join(LEAN_SOURCES)}")
         check_case(lean, push, settle)
         rules.DURATION(duration, "duration", AtlasSimError)
-        for nm, v in (("lean_noise", lean_noise), ("lean_rate_noise", lean_rate_noise)):
-            if not (math.isfinite(v) and v >= 0.0):
-                raise AtlasSimError(f"{nm}={v!r} must be a finite standard deviation >= 0")
-        if not math.isfinite(lean_bias) or abs(lean_bias) >= FALL_BOUND:
-            raise AtlasSimError(f"lean_bias={lean_bias!r} must be finite, |lean_bias| < {FALL_BOUND} rad")
+        lag = check_measurement(lean_noise, lean_rate_noise, lean_bias, seed, delay, 1.0 / self.control_dt)
         ctrl, g = self.controller(controller, **(gains or {}))
         name = controller if isinstance(controller, str) else describe_controller(ctrl)["controller"]
         # zero control (a spec that does not drive the waist) gets no feed-forward either
@@ -315,6 +335,11 @@ class AtlasBalance:
                 q1m, q1dm = measured_lean(self, d, lean_source)
             else:
                 q1m, q1dm = q1, q1d
+            if lag:  # the measurement of lag ticks earlier (the first before that); q2, q2d are measured from here
+                if k == 0:
+                    ring = deque([(q1m, q2, q1dm, q2d)] * lag, maxlen=lag + 1)
+                ring.append((q1m, q2, q1dm, q2d))
+                q1m, q2, q1dm, q2d = ring[0]
             if sensor_error:
                 q1m += lean_bias + lean_noise * rng.standard_normal()
                 q1dm += lean_rate_noise * rng.standard_normal()
@@ -350,9 +375,25 @@ class AtlasBalance:
         out.extra["cpu_real_time_factor"] = t_end / cpu if cpu > 0 else math.inf
         out.extra["posture_offset"] = self.theta0
         out.extra["waist_gravity_ff"] = ff
+        out.extra["measurement"] = {"lean_source": lean_source, "lean_noise": float(lean_noise),
+                                    "lean_rate_noise": float(lean_rate_noise), "lean_bias": float(lean_bias),
+                                    "delay": float(delay), "delay_ticks": lag, "seed": int(seed)}
         if st.frames:
             out.extra["frames"] = st.frames
         return out
+
+
+def check_measurement(lean_noise: float, lean_rate_noise: float, lean_bias: float, seed: int, delay: float,
+                      control_rate: float = CONTROL_RATE) -> int:
+    """The controller's sensor errors of a run (AtlasBalance.run): noise standard deviations
+    >= 0, the bias within LEAN_BIAS_RULE, a seed, a delay of at most MAX_DELAY control periods at
+    ``control_rate`` [Hz]. Returns the delay in control ticks."""
+    for nm, v in (("lean_noise", lean_noise), ("lean_rate_noise", lean_rate_noise)):
+        rules.NON_NEGATIVE(v, nm, AtlasSimError)
+    LEAN_BIAS_RULE(lean_bias, "lean_bias", AtlasSimError)
+    rules.SEED(seed, "seed", AtlasSimError)
+    rules.delay_within(control_rate, MAX_DELAY)(delay, "delay", AtlasSimError)
+    return int(round(delay * control_rate))  # control ticks, as the rule counts them
 
 
 def check_case(lean: float, push: float, settle: float) -> None:

@@ -9,8 +9,8 @@ from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
 from .calibrate_cmd import add_upper_body_args, upper_body_from_args
 from .common import (
-    UsageError, add_controller_args, atomic_path, check_output, controller_from_args, duration_3d_arg, gains_from_args,
-    lean_3d_arg, lift_arg, print_json, push_arg,
+    UsageError, add_controller_args, add_measurement_args, atomic_path, check_output, controller_from_args, duration_3d_arg, gains_from_args,
+    lean_3d_arg, lean_bias_3d_arg, lift_arg, print_json, push_arg,
 )
 
 
@@ -47,6 +47,7 @@ def register(sub) -> None:
     p.add_argument("--lean-source", default="talus", metavar="talus|imu|ankle",
                    help="how the controller measures q1: the talus roll (default), the pelvis IMU or the stance "
                         "ankle angle with the foot flat, as the ROS node can (docs/ros2.md)")
+    add_measurement_args(p, both_angles=False, lean_bias=lean_bias_3d_arg)
     p.add_argument("--params", metavar="FILE.toml|FILE.json",
                    help="the controller's model from this params file (identify --out, calibrate --out: its acrobot "
                         "parameters and [identification] posture_offset and waist_gravity_ff) instead of the URDF's "
@@ -91,10 +92,13 @@ def run(args) -> int:
     gains = gains_from_args(args.controller, args)
     if args.stance not in STANCES:
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
-    from ..atlas.sim import LEAN_SOURCES
+    from ..atlas.sim import LEAN_SOURCES, check_measurement
 
     if args.lean_source not in LEAN_SOURCES:
         raise UsageError(f"--lean-source {args.lean_source!r} must be one of {', '.join(LEAN_SOURCES)}")
+    measurement = {"lean_noise": args.lean_noise, "lean_rate_noise": args.lean_rate_noise,
+                   "lean_bias": args.lean_bias, "seed": args.seed, "delay": args.delay}
+    check_measurement(**measurement)  # at AtlasBalance's control rate, before the robot is built
     # with neither --lean nor --push, a lean the robot recovers (from upright "balanced" would say nothing)
     lean = args.lean if args.lean is not None else (DEFAULT_LEAN if args.push is None else 0.0)
     push = args.push if args.push is not None else 0.0
@@ -130,7 +134,7 @@ def run(args) -> int:
     ctrl = controller_from_args(args, ab.params, names())[1] if ":" in args.controller else args.controller
     with perturb_upper_body(ab, mass_scale, com_scale):
         res = ab.run(ctrl, lean=lean, push=push, duration=duration, gains=gains,
-                     record_frames=60 if args.video else 0, lean_source=args.lean_source)
+                     record_frames=60 if args.video else 0, lean_source=args.lean_source, **measurement)
         summary = res.summary()
         frames = summary.pop("frames", None)
         summary["acrobot_prediction"] = acrobot_prediction(ab, ctrl, lean, push, duration, gains=gains)

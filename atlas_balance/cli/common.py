@@ -30,7 +30,7 @@ __all__ = [
     "ruled", "library_rule", "whole_number", "number_in", "positive_at_most", "numbers", "number", "finite_float",
     "positive_float", "nonnegative_float", "positive_int", "fraction", "duration_arg", "control_rate_arg", "lean_arg",
     "lean_span_arg", "fall_bound_arg", "seed_arg", "workers_arg", "waist_limit_arg", "lean_3d_arg", "duration_3d_arg",
-    "push_arg", "lift_arg", "lean_bias_arg", "noise_arg", "delay_arg", "add_measurement_args",
+    "push_arg", "lift_arg", "lean_bias_arg", "lean_bias_3d_arg", "noise_arg", "delay_arg", "add_measurement_args",
     # atlas_balance.output's, for the commands
     "OutputPathError", "atomic_path", "atomic_write", "check_output_folder", "check_output_path", "json_clean",
     "save_json",
@@ -178,6 +178,8 @@ lift_arg = number_in(-1.0, 1.0, unit="rad")
 lean_3d_arg = library_rule("atlas_balance.atlas.sim", "LEAN_RULE")
 #: a bias on the measured lean (rules.LEAN_BIAS; a run holds it to its own fall bound too)
 lean_bias_arg = ruled(rules.LEAN_BIAS)
+#: the 3D robot's: |bias| < its fall bound (atlas.sim.LEAN_BIAS_RULE)
+lean_bias_3d_arg = library_rule("atlas_balance.atlas.sim", "LEAN_BIAS_RULE")
 #: a noise's standard deviation
 noise_arg = ruled(rules.NON_NEGATIVE)
 #: a measurement delay [s]: >= 0 here; at most simulation.kernels.MAX_DELAY control periods is
