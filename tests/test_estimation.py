@@ -43,13 +43,11 @@ def reference_filter(params, kf, z, dt):
         return d * math.sin(q1) + e * math.sin(q1 + q2)
 
     lean, rate, q2sd, q2dsd = kf[KF.KF_LEAN_SD], kf[KF.KF_RATE_SD], kf[KF.KF_Q2_SD], kf[KF.KF_Q2D_SD]
-    cpl = kf[KF.KF_COUPLING_SD]
 
     def R(q2, w2):
         m11, m12 = m(q2)
         rr = m12 / m11
-        return np.diag([lean**2 + (rr * q2sd) ** 2 + (cpl * phi(q2)) ** 2,
-                        rate**2 + (rr * q2dsd) ** 2 + (cpl * rr * w2) ** 2])
+        return np.diag([lean**2 + (rr * q2sd) ** 2, rate**2 + (rr * q2dsd) ** 2])
 
     q1m, q2m, q1dm, q2dm = z[0]
     m11, m12 = m(q2m)
@@ -72,11 +70,12 @@ def reference_filter(params, kf, z, dt):
         A = np.array([[0, 1 / mm], [k, 0]])
         F = np.eye(3)
         F[:2, :2] = np.eye(2) + A * dt + A @ A * dt * dt / 2
-        wm, pm = 0.5 * (abs(w2a) + abs(q2dm)), 0.5 * (abs(q2a) + abs(q2m)) + abs(q1a)
-        s = mm**2 * (kf[KF.KF_ACCEL_SD] ** 2 + (kf[KF.KF_MOTION_SD] * wm) ** 2 + (kf[KF.KF_POSE_SD] * pm) ** 2)
+        s = (kf[KF.KF_ACCEL_SD] * mm) ** 2
         Qd = np.zeros((3, 3))
         Qd[:2, :2] = s * np.array([[dt**3 / (3 * mm**2), dt**2 / (2 * mm)], [dt**2 / (2 * mm), dt]])
         Qd[2, 2] = kf[KF.KF_DRIFT_SD] ** 2 * dt
+        m12a = b + c * math.cos(q2a)  # the encoder's noise on the gravity torque
+        Qd[1, 1] += (dt * (-k * m12a / m11a - e * math.cos(q1a + q2a)) * q2sd) ** 2
         Pm = F @ Pm @ F.T + Qd
         H = np.array([[1, 0, 1], [0, 1 / m11b, 0]])
         y = np.array([q1m + phi(q2m), q1dm + m12b * q2dm / m11b]) - H @ x
@@ -96,8 +95,10 @@ def reference_filter(params, kf, z, dt):
 def noisy_measurements(run, lean_sd, rate_sd, bias=0.0, seed=0):
     rng = np.random.default_rng(seed)
     n = len(run.t)
-    return np.column_stack([run.q[:, 0] + bias + lean_sd * rng.standard_normal(n), run.q[:, 1],
-                            run.qd[:, 0] + rate_sd * rng.standard_normal(n), run.qd[:, 1]])
+    return np.column_stack([run.q[:, 0] + bias + lean_sd * rng.standard_normal(n),
+                            run.q[:, 1] + lean_sd * rng.standard_normal(n),
+                            run.qd[:, 0] + rate_sd * rng.standard_normal(n),
+                            run.qd[:, 1] + rate_sd * rng.standard_normal(n)])
 
 
 def run_filter(settings, z, lean_sd, rate_sd, params=P):
@@ -113,12 +114,13 @@ def recorded_run():
     return ab.simulate(P, c, x0=(0.05, 0, 0, 0), duration=3.0)
 
 
-@pytest.mark.parametrize("kw", [{}, {"coupling_sd": 0.1, "motion_sd": 0.5, "pose_sd": 1.0, "learn_q2": 10.0}])
+@pytest.mark.parametrize("kw", [{}, {"learn_q2": 10.0, "accel_sd": 0.05}, {"learn_q2": 0.0}])
 def test_the_filter_equals_a_plain_numpy_reference_step_for_step(recorded_run, kw):
     s = KalmanSettings(**kw)
     z = noisy_measurements(recorded_run, 1e-3, 1e-2, bias=2e-3)
-    _, rows = run_filter(s, z, 1e-3, 1e-2)
-    ref = reference_filter(P, s.vector(1e-3, 1e-2, 0.0, 0.0), z, DT)
+    f = StateEstimator(P, s, 1e-3, 1e-2)  # the encoder as noisy as the IMU here
+    rows = [f.reset(z[0, :2], z[0, 2:], DT)] + [f.update(zz[:2], zz[2:]) for zz in z[1:]]
+    ref = reference_filter(P, s.vector(1e-3, 1e-2), z, DT)
     got = np.array([(r.q[0], r.qd[0], r.offset) for r in rows])
     assert np.max(np.abs(got - ref)) < 1e-9
 
@@ -286,7 +288,7 @@ def test_a_bad_estimator_is_refused_naming_it(bad):
         ab.SimulationOptions(estimator=bad)
 
 
-@pytest.mark.parametrize("field", ["accel_sd", "offset_sd", "lean_sd", "coupling_sd"])
+@pytest.mark.parametrize("field", ["accel_sd", "offset_sd", "lean_sd", "learn_q2"])
 @pytest.mark.parametrize("value", [-1.0, math.nan, math.inf])
 def test_a_bad_noise_setting_is_refused_naming_it(field, value):
     with pytest.raises(EstimatorError, match=field):

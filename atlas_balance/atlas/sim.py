@@ -33,7 +33,7 @@ from ..controllers import check_controller, drives_waist, get as get_controller
 from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
 from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, identify
-from ..estimation.estimator import EstimatedInput, EstimatorError, KalmanSettings, estimator_settings
+from ..estimation.estimator import ROBOT, EstimatedInput, EstimatorError, estimator_settings
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..model.limits import JOINT_MARGIN, WaistLimits, joint_limits, planning_limits
 from ..simulation import status as ST
@@ -319,7 +319,7 @@ class AtlasBalance:
         rules.DURATION(duration, "duration", AtlasSimError)
         lag = check_measurement(lean_noise, lean_rate_noise, lean_bias, seed, delay, 1.0 / self.control_dt)
         try:
-            kf = estimator_settings(estimator)
+            kf = estimator_settings(estimator, robot=True)
         except EstimatorError as err:
             raise AtlasSimError(str(err)) from None
         ctrl, g = self.controller(controller, **(gains or {}))
@@ -392,7 +392,7 @@ class AtlasBalance:
             wall_time=wall, sim_time=t_end, settle_time=fin["settle_time"],
         )
         out.extra["held_commands"] = held
-        out.extra["estimator"] = "none" if kf is None else ("kf" if kf == KalmanSettings() else kf.to_dict())
+        out.extra["estimator"] = "none" if kf is None else ("kf" if kf == ROBOT else kf.to_dict())
         if est is not None:
             out.estimate = est.record()
             out.extra["held_measurements"] = est.last.held if est.last is not None else 0

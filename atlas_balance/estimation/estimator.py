@@ -40,16 +40,16 @@ def _sd(name, v, allow_none=True):
 class KalmanSettings:
     """The filter's noise model (SI units).
 
-    lean_sd, lean_rate_sd: the IMU lean's and its rate's noise std [rad, rad/s]; None: the run's
-        sensor noise (SimulationOptions.angle_noise / rate_noise, or the 3D run's lean noise), at
-        least LEAN_SD_FLOOR / RATE_SD_FLOOR.
-    waist_sd, waist_rate_sd: the waist encoder's [rad, rad/s]; None: as the run's sensor.
+    lean_sd, lean_rate_sd: the least noise std the filter assumes on the IMU lean and its rate
+        [rad, rad/s] (None: LEAN_SD_FLOOR / RATE_SD_FLOOR); a run's larger sensor noise
+        (SimulationOptions.angle_noise / rate_noise, the 3D run's lean noise) wins. On a whole
+        robot the floor stands for what the acrobot does not model (ROBOT: the pelvis's jitter).
+    waist_sd, waist_rate_sd: the same for the waist encoder [rad, rad/s] (None: 0).
     accel_sd: the unmodelled lean acceleration at rest, white [rad/s^2/sqrt(Hz)]: how far the
         filter trusts the acrobot model over the measurement, and so how fast it learns the offset.
-    motion_sd: more of it per rad/s of waist rate (a whole robot is an acrobot only roughly,
-        and least so while its waist strokes).
-    coupling_sd: the relative uncertainty of the waist-to-lean coupling M12/M11, charged to the
-        measurement in proportion to Phi(q2) and M12/M11 q2_dot.
+    learn_q2, learn_q2d: the offset is learned only while |q2| <= learn_q2 [rad] and
+        |q2_dot| <= learn_q2d [rad/s]; elsewhere (a stroke, a waist held bent) it is a consider
+        state, held (Schmidt), so that the acrobot model's error there is not taken for an offset.
     offset_sd: prior std of the lean offset beta [rad]; offset_drift: its random walk
         [rad/sqrt(s)] (0: a constant offset, estimated ever more firmly).
     """
@@ -61,17 +61,13 @@ class KalmanSettings:
     accel_sd: float = 0.005
     offset_sd: float = 0.005
     offset_drift: float = 1e-5
-    motion_sd: float = 0.0
-    coupling_sd: float = 0.0
-    pose_sd: float = 0.0
-    learn_q2: float = 0.05
+    learn_q2: float = 0.15
     learn_q2d: float = 0.3
 
     def __post_init__(self):
         for n in ("lean_sd", "lean_rate_sd", "waist_sd", "waist_rate_sd"):
             _sd(n, getattr(self, n))
-        for n in ("accel_sd", "offset_sd", "offset_drift", "motion_sd", "coupling_sd", "pose_sd", "learn_q2",
-                  "learn_q2d"):
+        for n in ("accel_sd", "offset_sd", "offset_drift", "learn_q2", "learn_q2d"):
             _sd(n, getattr(self, n), allow_none=False)
         if not self.accel_sd > 0:
             raise EstimatorError(f"accel_sd={self.accel_sd!r} must be > 0")
@@ -83,7 +79,7 @@ class KalmanSettings:
         waist_rate_noise = rate_noise if waist_rate_noise is None else waist_rate_noise
 
         def pick(own, run, floor):
-            return max(own if own is not None else run, floor)
+            return max(own if own is not None else floor, run)
 
         v = np.zeros(KF.N_KF)
         v[KF.KF_ON] = 1.0
@@ -94,9 +90,6 @@ class KalmanSettings:
         v[KF.KF_ACCEL_SD] = self.accel_sd
         v[KF.KF_OFFSET_SD] = self.offset_sd
         v[KF.KF_DRIFT_SD] = self.offset_drift
-        v[KF.KF_MOTION_SD] = self.motion_sd
-        v[KF.KF_COUPLING_SD] = self.coupling_sd
-        v[KF.KF_POSE_SD] = self.pose_sd
         v[KF.KF_LEARN_Q2] = self.learn_q2
         v[KF.KF_LEARN_Q2D] = self.learn_q2d
         return v
@@ -105,13 +98,20 @@ class KalmanSettings:
         return {"estimator": "kf", **asdict(self)}
 
 
-def estimator_settings(value) -> KalmanSettings | None:
+#: the filter on a whole robot (the 3D Atlas loop, the ROS node): the acrobot model's error on it
+#: (the pelvis's vibration, the foot's compliance) taken as a floor of 1 mrad and 40 mrad/s on the
+#: IMU, measured on the 3D Atlas (docs/estimation.md, "Tuning on the robot")
+ROBOT = KalmanSettings(lean_sd=1e-3, lean_rate_sd=0.04)
+
+
+def estimator_settings(value, robot: bool = False) -> KalmanSettings | None:
     """The one reading of an estimator setting: "none" (or None) -> None, "kf" -> the default
-    KalmanSettings, a KalmanSettings as it is; anything else is an EstimatorError naming it."""
+    KalmanSettings (ROBOT on a whole ``robot``), a KalmanSettings as it is; anything else is an
+    EstimatorError naming it."""
     if value is None or (isinstance(value, str) and value == "none"):
         return None
     if isinstance(value, str) and value == "kf":
-        return KalmanSettings()
+        return ROBOT if robot else KalmanSettings()
     if isinstance(value, KalmanSettings):
         return value
     raise EstimatorError(f"estimator={value!r} must be one of {', '.join(ESTIMATORS)} or a KalmanSettings")

@@ -30,8 +30,8 @@ Vectors (float64, index constants):
 * settings ``kf`` [N_KF]: ``KF_ON`` (0: no filter), the measurement noise stds ``KF_LEAN_SD``
   [rad], ``KF_RATE_SD`` [rad/s], ``KF_Q2_SD`` [rad], ``KF_Q2D_SD`` [rad/s], the process noise
   ``KF_ACCEL_SD`` [rad/s^2/sqrt(Hz)], the offset's prior std ``KF_OFFSET_SD`` [rad] and drift
-  ``KF_DRIFT_SD`` [rad/sqrt(s)], the process noise per waist rate ``KF_MOTION_SD``
-  [rad/s^2/sqrt(Hz) per rad/s] and the coupling's relative uncertainty ``KF_COUPLING_SD``;
+  ``KF_DRIFT_SD`` [rad/sqrt(s)], and where the offset is learned: ``KF_LEARN_Q2`` [rad],
+  ``KF_LEARN_Q2D`` [rad/s] (|q2|, |q2_dot| at most these; elsewhere it is a consider state);
 * state ``es`` [N_ES]: the mean ``ES_Q, ES_H, ES_BETA``, the covariance ``ES_P`` (3 x 3, row
   major), the last encoder reading ``ES_Q2, ES_Q2D``, the count of held measurements ``ES_HELD``.
 """
@@ -46,10 +46,10 @@ from numba import njit
 from ..controllers.kernels import ESTIMATE_NAMES
 from ..model.kernels import inertia_terms, reduced_lean_offset
 
-KF_LAYOUT = ("on", "lean_sd", "rate_sd", "q2_sd", "q2d_sd", "accel_sd", "offset_sd", "drift_sd", "motion_sd",
-             "coupling_sd", "pose_sd", "learn_q2", "learn_q2d")
-(KF_ON, KF_LEAN_SD, KF_RATE_SD, KF_Q2_SD, KF_Q2D_SD, KF_ACCEL_SD, KF_OFFSET_SD, KF_DRIFT_SD, KF_MOTION_SD,
- KF_COUPLING_SD, KF_POSE_SD, KF_LEARN_Q2, KF_LEARN_Q2D) = range(len(KF_LAYOUT))
+KF_LAYOUT = ("on", "lean_sd", "rate_sd", "q2_sd", "q2d_sd", "accel_sd", "offset_sd", "drift_sd", "learn_q2",
+             "learn_q2d")
+(KF_ON, KF_LEAN_SD, KF_RATE_SD, KF_Q2_SD, KF_Q2D_SD, KF_ACCEL_SD, KF_OFFSET_SD, KF_DRIFT_SD, KF_LEARN_Q2,
+ KF_LEARN_Q2D) = range(len(KF_LAYOUT))
 N_KF = len(KF_LAYOUT)
 
 ES_Q, ES_H, ES_BETA = 0, 1, 2
@@ -73,14 +73,12 @@ def _finite4(m0, m1, m2, m3):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _measurement_var(kf, m11, m12, phi, w2):
-    """(R00, R11): the lean's and its rate's noise variance in the reduced coordinates: the
-    encoder's noise carried in through Phi(q2) and M12 q2_dot, and the coupling M12/M11's
-    relative uncertainty (KF_COUPLING_SD) through the same terms, Phi(q2) and M12/M11 q2_dot."""
+def _measurement_var(kf, m11, m12):
+    """(R00, R11): the lean's and its rate's noise variance in the reduced coordinates, the
+    encoder's noise carried in through Phi(q2) and M12 q2_dot."""
     r = m12 / m11
-    cpl = kf[KF_COUPLING_SD]
-    r00 = kf[KF_LEAN_SD] ** 2 + (r * kf[KF_Q2_SD]) ** 2 + (cpl * phi) ** 2
-    r11 = kf[KF_RATE_SD] ** 2 + (r * kf[KF_Q2D_SD]) ** 2 + (cpl * r * w2) ** 2
+    r00 = kf[KF_LEAN_SD] ** 2 + (r * kf[KF_Q2_SD]) ** 2
+    r11 = kf[KF_RATE_SD] ** 2 + (r * kf[KF_Q2D_SD]) ** 2
     return r00, r11
 
 
@@ -97,7 +95,7 @@ def kf_reset(kf, es, a, b, c, d, e, q1m, q2m, q1dm, q2dm):
         q1dm = q1dm if math.isfinite(q1dm) else 0.0
         q2dm = q2dm if math.isfinite(q2dm) else 0.0
     m11, m12, _ = inertia_terms(a, b, c, math.cos(q2m))
-    r00, r11 = _measurement_var(kf, m11, m12, reduced_lean_offset(a, b, c, q2m), q2dm)
+    r00, r11 = _measurement_var(kf, m11, m12)
     sb2 = kf[KF_OFFSET_SD] ** 2
     es[ES_Q] = q1m + reduced_lean_offset(a, b, c, q2m)
     es[ES_H] = m11 * q1dm + m12 * q2dm
@@ -150,11 +148,7 @@ def kf_step(kf, es, a, b, c, d, e, dt, q1m, q2m, q1dm, q2dm):
     n02 = f00 * p02 + f01 * p12
     n12 = f10 * p02 + f00 * p12
     n22 = p22
-    # density of the unmodelled ankle torque: a floor and a part growing with the waist's motion
-    # (how far a whole robot is from the acrobot depends mostly on how fast its waist moves)
-    wm = 0.5 * (abs(w2a) + abs(w2b))
-    pm = 0.5 * (abs(q2a) + abs(q2b)) + abs(q1a)
-    s_tau = mm * mm * (kf[KF_ACCEL_SD] ** 2 + (kf[KF_MOTION_SD] * wm) ** 2 + (kf[KF_POSE_SD] * pm) ** 2)
+    s_tau = (kf[KF_ACCEL_SD] * mm) ** 2  # density of the unmodelled ankle torque
     n00 += s_tau * dt * dt * dt / (3.0 * mm * mm)
     n01 += s_tau * dt * dt / (2.0 * mm)
     n11 += s_tau * dt
@@ -164,7 +158,7 @@ def kf_step(kf, es, a, b, c, d, e, dt, q1m, q2m, q1dm, q2dm):
     gq2 = -k * r_a - e * math.cos(q1a + q2a)
     n11 += (dt * gq2 * kf[KF_Q2_SD]) ** 2
     if ok:
-        r00, r11 = _measurement_var(kf, m11b, m12b, phib, q2dm)
+        r00, r11 = _measurement_var(kf, m11b, m12b)
         y0 = q1m + phib - (Qn + beta)
         y1 = q1dm - (hn - m12b * q2dm) / m11b
         # P H^T with H = [[1, 0, 1], [0, 1/M11, 0]]

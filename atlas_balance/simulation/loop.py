@@ -136,7 +136,7 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
             m = _estimate(sensor, es, cm, k, dt, *m)
             observe = getattr(controller, "observe_estimate", None)
             if observe is not None:
-                observe(_estimate_of(es, cm, m))
+                observe(_estimate_of(sensor[SK.SE_KF:SK.SE_KF + SK.N_KF], es, cm, m))
         if k == 0:
             controller.reset(t0, (m[0], m[1]), (m[2], m[3]), dt)
         last_tick = status >= 0 or k == n_steps
@@ -166,7 +166,7 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
         cm[[CM_P_QQ, CM_P_QH, CM_P_HH]] = cm_before
 
 
-def _estimate_of(es, cm, m):
+def _estimate_of(kf, es, cm, m):
     """The Estimate of this tick for a controller's ``observe_estimate`` (the same numbers the run
     records)."""
     from ..estimation.estimator import Estimate
