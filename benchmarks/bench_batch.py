@@ -2,6 +2,7 @@
 
     python benchmarks/bench_batch.py [--n 100000] [--duration 0.5] [--workers 2]
                                      [--mj-n 10000] [--mj-steps 100] [--memory] [--json]
+                                     [--controller NAME] [--estimator none|kf]
 
 Unit of work: a *state-step* is one physics step (RK4, at the package's physics step, default
 0.25 ms = control period / 4 at 1 kHz) of one state.  Ours is the closed loop: sliding-mode
@@ -113,7 +114,7 @@ def bench_mujoco(params, timestep, n, nstep, threads) -> dict:
             "state_steps": n * nstep, "state_steps_per_second": n * nstep / el}
 
 
-def bench_ours(params, n, duration, workers, controller="sliding-pd") -> dict:
+def bench_ours(params, n, duration, workers, controller="sliding-pd", estimator="none") -> dict:
     from atlas_balance import SimulationOptions, make_controller, simulate_batch
 
     ctrl = make_controller(controller, params, limits={"q2_max": 0.6, "tau_max": 2000.0, "q2d_max": 100.0})
@@ -121,7 +122,7 @@ def bench_ours(params, n, duration, workers, controller="sliding-pd") -> dict:
     x0 = np.zeros((n, 4))
     x0[:, 0] = rng.uniform(-0.1, 0.1, n)
     x0[:, 2] = rng.uniform(-0.5, 0.5, n)
-    opts = SimulationOptions(control_rate=1000.0)
+    opts = SimulationOptions(control_rate=1000.0, estimator=estimator)
     # compile / load the cache, and start the worker processes (kept for later batches)
     simulate_batch(params, ctrl, x0[:64], 0.01, opts, workers=workers, chunk_size=8)
     r = simulate_batch(params, ctrl, x0, duration, opts, workers=workers)
@@ -183,6 +184,8 @@ def main(argv=None) -> int:
     ap.add_argument("--memory-grid", type=float, nargs=2, default=(0.6, 3.0), metavar=("Q1", "Q1D"),
                     help="half-widths of the 1000 x 1000 q1 x q1_dot grid of the memory sweep")
     ap.add_argument("--controller", default="sliding-pd", help="registered controller of our batch (default sliding-pd)")
+    ap.add_argument("--estimator", choices=("none", "kf"), default="none",
+                    help="our batch behind the state estimator (kf: the filter in every run's tick)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
 
@@ -199,7 +202,7 @@ def main(argv=None) -> int:
     report["mujoco_vs_ours_passive_max_abs_diff"] = check_equivalence(params, step)
     rounds = []
     for _ in range(max(1, args.rounds)):
-        o = bench_ours(params, args.n, args.duration, args.workers, args.controller)
+        o = bench_ours(params, args.n, args.duration, args.workers, args.controller, args.estimator)
         m = bench_mujoco(params, step, args.mj_n, args.mj_steps, args.workers)
         rounds.append({"ours": o, "mujoco": m,
                        "ratio": o["state_steps_per_second"] / m["state_steps_per_second"]})
@@ -222,7 +225,7 @@ def main(argv=None) -> int:
     o, m = report["ours"], report["mujoco"]
     print(f"physics step {step * 1e3:.3g} ms, {report['machine_cpus']} CPUs; "
           f"passive MuJoCo vs ours max |dx| over 0.5 s: {report['mujoco_vs_ours_passive_max_abs_diff']:.2e}")
-    print(f"ours   {args.controller} closed loop: {o['n_runs']} states x {o['duration']} s, {o['workers']} worker(s) "
+    print(f"ours   {args.controller} closed loop (estimator {args.estimator}): {o['n_runs']} states x {o['duration']} s, {o['workers']} worker(s) "
           f"({o['backend']}): {o['state_steps']:.3e} state-steps in {o['elapsed']:.2f} s = "
           f"{o['state_steps_per_second']:.3e} state-steps/s ({o['control_steps_per_second']:.3e} control steps/s)")
     print(f"mujoco passive rollout RK4:    {m['n']} states x {m['nstep']} steps, {m['threads']} thread(s): "

@@ -14,6 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import quad
 
+import atlas_balance as ab
 from atlas_balance import AcrobotParams, SimulationOptions, simulate
 from atlas_balance.analysis.capture import capture_constants
 from atlas_balance.controllers import LimitAware, make_controller, waist_limits
@@ -222,3 +223,47 @@ def test_is_a_registered_servo_controller_with_a_compiled_kernel():
     spec = get("limit-aware")
     assert spec.compiled and spec.servo and spec.balance and spec.tunable
     assert isinstance(make_controller("limit-aware", SEED), LimitAware)
+
+
+# ------------------------------------------------------------------ the confidence gate
+
+
+def _gate_vectors(pqq, pqh, phh, kappa):
+    from atlas_balance.controllers import kernels as K
+
+    c = ab.make_controller("limit-aware", ab.AcrobotParams.seed_example(), limits=dict(q2_max=0.6, tau_max=2000.0),
+                           confidence=kappa)
+    cm = c.model_vector.copy()
+    cm[K.CM_P_QQ], cm[K.CM_P_QH], cm[K.CM_P_HH] = pqq, pqh, phh
+    return cm, c.gain_vector
+
+
+@settings(max_examples=80, deadline=None)
+@given(st.floats(0.0, 0.6), st.floats(0.0, 1e-4), st.floats(-1e-5, 1e-5), st.floats(0.0, 1e-3), st.floats(0.0, 5.0),
+       st.floats(1.0, 4.0))
+def test_the_stroke_reads_the_capture_less_its_uncertainty(target, pqq, pqh, phh, kappa, scale):
+    """stroke_size is |target| with a perfectly known state, never more, never below 0, and
+    shrinks as the estimate's covariance grows (a positive semi-definite one) or kappa grows."""
+    m11, w0 = 2.3, 3.0
+    if pqh * pqh > pqq * phh:  # keep the covariance positive semi-definite
+        pqh = 0.0
+    cm0, g = _gate_vectors(0.0, 0.0, 0.0, kappa)
+    assert LA.stroke_size(cm0, g, target, w0, m11) == abs(target)
+    cm, g = _gate_vectors(pqq, pqh, phh, kappa)
+    s1 = LA.stroke_size(cm, g, target, w0, m11)
+    assert 0.0 <= s1 <= abs(target)
+    cm2, _ = _gate_vectors(scale * pqq, scale * pqh, scale * phh, kappa)
+    assert LA.stroke_size(cm2, g, target, w0, m11) <= s1 + 1e-15
+    _, g2 = _gate_vectors(pqq, pqh, phh, kappa + 1.0)
+    assert LA.stroke_size(cm, g2, target, w0, m11) <= s1 + 1e-15
+
+
+def test_the_gate_subtracts_kappa_standard_deviations_of_the_capture_posture():
+    """The closed form: std of Q + h / (omega M11) over |Q_eq'(0)|, times (1 + r)."""
+    p = ab.AcrobotParams.seed_example()
+    pqq, phh = 4e-6, 1e-4
+    m11, w0, kappa = 2.5, 3.1, 2.0
+    cm, g = _gate_vectors(pqq, 0.0, phh, kappa)
+    _, df0, _ = LA.capture_residual(*p.constants, 0.0, 0.0, 0.0)
+    sd = math.sqrt(pqq + phh / (w0 * m11) ** 2) / abs(df0) * (1.0 + g[LA.G_RATE])
+    assert LA.stroke_size(cm, g, 0.3, w0, m11) == pytest.approx(0.3 - kappa * sd, rel=1e-12)

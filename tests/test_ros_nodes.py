@@ -48,14 +48,20 @@ def stop(proc, sig=signal.SIGTERM, timeout=20):
         return proc.communicate()
 
 
-def test_lockstep_over_ros_equals_the_in_process_run(tmp_path):
+@pytest.mark.parametrize("estimator", ["none", "kf"])
+def test_lockstep_over_ros_equals_the_in_process_run(tmp_path, estimator):
+    """Also behind the estimator: the node's (estimation.Estimated, the whole robot's settings)
+    and the compiled loop's (simulation.kernels.estimate) are one filter."""
+    from atlas_balance.estimation import ROBOT
+
     out = tmp_path / "run.npz"
-    r = subprocess.run(PY + ["demo", "--lockstep", "--lean", "0.05", "--duration", "0.5", "--out", str(out), "--json"],
-                       env=ros_env(), capture_output=True, text=True, timeout=300)
+    r = subprocess.run(PY + ["demo", "--lockstep", "--lean", "0.05", "--duration", "0.5", "--out", str(out), "--json",
+                             "--estimator", estimator], env=ros_env(), capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
     p = ab.AcrobotParams.seed_example()
-    ref = ab.simulate(p, ab.make_controller("sliding-pd", p), x0=(0.05, 0, 0, 0), duration=0.5)
+    ref = ab.simulate(p, ab.make_controller("sliding-pd", p), x0=(0.05, 0, 0, 0), duration=0.5,
+                      estimator=ROBOT if estimator == "kf" else "none")
     run = np.load(out)
     assert rep["status"] == ref.status
     assert run["q"].shape == ref.q.shape
@@ -76,7 +82,8 @@ def test_3d_atlas_balances_from_a_lean_over_ros(atlas_urdf, mujoco, tmp_path):
     assert rep["status"] == "balanced", rep
     from atlas_balance.atlas.sim import AtlasBalance
 
-    ref = AtlasBalance(atlas_urdf).run("sliding-pd", lean=0.01, duration=6.0, lean_source="imu")
+    # the node runs behind the estimator by default (--estimator auto: a robot's sensors), as here
+    ref = AtlasBalance(atlas_urdf).run("sliding-pd", lean=0.01, duration=6.0, lean_source="imu", estimator="kf")
     assert ref.status == "balanced"
     run = np.load(out)
     n = min(len(ref.t), len(run["t"]))

@@ -33,7 +33,7 @@ from ..controllers import check_controller, drives_waist, get as get_controller
 from ..controllers.base import compiled_kernel, describe_controller
 from ..errors import InputError
 from ..identification.reduce import SWING_LIFT, WAIST_JOINT, Identification, identify
-from ..estimation.estimator import ROBOT, EstimatedInput, EstimatorError, estimator_settings
+from ..estimation.estimator import ROBOT, Estimated, EstimatorError, estimator_settings
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..model.limits import JOINT_MARGIN, WaistLimits, joint_limits, planning_limits
 from ..simulation import status as ST
@@ -323,8 +323,8 @@ class AtlasBalance:
         except EstimatorError as err:
             raise AtlasSimError(str(err)) from None
         ctrl, g = self.controller(controller, **(gains or {}))
-        est = None if kf is None else EstimatedInput(ctrl, getattr(ctrl, "params", self.params), kf,
-                                                     lean_noise, lean_rate_noise)
+        est = None if kf is None else Estimated(ctrl, getattr(ctrl, "params", self.params), kf, lean_noise,
+                                                lean_rate_noise)
         name = controller if isinstance(controller, str) else describe_controller(ctrl)["controller"]
         # zero control (a spec that does not drive the waist) gets no feed-forward either
         drives = drives_waist(controller if isinstance(controller, str) else ctrl)
@@ -338,6 +338,8 @@ class AtlasBalance:
         observe, step = st.observe, st.step
         sensor_error = lean_noise > 0.0 or lean_rate_noise > 0.0 or lean_bias != 0.0
         rng = np.random.default_rng(seed)
+        if est is not None:
+            ctrl = est  # the controller behind the estimator (a Python object: the filter, then the law)
         compiled = compiled_kernel(ctrl) is not None
         step_into = ctrl.step_into if compiled else None
         plant = plant_vector(self.params, tau_max=self.am.waist_effort)
@@ -359,15 +361,12 @@ class AtlasBalance:
             if sensor_error:
                 q1m += lean_bias + lean_noise * rng.standard_normal()
                 q1dm += lean_rate_noise * rng.standard_normal()
-            q2m, q2dm = q2, q2d
-            if est is not None:
-                q1m, q2m, q1dm, q2dm = est(k, q1m, q2, q1dm, q2d, dt)
             if k == 0:
-                ctrl.reset(0.0, (q1m, q2m), (q1dm, q2dm), dt)
+                ctrl.reset(0.0, (q1m, q2), (q1dm, q2d), dt)
             if compiled:  # the same compiled law as ctrl(t, q, qd), without building a Command
-                cmdv[:] = step_into(k * dt, q1m, q2m, q1dm, q2dm)[:N_CMD]
+                cmdv[:] = step_into(k * dt, q1m, q2, q1dm, q2d)[:N_CMD]
             else:
-                ctrl(k * dt, (q1m, q2m), (q1dm, q2dm)).to_vector(cmdv)
+                ctrl(k * dt, (q1m, q2), (q1dm, q2d)).to_vector(cmdv)
             held += guard(plant, cmdv, last)  # the one command guard: non-finite held, all bounded
             tau_ff, q2r, q2dr, kp, kv = cmdv[:5].tolist()
             end = status >= 0 or k == n

@@ -17,8 +17,8 @@ from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
 from ..model.limits import planning_limits
 from .common import (
-    UsageError, add_controller_args, atomic_path, check_output, controller_from_args, duration_3d_arg, gain_flag,
-    gains_from_args, lean_3d_arg, lift_arg, number_in, positive_at_most, positive_float, print_json, push_arg,
+    UsageError, add_controller_args, atomic_path, check_output, controller_from_args, duration_3d_arg,
+    estimator_from_args, gain_flag, gains_from_args, lean_3d_arg, lift_arg, number_in, positive_at_most, positive_float, print_json, push_arg,
     whole_number,
 )
 
@@ -122,6 +122,16 @@ def _controller(args, params, terms=None):
     return controller_from_args(args, params, names(), limits=None if terms is None else planning_limits(terms))
 
 
+def behind_estimator(args, ctrl, params):
+    """The controller behind the state estimator when --estimator resolves to kf (auto: a robot's
+    sensors, so kf), with the whole robot's filter settings (estimation.ROBOT)."""
+    if estimator_from_args(args, robot=True) != "kf":
+        return ctrl
+    from ..estimation import ROBOT, Estimated
+
+    return Estimated(ctrl, params, ROBOT)
+
+
 # ------------------------------------------------------------------ controller
 
 
@@ -150,6 +160,7 @@ def controller_setup(args):
 
         terms = replace(terms, stance=args.stance)
     name, ctrl = _controller(args, params, terms)
+    ctrl = behind_estimator(args, ctrl, params)
     if args.hold_damping is not None:
         hold_damping = args.hold_damping
     else:
@@ -301,7 +312,7 @@ def run_demo_cmd(args) -> int:
             params_file = args.params or "seed-example"
         ctrl_cmd = py + ["controller", "--params", params_file, "--controller", args.controller,
                          "--lean-source", args.lean_source, "--use-sim-time", "--period", "0.001",
-                         "--io", args.io]
+                         "--io", args.io, "--estimator", args.estimator]
         if timeout is not None:
             ctrl_cmd += ["--timeout", str(timeout)]
         elif args.lockstep:

@@ -3,7 +3,7 @@ model-error state (:mod:`.kalman`), its settings and Python-level face (:mod:`.e
 the rank test of the linearised robot that chose that state (:mod:`.observability`)."""
 
 from .estimator import (
-    ESTIMATORS, EstimatedInput, Estimate, EstimatorError, KalmanSettings, StateEstimator, estimator_name,
+    ESTIMATORS, ROBOT, Estimate, Estimated, EstimatorError, KalmanSettings, StateEstimator, estimator_name,
     estimator_settings,
 )
 from .observability import (
@@ -12,7 +12,7 @@ from .observability import (
 )
 
 __all__ = [
-    "ESTIMATORS", "EstimatedInput", "Estimate", "EstimatorError", "KalmanSettings", "StateEstimator",
+    "ESTIMATORS", "ROBOT", "Estimate", "Estimated", "EstimatorError", "KalmanSettings", "StateEstimator",
     "estimator_name", "estimator_settings",
     "MEASUREMENTS", "MODEL_ERRORS", "ObservabilityError", "ObservabilityResult", "linearised_system",
     "observability", "observability_matrix", "observability_table", "rank_test",

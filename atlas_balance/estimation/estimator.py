@@ -172,19 +172,29 @@ class StateEstimator:
         return KF.covariance(self.es)
 
 
-class EstimatedInput:
-    """The estimator between the measurement and a controller object, for the loops that call
-    the controller from Python (the 3D Atlas loop, the ROS node): ``(k, q1, q2, q1_dot, q2_dot)``
-    -> the state the controller gets (tick 0 resets the filter). As in the compiled loops, the
+class Estimated:
+    """A controller behind the estimator: itself a controller object (``reset``, ``__call__``),
+    for the loops that call the controller from Python (the 3D Atlas loop, the ROS node): each
+    call runs the filter on the measured (q, qd) and calls the inner controller on the estimate
+    (the compiled loops do the same in their tick, simulation.kernels.estimate). As there, the
     filter's uncertainty of the fall goes into a compiled controller's model vector (``CM_P_*``,
-    restored by :meth:`close`) and a controller with ``observe_estimate`` gets each
-    :class:`Estimate` before its call. ``rows`` keeps the estimate of every tick
-    (ESTIMATE_NAMES)."""
+    restored by :meth:`close`), and an inner controller with ``observe_estimate`` gets each
+    :class:`Estimate` before its call. ``rows`` keeps the estimate of every call
+    (ESTIMATE_NAMES, :meth:`record`); ``last`` is the latest :class:`Estimate`."""
 
-    def __init__(self, controller, params, settings="kf", lean_noise=0.0, rate_noise=0.0, waist_noise=0.0,
+    stateful = True
+
+    def __init__(self, controller, params=None, settings="kf", lean_noise=0.0, rate_noise=0.0, waist_noise=0.0,
                  waist_rate_noise=0.0):
         from ..controllers.kernels import CM_P_HH, CM_P_QH, CM_P_QQ
 
+        params = params if params is not None else getattr(controller, "params", None)
+        if params is None:
+            raise EstimatorError(f"controller {getattr(controller, 'name', type(controller).__name__)!r} has no "
+                                 "'params' (AcrobotParams): the estimator runs on the controller's model")
+        self.inner = controller
+        self.params = params
+        self.name = getattr(controller, "name", type(controller).__name__)
         self.filter = StateEstimator(params, settings, lean_noise, rate_noise, waist_noise, waist_rate_noise)
         mv = getattr(controller, "model_vector", None)
         self._slots = [CM_P_QQ, CM_P_QH, CM_P_HH]
@@ -194,25 +204,54 @@ class EstimatedInput:
         self.rows: list = []
         self.last: Estimate | None = None
 
-    def __call__(self, k: int, q1, q2, q1d, q2d, dt: float):
-        f = self.filter
-        est = f.reset((q1, q2), (q1d, q2d), dt) if k == 0 else f.update((q1, q2), (q1d, q2d))
+    def _pass(self, est: Estimate) -> None:
         if self._cm is not None:
-            self._cm[self._slots] = f.mode_covariance
+            self._cm[self._slots] = self.filter.mode_covariance
         if self._observe is not None:
             self._observe(est)
-        self.rows.append(f.out.copy())
+        self.rows.append(self.filter.out.copy())
         self.last = est
-        return est.q[0], est.q[1], est.qd[0], est.qd[1]
+
+    def reset(self, t0: float, q, qd, dt: float) -> None:
+        """Start the filter on this measurement and the inner controller on its estimate; the call
+        at the same instant (every loop calls the controller right after its reset) uses that
+        estimate, it is no filter step."""
+        self.rows.clear()
+        est = self.filter.reset(q, qd, dt)
+        self._pass(est)
+        self._fresh = True
+        self.inner.reset(t0, est.q, est.qd, dt)
+
+    def __call__(self, t: float, q, qd):
+        if self.last is None:
+            raise EstimatorError("an Estimated controller was called before its reset")
+        if self._fresh:
+            self._fresh = False
+            est = self.last
+        else:
+            est = self.filter.update(q, qd)
+            self._pass(est)
+        return self.inner(t, est.q, est.qd)
+
+    @property
+    def internals(self):
+        return getattr(self.inner, "internals", None)
+
+    def describe(self) -> dict:
+        from ..controllers.base import describe_controller
+
+        d = dict(describe_controller(self.inner))
+        d["estimator"] = self.filter.settings.to_dict()
+        return d
 
     def record(self) -> dict:
-        """The estimate of every tick, by name (ESTIMATE_NAMES), as arrays."""
+        """The estimate of every call, by name (ESTIMATE_NAMES), as arrays."""
         from ..controllers.kernels import ESTIMATE_NAMES
 
         a = np.array(self.rows) if self.rows else np.zeros((0, len(ESTIMATE_NAMES)))
         return {n: a[:, i].copy() for i, n in enumerate(ESTIMATE_NAMES)}
 
     def close(self) -> None:
-        """Give the controller's model vector back its values (no uncertainty)."""
+        """Give the inner controller's model vector back its values (no uncertainty)."""
         if self._cm is not None:
             self._cm[self._slots] = self._saved

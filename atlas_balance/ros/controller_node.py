@@ -275,6 +275,10 @@ class ControllerNode(LifecycleNode):
         extra = f" q1 {x[0]:+.4f} q2 {x[1]:+.4f}" if x is not None else ""
         if sigma is not None and math.isfinite(sigma):
             extra += f" sigma {sigma:+.3g}"
+        est = getattr(self.ctrl, "last", None)  # behind the estimator (estimation.Estimated)
+        if est is not None and hasattr(est, "offset"):
+            extra += (f" estimate q1 {est.q[0]:+.4f} +- {est.sd[0]:.4f} offset {est.offset:+.4f} +- {est.sd[2]:.4f}"
+                      f" held {est.held}")
         drift = f", joint/imu stamps drifted apart {self.pairer.drifted}x" if self.pairer.drifted else ""
         self.get_logger().info(
             f"{status}: {r['rate_hz']:.0f} commands/s, {r['holds']} holds, {r['rejected']} rejected, "
