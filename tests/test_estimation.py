@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 import atlas_balance as ab
 from atlas_balance.controllers.base import Command, Controller
 from atlas_balance.errors import InputError
-from atlas_balance.estimation import EstimatorError, KalmanSettings, StateEstimator, estimator_settings
+from atlas_balance.estimation import ROBOT, EstimatorError, KalmanSettings, StateEstimator, estimator_settings
 from atlas_balance.estimation import kalman as KF
 
 P = ab.AcrobotParams.seed_example()
@@ -129,16 +129,17 @@ def test_the_filter_equals_a_plain_numpy_reference_step_for_step(recorded_run, k
 
 
 def test_a_known_lean_bias_is_learned_at_rest():
-    """The robot at rest at the balanced pose, the IMU reading 3 mrad too much with 1 mrad noise:
-    the offset converges to the bias (within 0.3 mrad after 5 s) and the lean to the truth."""
+    """The robot at rest at the balanced pose, the IMU reading 3 mrad too much with 1 mrad noise
+    (the whole robot's filter, ROBOT): the offset converges to the bias (within 0.3 mrad after
+    5 s) and the lean to the truth (within half the noise's std)."""
     n = 5000
     z = np.zeros((n, 4))
     rng = np.random.default_rng(1)
     z[:, 0] = 3e-3 + 1e-3 * rng.standard_normal(n)
     z[:, 2] = 1e-2 * rng.standard_normal(n)
-    f, rows = run_filter(KalmanSettings(), z, 1e-3, 1e-2)
+    f, rows = run_filter(ROBOT, z, 1e-3, 1e-2)
     assert rows[-1].offset == pytest.approx(3e-3, abs=3e-4)
-    assert abs(rows[-1].q[0]) < 3e-4
+    assert abs(rows[-1].q[0]) < 5e-4
     assert rows[-1].sd[2] < rows[0].sd[2] / 5  # it knows that it knows
 
 
@@ -150,7 +151,7 @@ def test_a_centre_of_mass_offset_is_learned_as_the_rest_line_shift():
     q1s = -2.5e-3
     z = np.zeros((n, 4))
     z[:, 0] = q1s
-    _, rows = run_filter(KalmanSettings(), z, 0.0, 0.0)
+    _, rows = run_filter(ROBOT, z, 0.0, 0.0)
     assert rows[-1].offset == pytest.approx(q1s, abs=1e-4)
     assert abs(rows[-1].q[0]) < 1e-4
 

@@ -45,8 +45,9 @@ class KalmanSettings:
         (SimulationOptions.angle_noise / rate_noise, the 3D run's lean noise) wins. On a whole
         robot the floor stands for what the acrobot does not model (ROBOT: the pelvis's jitter).
     waist_sd, waist_rate_sd: the same for the waist encoder [rad, rad/s] (None: 0).
-    accel_sd: the unmodelled lean acceleration at rest, white [rad/s^2/sqrt(Hz)]: how far the
-        filter trusts the acrobot model over the measurement, and so how fast it learns the offset.
+    accel_sd: the unmodelled lean acceleration, white [rad/s^2/sqrt(Hz)]: how far the filter
+        trusts the acrobot model over the measurement, and so how fast it learns the offset
+        (and how much a wrong model misleads it).
     learn_q2, learn_q2d: the offset is learned only while |q2| <= learn_q2 [rad] and
         |q2_dot| <= learn_q2d [rad/s]; elsewhere (a stroke, a waist held bent) it is a consider
         state, held (Schmidt), so that the acrobot model's error there is not taken for an offset.
@@ -58,7 +59,7 @@ class KalmanSettings:
     lean_rate_sd: float | None = None
     waist_sd: float | None = None
     waist_rate_sd: float | None = None
-    accel_sd: float = 0.005
+    accel_sd: float = 0.3
     offset_sd: float = 0.005
     offset_drift: float = 1e-5
     learn_q2: float = 0.15
@@ -98,10 +99,13 @@ class KalmanSettings:
         return {"estimator": "kf", **asdict(self)}
 
 
-#: the filter on a whole robot (the 3D Atlas loop, the ROS node): the acrobot model's error on it
-#: (the pelvis's vibration, the foot's compliance) taken as a floor of 1 mrad and 40 mrad/s on the
-#: IMU, measured on the 3D Atlas (docs/estimation.md, "Tuning on the robot")
-ROBOT = KalmanSettings(lean_sd=1e-3, lean_rate_sd=0.04)
+#: the filter on a whole robot (the 3D Atlas loop, the ROS node), tuned on the 3D Atlas
+#: (docs/estimation.md, "Tuning on the robot"): its model calibrated, so trusted (accel_sd 0.005:
+#: a lean bias is learned within a second), and what the acrobot does not model (the pelvis's
+#: vibration, the foot's compliance) taken as a floor of 1 mrad and 40 mrad/s on the IMU. The
+#: default KalmanSettings() (accel_sd 0.3) is the acrobot's with a model known to ~10 %: it
+#: trusts the measurement more (the robustness study's parameter rows), and learns an offset slowly.
+ROBOT = KalmanSettings(lean_sd=1e-3, lean_rate_sd=0.04, accel_sd=0.005)
 
 
 def estimator_settings(value, robot: bool = False) -> KalmanSettings | None:
