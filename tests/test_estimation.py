@@ -294,3 +294,23 @@ def test_a_bad_estimator_is_refused_naming_it(bad):
 def test_a_bad_noise_setting_is_refused_naming_it(field, value):
     with pytest.raises(EstimatorError, match=field):
         KalmanSettings(**{field: value})
+
+
+def test_the_extended_filter_follows_a_stroke_the_linearised_one_loses(recorded_run):
+    """The note's recovery (q2 up to 1.27 rad) read with 1 mrad / 10 mrad/s of noise by the
+    whole robot's filter (ROBOT: its model trusted): the extended filter's lean error while the
+    waist is beyond 0.1 rad is less than half the sensor's; the linearised one (the model at
+    upright) is more than 10 times worse there."""
+    import dataclasses
+
+    z = noisy_measurements(recorded_run, 1e-3, 1e-2, seed=1)
+    stroke = np.abs(recorded_run.q[:, 1]) > 0.1
+
+    def rms(settings):
+        _, rows = run_filter(settings, z, 1e-3, 1e-2)
+        err = np.array([r.q[0] for r in rows]) - recorded_run.q[:, 0]
+        return float(np.sqrt(np.mean(err[stroke] ** 2)))
+
+    ext, lin = rms(ROBOT), rms(dataclasses.replace(ROBOT, linearised=True))
+    assert ext < 0.5e-3
+    assert lin > 10 * ext

@@ -51,6 +51,8 @@ class KalmanSettings:
     learn_q2, learn_q2d: the offset is learned only while |q2| <= learn_q2 [rad] and
         |q2_dot| <= learn_q2d [rad/s]; elsewhere (a stroke, a waist held bent) it is a consider
         state, held (Schmidt), so that the acrobot model's error there is not taken for an offset.
+    linearised: the linearised filter (the model at upright) instead of the extended one; for
+        comparison (docs/estimation.md, "Extended, not linearised").
     offset_sd: prior std of the lean offset beta [rad]; offset_drift: its random walk
         [rad/sqrt(s)] (0: a constant offset, estimated ever more firmly).
     """
@@ -64,12 +66,15 @@ class KalmanSettings:
     offset_drift: float = 1e-5
     learn_q2: float = 0.15
     learn_q2d: float = 0.3
+    linearised: bool = False
 
     def __post_init__(self):
         for n in ("lean_sd", "lean_rate_sd", "waist_sd", "waist_rate_sd"):
             _sd(n, getattr(self, n))
         for n in ("accel_sd", "offset_sd", "offset_drift", "learn_q2", "learn_q2d"):
             _sd(n, getattr(self, n), allow_none=False)
+        if not isinstance(self.linearised, bool):
+            raise EstimatorError(f"linearised={self.linearised!r} must be True or False")
         if not self.accel_sd > 0:
             raise EstimatorError(f"accel_sd={self.accel_sd!r} must be > 0")
 
@@ -93,6 +98,7 @@ class KalmanSettings:
         v[KF.KF_DRIFT_SD] = self.offset_drift
         v[KF.KF_LEARN_Q2] = self.learn_q2
         v[KF.KF_LEARN_Q2D] = self.learn_q2d
+        v[KF.KF_LINEARISED] = 1.0 if self.linearised else 0.0
         return v
 
     def to_dict(self) -> dict:
@@ -155,7 +161,7 @@ class StateEstimator:
     def reset(self, q, qd, dt: float) -> Estimate:
         self.dt = float(dt)
         KF.kf_reset(self.kf, self.es, *self.model, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
-        return self._estimate(*KF.kf_state(self.es, *self.model[:3]))
+        return self._estimate(*KF.kf_state(self.kf, self.es, *self.model[:3]))
 
     def update(self, q, qd) -> Estimate:
         r = KF.kf_step(self.kf, self.es, *self.model, self.dt, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))

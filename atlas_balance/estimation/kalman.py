@@ -21,6 +21,8 @@ model. Measured: z = (q1m + Phi(q2m), q1_dot_m) = (Q + beta, (h - M12 q2_dot) / 
 
 Extended: the mean goes through the nonlinear gravity torque by Heun's method over the
 control period, the covariance through the Jacobian at the estimate (I + A dt + A^2 dt^2 / 2).
+``KF_LINEARISED`` makes it the linearised filter instead (gravity, M11, M12 and Phi at upright),
+the alternative docs/estimation.md measures it against.
 A non-finite measurement is not used: the filter predicts only, holds the last encoder
 reading and counts it (``ES_HELD``); an update that would leave a non-finite estimate is
 rejected the same way, so the estimate is finite whenever the first measurement was.
@@ -47,9 +49,9 @@ from ..controllers.kernels import ESTIMATE_NAMES
 from ..model.kernels import inertia_terms, reduced_lean_offset
 
 KF_LAYOUT = ("on", "lean_sd", "rate_sd", "q2_sd", "q2d_sd", "accel_sd", "offset_sd", "drift_sd", "learn_q2",
-             "learn_q2d")
+             "learn_q2d", "linearised")
 (KF_ON, KF_LEAN_SD, KF_RATE_SD, KF_Q2_SD, KF_Q2D_SD, KF_ACCEL_SD, KF_OFFSET_SD, KF_DRIFT_SD, KF_LEARN_Q2,
- KF_LEARN_Q2D) = range(len(KF_LAYOUT))
+ KF_LEARN_Q2D, KF_LINEARISED) = range(len(KF_LAYOUT))
 N_KF = len(KF_LAYOUT)
 
 ES_Q, ES_H, ES_BETA = 0, 1, 2
@@ -62,9 +64,22 @@ N_ESTIMATE = len(ESTIMATE_NAMES)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def _g1(d, e, q1, q2):
-    """G1 of eq. 1's gravity vector: the gravity torque about the ankle is -G1."""
-    return d * math.sin(q1) + e * math.sin(q1 + q2)
+def _g1(kf, d, e, q1, q2):
+    """G1 of eq. 1's gravity vector (the gravity torque about the ankle is -G1), and its
+    -dG1/dq1; the linearised filter's (KF_LINEARISED): both at upright."""
+    if kf[KF_LINEARISED] != 0.0:
+        return (d + e) * q1 + e * q2, -(d + e)
+    return d * math.sin(q1) + e * math.sin(q1 + q2), -(d * math.cos(q1) + e * math.cos(q1 + q2))
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def _inertia(kf, a, b, c, q2):
+    """(M11, M12, Phi(q2)); the linearised filter's: M11, M12 at upright, Phi = M12/M11 q2."""
+    if kf[KF_LINEARISED] != 0.0:
+        m11, m12, _ = inertia_terms(a, b, c, 1.0)
+        return m11, m12, m12 / m11 * q2
+    m11, m12, _ = inertia_terms(a, b, c, math.cos(q2))
+    return m11, m12, reduced_lean_offset(a, b, c, q2)
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -94,10 +109,10 @@ def kf_reset(kf, es, a, b, c, d, e, q1m, q2m, q1dm, q2dm):
         q2m = q2m if math.isfinite(q2m) else 0.0
         q1dm = q1dm if math.isfinite(q1dm) else 0.0
         q2dm = q2dm if math.isfinite(q2dm) else 0.0
-    m11, m12, _ = inertia_terms(a, b, c, math.cos(q2m))
+    m11, m12, phi = _inertia(kf, a, b, c, q2m)
     r00, r11 = _measurement_var(kf, m11, m12)
     sb2 = kf[KF_OFFSET_SD] ** 2
-    es[ES_Q] = q1m + reduced_lean_offset(a, b, c, q2m)
+    es[ES_Q] = q1m + phi
     es[ES_H] = m11 * q1dm + m12 * q2dm
     es[ES_BETA] = 0.0
     es[ES_P + 0] = r00 + sb2
@@ -117,20 +132,18 @@ def kf_step(kf, es, a, b, c, d, e, dt, q1m, q2m, q1dm, q2dm):
     q2a, w2a = es[ES_Q2], es[ES_Q2D]
     q2b, w2b = (q2m, q2dm) if ok else (q2a, w2a)
     Q, h, beta = es[ES_Q], es[ES_H], es[ES_BETA]
-    m11a, _, _ = inertia_terms(a, b, c, math.cos(q2a))
-    m11b, m12b, _ = inertia_terms(a, b, c, math.cos(q2b))
-    phia = reduced_lean_offset(a, b, c, q2a)
-    phib = reduced_lean_offset(a, b, c, q2b)
+    m11a, m12a, phia = _inertia(kf, a, b, c, q2a)
+    m11b, m12b, phib = _inertia(kf, a, b, c, q2b)
     # mean: Heun over the period
+    q1a = Q - phia
+    g1a, k = _g1(kf, d, e, q1a, q2a)  # k = -dG1/dq1: A = [[0, 1/M11], [k, 0]] on (Q, h)
     fq0 = h / m11a
-    fh0 = -_g1(d, e, Q - phia, q2a)
+    fh0 = -g1a
     Qp = Q + dt * fq0
     hp = h + dt * fh0
     Qn = Q + 0.5 * dt * (fq0 + hp / m11b)
-    hn = h + 0.5 * dt * (fh0 - _g1(d, e, Qp - phib, q2b))
-    # covariance: F = I + A dt + A^2 dt^2 / 2 with A = [[0, 1/M11], [k, 0]] on (Q, h)
-    q1a = Q - phia
-    k = -(d * math.cos(q1a) + e * math.cos(q1a + q2a))
+    hn = h + 0.5 * dt * (fh0 - _g1(kf, d, e, Qp - phib, q2b)[0])
+    # covariance: F = I + A dt + A^2 dt^2 / 2
     mm = 0.5 * (m11a + m11b)
     f00 = 1.0 + 0.5 * k * dt * dt / mm
     f01 = dt / mm
@@ -154,8 +167,7 @@ def kf_step(kf, es, a, b, c, d, e, dt, q1m, q2m, q1dm, q2dm):
     n11 += s_tau * dt
     n22 += kf[KF_DRIFT_SD] ** 2 * dt
     # the encoder's noise on the gravity torque the period integrates: d(-G1)/dq2 at fixed Q
-    r_a = (b + c * math.cos(q2a)) / m11a
-    gq2 = -k * r_a - e * math.cos(q1a + q2a)
+    gq2 = -k * m12a / m11a - e * (1.0 if kf[KF_LINEARISED] != 0.0 else math.cos(q1a + q2a))
     n11 += (dt * gq2 * kf[KF_Q2_SD]) ** 2
     if ok:
         r00, r11 = _measurement_var(kf, m11b, m12b)
@@ -201,8 +213,7 @@ def kf_step(kf, es, a, b, c, d, e, dt, q1m, q2m, q1dm, q2dm):
     else:  # the last estimate is kept (and the encoder reading it was made with)
         ok = False
         q2b, w2b = q2a, w2a
-        m11b, m12b, _ = inertia_terms(a, b, c, math.cos(q2b))
-        phib = phia
+        m11b, m12b, phib = m11a, m12a, phia
     if not ok:
         es[ES_HELD] += 1.0
     q1_hat = es[ES_Q] - phib
@@ -211,17 +222,17 @@ def kf_step(kf, es, a, b, c, d, e, dt, q1m, q2m, q1dm, q2dm):
 
 
 @njit(cache=True, error_model="numpy", inline="always")
-def kf_state(es, a, b, c):
+def kf_state(kf, es, a, b, c):
     """(q1_hat, q2, q1_dot_hat, q2_dot) of the filter's state and its last encoder reading."""
     q2, w2 = es[ES_Q2], es[ES_Q2D]
-    m11, m12, _ = inertia_terms(a, b, c, math.cos(q2))
-    return es[ES_Q] - reduced_lean_offset(a, b, c, q2), q2, (es[ES_H] - m12 * w2) / m11, w2
+    m11, m12, phi = _inertia(kf, a, b, c, q2)
+    return es[ES_Q] - phi, q2, (es[ES_H] - m12 * w2) / m11, w2
 
 
 @njit(cache=True, error_model="numpy", inline="always")
 def kf_outputs(kf, es, a, b, c, q1_hat, q2, q1d_hat, out, at):
     """Write the estimate (ESTIMATE_NAMES) into out[at:at + N_ESTIMATE]."""
-    m11, m12, _ = inertia_terms(a, b, c, math.cos(q2))
+    m11, m12, _ = _inertia(kf, a, b, c, q2)
     r = m12 / m11  # q1 = Q - Phi(q2), q1_dot = (h - M12 q2_dot) / M11: the encoder's noise adds
     out[at] = q1_hat
     out[at + 1] = q1d_hat

@@ -105,7 +105,7 @@ def estimate(sensor, es, cm, k, dt, m0, m1, m2, m3):
     a, b, c, d, e = cm[CM_A], cm[CM_B], cm[CM_C], cm[CM_D], cm[CM_E]
     if k == 0:
         kf_reset(kf, es, a, b, c, d, e, m0, m1, m2, m3)
-        e0, e1, e2, e3 = kf_state(es, a, b, c)
+        e0, e1, e2, e3 = kf_state(kf, es, a, b, c)
     else:
         e0, e1, e2, e3 = kf_step(kf, es, a, b, c, d, e, dt, m0, m1, m2, m3)
     cm[CM_P_QQ], cm[CM_P_QH], cm[CM_P_HH] = mode_covariance(es)
