@@ -23,6 +23,8 @@ first run also compiles the numba kernels, about a minute):
       measure_roa           docs/roa.md, 2 x 81 x 81 ROA grid                        ~10 s
       measure_identify      README, docs/atlas.md identification tables (numpy)     ~1 s
       measure_atlas_model   docs/atlas.md, compiled MuJoCo model and Atlas gains     ~2 s
+      measure_estimation    docs/estimation.md: observability, the filter on the acrobot  ~3 s
+      measure_estimation_3d docs/estimation.md: the 3D study's record (docs/estimation3d.json)
     slow (SLOW, only with --all)
       measure_identify_3d   identify --measure, three settings (docs/atlas.md)       ~1 min
       measure_compare       README's compare tables                                 ~10 min each
@@ -32,6 +34,8 @@ first run also compiles the numba kernels, about a minute):
       measure_robustness    docs/robustness.md (four robustness runs)                ~2.5 min
       measure_bench_batch   docs/roa.md throughput and memory benchmarks             ~5-17 min (load)
       measure_atlas_3d_extras  docs/atlas.md prose: 3D runs, left foot, bench_atlas  ~1 min
+      measure_estimation_tuning   docs/estimation.md: filter variants on the 3D Atlas ~1 min
+      measure_estimation_acrobot  docs/estimation.md: robustness behind the filter, its cost  ~3 min
     derived (derive(), every run): ratios of the Atlas recovery limits
 
 Numbers whose measurement needs data from ../shared/ (or MuJoCo) are skipped, with a word, when
@@ -439,8 +443,104 @@ def measure_limit3d() -> dict:
     return out
 
 
+def measure_estimation() -> dict:
+    """docs/estimation.md (fast): the observability ranks of the linearised acrobot (seed
+    example and, with the URDF, Atlas v5), and what the filter does on the acrobot: a lean bias
+    learned at rest, the estimate's error against the sensor's on the note's recovery, its 3-sigma
+    coverage, extended against linearised (~3 s)."""
+    import dataclasses
+
+    import numpy as np
+
+    import atlas_balance as ab
+    from atlas_balance.estimation import ROBOT, KalmanSettings, StateEstimator, observability_table
+
+    out = {}
+    src = "atlas_balance.estimation.observability_table"
+    robots = [("seed", ab.AcrobotParams.seed_example())]
+    if URDF.is_file():
+        from atlas_balance.identification import identify, load_urdf
+
+        robots.append(("atlas", identify(load_urdf(URDF)).params))
+    for tag, p in robots:
+        for r in observability_table(p):
+            out[f"est.obs.{tag}.{r.label}.rank"] = _entry(f"{r.rank} / {r.n_states}", "s", src)
+            out[f"est.obs.{tag}.{r.label}.sv"] = _entry(r.singular_values[-1], ".2g", src + " (smallest relative)")
+    p = ab.AcrobotParams.seed_example()
+
+    def filtered(settings, z, lean, rate):
+        f = StateEstimator(p, settings, lean, rate, 0.0, 0.0)
+        rows = [f.reset(z[0, :2], z[0, 2:], 1e-3)] + [f.update(zz[:2], zz[2:]) for zz in z[1:]]
+        return rows
+
+    # a 3 mrad lean bias at rest, 1 mrad / 10 mrad/s of noise: the offset after 1 s and 5 s
+    rng = np.random.default_rng(1)
+    n = 5001
+    z = np.zeros((n, 4))
+    z[:, 0] = 3e-3 + 1e-3 * rng.standard_normal(n)
+    z[:, 2] = 1e-2 * rng.standard_normal(n)
+    rows = filtered(ROBOT, z, 1e-3, 1e-2)
+    src = "atlas_balance.estimation.StateEstimator (ROBOT) at rest, IMU bias 3 mrad, noise 1 mrad / 10 mrad/s"
+    for t in (1, 5):
+        out[f"est.bias.offset_{t}s"] = _entry(1e3 * rows[t * 1000].offset, ".2f", src + " (mrad)")
+        out[f"est.bias.sd_{t}s"] = _entry(1e3 * rows[t * 1000].sd[2], ".2f", src + " (mrad)")
+    # the note's recovery read with noise: the estimate's error during the stroke, three filters
+    run = ab.simulate(p, ab.make_controller("sliding-pd", p), x0=(0.05, 0, 0, 0), duration=3.0)
+    stroke = np.abs(run.q[:, 1]) > 0.1
+    src = "the note's recovery (sliding-pd from 0.05 rad) read with white noise; lean error while |q2| > 0.1 rad"
+    for noise in (1, 2):
+        rng = np.random.default_rng(1)
+        m = len(run.t)
+        z = np.column_stack([run.q[:, 0] + noise * 1e-3 * rng.standard_normal(m), run.q[:, 1] + noise * 1e-3 * rng.standard_normal(m),
+                             run.qd[:, 0] + noise * 1e-2 * rng.standard_normal(m), run.qd[:, 1] + noise * 1e-2 * rng.standard_normal(m)])
+        for tag, settings in (("extended", ROBOT), ("linearised", dataclasses.replace(ROBOT, linearised=True)),
+                              ("acrobot", KalmanSettings())):
+            rows = filtered(settings, z, noise * 1e-3, noise * 1e-2)
+            err = np.array([r.q[0] for r in rows]) - run.q[:, 0]
+            out[f"est.choice.{noise}.{tag}"] = _entry(1e3 * float(np.sqrt(np.mean(err[stroke] ** 2))), ".2f",
+                                                      src + f", {noise} mrad / {10 * noise} mrad/s (mrad rms)")
+    # 3-sigma coverage over 20 s behind the filter
+    c = ab.make_controller("sliding-pd", p)
+    r = ab.simulate(p, c, x0=(0.02, 0, 0, 0), duration=20.0, estimator="kf", angle_noise=1e-3, rate_noise=1e-2, seed=4)
+    e = r.estimate
+    src = "simulate sliding-pd from 0.02 rad, 20 s, estimator kf, noise 1 mrad / 10 mrad/s"
+    out["est.cover.q1"] = _entry(100 * float(np.mean(np.abs(e["q1_hat"] - r.q[:, 0]) <= 3 * e["q1_sd"])), ".1f", src + " (%)")
+    out["est.cover.q1_dot"] = _entry(100 * float(np.mean(np.abs(e["q1_dot_hat"] - r.qd[:, 0]) <= 3 * e["q1_dot_sd"])), ".1f",
+                                     src + " (%)")
+    out["est.cover.rms"] = _entry(1e3 * float(np.sqrt(np.mean((e["q1_hat"] - r.q[:, 0]) ** 2))), ".2f", src + " (mrad)")
+    return out
+
+
+ESTIMATION_STUDY = REPO / "docs" / "estimation3d.json"
+
+
+def measure_estimation_3d() -> dict:
+    """docs/estimation.md, the whole robot: read from the record scripts/estimation_study.py writes
+    (docs/estimation3d.json; ~30 CPU-min, so the numbers come from the record)."""
+    if not ESTIMATION_STUDY.is_file():
+        print(f"numbers: {ESTIMATION_STUDY} absent: the 3D estimation study skipped", file=sys.stderr)
+        return {}
+    d = json.loads(ESTIMATION_STUDY.read_text())
+    src = "scripts/estimation_study.py (record docs/estimation3d.json)"
+    out = {}
+
+    def walk(prefix, v):
+        if isinstance(v, bool):
+            out[prefix] = _entry("yes" if v else "no", "s", src)
+        elif isinstance(v, (int, float)):
+            out[prefix] = _entry(float(v), ".4f" if abs(v) < 1 else ".3g", src)
+        elif isinstance(v, str):
+            out[prefix] = _entry(v, "s", src)
+        elif isinstance(v, dict):
+            for k, w in v.items():
+                walk(f"{prefix}.{k}", w)
+
+    walk("est3d", d.get("numbers", {}))
+    return out
+
+
 FAST = (measure_note, measure_capture, measure_gains, measure_gains_atlas, measure_roa, measure_identify,
-        measure_atlas_model, measure_limit3d)
+        measure_atlas_model, measure_limit3d, measure_estimation, measure_estimation_3d)
 
 
 # ------------------------------------------------------------------ slow measurements
@@ -1059,9 +1159,107 @@ def measure_limit_convergence() -> dict:
     return out
 
 
+#: the 3D tuning cases of docs/estimation.md: (key, AtlasBalance.run keywords)
+TUNING_CASES = (
+    ("nom+", dict(lean=0.0125)), ("nom-", dict(lean=-0.0128)),
+    ("noise+", dict(lean=0.0118, lean_noise=0.002, lean_rate_noise=0.02, seed=1)),
+    ("noise-", dict(lean=-0.0122, lean_noise=0.002, lean_rate_noise=0.02, seed=2)),
+    ("bias+", dict(lean=0.005, lean_bias=0.002)), ("bias-", dict(lean=-0.005, lean_bias=-0.002)),
+    ("delay+", dict(lean=0.0118, delay=0.005)), ("delay-", dict(lean=-0.0122, delay=0.005)),
+)
+#: the filters compared there: (key, estimator setting (KalmanSettings fields, or "none"), limit-aware gains)
+TUNING_VARIANTS = (
+    ("none", "none", {}),
+    ("robot", {}, {}),
+    ("acrobot", {"lean_sd": None, "lean_rate_sd": None, "accel_sd": 0.3}, {}),
+    ("no_floor", {"lean_sd": None, "lean_rate_sd": None}, {}),
+    ("learn_anywhere", {"learn_q2": 10.0, "learn_q2d": 100.0}, {}),
+    ("kappa0", {}, {"confidence": 0.0}),
+    ("kappa4", {}, {"confidence": 4.0}),
+)
+_TUNING_AB = {}
+
+
+def _tuning_run(job):
+    import dataclasses
+
+    from atlas_balance.atlas.sim import AtlasBalance
+    from atlas_balance.estimation import ROBOT
+
+    variant, case = job
+    if "ab" not in _TUNING_AB:
+        _TUNING_AB["ab"] = AtlasBalance(str(URDF))
+    _, est, gains = next(v for v in TUNING_VARIANTS if v[0] == variant)
+    est = est if est == "none" else dataclasses.replace(ROBOT, **est)
+    r = _TUNING_AB["ab"].run("limit-aware", duration=6.0, lean_source="imu", estimator=est, gains=gains,
+                             **dict(TUNING_CASES)[case])
+    return variant, case, r.status, r.final_q1, r.final_q2
+
+
+def measure_estimation_tuning() -> dict:
+    """docs/estimation.md, "Tuning on the robot": limit-aware on the 3D Atlas (IMU lean, 6 s) behind
+    each filter variant, one run per case near the edge of today's range (~1 min on 2 cores)."""
+    if not URDF.is_file():
+        print(f"numbers: {URDF} absent: the 3D tuning table skipped", file=sys.stderr)
+        return {}
+    from multiprocessing import get_context
+
+    jobs = [(v[0], c[0]) for v in TUNING_VARIANTS for c in TUNING_CASES]
+    with get_context("spawn").Pool(2) as pool:
+        rows = pool.map(_tuning_run, jobs)
+    src = "AtlasBalance.run('limit-aware', lean_source='imu', duration=6, estimator=...) (scripts/doc_numbers.py TUNING_*)"
+    out = {}
+    words = {"balanced": "rests", "unsettled": "upright", "joint_limit": "waist stop", "fell": "fell",
+             "foot_tipped": "foot tipped"}
+    for variant, case, status, q1, q2 in rows:
+        cell = words.get(status, status)
+        if status == "balanced":
+            cell += f" ({fmt(1e3 * q1, '.1fu')}, {fmt(1e3 * q2, '.0fu')})"
+        out[f"est.tune.{variant}.{case}"] = _entry(cell, "s", src)
+    return out
+
+
+def measure_estimation_acrobot() -> dict:
+    """docs/estimation.md, the acrobot: limit-aware's robustness study without and behind the
+    estimator (docs/limit-aware.md's setting, ~30 s each) and the estimator's cost
+    (benchmarks/bench_controllers.py --estimator-only, bench_batch.py --estimator kf)."""
+    import subprocess
+
+    out = {}
+    base = ["robustness", "--params", "seed-example", "--controller", "limit-aware", "--q2-limit", "0.6",
+            "--tau-max", "2000", "--q2d-limit", "100", "--lean", "0.02"]
+    for est in ("none", "kf"):
+        d = _cli_json([*base, "--estimator", est])
+        src = " ".join(["atlas-balance", *base, "--estimator", est])
+        for key, sw in d["factors"].items():
+            if key in ("coulomb", "viscous", "servo_bandwidth", "torque_limit"):
+                continue
+            out[f"est.rob.{est}.{key.replace('param:', '')}"] = _entry(
+                " ".join(f"{_g(lv)}:{fmt(sr, '.1f')}" for lv, sr in zip(sw["levels"], sw["success_rate"])), "s", src)
+        out[f"est.rob.{est}.mc"] = _entry(d["monte_carlo"]["success_rate"], ".2f", src)
+    r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_controllers.py"), "--estimator-only",
+                        "--calls", "20000"], capture_output=True, text=True, cwd=REPO)
+    src = "benchmarks/bench_controllers.py --estimator-only"
+    for line in r.stdout.splitlines():
+        parts = [x.strip() for x in line.split("|")]
+        if len(parts) == 3 and parts[0] in ("sliding-pd", "limit-aware"):
+            med = float(parts[1].split("/")[0])
+            out[f"bench.est.{parts[0]}.median_us"] = _entry(med, ".1f", src)
+            out[f"bench.est.filter_step_us"] = _entry(float(parts[2]), ".2f", src)
+    for ctrl in ("sliding-pd", "limit-aware"):
+        for est in ("none", "kf"):
+            r = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_batch.py"), "--n", "20000",
+                                "--rounds", "1", "--mj-n", "2000", "--controller", ctrl, "--estimator", est,
+                                "--json"], capture_output=True, text=True, cwd=REPO)
+            d = json.loads(r.stdout)
+            out[f"bench.est.batch.{ctrl}.{est}"] = _entry(d["ours"]["state_steps_per_second"], ".2e",
+                                                          f"benchmarks/bench_batch.py --controller {ctrl} --estimator {est}")
+    return out
+
+
 SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_limit_convergence,
         measure_tune, measure_robustness, measure_bench_batch, measure_atlas_3d_extras, measure_ros,
-        measure_limit_aware, measure_atlas_robustness)
+        measure_limit_aware, measure_atlas_robustness, measure_estimation_tuning, measure_estimation_acrobot)
 
 
 # ------------------------------------------------------------------ text
