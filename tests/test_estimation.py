@@ -314,3 +314,38 @@ def test_the_extended_filter_follows_a_stroke_the_linearised_one_loses(recorded_
     ext, lin = rms(ROBOT), rms(dataclasses.replace(ROBOT, linearised=True))
     assert ext < 0.5e-3
     assert lin > 10 * ext
+
+
+def test_a_saved_run_has_the_estimate_columns(tmp_path):
+    from atlas_balance.simulation.io import load_run, save_result
+
+    c = ab.make_controller("sliding-pd", P)
+    run = ab.simulate(P, c, x0=(0.02, 0, 0, 0), duration=0.3, estimator="kf", angle_noise=1e-3, seed=2)
+    for name in ("run.csv", "run.npz"):
+        save_result(run, tmp_path / name)
+        cols = load_run(tmp_path / name).columns
+        np.testing.assert_allclose(cols["q1_hat"], run.estimate["q1_hat"], rtol=1e-9, atol=1e-15)  # CSV: 10 digits
+        np.testing.assert_allclose(cols["offset_sd"], run.estimate["offset_sd"], rtol=1e-9, atol=1e-15)
+
+
+def test_the_command_line_takes_the_estimator_and_reports_it(tmp_path):
+    """simulate --lean-noise gives auto = kf (said in the JSON, the estimate at the end); --estimator
+    none overrides it; a bad value is one line and exit 2."""
+    import json
+    import subprocess
+    import sys
+
+    def run(*extra):
+        return subprocess.run([sys.executable, "-m", "atlas_balance", "simulate", "--q1", "0.02", "--duration", "0.5",
+                               "--json", *extra], capture_output=True, text=True, timeout=300)
+
+    r = run("--lean-noise", "0.001", "--seed", "1")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["estimator"] == "kf" and d["final_estimate"]["q1_sd"] > 0
+    d = json.loads(run("--lean-noise", "0.001", "--estimator", "none").stdout)
+    assert d["estimator"] == "none" and d["final_estimate"] is None
+    d = json.loads(run().stdout)
+    assert d["estimator"] == "none"  # a perfect sensor: auto is none
+    bad = run("--estimator", "ekf")
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "ekf" in bad.stderr

@@ -5,8 +5,9 @@ from __future__ import annotations
 
 from ..controllers import names, tune_space
 from .common import (
-    LineProgress, UsageError, add_limit_args, add_params_arg, atomic_path, check_output, duration_arg, gain_flag,
-    lean_span_arg, limit_options, nonnegative_float, params_from_args, positive_int, save_json, seed_arg, workers_arg,
+    LineProgress, UsageError, add_estimator_arg, add_limit_args, add_params_arg, atomic_path, check_output,
+    duration_arg, gain_flag, lean_span_arg, limit_options, nonnegative_float, params_from_args, positive_int,
+    save_json, seed_arg, workers_arg,
 )
 
 
@@ -29,6 +30,7 @@ def register(sub) -> None:
     add_params_arg(p)
     p.add_argument("--controller", default="sliding-pd", metavar="NAME",
                    help=f"controller whose gains to search: {', '.join(names(tunable=True))} (default sliding-pd)")
+    add_estimator_arg(p)
     add_limit_args(p)
     p.add_argument("--budget", type=positive_int, default=40, metavar="N", help="candidates to evaluate (default 40)")
     p.add_argument("--seed", type=seed_arg, default=0, metavar="S", help="search seed (default 0)")

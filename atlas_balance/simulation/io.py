@@ -31,6 +31,8 @@ UNITS = {
     "phase": "-", "b4": "N m/rad", "tau_ff": "N m", "q2_ref": "rad", "q2d_ref": "rad/s", "kp": "N m/rad",
     "kv": "N m s/rad", "ankle_tau_ff": "N m", "ankle_q_ref": "rad", "ankle_qd_ref": "rad/s",
     "ankle_kp": "N m/rad", "ankle_kv": "N m s/rad",
+    "q1_hat": "rad", "q1_dot_hat": "rad/s", "offset_hat": "rad", "q1_sd": "rad", "q1_dot_sd": "rad/s",
+    "offset_sd": "rad",
 }
 
 
@@ -63,6 +65,7 @@ def _columns(result) -> dict:
             "q2_dot": result.qd[:, 1], "tau2": result.tau2}
     cols.update(result.internals)
     cols.update({k: v for k, v in result.setpoints.items()})
+    cols.update(getattr(result, "estimate", None) or {})  # behind the estimator: its estimate and stds
     return cols
 
 
