@@ -55,7 +55,7 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 NUMBERS = REPO / "docs" / "numbers.json"
-TEXTS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md"))]
+TEXTS = [REPO / "README.md", *sorted((REPO / "docs").glob("*.md")), REPO / "benchmarks" / "README.md"]
 MARK = re.compile(r"<!--n:([\w.\-+]+)-->(.*?)<!--/n-->")
 SHARED = Path(os.environ.get("ATLAS_BALANCE_SHARED", REPO.parent / "shared"))
 URDF = SHARED / "atlas" / "atlas_v5.urdf"

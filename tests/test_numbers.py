@@ -48,7 +48,8 @@ def test_every_fast_measure_is_checked_here():
 
 
 FAST_MEASURES = ["measure_note", "measure_capture", "measure_gains", "measure_gains_atlas", "measure_roa",
-                 "measure_identify", "measure_atlas_model", "measure_limit3d"]
+                 "measure_identify", "measure_atlas_model", "measure_limit3d", "measure_estimation",
+                 "measure_estimation_3d"]
 
 
 @pytest.mark.parametrize("measure", FAST_MEASURES)

@@ -247,6 +247,11 @@ class Estimated:
     def internals(self):
         return getattr(self.inner, "internals", None)
 
+    @property
+    def gains(self):
+        """The inner controller's gains (what a caller that asks a controller for them reads)."""
+        return getattr(self.inner, "gains", None)
+
     def describe(self) -> dict:
         from ..controllers.base import describe_controller
 
