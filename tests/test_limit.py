@@ -243,3 +243,18 @@ def test_limit_cli_json():
     # symmetric acrobot: the two directions agree
     assert out["max_lean_negative"] == pytest.approx(-out["max_lean_positive"], rel=1e-3)
     assert out["replay"]["positive"]["ok"] and out["replay"]["negative"]["ok"]
+
+
+def test_a_tight_limit_set_is_found_where_the_maximisation_stops_below_its_start(tmp_path):
+    """The Atlas v5 acrobot (zero posture, lift 0: issue 20's table) with |q2| <= 0.3 rad,
+    300 N m, 12 rad/s: the maximisation from the feasible start ended below it (a worse local
+    optimum) and the search reported no lean; the feasibility bisection finds one, below the
+    linear capture bound, and its torques replay within the limits."""
+    from atlas_balance.analysis.limit import physical_limit
+    from atlas_balance.analysis.limit.problem import Limits
+
+    p = AcrobotParams(L1=1.0798, m1=46.390, Lc1=0.6123, Ic1=4.821, m2=125.508, Lc2=0.3033, Ic2=14.098)
+    res = physical_limit(p, Limits(q2_max=0.3, tau_max=300.0, q2d_max=12.0))
+    assert res.status == "found"
+    assert 0.011 < res.max_lean_positive < res.capture_bound
+    assert res.replays["positive"].within_limits and res.replays["positive"].ok

@@ -4,6 +4,7 @@ next to the closed-form linear capture bound (docs/physical-limit.md, docs/captu
 from __future__ import annotations
 
 import math
+import sys
 
 from .. import rules
 from ..errors import InputError
@@ -133,9 +134,14 @@ def run(args) -> int:
     workers = args.workers
     res = physical_limit(params, limits, settings, progress=stderr_progress("limit", args.quiet),
                          symmetry=not args.no_symmetry, workers=workers)
+    # a limit not found is said (the JSON's status, one line on stderr) and exits 1: not bad input
+    # (2), not an answer (0)
+    found = res.status == "found"
+    if not found:
+        print(f"atlas-balance limit: {res.status}", file=sys.stderr)
     if args.json:
         print_json(res.to_json())  # without the optimal trajectories
-        return 0
+        return 0 if found else 1
     b = res.bounds
     print(f"max_lean_positive  {_fmt(res.max_lean_positive)} rad   (trajectory optimisation)")
     print(f"max_lean_negative  {_fmt(res.max_lean_negative)} rad")
@@ -153,4 +159,4 @@ def run(args) -> int:
         how = "mirror image of positive" if s.extra.get("mirrored") else f"{s.return_status} ({s.iterations} it)"
         print(f"{key:<9} solver {how}; "
               f"replay end error {rp.final_error:.2e}, within limits {rp.within_limits}")
-    return 0
+    return 0 if found else 1

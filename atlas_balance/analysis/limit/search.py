@@ -140,10 +140,56 @@ def max_recoverable_scale(
                   warm=_warm_from_feasible(limits))
     best = replace(best, extra={**best.extra, "start_scale": s_try})
     if not best.success or best.scale < s_try:
-        # keep the verified feasible start rather than a failed maximisation
-        return replace(feas, x0=base + s_try * direction, success=False,
-                       extra={**feas.extra, "maximisation_status": best.return_status})
+        # the maximisation ended below its own feasible start (a worse local optimum) or failed:
+        # bisect on feasibility instead, from that start (each solve is a recoverability proof)
+        found = _feasibility_bisection(params, base, direction, limits, fsettings, s_try, feas, s_max)
+        if found is None:
+            return replace(feas, x0=base + s_try * direction, success=False,
+                           extra={**feas.extra, "maximisation_status": best.return_status})
+        s_found, sol = found
+        return replace(sol, scale=s_found, x0=base + s_found * direction, success=True,
+                       extra={**sol.extra, "maximisation_status": best.return_status, "start_scale": s_try,
+                              "found_by": "feasibility bisection"})
     return best
+
+
+#: the feasibility bisection's steps (resolution 2^-BISECTION_STEPS of the bracket), how far it
+#: first grows the bracket (factors of GROWTH until a scale is not recoverable), and the IPOPT
+#: iterations of each of its solves (the recoverable ones converged in 4-15 on the Atlas
+#: acrobot with |q2| <= 0.3 rad; a solve that needs more is taken as not recoverable)
+BISECTION_STEPS = 12
+GROWTH, GROWTH_STEPS = 1.5, 8
+BISECTION_MAX_ITER = 60
+
+
+def _feasibility_bisection(params, base, direction, limits, fsettings, s_lo, feas, s_max):
+    """(largest recoverable scale found, its solution) by feasibility solves alone: the bracket
+    grown from the feasible s_lo by GROWTH until a scale is not found recoverable (or s_max),
+    then bisected BISECTION_STEPS times, each solve warm from the last feasible one. None when
+    the bracket cannot be closed (every scale up to s_max recoverable: the maximisation's job)."""
+    fsettings = replace(fsettings, max_iter=min(fsettings.max_iter, BISECTION_MAX_ITER))
+    lo, sol = s_lo, feas
+    hi = None
+    s = lo
+    for _ in range(GROWTH_STEPS):
+        s = min(s * GROWTH, s_max)
+        cand = _solve(params, base, s * direction, limits, fsettings, False, guess=sol)
+        if not cand.success:
+            hi = s
+            break
+        lo, sol = s, cand
+        if s >= s_max:
+            return lo, sol
+    if hi is None:
+        return None
+    for _ in range(BISECTION_STEPS):
+        mid = 0.5 * (lo + hi)
+        cand = _solve(params, base, mid * direction, limits, fsettings, False, guess=sol)
+        if cand.success:
+            lo, sol = mid, cand
+        else:
+            hi = mid
+    return lo, sol
 
 
 # The try at s_max (a ray that may leave the region of interest still recoverable) stops after
@@ -268,9 +314,18 @@ class PhysicalLimit:
     def horizon(self) -> float:
         return self.settings.horizon
 
+    @property
+    def status(self) -> str:
+        """"found", or why a direction has no lean: "no solution toward +q1 (its solver's status)"."""
+        missing = [f"no solution toward {'+' if key == 'positive' else '-'}q1 ({self.solutions[key].return_status})"
+                   for key, v in (("positive", self.max_lean_positive), ("negative", self.max_lean_negative))
+                   if v is None]
+        return "; ".join(missing) if missing else "found"
+
     def to_json(self) -> dict:
         st = self.settings
         out = {
+            "status": self.status,
             "max_lean_positive": self.max_lean_positive,
             "max_lean_negative": self.max_lean_negative,
             "capture_bound": self.capture_bound,
