@@ -193,3 +193,89 @@ def test_robustness_bisects_each_side(ab):
     assert r.resolution == pytest.approx(0.003)
     assert len(said) == 4 and "toward the right" in said[-1]
     assert r.to_json()["cases"][0]["name"] == "nominal"
+
+
+class _Result:
+    """What caught_range reads of an AtlasResult."""
+
+    def __init__(self, lean, status):
+        self.lean, self.status = lean, status
+        self.t = np.linspace(0.0, 6.0, 61)
+        self.q = np.full((61, 2), [0.001, -0.01])
+        self.qd = np.zeros((61, 2))
+        self.settle_time = 2.0 if status == "balanced" else float("nan")
+        self.final_q1, self.final_q2 = 0.001, -0.01
+
+    @property
+    def upright(self):
+        return self.status in ("balanced", "unsettled")
+
+    @property
+    def settled(self):
+        return self.status == "balanced"
+
+
+class _FakeAtlas:
+    """Catches |lean| <= 0.013 (at rest below 0.008), falls beyond; records each run's options."""
+
+    def __init__(self):
+        self.calls = []
+
+    def run(self, controller, lean, **kw):
+        self.calls.append({"lean": lean, **kw})
+        status = "fell" if abs(lean) > 0.013 else ("balanced" if abs(lean) < 0.008 else "unsettled")
+        return _Result(lean, status)
+
+
+def test_caught_range_bisects_then_asks_whether_the_caught_runs_rest():
+    from atlas_balance.atlas.robustness import RobustnessCase, caught_range
+
+    fake = _FakeAtlas()
+    case = RobustnessCase("noisy", lean_noise=1e-3, lean_bias=1e-3, delay=0.003)
+    r = caught_range(fake, "limit-aware", case, "right", hi=0.024, iterations=3, seeds=2, estimator="kf",
+                     probe=0.005)
+    # 12 caught, 18 and 15 not: each caught lean with both seeds, a fall stops at its first seed
+    assert [s["lean"] for s in r["bisection"]] == pytest.approx([-0.012, -0.018, -0.015])
+    assert [len(s["statuses"]) for s in r["bisection"]] == [2, 1, 1]
+    assert r["caught"] == pytest.approx(0.012) and r["resolution"] == pytest.approx(0.003)
+    # the caught lean's runs are the bisection's; then 0.9 and 0.5 x, each seed; 0.5 x rests
+    assert [(x["fraction"], x["seed"]) for x in r["runs"]] == [(1.0, 0), (1.0, 1), (0.9, 0), (0.9, 1), (0.5, 0),
+                                                               (0.5, 1)]
+    assert r["caught_runs"] == 6 and r["resting_runs"] == 2 and r["rests"] == pytest.approx(1 / 3)
+    assert [p["lean"] for p in r["probe"]] == [-0.005, -0.005] and r["probe"][0]["fraction"] is None
+    assert r["runs"][0]["tail_max"] == {"q1": 0.001, "q2": 0.01, "q1_dot": 0.0, "q2_dot": 0.0}
+    assert len(fake.calls) == 4 + 4 + 2
+    for c in fake.calls:  # the case's sensor errors, its delay and the estimator reach every run
+        assert (c["lean_source"], c["lean_noise"], c["lean_bias"], c["delay"], c["estimator"]) == \
+            ("imu", 1e-3, 1e-3, 0.003, "kf")
+    assert {c["seed"] for c in fake.calls} == {0, 1}
+
+
+def test_caught_range_of_a_noise_free_case_runs_one_seed_and_reports_nothing_caught():
+    from atlas_balance.atlas.robustness import RobustnessCase, caught_range
+
+    fake = _FakeAtlas()
+    r = caught_range(fake, "limit-aware", RobustnessCase("far"), "left", hi=0.12, iterations=2, seeds=5)
+    assert r["caught"] == 0.0 and r["runs"] == [] and r["rests"] is None and "probe" not in r
+    assert [c["seed"] for c in fake.calls] == [0, 0]
+    with pytest.raises(InputError, match="side"):
+        caught_range(fake, "limit-aware", RobustnessCase("x"), "up")
+    with pytest.raises(InputError, match="estimator"):
+        caught_range(fake, "limit-aware", RobustnessCase("x"), "left", estimator="ekf")
+    assert len(fake.calls) == 2
+
+
+def test_atlas_robustness_passes_the_estimator_and_the_delay(ab, monkeypatch):
+    from atlas_balance.atlas.robustness import RobustnessCase, atlas_robustness
+
+    fake = _FakeAtlas()
+    monkeypatch.setattr(ab, "run", fake.run)
+    r = atlas_robustness(ab, "limit-aware", cases=[RobustnessCase("late", "late", delay=0.005)], hi=0.024,
+                         iterations=2, estimator="kf")
+    assert r.row("late")["left"] == pytest.approx(0.012) and r.row("late")["delay"] == 0.005
+    assert r.settings["estimator"] == "kf"
+    assert {(c["delay"], c["estimator"]) for c in fake.calls} == {(0.005, "kf")}
+    default = atlas_robustness(ab, "limit-aware", cases=[RobustnessCase("n")], iterations=1)
+    assert default.settings["estimator"] == "none" and fake.calls[-1]["delay"] == 0.0
+    with pytest.raises(InputError, match="estimator"):
+        atlas_robustness(ab, "limit-aware", estimator="ekf")

@@ -6,7 +6,8 @@ differs:
 
 * **lean sensor**: the controller measures the lean as the ROS node does, from the pelvis IMU
   (``lean_source="imu"``), with a constant bias [rad] and white noise on the lean [rad] and its
-  rate [rad/s], drawn once per control tick;
+  rate [rad/s], drawn once per control tick, and a measurement delay [s] (the whole
+  measurement, AtlasBalance.run's ``delay``);
 * **upper body**: every body above back_bkx (the subtree of its child, utorso: torso, arms,
   head) with its mass and rotational inertia scaled by ``mass_scale``, or its centre of mass
   moved so that its height above the back_bkx axis is scaled by ``com_height_scale`` (each
@@ -16,7 +17,10 @@ differs:
 A perturbed upper body also moves the whole robot's balanced pose: the robot starts where the
 nominal model says it is balanced, so a perturbation is a lean error and a model error at once,
 as on the real robot. :func:`atlas_robustness` finds, per case, the largest lean toward each
-side that the controller recovers (bisection on the 3D run's status).
+side that the controller recovers (bisection on the 3D run's status); ``estimator="kf"`` runs
+the controller behind the state estimator (AtlasBalance.run). :func:`caught_range` does one
+side's bisection and then asks whether the caught runs also come to rest (the estimation study,
+scripts/estimation_study.py).
 
 Recovered, here, means *caught*: the robot stays upright within its limits for the whole run
 (status balanced or unsettled: no fall, no stance-foot tip, no waist stop; the one status rule's
@@ -38,7 +42,8 @@ from ..errors import InputError
 from .sim import largest_recovered
 
 __all__ = ["RobustnessCase", "DEFAULT_CASES", "upper_body", "perturb_upper_body", "atlas_robustness",
-           "AtlasRobustness", "UPPER_BODY_SCALE_RANGE", "check_upper_body_scales"]
+           "AtlasRobustness", "UPPER_BODY_SCALE_RANGE", "check_upper_body_scales", "MAX_CASE_DELAY", "case_run",
+           "caught_range", "SIDES"]
 
 
 class AtlasRobustnessError(InputError):
@@ -47,6 +52,14 @@ class AtlasRobustnessError(InputError):
 
 #: the upper-body scales a perturbation may have (mass and inertia; centre-of-mass height)
 UPPER_BODY_SCALE_RANGE = (0.5, 1.5)
+#: the largest measurement delay a case may have [s] (50 control ticks at 1 kHz, within the
+#: loop's MAX_DELAY)
+MAX_CASE_DELAY = 0.05
+#: side name -> sign of its lean (docs/conventions.md: + leans the robot to its left)
+SIDES = {"left": 1.0, "right": -1.0}
+#: caught_range reports each run's largest |q1|, |q2| and rates over its last this many seconds
+#: (what keeps a caught run out of the settle band) [s]
+TAIL = 1.0
 
 
 def check_upper_body_scales(mass_scale: float = 1.0, com_height_scale: float = 1.0,
@@ -70,6 +83,12 @@ class RobustnessCase:
     lean_rate_noise: float = 0.0  # rad/s std, per control tick
     mass_scale: float = 1.0  # upper-body mass and inertia
     com_height_scale: float = 1.0  # upper-body COM height above the back_bkx axis
+    delay: float = 0.0  # s, of the whole measurement (AtlasBalance.run's delay)
+
+    @property
+    def noisy(self) -> bool:
+        """Whether the lean measurement has noise (then each noise seed is a run of its own)."""
+        return self.lean_noise > 0.0 or self.lean_rate_noise > 0.0
 
     def check(self) -> None:
         for k in ("lean_noise", "lean_rate_noise"):
@@ -82,6 +101,11 @@ class RobustnessCase:
             v = getattr(self, k)
             if not (math.isfinite(v) and 0.5 <= v <= 1.5):
                 raise AtlasRobustnessError(f"case {self.name!r}: {k}={v!r} must be within [0.5, 1.5]")
+        d = self.delay
+        if isinstance(d, bool) or not isinstance(d, (int, float)) or not (
+                math.isfinite(d) and 0.0 <= d <= MAX_CASE_DELAY):
+            raise AtlasRobustnessError(f"case {self.name!r}: delay={d!r} must be a finite number of seconds in "
+                                       f"[0, {MAX_CASE_DELAY}]")
 
 
 #: the cases of docs/limit-aware.md: IMU noise at two levels, IMU bias both ways, and +-10 % of
@@ -175,23 +199,126 @@ class AtlasRobustness:
         raise KeyError(name)
 
 
-def _recovers(ab, controller, lean, case: RobustnessCase, duration, seeds, gains) -> bool:
-    noisy = case.lean_noise > 0.0 or case.lean_rate_noise > 0.0
-    for seed in range(seeds if noisy else 1):
-        r = ab.run(controller, lean=lean, duration=duration, gains=gains, lean_source="imu",
-                   lean_bias=case.lean_bias, lean_noise=case.lean_noise, lean_rate_noise=case.lean_rate_noise,
-                   seed=seed)
-        if not r.upright:
+def case_run(ab, controller, lean: float, case: RobustnessCase, seed: int = 0, duration: float = 6.0,
+             gains: dict | None = None, estimator="none"):
+    """One 3D run of ``case`` (its lean sensor's errors and delay; the lean from the IMU) from
+    ``lean`` [rad]: the AtlasResult. The upper body is as ``ab``'s MuJoCo model has it now (inside
+    :func:`perturb_upper_body` for a perturbed case)."""
+    return ab.run(controller, lean=lean, duration=duration, gains=gains, lean_source="imu",
+                  lean_bias=case.lean_bias, lean_noise=case.lean_noise, lean_rate_noise=case.lean_rate_noise,
+                  delay=case.delay, seed=seed, estimator=estimator)
+
+
+def _seeds(case: RobustnessCase, seeds: int) -> range:
+    """The noise seeds a case is run with: ``seeds`` for a noisy one, one for a noise-free one
+    (its run draws nothing: every seed gives the same run)."""
+    return range(seeds if case.noisy else 1)
+
+
+def _recovers(ab, controller, lean, case: RobustnessCase, duration, seeds, gains, estimator="none") -> bool:
+    for seed in _seeds(case, seeds):
+        if not case_run(ab, controller, lean, case, seed, duration, gains, estimator).upright:
             return False
     return True
 
 
+def _check_search(hi, iterations, duration, seeds, estimator) -> None:
+    """The bisection's settings (before any run): AtlasRobustnessError naming a bad one."""
+    from ..estimation.estimator import EstimatorError, estimator_settings
+
+    if isinstance(hi, bool) or not isinstance(hi, (int, float)) or not (math.isfinite(hi) and 0.0 < hi < 0.2):
+        raise AtlasRobustnessError(f"hi={hi!r} must be in (0, 0.2) rad")
+    if isinstance(iterations, bool) or not (isinstance(iterations, int) and 1 <= iterations <= 20):
+        raise AtlasRobustnessError(f"iterations={iterations!r} must be an integer in [1, 20]")
+    rules.DURATION(duration, "duration", AtlasRobustnessError)
+    if isinstance(seeds, bool) or not (isinstance(seeds, int) and seeds >= 1):
+        raise AtlasRobustnessError(f"seeds={seeds!r} must be an integer >= 1")
+    try:
+        estimator_settings(estimator, robot=True)
+    except EstimatorError as err:
+        raise AtlasRobustnessError(str(err)) from None
+
+
+def _run_row(r, fraction: float | None, seed: int) -> dict:
+    """One run as caught_range reports it (JSON-ready: a missing settle time is None)."""
+    st = r.settle_time
+    tail = np.asarray(r.t) >= float(r.t[-1]) - TAIL
+    q, qd = np.abs(np.asarray(r.q)[tail]), np.abs(np.asarray(r.qd)[tail])
+    return {"fraction": fraction, "lean": float(r.lean), "seed": seed, "status": r.status,
+            "upright": bool(r.upright), "settled": bool(r.settled),
+            "settle_time": float(st) if st is not None and math.isfinite(st) else None,
+            "final_q1": float(r.final_q1), "final_q2": float(r.final_q2),
+            "tail_max": {"q1": float(q[:, 0].max()), "q2": float(q[:, 1].max()), "q1_dot": float(qd[:, 0].max()),
+                         "q2_dot": float(qd[:, 1].max())}}
+
+
+def caught_range(ab, controller, case: RobustnessCase, side: str, hi: float = 0.024, iterations: int = 6,
+                 duration: float = 6.0, seeds: int = 2, gains: dict | None = None, estimator="none",
+                 fractions=(1.0, 0.9, 0.5), probe: float | None = None, progress=None) -> dict:
+    """One side of one case (``ab``'s upper body as it is now: perturb it around the call):
+    the largest lean toward ``side`` ("left" or "right") that ``controller`` catches (the
+    bisection of :func:`atlas_robustness`: [0, hi] in ``iterations`` halvings, a noisy case
+    caught with each of ``seeds`` seeds), then, at each of ``fractions`` of that lean and with
+    each seed, the run's status: ``rests`` is the fraction of the caught runs (upright all run)
+    that are balanced (at rest in the settle band), None when no run was caught (nothing caught
+    above 0); each run also reports its final true lean and waist and its largest |q1|, |q2|,
+    |q1_dot|, |q2_dot| over its last TAIL s. The runs at the caught lean itself are the
+    bisection's own. ``probe`` [rad]: also
+    the runs from that lean toward ``side`` (their final true lean and waist: where a biased
+    lean rests). A JSON-ready dict; ``progress(text)`` after each bisection step."""
+    if side not in SIDES:
+        raise AtlasRobustnessError(f"side={side!r} must be one of {', '.join(SIDES)}")
+    if not isinstance(case, RobustnessCase):
+        raise AtlasRobustnessError(f"case {case!r} is not a RobustnessCase")
+    case.check()
+    _check_search(hi, iterations, duration, seeds, estimator)
+    if probe is not None and not (isinstance(probe, (int, float)) and math.isfinite(probe) and 0.0 < abs(probe) < 0.2):
+        raise AtlasRobustnessError(f"probe={probe!r} must be a lean in (0, 0.2) rad")
+    sgn = SIDES[side]
+    seen: dict = {}  # magnitude -> the bisection's runs there, one per seed (up to the first fall)
+    steps = []
+
+    def recovers(mag):
+        runs = []
+        for seed in _seeds(case, seeds):
+            runs.append(case_run(ab, controller, sgn * mag, case, seed, duration, gains, estimator))
+            if not runs[-1].upright:
+                break
+        seen[mag] = runs
+        ok = all(r.upright for r in runs)
+        steps.append({"lean": sgn * mag, "caught": ok, "statuses": [r.status for r in runs]})
+        if progress is not None:
+            progress(f"{case.name}, toward the {side}: {sgn * mag:+.5f} rad {'caught' if ok else 'not caught'}")
+        return ok
+
+    caught = largest_recovered(recovers, hi, iterations)
+    rows = []
+    if caught > 0.0:
+        for frac in fractions:
+            mag = frac * caught
+            runs = seen.get(mag) if frac == 1.0 else None
+            if runs is None:
+                runs = [case_run(ab, controller, sgn * mag, case, seed, duration, gains, estimator)
+                        for seed in _seeds(case, seeds)]
+            rows += [_run_row(r, frac, seed) for seed, r in zip(_seeds(case, seeds), runs)]
+    up = [r for r in rows if r["upright"]]
+    out = {"side": side, "caught": caught, "resolution": hi / 2**iterations, "bisection": steps, "runs": rows,
+           "caught_runs": len(up), "resting_runs": sum(r["status"] == "balanced" for r in up),
+           "rests": (sum(r["status"] == "balanced" for r in up) / len(up)) if up else None}
+    if probe is not None:
+        out["probe"] = [_run_row(case_run(ab, controller, sgn * abs(probe), case, seed, duration, gains, estimator),
+                                 None, seed) for seed in _seeds(case, seeds)]
+    return out
+
+
 def atlas_robustness(ab, controller="limit-aware", cases=DEFAULT_CASES, hi: float = 0.024, iterations: int = 6,
                      duration: float = 6.0, seeds: int = 2, gains: dict | None = None,
-                     progress=None) -> AtlasRobustness:
+                     progress=None, estimator="none") -> AtlasRobustness:
     """For each case, the largest lean toward each side that ``controller`` catches in 3D
     (bisection over [0, hi] with ``iterations`` steps: resolution hi / 2^iterations; a noisy
-    case must balance with each of ``seeds`` noise seeds). ``progress(text)`` after each step."""
+    case must balance with each of ``seeds`` noise seeds), the controller reading the lean
+    through ``estimator`` ("none": the measurement itself; "kf": the state estimator, as
+    AtlasBalance.run). ``progress(text)`` after each step."""
     cases = list(cases)
     if not cases:
         raise AtlasRobustnessError("no robustness case given")
@@ -199,13 +326,7 @@ def atlas_robustness(ab, controller="limit-aware", cases=DEFAULT_CASES, hi: floa
         if not isinstance(c, RobustnessCase):
             raise AtlasRobustnessError(f"case {c!r} is not a RobustnessCase")
         c.check()
-    if not (math.isfinite(hi) and 0.0 < hi < 0.2):
-        raise AtlasRobustnessError(f"hi={hi!r} must be in (0, 0.2) rad")
-    if not (isinstance(iterations, int) and 1 <= iterations <= 20):
-        raise AtlasRobustnessError(f"iterations={iterations!r} must be an integer in [1, 20]")
-    rules.DURATION(duration, "duration", AtlasRobustnessError)
-    if not (isinstance(seeds, int) and seeds >= 1):
-        raise AtlasRobustnessError(f"seeds={seeds!r} must be an integer >= 1")
+    _check_search(hi, iterations, duration, seeds, estimator)
     name = controller if isinstance(controller, str) else type(controller).__name__
     rows = []
     total, done = 2 * len(cases) * iterations, 0
@@ -216,7 +337,7 @@ def atlas_robustness(ab, controller="limit-aware", cases=DEFAULT_CASES, hi: floa
             for side, sgn in (("left", 1.0), ("right", -1.0)):
                 def recovers(mag, sgn=sgn, side=side):
                     nonlocal done
-                    ok = _recovers(ab, controller, sgn * mag, case, duration, seeds, gains)
+                    ok = _recovers(ab, controller, sgn * mag, case, duration, seeds, gains, estimator)
                     done += 1
                     if progress is not None:
                         progress(f"{done}/{total} runs: {name}, {case.name}, toward the {side}")
@@ -226,4 +347,5 @@ def atlas_robustness(ab, controller="limit-aware", cases=DEFAULT_CASES, hi: floa
         rows.append(row)
     return AtlasRobustness(controller=name, cases=rows, resolution=hi / 2**iterations, duration=duration,
                            seeds=seeds, settings={"hi": hi, "iterations": iterations, "lean_source": "imu",
-                                     "criterion": "upright within the limits for the whole run"})
+                                     "criterion": "upright within the limits for the whole run",
+                                     "estimator": estimator if isinstance(estimator, str) else repr(estimator)})

@@ -14,7 +14,8 @@ Conventions, python-control style; every plotting function returns its ``Figure`
   the figure with a layout engine). ``fig_states``, ``fig_angles_difference``, ``run_figure`` (:mod:`.figures`),
   ``plot_atlas_run``, ``plot_identification`` (:mod:`.atlas_plots`), ``plot_calibration``
   (:mod:`.calibration_plots`), ``plot_comparison``
-  (:mod:`.compare_plots`), ``plot_robustness`` (:mod:`.robustness_plots`) and ``plot_tuning``
+  (:mod:`.compare_plots`), ``plot_robustness`` (:mod:`.robustness_plots`), ``plot_study_ranges``
+  (:mod:`.estimation_plots`) and ``plot_tuning``
   (:mod:`.tune_plots`; one panel or three, so it too takes ``fig``).
 * A function with a ``path`` argument also saves the figure there (PNG, its own dpi) when
   ``path`` is not None, and still returns the figure, open: a caller that only wanted the file
