@@ -349,3 +349,35 @@ def test_the_command_line_takes_the_estimator_and_reports_it(tmp_path):
     assert d["estimator"] == "none"  # a perfect sensor: auto is none
     bad = run("--estimator", "ekf")
     assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1 and "ekf" in bad.stderr
+
+
+def test_the_filter_predicts_across_the_delay():
+    """A perfect but 10 ms late sensor: behind the filter (told the delay) limit-aware recovers
+    from a lean it loses reading the late measurement raw, and the estimate handed to it is the
+    current state, not the late one (closer to it than the late reading, rms over the run)."""
+    c = ab.make_controller("limit-aware", P, limits=dict(q2_max=0.6, tau_max=2000.0, q2d_max=100.0))
+    kw = dict(x0=(0.02, 0, 0, 0), duration=4.0, delay=0.01, q2_limit=0.6, tau_max=2000.0, q2d_limit=100.0)
+    raw = ab.simulate(P, c, **kw)
+    est = ab.simulate(P, c, estimator="kf", **kw)
+    assert not raw.settled and est.settled
+    err = est.estimate["q1_hat"] - est.q[:, 0]
+    late = est.q[:-10, 0] - est.q[10:, 0]  # what a 10 ms late reading is off by
+    assert np.sqrt(np.mean(err**2)) < 0.2 * np.sqrt(np.mean(late**2))
+
+
+def test_the_python_loop_predicts_across_the_delay_as_the_compiled_one():
+    class Wrapped(Controller):
+        def __init__(self):
+            self.inner = ab.make_controller("sliding-pd", P)
+            self.params, self.model_vector = P, self.inner.model_vector
+
+        def reset(self, t0, q, qd, dt):
+            self.inner.reset(t0, q, qd, dt)
+
+        def __call__(self, t, q, qd):
+            return self.inner(t, q, qd)
+
+    kw = dict(x0=(0.03, 0, 0, 0), duration=1.0, estimator="kf", delay=0.005, angle_noise=1e-3, seed=2)
+    a = ab.simulate(P, ab.make_controller("sliding-pd", P), **kw)
+    b = ab.simulate(P, Wrapped(), **kw)
+    assert np.array_equal(a.q, b.q)

@@ -324,7 +324,7 @@ class AtlasBalance:
             raise AtlasSimError(str(err)) from None
         ctrl, g = self.controller(controller, **(gains or {}))
         est = None if kf is None else Estimated(ctrl, getattr(ctrl, "params", self.params), kf, lean_noise,
-                                                lean_rate_noise)
+                                                lean_rate_noise, lag=lag)
         name = controller if isinstance(controller, str) else describe_controller(ctrl)["controller"]
         # zero control (a spec that does not drive the waist) gets no feed-forward either
         drives = drives_waist(controller if isinstance(controller, str) else ctrl)

@@ -78,9 +78,12 @@ class KalmanSettings:
         if not self.accel_sd > 0:
             raise EstimatorError(f"accel_sd={self.accel_sd!r} must be > 0")
 
-    def vector(self, lean_noise=0.0, rate_noise=0.0, waist_noise=None, waist_rate_noise=None) -> np.ndarray:
+    def vector(self, lean_noise=0.0, rate_noise=0.0, waist_noise=None, waist_rate_noise=None, lag=0) -> np.ndarray:
         """The compiled filter's settings (kalman ``KF_*`` layout) for a sensor with these noise
-        stds (the run's; a setting given here wins)."""
+        stds (the run's; the larger of them and a floor set here wins) and ``lag`` control periods
+        of measurement delay to predict across."""
+        if not (float(lag) == int(lag) and 0 <= int(lag) <= KF.MAX_LAG):
+            raise EstimatorError(f"lag={lag!r} must be a whole number of control periods in [0, {KF.MAX_LAG}]")
         waist_noise = lean_noise if waist_noise is None else waist_noise
         waist_rate_noise = rate_noise if waist_rate_noise is None else waist_rate_noise
 
@@ -99,6 +102,7 @@ class KalmanSettings:
         v[KF.KF_LEARN_Q2] = self.learn_q2
         v[KF.KF_LEARN_Q2D] = self.learn_q2d
         v[KF.KF_LINEARISED] = 1.0 if self.linearised else 0.0
+        v[KF.KF_LAG] = float(int(lag))
         return v
 
     def to_dict(self) -> dict:
@@ -147,12 +151,12 @@ class StateEstimator:
     is the controller's (AcrobotParams), as in the compiled loops."""
 
     def __init__(self, params, settings: KalmanSettings | str = "kf", lean_noise=0.0, rate_noise=0.0,
-                 waist_noise=None, waist_rate_noise=None):
+                 waist_noise=None, waist_rate_noise=None, lag: int = 0):
         s = estimator_settings(settings)
         if s is None:
             raise EstimatorError("StateEstimator needs a filter: settings='kf' or a KalmanSettings")
         self.settings = s
-        self.kf = s.vector(lean_noise, rate_noise, waist_noise, waist_rate_noise)
+        self.kf = s.vector(lean_noise, rate_noise, waist_noise, waist_rate_noise, lag)
         self.model = tuple(float(v) for v in params.constants)  # a, b, c, d, e
         self.es = np.zeros(KF.N_ES)
         self.dt = math.nan
@@ -164,8 +168,21 @@ class StateEstimator:
         return self._estimate(*KF.kf_state(self.kf, self.es, *self.model[:3]))
 
     def update(self, q, qd) -> Estimate:
+        """The estimate after this measurement, predicted across the delay (``lag``) with the
+        commands given to :meth:`command`."""
         r = KF.kf_step(self.kf, self.es, *self.model, self.dt, float(q[0]), float(q[1]), float(qd[0]), float(qd[1]))
-        return self._estimate(*r)
+        return self._estimate(*KF.kf_forward(self.kf, self.es, *self.model, self.dt, *r))
+
+    def command(self, cmd) -> None:
+        """The waist command sent this tick (a Command or its five waist fields); a non-finite one
+        is not stored (the servo's guard holds the last)."""
+        try:
+            v = [float(x) for x in (cmd.tau_ff, cmd.q2_ref, cmd.q2d_ref, cmd.kp, cmd.kv)] if hasattr(cmd, "tau_ff") \
+                else [float(x) for x in cmd[:5]]
+        except (TypeError, ValueError, IndexError):
+            return  # not a command: the loop says so (its own check of the controller's return value)
+        if all(math.isfinite(x) for x in v):
+            KF.kf_command(self.es, *v)
 
     def _estimate(self, q1, q2, q1d, q2d) -> Estimate:
         KF.kf_outputs(self.kf, self.es, *self.model[:3], q1, q2, q1d, self.out, 0)
@@ -195,7 +212,7 @@ class Estimated:
     stateful = True
 
     def __init__(self, controller, params=None, settings="kf", lean_noise=0.0, rate_noise=0.0, waist_noise=0.0,
-                 waist_rate_noise=0.0):
+                 waist_rate_noise=0.0, lag: int = 0):
         from ..controllers.kernels import CM_P_HH, CM_P_QH, CM_P_QQ
 
         params = params if params is not None else getattr(controller, "params", None)
@@ -205,7 +222,7 @@ class Estimated:
         self.inner = controller
         self.params = params
         self.name = getattr(controller, "name", type(controller).__name__)
-        self.filter = StateEstimator(params, settings, lean_noise, rate_noise, waist_noise, waist_rate_noise)
+        self.filter = StateEstimator(params, settings, lean_noise, rate_noise, waist_noise, waist_rate_noise, lag)
         mv = getattr(controller, "model_vector", None)
         self._slots = [CM_P_QQ, CM_P_QH, CM_P_HH]
         self._cm = mv if isinstance(mv, np.ndarray) else None
@@ -241,7 +258,9 @@ class Estimated:
         else:
             est = self.filter.update(q, qd)
             self._pass(est)
-        return self.inner(t, est.q, est.qd)
+        cmd = self.inner(t, est.q, est.qd)
+        self.filter.command(cmd)
+        return cmd
 
     @property
     def internals(self):

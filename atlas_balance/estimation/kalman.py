@@ -35,7 +35,12 @@ Vectors (float64, index constants):
   ``KF_DRIFT_SD`` [rad/sqrt(s)], and where the offset is learned: ``KF_LEARN_Q2`` [rad],
   ``KF_LEARN_Q2D`` [rad/s] (|q2|, |q2_dot| at most these; elsewhere it is a consider state);
 * state ``es`` [N_ES]: the mean ``ES_Q, ES_H, ES_BETA``, the covariance ``ES_P`` (3 x 3, row
-  major), the last encoder reading ``ES_Q2, ES_Q2D``, the count of held measurements ``ES_HELD``.
+  major), the last encoder reading ``ES_Q2, ES_Q2D``, the count of held measurements ``ES_HELD``,
+  and the waist commands of the last ``MAX_LAG`` ticks (``ES_CMD``, ``ES_NCMD``).
+
+Measurement delay (``KF_LAG`` control periods): the filter estimates the state of the measurement's
+instant, then :func:`kf_forward` predicts it across the delay, through the acrobot model under the
+waist commands sent since (the servo's PD law on the predicted waist), as the plant moved.
 """
 
 from __future__ import annotations
@@ -46,18 +51,22 @@ import numpy as np
 from numba import njit
 
 from ..controllers.kernels import ESTIMATE_NAMES
-from ..model.kernels import inertia_terms, reduced_lean_offset
+from ..model.kernels import inertia_terms, reduced_lean_offset, rk4_scalar
 
 KF_LAYOUT = ("on", "lean_sd", "rate_sd", "q2_sd", "q2d_sd", "accel_sd", "offset_sd", "drift_sd", "learn_q2",
-             "learn_q2d", "linearised")
+             "learn_q2d", "linearised", "lag")
 (KF_ON, KF_LEAN_SD, KF_RATE_SD, KF_Q2_SD, KF_Q2D_SD, KF_ACCEL_SD, KF_OFFSET_SD, KF_DRIFT_SD, KF_LEARN_Q2,
- KF_LEARN_Q2D, KF_LINEARISED) = range(len(KF_LAYOUT))
+ KF_LEARN_Q2D, KF_LINEARISED, KF_LAG) = range(len(KF_LAYOUT))
 N_KF = len(KF_LAYOUT)
 
 ES_Q, ES_H, ES_BETA = 0, 1, 2
 ES_P = 3  # 9 entries: P[i, j] at ES_P + 3 i + j
 ES_Q2, ES_Q2D, ES_HELD = 12, 13, 14
-N_ES = 15
+ES_NCMD = 15  # commands stored so far
+MAX_LAG = 64  # control periods of measurement delay the filter predicts across (>= simulation's MAX_DELAY)
+ES_CMD = 16  # the last MAX_LAG waist commands (tau_ff, q2_ref, q2d_ref, kp, kv), a ring
+N_CMD_FIELDS = 5
+N_ES = ES_CMD + MAX_LAG * N_CMD_FIELDS
 
 #: what the estimate reports, in this order (the out vector's block, recorded runs, the ROS node's status)
 N_ESTIMATE = len(ESTIMATE_NAMES)
@@ -252,6 +261,43 @@ def mode_covariance(es):
     if p22 > 0.0:
         return p00 - p02 * p02 / p22, p01 - p02 * p12 / p22, p11 - p12 * p12 / p22
     return p00, p01, p11
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def kf_command(es, tau_ff, q2_ref, q2d_ref, kp, kv):
+    """Store the waist command sent at this tick (for the prediction across a delay)."""
+    n = int(es[ES_NCMD])
+    j = ES_CMD + (n % MAX_LAG) * N_CMD_FIELDS
+    es[j], es[j + 1], es[j + 2], es[j + 3], es[j + 4] = tau_ff, q2_ref, q2d_ref, kp, kv
+    es[ES_NCMD] = n + 1
+
+
+#: RK4 steps per control period of the prediction across a delay
+FORWARD_SUBSTEPS = 2
+
+
+@njit(cache=True, error_model="numpy")
+def kf_forward(kf, es, a, b, c, d, e, dt, q1, q2, w1, w2):
+    """The estimate of the measurement's instant predicted across the delay (KF_LAG periods, at
+    most the commands stored): the acrobot under the stored waist commands, the servo's PD law
+    on the predicted waist (no torque limit, no friction), FORWARD_SUBSTEPS RK4 steps per period.
+    A non-finite prediction returns the estimate as it was."""
+    lag = int(kf[KF_LAG])
+    n = int(es[ES_NCMD])
+    m = lag if lag < n else n
+    if m <= 0:
+        return q1, q2, w1, w2
+    h = dt / FORWARD_SUBSTEPS
+    p1, p2, v1, v2 = q1, q2, w1, w2
+    for i in range(n - m, n):
+        j = ES_CMD + (i % MAX_LAG) * N_CMD_FIELDS
+        for _ in range(FORWARD_SUBSTEPS):
+            p1, p2, v1, v2, _ = rk4_scalar(a, b, c, d, e, math.inf, 0.0, 0.0, 1e-3, 1.0, 0.0,
+                                           es[j], es[j + 1], es[j + 2], es[j + 3], es[j + 4],
+                                           0.0, 0.0, 0.0, 0.0, 0.0, p1, p2, v1, v2, h)
+    if math.isfinite(p1 + p2 + v1 + v2):
+        return p1, p2, v1, v2
+    return q1, q2, w1, w2
 
 
 def covariance(es: np.ndarray) -> np.ndarray:

@@ -30,7 +30,9 @@ from ..controllers.kernels import (
     CM_A, CM_B, CM_C, CM_D, CM_E, CM_P_HH, CM_P_QH, CM_P_QQ, N_CSTATE, N_OUT, OUT_ESTIMATE, OUT_SIGMA, kernel_reset,
     kernel_step,
 )
-from ..estimation.kalman import KF_ON, N_ES, N_KF, kf_outputs, kf_reset, kf_state, kf_step, mode_covariance
+from ..estimation.kalman import (
+    KF_ON, N_ES, N_KF, kf_command, kf_forward, kf_outputs, kf_reset, kf_state, kf_step, mode_covariance,
+)
 from ..model.kernels import (
     CMD_WAIST, N_CMD, P_A, P_B, P_C, P_CORIOLIS, P_COULOMB, P_D, P_E, P_TAU_MAX, P_VISCOUS, P_ANKLE_TAU_MAX,
     S_KP, S_KV, S_QD_REF, S_Q_REF, S_TAU_FF, advance, guard_command, rk4_scalar, servo_torque,
@@ -109,7 +111,15 @@ def estimate(sensor, es, cm, k, dt, m0, m1, m2, m3):
     else:
         e0, e1, e2, e3 = kf_step(kf, es, a, b, c, d, e, dt, m0, m1, m2, m3)
     cm[CM_P_QQ], cm[CM_P_QH], cm[CM_P_HH] = mode_covariance(es)
-    return e0, e1, e2, e3
+    return kf_forward(kf, es, a, b, c, d, e, dt, e0, e1, e2, e3)
+
+
+@njit(cache=True, error_model="numpy", inline="always")
+def record_command(sensor, es, out):
+    """The waist command the guard let through, for the estimator's prediction across a delay."""
+    if sensor[SE_KF + KF_ON] != 0.0:
+        kf_command(es, out[CMD_WAIST + S_TAU_FF], out[CMD_WAIST + S_Q_REF], out[CMD_WAIST + S_QD_REF],
+                   out[CMD_WAIST + S_KP], out[CMD_WAIST + S_KV])
 
 
 @njit(cache=True, error_model="numpy", inline="always")
@@ -157,6 +167,7 @@ def run_one(step, reset, cm, gains, plant, so, sensor, s, t0, n_steps, record, r
             kernel_step(step, cm, gains, cs, t, dt, m0, m1, m2, m3, out)
             record_estimate(sensor, es, cm, out, m0, m1, m2)
             held += guard_command(plant, out, last)
+            record_command(sensor, es, out)
         for j in range(N_CMD):
             cmd[j] = out[j]
         after_control(acc, 0, k, t, out[OUT_SIGMA], reach_frac)

@@ -46,6 +46,11 @@ def _record_estimate(sensor, es, cm, out, e0, e1, e2):
     SK.record_estimate(sensor, es, cm, out, e0, e1, e2)
 
 
+@njit(cache=True, error_model="numpy")
+def _record_command(sensor, es, out):
+    SK.record_command(sensor, es, out)
+
+
 def _estimator_model(controller):
     """The model vector the estimator reads and writes its uncertainty into: a compiled
     controller's own (so its law sees the uncertainty, as in run_one), else one built from the
@@ -149,6 +154,8 @@ def run_python(controller, plant, so, sensor, s, t0, n_steps, record, rec_t, rec
             if filtered:
                 _record_estimate(sensor, es, cm, out, m[0], m[1], m[2])
             held += guard_command(plant, out, last)
+            if filtered:
+                _record_command(sensor, es, out)
         cmd[:] = out[:N_CMD]
         rule.after_control(k, t, out[OUT_SIGMA])
         if keep:

@@ -177,7 +177,7 @@ class SimulationOptions:
         v[SK.SE_LEAN_BIAS] = self.lean_bias
         kf = estimator_settings(self.estimator)
         if kf is not None:
-            v[SK.SE_KF:SK.SE_KF + N_KF] = kf.vector(self.angle_noise, self.rate_noise)
+            v[SK.SE_KF:SK.SE_KF + N_KF] = kf.vector(self.angle_noise, self.rate_noise, lag=v[SK.SE_DELAY])
         return v
 
     def plant(self, params: AcrobotParams) -> np.ndarray:
