@@ -516,26 +516,34 @@ ESTIMATION_STUDY = REPO / "docs" / "estimation3d.json"
 
 def measure_estimation_3d() -> dict:
     """docs/estimation.md, the whole robot: read from the record scripts/estimation_study.py writes
-    (docs/estimation3d.json; ~30 CPU-min, so the numbers come from the record)."""
+    (docs/estimation3d.json; ~10 CPU-min, so the numbers come from the record): per case and
+    variant the caught lean toward each side [mrad], the caught runs at rest, the targets' verdicts,
+    where the bias cases rest."""
     if not ESTIMATION_STUDY.is_file():
         print(f"numbers: {ESTIMATION_STUDY} absent: the 3D estimation study skipped", file=sys.stderr)
         return {}
     d = json.loads(ESTIMATION_STUDY.read_text())
     src = "scripts/estimation_study.py (record docs/estimation3d.json)"
     out = {}
-
-    def walk(prefix, v):
-        if isinstance(v, bool):
-            out[prefix] = _entry("yes" if v else "no", "s", src)
-        elif isinstance(v, (int, float)):
-            out[prefix] = _entry(float(v), ".4f" if abs(v) < 1 else ".3g", src)
-        elif isinstance(v, str):
-            out[prefix] = _entry(v, "s", src)
-        elif isinstance(v, dict):
-            for k, w in v.items():
-                walk(f"{prefix}.{k}", w)
-
-    walk("est3d", d.get("numbers", {}))
+    for row in d["cases"]:
+        for variant, v in row["variants"].items():
+            tag = f"est3d.{row['key']}.{variant}"
+            runs = [r for side in ("left", "right") for r in v[side]["runs"] if r["upright"]]
+            for side in ("left", "right"):
+                out[f"{tag}.{side}"] = _entry(1e3 * v[side]["caught"], ".2f", src + " (mrad)")
+            out[f"{tag}.rests"] = _entry(f"{sum(r['settled'] for r in runs)}/{len(runs)}", "s", src)
+    words = {"balanced": "rests", "unsettled": "upright", "joint_limit": "waist stop", "fell": "fell",
+             "foot_tipped": "foot tipped"}
+    for t in d["targets"]:
+        out[f"est3d.target.{t['case']}"] = _entry("met" if t["estimator"]["pass"] else "not met", "s", src)
+        if t.get("bias"):
+            for variant in ("today", "estimator"):
+                for probe in t[variant]["numbers"]["probe"]:
+                    cell = words.get(probe["status"], probe["status"])
+                    cell += f" ({fmt(1e3 * probe['final_q1'], '.1fu')}, {fmt(1e3 * probe['final_q2'], '.0fu')})"
+                    out[f"est3d.bias.{t['case']}.{variant}.{probe['side']}"] = _entry(cell, "s", src)
+    out["est3d.resolution"] = _entry(1e3 * d["resolution"], ".3f", src + " (mrad)")
+    out["est3d.wall_min"] = _entry(d["wall_s"] / 60.0, ".1f", src + " (min)")
     return out
 
 
