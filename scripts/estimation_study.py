@@ -472,16 +472,9 @@ def run(args) -> int:
 
 
 def main(argv=None) -> int:
-    from atlas_balance import cli
+    from atlas_balance.cli import run_script
 
-    args = build_parser().parse_args(argv)
-    args.func = run
-    restore = cli._install_sigterm()
-    try:
-        return cli._run(args)
-    finally:
-        if restore is not None:
-            restore()
+    return run_script(build_parser(), run, argv)
 
 
 if __name__ == "__main__":

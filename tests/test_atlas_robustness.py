@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from recorder import Recorder
 
 from atlas_balance.errors import InputError
 
@@ -130,20 +131,6 @@ def test_bad_sensor_errors_are_refused_before_any_work(ab, kw, word, monkeypatch
         ab.run("limit-aware", lean=0.005, duration=0.1, **kw)
 
 
-class Recorder:
-    """A controller object that holds the waist where it is and keeps what it measured."""
-
-    def __init__(self):
-        self.seen = []
-
-    def reset(self, t0, q, qd, dt):
-        pass
-
-    def __call__(self, t, q, qd):
-        from atlas_balance.controllers import Command
-
-        self.seen.append((*q, *qd))
-        return Command(0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 def test_a_delay_hands_the_controller_the_measurement_of_that_many_ticks_earlier(ab):

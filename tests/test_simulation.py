@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from recorder import Recorder
 
 from atlas_balance import SimulationOptions, make_controller, simulate
 from atlas_balance.simulation import STATUS_NAMES, SimulationError
@@ -221,20 +222,6 @@ def test_delay_shifts_the_measurement(seed_params):
     assert r.setpoints["tau_ff"][4] != r.setpoints["tau_ff"][0]
 
 
-class Recorder:
-    """A controller object (the Python loop) that commands nothing and keeps what it measured."""
-
-    def __init__(self):
-        self.seen = []
-
-    def reset(self, t0, q, qd, dt):
-        pass
-
-    def __call__(self, t, q, qd):
-        from atlas_balance.controllers import Command
-
-        self.seen.append((*q, *qd))
-        return Command(0.0, 0.0, 0.0, 0.0, 0.0)
 
 
 @pytest.mark.parametrize("bias", [0.0125, -0.0125])

@@ -186,6 +186,19 @@ def main(argv=None) -> int:
                 restore()
 
 
+def run_script(parser, run, argv=None) -> int:
+    """A script's main (scripts/): ``run(args)`` for the arguments ``parser`` reads, with the
+    command line's rules: bad input one line and exit 2, SIGTERM one line and exit 143."""
+    args = parser.parse_args(argv)
+    args.func = run
+    restore = _install_sigterm()
+    try:
+        return _run(args)
+    finally:
+        if restore is not None:
+            restore()
+
+
 def _run(args) -> int:
     try:
         try:
