@@ -78,7 +78,9 @@ def wait_for_workers(p, n, timeout=60.0, settle=1.5):
     raise AssertionError(f"no {n} worker processes after {timeout} s")
 
 
-ROA_BIG = ["roa", "--grid", "q1=-0.1:0.1:200,q1d=-0.5:0.5:200", "--duration", "5", "--out", "big.npz"]
+# long enough to be mid-sweep when the signal comes: with the kernels cached the 200 x 200 grid of
+# 5 s runs could end within the 1.5 s the test waits after the workers start (exit 0, a flake)
+ROA_BIG = ["roa", "--grid", "q1=-0.1:0.1:300,q1d=-0.5:0.5:300", "--duration", "20", "--out", "big.npz"]
 
 
 @pytest.mark.slow
