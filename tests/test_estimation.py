@@ -326,6 +326,8 @@ def test_a_saved_run_has_the_estimate_columns(tmp_path):
         cols = load_run(tmp_path / name).columns
         np.testing.assert_allclose(cols["q1_hat"], run.estimate["q1_hat"], rtol=1e-9, atol=1e-15)  # CSV: 10 digits
         np.testing.assert_allclose(cols["offset_sd"], run.estimate["offset_sd"], rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(cols["P_betabeta"], run.estimate["offset_sd"] ** 2, rtol=1e-8, atol=1e-18)
+        np.testing.assert_allclose(cols["P_hh"], run.estimate["P_hh"], rtol=1e-9, atol=1e-18)
 
 
 def test_the_command_line_takes_the_estimator_and_reports_it(tmp_path):

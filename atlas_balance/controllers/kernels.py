@@ -53,7 +53,8 @@ OUT_KV = CMD_WAIST + S_KV
 INTERNAL_NAMES = ("sigma", "D", "h", "g", "g_dot", "u", "phase", "b4")
 OUT_SIGMA, OUT_D, OUT_H, OUT_G, OUT_G_DOT, OUT_U, OUT_PHASE, OUT_B4 = range(N_CMD, N_CMD + 8)
 #: the state estimate the loop hands the controller, and its uncertainty (estimation.kalman fills it)
-ESTIMATE_NAMES = ("q1_hat", "q1_dot_hat", "offset_hat", "q1_sd", "q1_dot_sd", "offset_sd")
+ESTIMATE_NAMES = ("q1_hat", "q1_dot_hat", "offset_hat", "q1_sd", "q1_dot_sd", "offset_sd",
+                  "P_QQ", "P_Qh", "P_Qbeta", "P_hh", "P_hbeta", "P_betabeta")  # then the filter's covariance of (Q, h, beta)
 OUT_ESTIMATE = N_CMD + len(INTERNAL_NAMES)
 N_OUT = OUT_ESTIMATE + len(ESTIMATE_NAMES)
 

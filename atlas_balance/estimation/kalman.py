@@ -240,7 +240,8 @@ def kf_state(kf, es, a, b, c):
 
 @njit(cache=True, error_model="numpy", inline="always")
 def kf_outputs(kf, es, a, b, c, q1_hat, q2, q1d_hat, out, at):
-    """Write the estimate (ESTIMATE_NAMES) into out[at:at + N_ESTIMATE]."""
+    """Write the estimate (ESTIMATE_NAMES: the estimate, its stds, then the covariance of (Q, h,
+    beta), upper triangle) into out[at:at + N_ESTIMATE]."""
     m11, m12, _ = _inertia(kf, a, b, c, q2)
     r = m12 / m11  # q1 = Q - Phi(q2), q1_dot = (h - M12 q2_dot) / M11: the encoder's noise adds
     out[at] = q1_hat
@@ -249,6 +250,8 @@ def kf_outputs(kf, es, a, b, c, q1_hat, q2, q1d_hat, out, at):
     out[at + 3] = math.sqrt(es[ES_P] + (r * kf[KF_Q2_SD]) ** 2)
     out[at + 4] = math.sqrt(es[ES_P + 4] / (m11 * m11) + (r * kf[KF_Q2D_SD]) ** 2)
     out[at + 5] = math.sqrt(es[ES_P + 8])
+    for k, (i, j) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+        out[at + 6 + k] = es[ES_P + 3 * i + j]
 
 
 @njit(cache=True, error_model="numpy", inline="always")

@@ -32,7 +32,8 @@ UNITS = {
     "kv": "N m s/rad", "ankle_tau_ff": "N m", "ankle_q_ref": "rad", "ankle_qd_ref": "rad/s",
     "ankle_kp": "N m/rad", "ankle_kv": "N m s/rad",
     "q1_hat": "rad", "q1_dot_hat": "rad/s", "offset_hat": "rad", "q1_sd": "rad", "q1_dot_sd": "rad/s",
-    "offset_sd": "rad",
+    "offset_sd": "rad", "P_QQ": "rad^2", "P_Qh": "rad N m s", "P_Qbeta": "rad^2", "P_hh": "N^2 m^2 s^2",
+    "P_hbeta": "rad N m s", "P_betabeta": "rad^2",
 }
 
 
