@@ -1174,11 +1174,14 @@ TUNING_CASES = (
     ("noise-", dict(lean=-0.0122, lean_noise=0.002, lean_rate_noise=0.02, seed=2)),
     ("bias+", dict(lean=0.005, lean_bias=0.002)), ("bias-", dict(lean=-0.005, lean_bias=-0.002)),
     ("delay+", dict(lean=0.0118, delay=0.005)), ("delay-", dict(lean=-0.0122, delay=0.005)),
+    ("real6", dict(lean=0.006, lean_noise=0.001, lean_rate_noise=0.01, lean_bias=0.001, delay=0.003, seed=7)),
 )
 #: the filters compared there: (key, estimator setting (KalmanSettings fields, or "none"), limit-aware gains)
 TUNING_VARIANTS = (
     ("none", "none", {}),
     ("robot", {}, {}),
+    ("trust_less", {"accel_sd": 0.005, "lean_sd": 1e-3}, {}),
+    ("trust_more", {"accel_sd": 0.0005, "lean_sd": 3e-3}, {}),
     ("acrobot", {"lean_sd": None, "lean_rate_sd": None, "accel_sd": 0.3}, {}),
     ("no_floor", {"lean_sd": None, "lean_rate_sd": None}, {}),
     ("learn_anywhere", {"learn_q2": 10.0, "learn_q2d": 100.0}, {}),

@@ -110,12 +110,13 @@ class KalmanSettings:
 
 
 #: the filter on a whole robot (the 3D Atlas loop, the ROS node), tuned on the 3D Atlas
-#: (docs/estimation.md, "Tuning on the robot"): its model calibrated, so trusted (accel_sd 0.005:
-#: a lean bias is learned within a second), and what the acrobot does not model (the pelvis's
-#: vibration, the foot's compliance) taken as a floor of 1 mrad and 40 mrad/s on the IMU. The
-#: default KalmanSettings() (accel_sd 0.3) is the acrobot's with a model known to ~10 %: it
-#: trusts the measurement more (the robustness study's parameter rows), and learns an offset slowly.
-ROBOT = KalmanSettings(lean_sd=1e-3, lean_rate_sd=0.04, accel_sd=0.005)
+#: (docs/estimation.md, "Tuning on the robot"): its model calibrated, so trusted (accel_sd 0.001:
+#: a lean bias is learned in seconds, and the estimate is smooth enough for the robot to come to
+#: rest under 1 mrad of IMU noise), and what the acrobot does not model (the pelvis's vibration,
+#: the foot's compliance) taken as a floor of 2 mrad and 40 mrad/s on the IMU. The default
+#: KalmanSettings() (accel_sd 0.3) is the acrobot's with a model known to ~10 %: it trusts the
+#: measurement more (the robustness study's parameter rows), and learns an offset slowly.
+ROBOT = KalmanSettings(lean_sd=2e-3, lean_rate_sd=0.04, accel_sd=0.001)
 
 
 def estimator_settings(value, robot: bool = False) -> KalmanSettings | None:
