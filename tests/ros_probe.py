@@ -26,13 +26,17 @@ class Probe(Node):
         super().__init__("atlas_balance_probe")
         self.phase = "start"
         self.log = []
+        self.loop_heard = False
         self.create_subscription(Float64MultiArray, "/back_bkx_controller/commands", self.on_cmd, CMD_QOS)
         self.js = self.create_publisher(JointState, "/joint_states", STATE_QOS)
         self.imu = self.create_publisher(Imu, "/imu/data", STATE_QOS)
 
     def on_cmd(self, msg):
         label = msg.layout.dim[0].label if msg.layout.dim else ""
-        if not self.log:  # a test waiting for the loop reads this line (stderr, unbuffered)
+        if label.startswith("stamp=") and not self.loop_heard:
+            self.loop_heard = True
+            # a test waiting for the loop reads this line (stderr, unbuffered): the loop's first
+            # command, not a watchdog hold published before any state arrived
             print("first command", file=sys.stderr, flush=True)
         self.log.append({"t": time.monotonic(), "phase": self.phase, "label": label, "data": list(msg.data)})
 

@@ -59,9 +59,17 @@ def alive(pids) -> list[int]:
     return out
 
 
+def _default_sigint():
+    """In the child: SIGINT as a terminal delivers it. A test run started in the background of a
+    non-interactive shell inherits SIGINT ignored, and Python then installs no Ctrl-C handler
+    (the command would finish its sweep and exit 0 when the test interrupts it)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def start_cli(args, cwd, **kw):
     return subprocess.Popen([sys.executable, "-m", "atlas_balance", *args], cwd=cwd, env=ENV,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL, **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                            preexec_fn=_default_sigint, **kw)
 
 
 def wait_for_workers(p, n, timeout=60.0, settle=1.5):
@@ -78,9 +86,7 @@ def wait_for_workers(p, n, timeout=60.0, settle=1.5):
     raise AssertionError(f"no {n} worker processes after {timeout} s")
 
 
-# long enough to be mid-sweep when the signal comes: with the kernels cached the 200 x 200 grid of
-# 5 s runs could end within the 1.5 s the test waits after the workers start (exit 0, a flake)
-ROA_BIG = ["roa", "--grid", "q1=-0.1:0.1:300,q1d=-0.5:0.5:300", "--duration", "20", "--out", "big.npz"]
+ROA_BIG = ["roa", "--grid", "q1=-0.1:0.1:200,q1d=-0.5:0.5:200", "--duration", "5", "--out", "big.npz"]
 
 
 @pytest.mark.slow

@@ -108,7 +108,7 @@ def test_watchdog_holds_when_the_simulator_dies():
                 break
         time.sleep(1.0)
         sim.kill()  # mid-run, no goodbye
-        sim.communicate()
+        _, s_err = sim.communicate()
         time.sleep(3.0)  # the watchdog's holds (every period after 0.05 s of silence): 1 s was too short on a loaded machine
         p_out, _ = stop(probe, signal.SIGINT)
     finally:
@@ -116,7 +116,7 @@ def test_watchdog_holds_when_the_simulator_dies():
             sim.kill()
         c_out, c_err = stop(ctrl)
     cmds = json.loads(p_out)["commands"] if p_out.strip().startswith("{") else _lines_json(p_out)
-    assert any(c["label"].startswith("stamp=") for c in cmds), "the loop never ran"
+    assert any(c["label"].startswith("stamp=") for c in cmds), f"the loop never ran: {s_err[-800:]!r} {c_err[-800:]!r}"
     tail = cmds[-5:]
     assert tail and all(c["label"] == "hold" for c in tail)
     for c in tail:

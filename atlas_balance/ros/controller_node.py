@@ -119,6 +119,19 @@ class ControllerNode(LifecycleNode):
         self.active = False
         return super().on_deactivate(state)
 
+    def warm_up(self) -> None:
+        """Run the control path a few periods on the balanced pose before the node goes active, so
+        numba compiles (or loads) the controller's and the filter's kernels now and the first
+        state is answered in a period, not in the second a first compile takes (a robot falls
+        meanwhile). The controller is reset again on the first real state; nothing is published."""
+        dt = self.period or 1e-3
+        q, qd = (0.0, 0.0), (0.0, 0.0)
+        cmdv, last = np.zeros(N_CMD), np.zeros(N_CMD)
+        self.ctrl.reset(0.0, q, qd, dt)
+        for i in range(3):
+            self.ctrl(i * dt, q, qd).to_vector(cmdv)
+            guard_command(self.plant, cmdv, last)
+
     # --- inputs ---------------------------------------------------------------------
     def _now_ns(self) -> int:
         """The node's time: /clock with use_sim_time (0 before the first), else the system clock."""
@@ -303,6 +316,7 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
     ex = SingleThreadedExecutor()
     ex.add_node(node)
     try:
+        node.warm_up()
         node.trigger_configure()
         if io == "waitset":
             wait = SubscriptionWaiter(node.context, node.hot).spin_once
