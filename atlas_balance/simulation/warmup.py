@@ -51,6 +51,12 @@ def compile_kernels() -> float:
     simulate(p, _Passive(), x, 0.01)
     simulate_batch(p, law, x[None, :], 0.01)
     simulate_batch(p, law, x[None, :], 0.01, SimulationOptions(angle_noise=1e-6))
+    simulate(p, law, x, 0.01, SimulationOptions(estimator="kf"))  # the filter in the compiled tick
+    from ..estimation import Estimated
+
+    behind = Estimated(law, p)  # and called from Python (the 3D loop, the ROS node)
+    behind.reset(0.0, x[:2], x[2:], 1e-3)
+    behind(1e-3, x[:2], x[2:])
     warm_status_and_guard(SimulationOptions().option_vector(), plant_vector(p))
     return time.perf_counter() - t0
 
