@@ -36,6 +36,7 @@ first run also compiles the numba kernels, about a minute):
       measure_atlas_3d_extras  docs/atlas.md prose: 3D runs, left foot, bench_atlas  ~1 min
       measure_estimation_tuning   docs/estimation.md: filter variants on the 3D Atlas ~1 min
       measure_estimation_acrobot  docs/estimation.md: robustness behind the filter, its cost  ~3 min
+      measure_resting       docs/estimation.md: the least waist motion at rest behind IMU noise  ~1 min
     derived (derive(), every run): ratios of the Atlas recovery limits
 
 Numbers whose measurement needs data from ../shared/ (or MuJoCo) are skipped, with a word, when
@@ -1268,9 +1269,46 @@ def measure_estimation_acrobot() -> dict:
     return out
 
 
+def measure_resting() -> dict:
+    """docs/estimation.md, "What it does not do": the least waist motion at rest any linear
+    stabiliser needs behind the IMU noise of the study's cases (estimation.rest_bound on the Atlas
+    v5 acrobot, 2000 windows, ~1 min), beside limit-aware's behind the filter on the 3D Atlas (the
+    waist rate's rms over the last second of a 6 s run from 5 mrad, IMU lean, one seed)."""
+    if not URDF.is_file():
+        print(f"numbers: {URDF} absent: the resting bound skipped", file=sys.stderr)
+        return {}
+    import numpy as np
+
+    from atlas_balance.estimation import rest_bound
+    from atlas_balance.identification import identify, load_urdf
+
+    p = identify(load_urdf(URDF)).params
+    out = {}
+    src = "atlas_balance.estimation.rest_bound (Atlas v5 acrobot)"
+    for tag, noise in (("1", (1e-3, 1e-2)), ("2", (2e-3, 2e-2))):
+        r = rest_bound(p, *noise, windows=2000)
+        out[f"rest.{tag}.sd"] = _entry(r.waist_rate_sd, ".3f", src + " (rad/s)")
+        out[f"rest.{tag}.instant"] = _entry(100 * r.instant_share, ".0f", src + " (%)")
+        out[f"rest.{tag}.window"] = _entry(100 * r.window_share, ".0f", src + " (%)")
+        out[f"rest.{tag}.est_rate"] = _entry(1e3 * r.estimate_sd[1], ".2f", src + " (mrad/s)")
+    try:
+        from atlas_balance.atlas.sim import AtlasBalance
+    except ImportError:
+        return out
+    ab = AtlasBalance(URDF)
+    for tag, noise in (("1", (1e-3, 1e-2)), ("2", (2e-3, 2e-2))):
+        run = ab.run("limit-aware", lean=0.005, duration=6.0, lean_source="imu", lean_noise=noise[0],
+                     lean_rate_noise=noise[1], estimator="kf")
+        t, qd2 = np.asarray(run.t), np.asarray(run.qd)[:, 1]
+        out[f"rest.{tag}.limit_aware"] = _entry(float(np.sqrt(np.mean(qd2[t > t[-1] - 1.0] ** 2))), ".3f",
+                                                "AtlasBalance.run('limit-aware', lean=0.005, estimator='kf') (rad/s)")
+    return out
+
+
 SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_limit_convergence,
         measure_tune, measure_robustness, measure_bench_batch, measure_atlas_3d_extras, measure_ros,
-        measure_limit_aware, measure_atlas_robustness, measure_estimation_tuning, measure_estimation_acrobot)
+        measure_limit_aware, measure_atlas_robustness, measure_estimation_tuning, measure_estimation_acrobot,
+        measure_resting)
 
 
 # ------------------------------------------------------------------ text
