@@ -267,3 +267,68 @@ def test_the_gate_subtracts_kappa_standard_deviations_of_the_capture_posture():
     _, df0, _ = LA.capture_residual(*p.constants, 0.0, 0.0, 0.0)
     sd = math.sqrt(pqq + phh / (w0 * m11) ** 2) / abs(df0) * (1.0 + g[LA.G_RATE])
     assert LA.stroke_size(cm, g, 0.3, w0, m11) == pytest.approx(0.3 - kappa * sd, rel=1e-12)
+
+
+# ------------------------------------------------------------------ the rest stabiliser
+
+REST = (1.0, 0.1, 0.05, 1.0, 1e-3)
+
+
+@given(st.lists(st.floats(-3.0, 3.0), min_size=5, max_size=5))
+@settings(max_examples=30, deadline=None)
+def test_the_rest_gain_is_the_lqr_of_its_weights_and_stabilises_the_linearisation(logw):
+    """K solves the continuous Riccati equation of the acceleration-input linearisation (its
+    stationarity: the cost gradient B'P = R K) and A - B K is Hurwitz, for any positive weights."""
+    import scipy.linalg
+
+    from atlas_balance.model.state_space import linearize_upright_acceleration
+
+    w = tuple(10.0 ** np.array(logw))
+    A, B = linearize_upright_acceleration(SEED)
+    Kv = np.array(LA.rest_gain(SEED, w))[None, :]
+    assert np.max(np.linalg.eigvals(A - B @ Kv).real) < 0
+    P = scipy.linalg.solve_continuous_are(A, B, np.diag(w[:4]), np.array([[w[4]]]))
+    np.testing.assert_allclose(w[4] * Kv, B.T @ P, rtol=1e-6, atol=1e-9 * np.max(np.abs(B.T @ P)))
+
+
+def test_near_upright_the_rest_stabiliser_commands_minus_k_x():
+    """With rest weights the waist acceleration near upright (the stroke's weight 0) is -K x,
+    integrated into the set-points as sliding-pd's (eqs. 27-28); without, the sliding-mode law."""
+    ctrl = make_controller("limit-aware", SEED, limits=EX_LIMITS, rest_weights=REST)
+    plain = make_controller("limit-aware", SEED, limits=EX_LIMITS)
+    x = (1e-4, 2e-3, -1e-3, 5e-3)
+    Kv = np.array(LA.rest_gain(SEED, REST))
+    for c in (ctrl, plain):
+        c.reset(0.0, x[:2], x[2:], 1e-3)
+    cmd = ctrl(0.0, x[:2], x[2:])
+    u = -Kv @ np.array(x)
+    assert ctrl.internals["u"] == pytest.approx(u, rel=1e-12)
+    assert cmd.q2d_ref == pytest.approx(x[3] + u * 1e-3, rel=1e-12)
+    assert cmd.q2_ref == pytest.approx(x[1] + (x[3] + u * 1e-3) * 1e-3, rel=1e-12)
+    plain(0.0, x[:2], x[2:])
+    assert plain.internals["u"] != pytest.approx(u)
+
+
+def test_the_rest_stabiliser_keeps_the_command_finite_and_inside_the_limits():
+    rng = np.random.default_rng(3)
+    ctrl = make_controller("limit-aware", SEED, limits=EX_LIMITS, rest_weights=REST)
+    ctrl.reset(0.0, (0.0, 0.0), (0.0, 0.0), 1e-3)
+    X = rng.uniform([-1.5, -0.72, -20, -300], [1.5, 0.72, 20, 300], size=(20_000, 4))
+    X[::97, 0] = np.nan
+    out = np.array([ctrl.step_into(0.0, *x)[:5] for x in X])
+    assert np.all(np.isfinite(out))
+    assert np.all(np.abs(out[:, 1]) <= EX_LIMITS["q2_max"]) and np.all(np.abs(out[:, 2]) <= EX_LIMITS["q2d_max"])
+
+
+def test_the_note_example_comes_to_rest_with_the_rest_stabiliser():
+    r = _run(SEED, EX_LIMITS, 0.02, rest_weights=REST)
+    assert r.status == "balanced"
+
+
+@pytest.mark.parametrize("w", [(1.0, 1.0, 1.0, 0.0, 1.0), (1.0, 1.0, 1.0, 1.0, 0.0), (-1.0, 0, 0, 1.0, 1.0),
+                               (1.0, 1.0, 1.0, 1.0), (math.nan, 0, 0, 1.0, 1.0)])
+def test_bad_rest_weights_are_named(w):
+    from atlas_balance.controllers.base import GainError
+
+    with pytest.raises(GainError, match="rest_weights"):
+        make_controller("limit-aware", SEED, limits=EX_LIMITS, rest_weights=w)

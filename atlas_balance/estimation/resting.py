@@ -36,6 +36,7 @@ import numpy as np
 import scipy.linalg
 
 from ..errors import InputError
+from ..model.state_space import linearize_upright_acceleration
 
 #: the LQR weight on q1, q2, q1_dot and on the input, relative to q2_dot's (the bound is their limit to 0)
 EPS = 1e-6
@@ -81,13 +82,9 @@ class RestBound:
 
 def discrete_model(params, control_dt: float):
     """(Ad, Bd) of the acrobot linearised about upright, state (q1, q2, q1_dot, q2_dot), input the
-    waist acceleration q2_ddot, held over ``control_dt`` (zero-order hold, exact)."""
-    a, b, c, d, e = params.constants
-    m11, m12 = a + b + 2.0 * c, b + c
-    A = np.zeros((4, 4))
-    A[0, 2] = A[1, 3] = 1.0
-    A[2, 0], A[2, 1] = -(d + e) / m11, -e / m11  # M11 q1_ddot + M12 q2_ddot + (d+e) q1 + e q2 = 0
-    B = np.array([[0.0], [0.0], [-m12 / m11], [1.0]])
+    waist acceleration q2_ddot (model.state_space.linearize_upright_acceleration), held over
+    ``control_dt`` (zero-order hold, exact)."""
+    A, B = linearize_upright_acceleration(params)
     M = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, 5))]]) * control_dt)
     return M[:4, :4], M[:4, 4:]
 

@@ -88,6 +88,21 @@ def linearize_upright(params: AcrobotParams):
     return A, B
 
 
+def linearize_upright_acceleration(params: AcrobotParams):
+    """(A, B) of the acrobot about q = qd = 0 on (q1, q2, q1_dot, q2_dot) with the waist
+    *acceleration* q2_ddot as the input (an ideal servo; the torque eliminated from the lean's
+    row of :func:`linearize_upright`'s model: M11 q1_ddot + M12 q2_ddot + (d + e) q1 + e q2 = 0).
+    The rest stabiliser's model (controllers.limit_aware) and the resting bound's
+    (estimation.resting)."""
+    a, b, c, d, e = params.constants
+    m11, m12 = a + b + 2.0 * c, b + c
+    A = np.zeros((4, 4))
+    A[0, 2] = A[1, 3] = 1.0
+    A[2, 0], A[2, 1] = -(d + e) / m11, -e / m11
+    B = np.array([[0.0], [0.0], [-m12 / m11], [1.0]])
+    return A, B
+
+
 def transformed_state_rate(params: AcrobotParams, gravity: GravityModel, q, qd, u) -> np.ndarray:
     """x_dot from eq. 17, A(q2) x + d + B(q2) u, shape ``(..., 4)``."""
     q = np.asarray(q, dtype=float)
