@@ -120,3 +120,11 @@ def test_atlas_cannot_rest_reliably_under_two_mrad_of_lean_noise(atlas_robot):
     assert two.instant_share < 0.95 and two.window_share < 0.75
     one = rest_bound(p, 1e-3, 1e-2, windows=600)
     assert one.window_share > 0.95
+
+
+def test_the_result_is_strict_json():
+    import json
+
+    d = rest_bound(P, 1e-3, 1e-2, search=False).to_json()
+    assert d["window_share"] is None and d["band"] == [0.01, 0.05, 0.05, 0.05]
+    json.loads(json.dumps(d, allow_nan=False))

@@ -74,10 +74,10 @@ class RestBound:
     windows: int
 
     def to_json(self) -> dict:
-        d = asdict(self)
-        for k in ("estimate_sd", "band", "best_weights"):
-            d[k] = list(d[k])
-        return d
+        """JSON-ready (tuples as lists, NaN as null: no search run)."""
+        from ..output import json_clean
+
+        return json_clean(asdict(self))
 
 
 def discrete_model(params, control_dt: float):
