@@ -537,10 +537,8 @@ def measure_estimation_3d() -> dict:
              "foot_tipped": "foot tipped"}
     for t in d["targets"]:
         out[f"est3d.target.{t['case']}"] = _entry("met" if t["estimator"]["pass"] else "not met", "s", src)
-        if "rest" in t:
-            out[f"est3d.target_rest.{t['case']}"] = _entry("met" if t["rest"]["pass"] else "not met", "s", src)
         if t.get("bias"):
-            for variant in [v for v in ("today", "estimator", "rest") if v in t]:
+            for variant in ("today", "estimator"):
                 for probe in t[variant]["numbers"]["probe"]:
                     cell = words.get(probe["status"], probe["status"])
                     cell += f" ({fmt(1e3 * probe['final_q1'], '.1fu')}, {fmt(1e3 * probe['final_q2'], '.0fu')})"

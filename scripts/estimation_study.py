@@ -2,10 +2,8 @@
 limit-aware on the 3D Atlas in MuJoCo, its lean from the pelvis IMU, each case's largest lean
 caught toward each side (6 s runs, bisection of [0, 0.024] rad in 6 halvings: 0.375 mrad;
 atlas.robustness.caught_range) without the estimator (``today``: the raw measurement) and behind
-it (``estimator``: AtlasBalance.run(..., estimator="kf"), the ROBOT settings), behind it with
-the rest stabiliser near upright (``rest``: limit-aware's ``rest_weights`` =
-controllers.limit_aware.ATLAS_REST_WEIGHTS), and whether the caught runs come to rest. Needs
-MuJoCo and the Atlas URDF.
+it (``estimator``: AtlasBalance.run(..., estimator="kf"), the ROBOT settings), and whether the
+caught runs come to rest. Needs MuJoCo and the Atlas URDF.
 
     python scripts/estimation_study.py --urdf ../shared/atlas/atlas_v5.urdf
     python scripts/estimation_study.py --urdf ... --cases nominal,noise --quick --out /tmp/e.json --plot /tmp/e.png
@@ -45,15 +43,7 @@ from atlas_balance.errors import InputError
 REPO = Path(__file__).resolve().parents[1]
 CONTROLLER = "limit-aware"
 #: variant -> AtlasBalance.run's estimator
-VARIANTS = {"today": "none", "estimator": "kf", "rest": "kf"}
-#: variant -> limit-aware's gains beyond its robot defaults ("rest": the rest stabiliser near upright)
-def _variant_gains() -> dict:
-    from atlas_balance.controllers.limit_aware import ATLAS_REST_WEIGHTS
-
-    return {"rest": {"rest_weights": ATLAS_REST_WEIGHTS}}
-
-
-VARIANT_GAINS = _variant_gains()
+VARIANTS = {"today": "none", "estimator": "kf"}
 HI, ITERATIONS, QUICK_ITERATIONS = 0.024, 6, 3
 DURATION = 6.0
 FRACTIONS = (1.0, 0.9, 0.5)
@@ -170,8 +160,7 @@ def run_task(task: tuple):
     ab.use_params(*(model or _URDF_MODEL))
     with perturb_upper_body(ab, *sc.perturbation):
         r = caught_range(ab, st["controller"], sc.case, tid[2], st["hi"], st["iterations"], st["duration"],
-                         st["seeds"], gains=VARIANT_GAINS.get(variant), estimator=VARIANTS[variant],
-                         fractions=st["fractions"],
+                         st["seeds"], estimator=VARIANTS[variant], fractions=st["fractions"],
                          probe=st["probe"] if sc.case.lean_bias != 0.0 else None)
     return "range", tid, r, time.process_time() - c0
 
@@ -263,7 +252,6 @@ def run_study(urdf, cases=None, variants=tuple(VARIANTS), seeds: int = 2, iterat
             row["variants"][variant] = {k: v for k, v in sides.items() if v is not None}
         rows.append(row)
     result = {**settings, "resolution": HI / 2**iterations, "lean_source": "imu", "variants": dict(VARIANTS),
-              "variant_gains": {k: {g: list(v) for g, v in d.items()} for k, d in VARIANT_GAINS.items()},
               "estimator_settings": _robot_settings(),
               "criterion": "caught: upright within the limits all run; rests: balanced (at rest in the settle band)",
               "calibrations": {k: {kk: vv for kk, vv in v.items() if kk != "model"} for k, v in calibrations.items()},
@@ -386,10 +374,6 @@ def report(result: dict) -> str:
         lines.append(f"  {verdict:7s} {t['name']}: {_numbers(e)}{'  -- ' + e['why'] if e.get('why') else ''}"
                      f"  [today: {({True: 'pass', False: 'fail', None: 'not run'}[today.get('pass')])}"
                      f"{', ' + _numbers(today) if today.get('numbers') else ''}]")
-        if "rest" in t:
-            r = t["rest"]
-            lines.append(f"  {'':7s} with the rest stabiliser: {({True: 'PASS', False: 'FAIL', None: 'not run'}[r['pass']])}, "
-                         f"{_numbers(r)}")
     return "\n".join(lines)
 
 
@@ -417,7 +401,7 @@ def build_parser():
     p.add_argument("--out", default=str(REPO / "docs" / "estimation3d.json"), help="JSON result")
     p.add_argument("--plot", default=str(REPO / "docs" / "img" / "estimation_3d.png"), help="figure (PNG)")
     p.add_argument("--cases", default=None, help="comma-separated case keys (default: all)")
-    p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated: today, estimator, rest")
+    p.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated: today, estimator")
     p.add_argument("--seeds", type=whole_number(1, 20), default=2, help="noise seeds a noisy case must pass with")
     p.add_argument("--iterations", type=whole_number(1, 12), default=None,
                    help=f"bisection halvings per side (default {ITERATIONS}; {QUICK_ITERATIONS} with --quick)")

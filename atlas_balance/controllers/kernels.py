@@ -58,7 +58,7 @@ ESTIMATE_NAMES = ("q1_hat", "q1_dot_hat", "offset_hat", "q1_sd", "q1_dot_sd", "o
 OUT_ESTIMATE = N_CMD + len(INTERNAL_NAMES)
 N_OUT = OUT_ESTIMATE + len(ESTIMATE_NAMES)
 
-N_GAINS = 24  # room in every gains vector (the largest layout, limit-aware's, has 21)
+N_GAINS = 20  # room in every gains vector (the largest layout, limit-aware's, has 17)
 N_CSTATE = 8
 
 _P = types.CPointer(types.float64)

@@ -44,7 +44,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
 from numba import njit
 
 from ..model.kernels import inertia_terms, reduced_lean_offset
@@ -83,25 +82,15 @@ class LimitAwareGains:
     capture_rate: float = gain(1.0, "-", "decay rate of the unstable mode in units of the fall rate omega")
     bandwidth: float = gain(300.0, "rad/s", "bandwidth of the waist's approach to a target near its limit")
     gentle_bandwidth: float = gain(20.0, "rad/s", "bandwidth of the waist's approach to a target far inside its limit")
-    handover: float = gain(0.3, "-", "below this fraction of the waist range the capture posture needs, the stabiliser acts alone")
+    handover: float = gain(0.3, "-", "below this fraction of the waist range the capture posture needs, the LQR stabiliser acts alone")
     confidence: float = gain(2.0, "-", "standard deviations of the estimate's uncertainty the capture posture must exceed the handover by")
     lam: float = gain(4.0, "1/s", "pole lambda of the sliding surface of the stabiliser near upright (eq. 22)")
     uhat: float = gain(100.0, "rad/s^2", "switching gain u_hat of the stabiliser near upright (eq. 24)")
     sigma_lin: float = gain(10.0, "N m/s", "boundary-layer width sigma_lin of the stabiliser near upright (eq. 26)")
     kp: float = gain(2000.0, "N m/rad", "PD servo stiffness around the planned set-point")
     kv: float = gain(60.0, "N m s/rad", "PD servo damping around the planned set-point")
-    rest_weights: tuple = gain((0.0, 0.0, 0.0, 0.0, 0.0), "-",
-                               "LQR weights on q1, q2, q1_dot, q2_dot and q2_ddot of the rest stabiliser that "
-                               "replaces the sliding-mode law near upright (all 0: the sliding-mode law)", length=5)
 
     def __post_init__(self):
-        w = tuple(float(v) for v in np.ravel(self.rest_weights))
-        if len(w) != 5 or any(not math.isfinite(v) or v < 0 for v in w):
-            raise GainError(f"rest_weights={self.rest_weights!r} must be 5 non-negative finite weights")
-        if any(w) and not (w[3] > 0 and w[4] > 0):
-            raise GainError(f"rest_weights={self.rest_weights!r}: the weights on q2_dot and q2_ddot must be > 0 "
-                            "(or all 0: no rest stabiliser)")
-        object.__setattr__(self, "rest_weights", w)
         for name in LIMIT_GAINS.values():
             waist_limit(name, getattr(self, name), GainError)
         if not (isinstance(self.aim, (int, float)) and 0.0 < self.aim <= 1.0):
@@ -140,16 +129,6 @@ ATLAS_CAPTURE_RATE = 0.3
 ATLAS_AIM = 0.96
 
 
-#: rest weights for a whole robot behind a noisy IMU (opt-in: ``rest_weights=ATLAS_REST_WEIGHTS``,
-#: ``--rest-weights 0.93,0.12,0.042,1,0.0002``): the LQR weights estimation.rest_bound's search
-#: finds best for stationary settle windows on the Atlas v5 acrobot at 1 mrad / 10 mrad/s of IMU
-#: noise. A trade, measured on the 3D Atlas (docs/estimation.md, "A quieter stabiliser"): the
-#: realistic case rests more often, but the slowest pole (0.39 1/s) lets a biased robot drift
-#: through a 6 s run; ten times the angle weights (10, 1, 0.1, 1, 1e-3) return faster and rest
-#: the realistic case no more often than the sliding-mode law
-ATLAS_REST_WEIGHTS = (0.93, 0.12, 0.042, 1.0, 2e-4)
-
-
 def atlas_defaults(params) -> dict:
     """A model identified from a whole robot: the critically damped 35 rad/s servo on the
     effective waist inertia that sliding-pd uses on Atlas (docs/gains.md), a slower capture
@@ -162,12 +141,10 @@ def atlas_defaults(params) -> dict:
 # gains vector layout
 # the first eight entries are sliding-pd's layout (sliding_mode.GAIN_LAYOUT), so the stabiliser
 # near upright is the note's law itself (sliding_mode.sliding_mode_u on this very vector)
-# and the rest stabiliser's state feedback (rest_gain: all 0 without one)
-REST_LAYOUT = ("rest_k_q1", "rest_k_q2", "rest_k_q1d", "rest_k_q2d")
 GAIN_LAYOUT = SM_LAYOUT + ("q2_bound", "q2d_bound", "tau_bound", "aim", "capture_rate", "bandwidth",
-                           "gentle_bandwidth", "handover", "confidence") + REST_LAYOUT
-(G_Q2B, G_Q2DB, G_TAUB, G_AIM, G_RATE, G_BW, G_BW_GENTLE, G_HANDOVER, G_CONFIDENCE,
- G_REST_K) = range(len(SM_LAYOUT), len(GAIN_LAYOUT) - len(REST_LAYOUT) + 1)
+                           "gentle_bandwidth", "handover", "confidence")
+G_Q2B, G_Q2DB, G_TAUB, G_AIM, G_RATE, G_BW, G_BW_GENTLE, G_HANDOVER, G_CONFIDENCE = range(len(SM_LAYOUT),
+                                                                                      len(GAIN_LAYOUT))
 G_KP, G_KV = SM_KP, SM_KV
 
 #: urgency: the approach bandwidth is URGENCY omega |target| / (limit - |target|), within
@@ -275,29 +252,6 @@ def stroke_size(cm, gains, target, w0, m11):
     return size if size > 0.0 else 0.0
 
 
-@njit(cache=True, error_model="numpy", inline="always")
-def rest_u(gains, q1, q2, qd1, qd2):
-    """The rest stabiliser's waist acceleration -K x (K at G_REST_K), 0 for a non-finite state."""
-    u = -(gains[G_REST_K] * q1 + gains[G_REST_K + 1] * q2 + gains[G_REST_K + 2] * qd1 + gains[G_REST_K + 3] * qd2)
-    return u if math.isfinite(u) else 0.0
-
-
-def rest_gain(params, weights) -> tuple:
-    """K of the rest stabiliser: the LQR of ``weights`` (q1, q2, q1_dot, q2_dot, q2_ddot) on the
-    upright linearisation with the waist acceleration as input
-    (model.state_space.linearize_upright_acceleration); zeros for all-zero weights. Its
-    weights are a trade: a heavy q2_dot weight moves the waist least behind a noisy lean
-    (estimation.rest_bound, docs/estimation.md), the angle weights bring it back to its pose."""
-    if not any(weights):
-        return (0.0, 0.0, 0.0, 0.0)
-    from ..model.state_space import linearize_upright_acceleration
-    from .lqr import lqr_gain
-
-    A, B = linearize_upright_acceleration(params)
-    Kmat, _ = lqr_gain(A, B, np.diag(weights[:4]), np.array([[weights[4]]]))
-    return tuple(float(v) for v in Kmat.ravel())
-
-
 @njit(cache=True, error_model="numpy")
 def limit_aware_command(cm, gains, cs, dt, q1, q2, qd1, qd2, out):
     """Fill the waist command and the internals (u: commanded q2_ddot, phase: the capture
@@ -370,8 +324,6 @@ def limit_aware_command(cm, gains, cs, dt, q1, q2, qd1, qd2, out):
         cs[CS_Q2_CMD], cs[CS_Q2D_CMD] = q2, qd2
     else:
         u = sliding_mode_u(cm, gains, q1, q2, qd1, qd2, out)
-        if gains[G_REST_K + 3] != 0.0:  # the rest stabiliser instead (its sigma kept for the record)
-            u = rest_u(gains, q1, q2, qd1, qd2)
         qdc = _clip(cs[CS_Q2D_CMD] + u * dt, q2db)  # eq. 27
         qc = _clip(cs[CS_Q2_CMD] + qdc * dt, min(q2b, math.pi))  # eq. 28
         if math.isfinite(qdc) and math.isfinite(qc):
@@ -424,5 +376,4 @@ class LimitAware(KernelController):
     def kernel_gains(self):
         g = {n: float(getattr(self.gains, n)) for n in GAIN_LAYOUT if hasattr(self.gains, n)}
         g.update(use_sgn=0.0, u_max=math.inf, v_max=math.inf)
-        g.update(zip(REST_LAYOUT, rest_gain(self.params, self.gains.rest_weights)))
         return g

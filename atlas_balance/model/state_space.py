@@ -92,8 +92,7 @@ def linearize_upright_acceleration(params: AcrobotParams):
     """(A, B) of the acrobot about q = qd = 0 on (q1, q2, q1_dot, q2_dot) with the waist
     *acceleration* q2_ddot as the input (an ideal servo; the torque eliminated from the lean's
     row of :func:`linearize_upright`'s model: M11 q1_ddot + M12 q2_ddot + (d + e) q1 + e q2 = 0).
-    The rest stabiliser's model (controllers.limit_aware) and the resting bound's
-    (estimation.resting)."""
+    The resting bound's model (estimation.resting)."""
     a, b, c, d, e = params.constants
     m11, m12 = a + b + 2.0 * c, b + c
     A = np.zeros((4, 4))

@@ -8,8 +8,7 @@ import numpy as np
 from . import _mpl
 
 #: how each variant of the study is drawn: (label, face colour, hatch)
-VARIANT_STYLE = {"today": ("today (raw IMU lean)", "0.72", "//"), "estimator": ("with the estimator (kf)", "C0", ""),
-                 "rest": ("kf and the rest stabiliser", "C2", "..")}
+VARIANT_STYLE = {"today": ("today (raw IMU lean)", "0.72", "//"), "estimator": ("with the estimator (kf)", "C0", "")}
 
 
 def _rests_text(side: dict | None) -> str:
