@@ -1,5 +1,6 @@
 """A stand-in robot and command recorder for the ROS tests (run as its own process, on the
-test's domain): ``listen S`` records every command for S seconds; ``feed`` publishes
+test's domain): ``listen S`` records every command for S seconds; ``stream S`` publishes good
+states at 200 Hz for S seconds and records; ``feed`` publishes
 /joint_states and /imu/data at 200 Hz with wall-clock stamps through phases (good states, one
 NaN state, one stale state, silence) and records the commands arriving in each phase. Prints
 one JSON object."""
@@ -77,6 +78,26 @@ def main():
     mode = sys.argv[1]
     if mode == "listen":
         spin_for(node, float(sys.argv[2]))
+    elif mode == "stream":  # good states at 200 Hz for S seconds, recording (a test stops the controller meanwhile)
+        good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
+        node.phase = "stream"
+        if "--transition" in sys.argv:  # ... or, once commands come, asks its lifecycle for a transition
+            from lifecycle_msgs.msg import Transition
+            from lifecycle_msgs.srv import ChangeState
+
+            name = sys.argv[sys.argv.index("--transition") + 1]
+            end = time.monotonic() + 60
+            while not node.loop_heard and time.monotonic() < end and not STOP:
+                spin_for(node, 0.05, 0.005, good)
+            spin_for(node, 0.5, 0.005, good)
+            cli = node.create_client(ChangeState, "/atlas_balance_controller/change_state")
+            cli.wait_for_service(timeout_sec=30)
+            fut = cli.call_async(ChangeState.Request(transition=Transition(id=getattr(Transition, name))))
+            while not fut.done() and time.monotonic() < end:
+                spin_for(node, 0.005, 0.005, good)
+            node.activated = bool(fut.result() and fut.result().success)  # the transition's success
+            node.phase = "after"
+        spin_for(node, float(sys.argv[2]), 0.005, good)
     else:
         # wait until the controller is there (its subscription and its command publisher)
         end = time.monotonic() + 60

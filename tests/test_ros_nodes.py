@@ -125,6 +125,60 @@ def test_watchdog_holds_when_the_simulator_dies():
     assert "holding back_bkx: no fresh state" in c_err
 
 
+@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 2)])
+def test_a_stopped_controller_sends_a_hold_last_then_nothing(sig, code):
+    """SIGTERM (exit 143) and Ctrl-C (exit 2, the command line's rule) while commanding: the last
+    command on the topic is a hold (damping only), and the states that keep coming get nothing."""
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--period", "0.005", "--timeout", "0.2"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    probe = subprocess.Popen([sys.executable, str(HERE / "ros_probe.py"), "stream", "60"], env=env,
+                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not _first_command(probe, 1.0):
+            pass
+        time.sleep(0.5)
+        t_stop = time.monotonic()
+        c_out, c_err = stop(ctrl, sig)
+        time.sleep(1.0)  # the states go on: nothing must answer them
+        p_out, _ = stop(probe, signal.SIGINT)
+    finally:
+        for p in (ctrl, probe):
+            if p.poll() is None:
+                p.kill()
+    assert ctrl.returncode == code, c_err[-800:]
+    cmds = json.loads(p_out)["commands"]
+    assert any(c["label"].startswith("stamp=") for c in cmds), f"the loop never ran: {c_err[-800:]!r}"
+    last = cmds[-1]
+    assert last["label"] == "hold", cmds[-3:]
+    pos, vel, eff, kp, kv = last["data"]
+    assert (vel, eff, kp) == (0.0, 0.0, 0.0) and kv > 0 and pos == pytest.approx(0.01)
+    assert last["t"] >= t_stop and "no more commands" in c_err
+
+
+@pytest.mark.parametrize("transition", ["TRANSITION_DEACTIVATE", "TRANSITION_ACTIVE_SHUTDOWN"])
+def test_a_lifecycle_stop_sends_a_hold_last_then_nothing(transition):
+    """Deactivate or shut down an active node: the transition succeeds, its last command is a
+    hold, and the 1 s of states after it get nothing."""
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--period", "0.005", "--timeout", "0.2"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(HERE / "ros_probe.py"), "stream", "1.0", "--transition",
+                                transition], env=env, capture_output=True, text=True, timeout=180)
+    finally:
+        _, c_err = stop(ctrl)
+    assert probe.returncode == 0, probe.stderr
+    out = json.loads(probe.stdout)
+    assert out["activated"] is True, c_err[-800:]
+    cmds = out["commands"]
+    assert any(c["label"].startswith("stamp=") for c in cmds), f"the loop never ran: {c_err[-800:]!r}"
+    assert cmds[-1]["label"] == "hold" and cmds[-1]["data"][1:4] == [0.0, 0.0, 0.0]
+    assert [c["label"] for c in cmds if c["phase"] == "after"] in ([], ["hold"])
+    assert "no more commands" in c_err
+
+
 def _lines_json(text):
     raise AssertionError(f"the probe printed no JSON: {text[-500:]!r}")
 

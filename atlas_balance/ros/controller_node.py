@@ -20,6 +20,7 @@ import time
 import numpy as np
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -37,6 +38,7 @@ from .fastio import SubscriptionWaiter
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
 NODE_NAME = "atlas_balance_controller"
+STOP_ACK = 0.5  # s the last hold waits for its acknowledgement (stop_with_hold)
 
 
 def stamp_label(stamp: int | None) -> str:
@@ -116,8 +118,30 @@ class ControllerNode(LifecycleNode):
         return super().on_activate(state)
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
-        self.active = False
+        self.stop_with_hold("deactivated")
         return super().on_deactivate(state)
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self.stop_with_hold("shutting down")
+        return TransitionCallbackReturn.SUCCESS
+
+    def stop_with_hold(self, reason: str) -> None:
+        """The last word of an active node: one hold (the measured back_bkx, damping only, as the
+        watchdog's), then nothing: a forward command controller keeps applying the last command
+        it got, so it must not be a full command. Waits up to STOP_ACK s for the subscribers to
+        acknowledge it (reliable QoS), so a process that exits right after still delivers it."""
+        if not self.active:
+            return
+        self.active = False
+        if self.pub is None or not math.isfinite(self.last_bkx):
+            return  # nothing measured, nothing commanded: the robot's own hold is in force
+        self._publish(hold_command(self.last_bkx, self.cfg.hold_damping, self.terms), None)
+        self.totals["holds"] += 1
+        self.get_logger().info(f"{reason}: holding back_bkx at {self.last_bkx:+.4f} rad, no more commands")
+        try:
+            self.pub.wait_for_all_acked(Duration(seconds=STOP_ACK))
+        except Exception:  # the context is going away under it
+            pass
 
     def warm_up(self) -> None:
         """Run the control path a few periods on the balanced pose before the node goes active, so
@@ -315,6 +339,7 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
     node = ControllerNode(controller, params, terms, cfg, name)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
+    services = None
     try:
         node.warm_up()
         node.trigger_configure()
@@ -324,7 +349,8 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
             io_ex = SingleThreadedExecutor()
             io_ex.add_node(node.io)
             wait = io_ex.spin_once
-        threading.Thread(target=_spin_services, args=(ex,), name="atlas-balance-services", daemon=True).start()
+        services = threading.Thread(target=_spin_services, args=(ex,), name="atlas-balance-services", daemon=True)
+        services.start()
         if not cfg.inactive:
             node.trigger_activate()
         end = time.monotonic() + cfg.duration if cfg.duration else math.inf
@@ -357,11 +383,17 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
                 node.on_report()
                 next_report = now + 1.0
     finally:
+        node.stop_with_hold("stopping")  # SIGINT, SIGTERM or --duration: a hold is the last command
         totals = dict(node.totals)
         totals["cpu_s"] = time.process_time() - c0 if "c0" in locals() else math.nan
         # the last line, also when stopped by SIGTERM (how demo stops it): demo reads it
         print("atlas-balance ros controller totals: " + json.dumps(totals), file=sys.stderr, flush=True)
         ex.shutdown(timeout_sec=1.0)
+        if services is not None:
+            # the services' executor thread must have left rclpy's wait before the nodes and the
+            # context go: a daemon thread still inside it at exit aborted the process ("terminate
+            # called without an active exception", exit -6) in about 1 of 10 stops
+            services.join(timeout=2.0)
         if getattr(node, "io", None) is not None:
             node.io.destroy_node()
         node.destroy_node()
