@@ -2,7 +2,7 @@
 test's domain): ``listen S`` records every command for S seconds; ``stream S`` publishes good
 states at 200 Hz for S seconds and records; ``feed`` publishes
 /joint_states and /imu/data at 200 Hz with wall-clock stamps through phases (good states, one
-NaN state, one stale state, silence) and records the commands arriving in each phase. Prints
+NaN state, one stale state, one stamped 2 s ahead, silence) and records the commands arriving in each phase. Prints
 one JSON object."""
 
 from __future__ import annotations
@@ -127,6 +127,11 @@ def main():
         node.state(time.time_ns() - 10**9, 0.01, 0.005)
         spin_for(node, 0.1)
         node.phase = "good3"
+        spin_for(node, 0.5, 0.005, good)
+        node.phase = "future"  # one state stamped 2 s ahead of the wall clock: refused, it locks nothing out
+        node.state(time.time_ns() + 2 * 10**9, 0.01, 0.005)
+        spin_for(node, 0.1)
+        node.phase = "good4"
         spin_for(node, 0.5, 0.005, good)
         node.phase = "silence"
         spin_for(node, 1.0)

@@ -227,6 +227,34 @@ def test_watchdog_and_staleness():
     assert L.stamp_check(3 * ns, 2 * ns, 0.02, 2 * ns) is None  # ahead of the node clock (sim time): fresh
 
 
+def test_a_state_stamped_in_the_future_is_refused_on_the_wall_clock_and_locks_nothing_out():
+    """A state 2 s ahead of the wall clock is refused (it would lock every valid state out as
+    older than it); one within the tolerance is used; on sim time none is refused for it."""
+    ns = L.NS
+    now = 100 * ns
+    why = L.stamp_check(now + 2 * ns, now, 0.02, -1, max_ahead=0.02)
+    assert why is not None and "ahead of the node clock" in why and "2000.0 ms" in why
+    assert L.stamp_check(now + 10**7, now, 0.02, -1, max_ahead=0.02) is None  # 10 ms ahead: clock jitter
+    assert L.stamp_check(now + 2 * ns, now, 0.02, -1, max_ahead=None) is None
+    # the refused future state was not used: the next valid state is fresh
+    assert L.stamp_check(now + 10**6, now + 10**6, 0.02, -1, max_ahead=0.02) is None
+
+
+@given(st.floats(1.0, 1e4), st.floats(1.0, 1e4), st.integers(0, 10**12))
+def test_a_reasons_kind_does_not_depend_on_its_numbers(a, b, stamp):
+    """The node warns once a second per kind: two refusals of one kind with other numbers
+    (ages, stamps, timeouts) have one kind; refusals of other kinds do not."""
+    ns = L.NS
+    r1 = L.stamp_check(ns, ns + int(a * 1e6), 1e-4, -1)
+    r2 = L.stamp_check(ns, ns + int(b * 1e6), 1e-4, -1)
+    assert r1 is not None and r2 is not None and L.reason_kind(r1) == L.reason_kind(r2)
+    o1 = L.stamp_check(stamp, stamp + 1, 1.0, stamp + 5)
+    o2 = L.stamp_check(stamp + 7, stamp + 8, 1.0, stamp + 9)
+    assert L.reason_kind(o1) == L.reason_kind(o2) != L.reason_kind(r1)
+    f = L.stamp_check(ns + int(a * 1e9), ns, 1e-4, -1, max_ahead=1e-4)
+    assert L.reason_kind(f) not in (L.reason_kind(r1), L.reason_kind(o1))
+
+
 def test_percentiles_nearest_rank():
     p = L.percentiles(list(range(1, 101)))
     assert (p["p50"], p["p99"], p["max"]) == (50, 99, 100)

@@ -215,6 +215,10 @@ def test_nan_and_stale_states_are_answered_with_holds_and_a_warning():
         assert warning in c_err
     # good states again: the controller resumes (reset from the measured state)
     assert any(c["label"].startswith("stamp=") for c in by.get("good3", []))
+    # a state stamped 2 s ahead is refused with a hold, and locks the good states after it out of nothing
+    assert [c["label"] for c in by.get("future", [])][:1] == ["hold"] and "ahead of the node clock" in c_err
+    good4 = by.get("good4", [])
+    assert sum(c["label"].startswith("stamp=") for c in good4) > 0.8 * len(good4) > 0
     silence = by.get("silence", [])
     assert silence and silence[-1]["label"] == "hold" and "no fresh state" in c_err
 

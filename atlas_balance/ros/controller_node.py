@@ -196,7 +196,8 @@ class ControllerNode(LifecycleNode):
 
     def _stamp_ok(self, stamp: int) -> bool:
         """Fresh: pair it. A repeat of the state answered last: the same answer again. Stale: hold."""
-        why = L.stamp_check(stamp, self._now_ns(), self.max_age, self.last_used)
+        why = L.stamp_check(stamp, self._now_ns(), self.max_age, self.last_used,
+                            None if self.cfg.use_sim_time else self.max_age)
         if why is None:
             return True
         if why == L.REPEAT:  # a re-sent state (its answer lost): alive, and answered the same way
@@ -288,7 +289,7 @@ class ControllerNode(LifecycleNode):
         self.stats.holds += 1
         self.totals["holds"] += 1
         now = time.monotonic()
-        key = reason.split(" for ")[0].split(" position ")[0]  # one warning a second per kind of reason
+        key = L.reason_kind(reason)  # one warning a second per kind of reason
         if warn and now - self.warned.get(key, -math.inf) > 1.0:
             self.warned[key] = now
             self.get_logger().warning(f"holding back_bkx: {reason}")

@@ -8,6 +8,7 @@ equality of stamps is exact.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, field
 
 from ..identification.mapping import WAIST_JOINT, acrobot_state, lean_from_ankle, lean_from_imu
@@ -229,19 +230,31 @@ def periods_between(last: int, stamp: int, period: float) -> int:
 REPEAT = "repeat"
 
 
-def stamp_check(stamp: int, now_ns: int, max_age: float, last_used: int) -> str | None:
+def stamp_check(stamp: int, now_ns: int, max_age: float, last_used: int, max_ahead: float | None = None) -> str | None:
     """What to do with a state stamped ``stamp`` [ns] arriving at node time ``now_ns``: None
     (fresh: use it), REPEAT (the stamp of the state answered last: answer it again, without
-    calling the controller twice), or why it is stale (hold): older than the last state used
-    (out of order), or older than ``max_age`` seconds by the node clock."""
+    calling the controller twice), or why it is refused (hold): older than the last state used
+    (out of order), older than ``max_age`` seconds by the node clock, or (``max_ahead`` s, on a
+    clock the robot shares: the wall clock) stamped further ahead of it than that. A future
+    stamp used would lock every valid state out as "older than the last one used" until the
+    clock caught up. On sim time (``max_ahead`` None) a state may run ahead of the last /clock
+    heard."""
     if stamp == last_used:
         return REPEAT
+    age = (now_ns - stamp) / NS
+    if max_ahead is not None and -age > max_ahead:
+        return f"state is stamped {-age * 1e3:.1f} ms ahead of the node clock (more than {max_ahead * 1e3:g} ms)"
     if stamp < last_used:
         return f"state stamp {stamp / NS:.6f} s is older than the last one used ({last_used / NS:.6f} s)"
-    age = (now_ns - stamp) / NS
     if age > max_age:
         return f"state is {age * 1e3:.1f} ms old (older than {max_age * 1e3:g} ms)"
     return None
+
+
+def reason_kind(reason: str) -> str:
+    """A refusal's kind: its text with the numbers taken out, so that the node warns once a second
+    per kind, not once per stamp or age."""
+    return re.sub(r"[-+]?\d[\d.]*(e[-+]?\d+)?", "#", reason)
 
 
 @dataclass
