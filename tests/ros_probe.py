@@ -1,6 +1,7 @@
 """A stand-in robot and command recorder for the ROS tests (run as its own process, on the
 test's domain): ``listen S`` records every command for S seconds; ``stream S`` publishes good
-states at 200 Hz for S seconds and records; ``feed`` publishes
+states at 200 Hz (``--rate-hz``, ``--jitter-us``, ``--imu-offset-us``, ``--arm-joints``: a
+second /joint_states publisher of an arm joint at 20 Hz) for S seconds and records; ``feed`` publishes
 /joint_states and /imu/data at 200 Hz with wall-clock stamps through phases (good states, one
 NaN state, one stale state, one stamped 2 s ahead, silence) and records the commands arriving in each phase. Prints
 one JSON object."""
@@ -41,7 +42,7 @@ class Probe(Node):
             print("first command", file=sys.stderr, flush=True)
         self.log.append({"t": time.monotonic(), "phase": self.phase, "label": label, "data": list(msg.data)})
 
-    def state(self, stamp_ns, bkx=0.0, lean=0.0):
+    def state(self, stamp_ns, bkx=0.0, lean=0.0, imu_offset_ns=0):
         sec, ns = divmod(stamp_ns, 10**9)
         j = JointState()
         j.header.stamp.sec, j.header.stamp.nanosec = sec, ns
@@ -49,7 +50,7 @@ class Probe(Node):
         j.position = [lean, bkx]
         j.velocity = [0.0, 0.0]
         i = Imu()
-        i.header.stamp = j.header.stamp
+        i.header.stamp.sec, i.header.stamp.nanosec = divmod(stamp_ns + imu_offset_ns, 10**9)
         i.orientation.w, i.orientation.x = math.cos(-lean / 2), math.sin(-lean / 2)
         self.js.publish(j)
         self.imu.publish(i)
@@ -79,7 +80,34 @@ def main():
     if mode == "listen":
         spin_for(node, float(sys.argv[2]))
     elif mode == "stream":  # good states at 200 Hz for S seconds, recording (a test stops the controller meanwhile)
-        good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
+        import random
+
+        def opt(name, default):
+            return float(sys.argv[sys.argv.index(name) + 1]) if name in sys.argv else default
+
+        every = 1.0 / opt("--rate-hz", 200.0)
+        offset = int(opt("--imu-offset-us", 0.0) * 1e3)  # the IMU stamped by another driver
+        jitter = int(opt("--jitter-us", 0.0) * 1e3)  # the stamps' jitter (uniform, seeded)
+        rng = random.Random(1)
+        arm = JointState()
+        arm.name, arm.position, arm.velocity = ["l_arm_shz"], [0.3], [0.0]
+        arm_pub = node.create_publisher(JointState, "/joint_states", STATE_QOS) if "--arm-joints" in sys.argv else None
+        tick = [0]
+
+        t0 = [None]
+
+        def good():  # stamped on the schedule, as a driver's clock stamps: k periods from the first
+            if t0[0] is None:
+                t0[0] = time.time_ns()
+            node.state(t0[0] + int(tick[0] * every * 1e9) + rng.randint(-jitter, jitter), 0.01, 0.005, offset)
+            tick[0] += 1
+            if arm_pub is not None and tick[0] % max(1, int(round(0.05 / every))) == 0:  # an arm at 20 Hz
+                arm.header.stamp.sec, arm.header.stamp.nanosec = divmod(time.time_ns(), 10**9)
+                arm_pub.publish(arm)
+
+        end = time.monotonic() + 60  # the controller's subscription first (its discovery)
+        while node.js.get_subscription_count() == 0 and time.monotonic() < end and not STOP:
+            rclpy.spin_once(node, timeout_sec=0.05)
         node.phase = "stream"
         if "--transition" in sys.argv:  # ... or, once commands come, asks its lifecycle for a transition
             from lifecycle_msgs.msg import Transition
@@ -88,16 +116,16 @@ def main():
             name = sys.argv[sys.argv.index("--transition") + 1]
             end = time.monotonic() + 60
             while not node.loop_heard and time.monotonic() < end and not STOP:
-                spin_for(node, 0.05, 0.005, good)
-            spin_for(node, 0.5, 0.005, good)
+                spin_for(node, 0.05, every, good)
+            spin_for(node, 0.5, every, good)
             cli = node.create_client(ChangeState, "/atlas_balance_controller/change_state")
             cli.wait_for_service(timeout_sec=30)
             fut = cli.call_async(ChangeState.Request(transition=Transition(id=getattr(Transition, name))))
             while not fut.done() and time.monotonic() < end:
-                spin_for(node, 0.005, 0.005, good)
+                spin_for(node, 0.005, every, good)
             node.activated = bool(fut.result() and fut.result().success)  # the transition's success
             node.phase = "after"
-        spin_for(node, float(sys.argv[2]), 0.005, good)
+        spin_for(node, float(sys.argv[2]), every, good)
     else:
         # wait until the controller is there (its subscription and its command publisher)
         end = time.monotonic() + 60

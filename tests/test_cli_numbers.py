@@ -288,7 +288,7 @@ def test_the_defaults_stay():
     assert (a.lean, a.push, a.duration) == (None, None, 6.0)
     rc = _defaults("ros", "controller", "--params", "seed-example")
     assert (rc.rate, rc.period, rc.timeout, rc.max_age, rc.pair_tolerance, rc.duration) == (None, None, 0.02, None,
-                                                                                            0.0, None)
+                                                                                            4e-4, None)
     rs = _defaults("ros", "sim", "--params", "seed-example")
     assert (rs.lean, rs.push, rs.duration, rs.resend) == (None, None, 4.0, 0.1)
 

@@ -427,3 +427,31 @@ def test_the_3d_simulator_plant_with_the_node_mapping_is_the_in_process_loop(atl
     assert np.array_equal(traj[:, 0], r.t)
     assert np.max(np.abs(traj[:, 1:3] - r.q)) < 1e-12 and np.max(np.abs(traj[:, 3:5] - r.qd)) < 1e-10
     assert fin["max_abs_back_torque"] == pytest.approx(np.max(np.abs(r.back_torque[:-1])), rel=1e-9)
+
+
+@given(st.floats(1e-4, 0.1), st.integers(0, 10**15), st.lists(st.floats(-0.3, 0.3), min_size=21, max_size=41))
+@settings(max_examples=60)
+def test_the_control_period_is_robust_to_jitter_and_one_odd_stamp(period, t0, jitter):
+    """Stamps k periods apart with up to 0.3 periods of jitter each, one of them a whole period
+    late: the median interval stays inside the jitter's band, within 0.6 periods of the period,
+    whatever the odd stamp does (the first two stamps alone can be off by 1.6 periods)."""
+    ns = L.NS
+    stamps = [t0 + int((k + j) * period * ns) for k, j in enumerate(jitter)]
+    stamps[1] += int(period * ns)
+    assert abs(L.control_period(stamps) - period) <= 0.6 * period + 2e-9
+
+
+def test_the_control_period_needs_two_distinct_stamps():
+    with pytest.raises(ValueError):
+        L.control_period([5])
+    with pytest.raises(ValueError):
+        L.control_period([5, 5, 5])
+
+
+def test_a_joint_state_without_the_controllers_joints_is_none_of_its_business():
+    terms = RobotTerms()
+    assert L.needs_joints(terms, ["l_arm_shz", "l_arm_shx"]) is False
+    assert L.needs_joints(terms, [terms.ankle_joint, "back_bkx", "l_arm_shz"]) is True
+    assert L.needs_joints(terms, ["back_bkx"]) is True  # one of them: a partial state, refused by joint_sample
+    with pytest.raises(L.Rejected, match="lacks"):
+        L.joint_sample(terms, 0, ["back_bkx"], [0.0], [0.0])

@@ -147,7 +147,7 @@ def test_a_stopped_controller_sends_a_hold_last_then_nothing(sig, code):
         for p in (ctrl, probe):
             if p.poll() is None:
                 p.kill()
-    assert ctrl.returncode == code, c_err[-800:]
+    assert ctrl.returncode == code, c_err[-3000:]
     cmds = json.loads(p_out)["commands"]
     assert any(c["label"].startswith("stamp=") for c in cmds), f"the loop never ran: {c_err[-800:]!r}"
     last = cmds[-1]
@@ -177,6 +177,51 @@ def test_a_lifecycle_stop_sends_a_hold_last_then_nothing(transition):
     assert cmds[-1]["label"] == "hold" and cmds[-1]["data"][1:4] == [0.0, 0.0, 0.0]
     assert [c["label"] for c in cmds if c["phase"] == "after"] in ([], ["hold"])
     assert "no more commands" in c_err
+
+
+def _stream(ctrl_args, seconds, *probe_args):
+    """The controller (ctrl_args) fed `ros_probe.py stream` for ``seconds`` after its first
+    command: (the commands recorded, the controller's stderr)."""
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--timeout", "0.2"] + ctrl_args,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(HERE / "ros_probe.py"), "stream", str(seconds), *probe_args],
+                               env=env, capture_output=True, text=True, timeout=180)
+    finally:
+        _, c_err = stop(ctrl)
+    assert probe.returncode == 0, probe.stderr
+    return json.loads(probe.stdout)["commands"], c_err
+
+
+def test_wiring_that_forgives_another_driver_and_another_publisher():
+    """An IMU stamped 0.3 ms off the joints (another driver) pairs within the default tolerance,
+    and a second /joint_states publisher of an arm joint at 20 Hz is ignored: commands, no holds
+    (before: 0 commands, and 24 holds a second each restarting the controller)."""
+    cmds, c_err = _stream(["--period", "0.005"], 2.0, "--imu-offset-us", "300", "--arm-joints")
+    after = [c for c in cmds if c["phase"] == "stream"]
+    answered = sum(c["label"].startswith("stamp=") for c in after)
+    holds = sum(c["label"] == "hold" for c in after)
+    assert answered > 200 and holds <= 1, (answered, holds, c_err[-800:])
+    assert '"ignored": ' in c_err and '"ignored": 0' not in c_err
+
+
+def test_pairing_that_fails_says_what_to_set():
+    cmds, c_err = _stream(["--period", "0.005", "--pair-tolerance", "0.0001"], 1.0, "--imu-offset-us", "300")
+    assert not any(c["label"].startswith("stamp=") for c in cmds)
+    assert "apart, more than --pair-tolerance 0.1 ms" in c_err and "set --pair-tolerance" in c_err
+
+
+def test_the_control_period_is_the_median_of_jittered_stamps():
+    """500 Hz states with +-0.4 ms of stamp jitter and no --period: the period the node logs is
+    2 ms within 5 % (the first two stamps alone gave 4.486 ms for a 500 Hz feed)."""
+    import re
+
+    cmds, c_err = _stream([], 1.0, "--rate-hz", "500", "--jitter-us", "400")
+    m = re.search(r"control period ([0-9.]+) ms", c_err)
+    assert m, c_err[-800:]
+    assert float(m.group(1)) == pytest.approx(2.0, rel=0.05)
+    assert any(c["label"].startswith("stamp=") for c in cmds)
 
 
 def _lines_json(text):

@@ -16,6 +16,7 @@ from ..controllers import get as get_controller, names
 from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
 from ..model.limits import planning_limits
+from ..ros.logic import PAIR_TOLERANCE
 from .common import (
     UsageError, add_controller_args, atomic_path, check_output, controller_from_args, duration_3d_arg,
     estimator_from_args, gain_flag, gains_from_args, lean_3d_arg, lift_arg, number_in, positive_at_most, positive_float, print_json, push_arg,
@@ -45,8 +46,9 @@ def register(sub) -> None:
                    help="watchdog: hold when no fresh state for this long, steady clock (default 0.02)")
     c.add_argument("--max-age", type=positive_float, default=None, metavar="S",
                    help="a state older than this (node clock) is stale (default: the timeout)")
-    c.add_argument("--pair-tolerance", type=number_in(0, 1, unit="s"), default=0.0, metavar="S",
-                   help="joint_states and imu stamps this close make a pair (default 0: equal)")
+    c.add_argument("--pair-tolerance", type=number_in(0, 1, unit="s"), default=PAIR_TOLERANCE, metavar="S",
+                   help=f"joint_states and imu stamps this close make a pair (default {PAIR_TOLERANCE:g}: separate "
+                        "drivers on one clock)")
     c.add_argument("--hold-damping", type=number_in(0, 1e9), default=None, metavar="NMS/RAD",
                    help="damping of a hold (default: the PD servo damping of the robot's default sliding-pd gains)")
     c.add_argument("--use-sim-time", action="store_true", help="the node clock is /clock")

@@ -72,11 +72,13 @@ class ControllerNode(LifecycleNode):
         self.watchdog = L.Watchdog(cfg.timeout)
         self.max_age = cfg.max_age if cfg.max_age is not None else cfg.timeout
         self.stats = L.LoopStats()
-        self.totals = {"commands": 0, "holds": 0, "states": 0, "rejected": 0, "resets": 0, "catch_up": 0}
+        self.totals = {"commands": 0, "holds": 0, "states": 0, "rejected": 0, "resets": 0, "catch_up": 0,
+                       "ignored": 0}
+        self.last_paired = time.monotonic()  # steady time of the last pair (or of one stream alone)
         self.last_done = -1
         self.active = False
         self.armed = False
-        self.first_stamp: int | None = None  # waiting for the period (no --period)
+        self.period_stamps: list[int] = []  # the first stamps, for the period (no --period)
         self.period = cfg.period if cfg.rate is None else 1.0 / cfg.rate
         self.last_used = -1
         self.last_bkx = math.nan
@@ -170,6 +172,9 @@ class ControllerNode(LifecycleNode):
     def on_joints(self, msg: JointState) -> None:
         self.arrival = time.monotonic()
         stamp = L.stamp_ns(msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if not L.needs_joints(self.terms, msg.name):  # another publisher's joints (an arm, a hand)
+            self.totals["ignored"] += 1
+            return
         try:
             s = L.joint_sample(self.terms, stamp, msg.name, msg.position, msg.velocity)
         except L.Rejected as exc:
@@ -209,8 +214,18 @@ class ControllerNode(LifecycleNode):
         return False
 
     def _offer(self, pair) -> None:
+        now = time.monotonic()
         if pair is None:
+            # both streams flowing and nothing paired for a timeout: say what to set
+            if self.pairer.joints is not None and self.pairer.imu is not None:
+                if now - self.last_paired > self.cfg.timeout:
+                    self._warn("pairing", f"/joint_states and /imu/data stamps are {abs(self.pairer.drift) / 1e6:.3f} "
+                                          f"ms apart, more than --pair-tolerance {self.cfg.pair_tolerance * 1e3:g} ms: "
+                                          "no state is paired; set --pair-tolerance to at least that")
+            else:
+                self.last_paired = now
             return
+        self.last_paired = now
         joints, imu = pair
         stamp = max(joints.stamp, imu.stamp) if imu is not None else joints.stamp
         try:
@@ -245,12 +260,13 @@ class ControllerNode(LifecycleNode):
         t = stamp / L.NS
         q, qd = (x[0], x[1]), (x[2], x[3])
         if not self.armed:
-            if self.period is None:  # the period from the first two stamps
-                if self.first_stamp is None:
-                    self.first_stamp = stamp
+            if self.period is None:  # the period: the median interval of the first stamps
+                self.period_stamps.append(stamp)
+                if len(self.period_stamps) <= L.PERIOD_SAMPLES:
                     return self._hold("measuring the control period from the state stamps", warn=False)
-                self.period = (stamp - self.first_stamp) / L.NS
-                self.get_logger().info(f"control period {self.period * 1e3:.3f} ms (from the state stamps)")
+                self.period = L.control_period(self.period_stamps)
+                self.get_logger().info(f"control period {self.period * 1e3:.3f} ms (the median interval of "
+                                       f"{L.PERIOD_SAMPLES} state stamps; --period declares it)")
             self.ctrl.reset(t, q, qd, self.period)
             self.last[:] = 0.0
             self.armed = True
@@ -288,11 +304,15 @@ class ControllerNode(LifecycleNode):
         self._publish(hold_command(self.last_bkx, self.cfg.hold_damping, self.terms), None)
         self.stats.holds += 1
         self.totals["holds"] += 1
+        if warn:
+            self._warn(L.reason_kind(reason), f"holding back_bkx: {reason}")
+
+    def _warn(self, kind: str, text: str) -> None:
+        """A warning, once a second per kind."""
         now = time.monotonic()
-        key = L.reason_kind(reason)  # one warning a second per kind of reason
-        if warn and now - self.warned.get(key, -math.inf) > 1.0:
-            self.warned[key] = now
-            self.get_logger().warning(f"holding back_bkx: {reason}")
+        if now - self.warned.get(kind, -math.inf) > 1.0:
+            self.warned[kind] = now
+            self.get_logger().warning(text)
 
     def on_watchdog(self) -> None:
         reason = self.watchdog.check(time.monotonic())
@@ -384,23 +404,34 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
                 node.on_report()
                 next_report = now + 1.0
     finally:
-        node.stop_with_hold("stopping")  # SIGINT, SIGTERM or --duration: a hold is the last command
+        _teardown("the last hold", node.stop_with_hold, "stopping")  # SIGINT, SIGTERM or --duration
         totals = dict(node.totals)
         totals["cpu_s"] = time.process_time() - c0 if "c0" in locals() else math.nan
         # the last line, also when stopped by SIGTERM (how demo stops it): demo reads it
         print("atlas-balance ros controller totals: " + json.dumps(totals), file=sys.stderr, flush=True)
-        ex.shutdown(timeout_sec=1.0)
+        _teardown("the services' executor", ex.shutdown, timeout_sec=1.0)
         if services is not None:
             # the services' executor thread must have left rclpy's wait before the nodes and the
             # context go: a daemon thread still inside it at exit aborted the process ("terminate
             # called without an active exception", exit -6) in about 1 of 10 stops
             services.join(timeout=2.0)
         if getattr(node, "io", None) is not None:
-            node.io.destroy_node()
-        node.destroy_node()
+            _teardown("the io node", node.io.destroy_node)
+        _teardown("the node", node.destroy_node)
         if rclpy.ok():
-            rclpy.shutdown()
+            _teardown("rclpy", rclpy.shutdown)
     return totals
+
+
+def _teardown(what: str, fn, *args, **kw) -> None:
+    """One step of the node's teardown; its failure (rclpy interrupted mid-call by the signal that
+    stops the node) is one line on stderr, never a traceback that replaces the orderly stop's
+    exit status."""
+    try:
+        fn(*args, **kw)
+    except Exception as exc:  # noqa: BLE001 - teardown goes on whatever failed
+        print(f"atlas-balance: ros controller teardown: {what}: {type(exc).__name__}: {exc}", file=sys.stderr,
+              flush=True)
 
 
 def _spin_services(ex) -> None:

@@ -21,16 +21,47 @@ QUAT_TOL = 1e-3
 MAX_RATE = 100.0
 
 
+#: s: the default pair tolerance of /joint_states and /imu/data stamps: an IMU and the joints
+#: read by separate drivers on one clock are stamped this close (the simulator's are equal). It
+#: must stay under half a control period, or a state pairs with the other stream's previous
+#: message (1 ms broke the 1 kHz lockstep run): 0.4 ms serves feeds up to 1.25 kHz
+PAIR_TOLERANCE = 4e-4
+#: stamp intervals whose median is the control period when none is declared (the first two
+#: stamps alone took 4.486 ms for a 500 Hz feed)
+PERIOD_SAMPLES = 20
+
+
+def control_period(stamps) -> float:
+    """The control period [s] from state stamps [ns]: the median of their intervals (robust to one
+    late or early stamp); ValueError for fewer than two stamps or a non-positive median."""
+    st = sorted(int(s) for s in stamps)
+    if len(st) < 2:
+        raise ValueError("the control period needs at least two stamps")
+    gaps = sorted(b - a for a, b in zip(st, st[1:]))
+    n = len(gaps)
+    med = gaps[n // 2] if n % 2 else 0.5 * (gaps[n // 2 - 1] + gaps[n // 2])
+    if not med > 0:
+        raise ValueError(f"the stamps' median interval is {med} ns")
+    return med / NS
+
+
+def needs_joints(terms: RobotTerms, names) -> bool:
+    """Whether a JointState carries any joint the controller reads (the stance ankle roll,
+    back_bkx): one without (another publisher's, an arm at 20 Hz) is none of its business."""
+    names = set(names)
+    return terms.ankle_joint in names or WAIST_JOINT in names
+
+
 @dataclass(frozen=True)
 class ControllerConfig:
     """The node's settings (validated by the command before rclpy starts)."""
 
     lean_source: str = "imu"
     rate: float | None = None  # Hz: timer mode; None: event-driven
-    period: float | None = None  # s: declared control period (None: from the first two stamps)
+    period: float | None = None  # s: declared control period (None: the median interval of the first stamps)
     timeout: float = 0.02  # s: watchdog, steady clock
     max_age: float | None = None  # s: a state older than this (node clock) is stale (None: = timeout)
-    pair_tolerance: float = 0.0  # s: joint_states/imu stamps this close are a pair
+    pair_tolerance: float = PAIR_TOLERANCE  # s: joint_states/imu stamps this close are a pair
     hold_damping: float = 0.0  # N m s/rad
     use_sim_time: bool = False
     inactive: bool = False
