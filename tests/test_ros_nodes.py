@@ -130,8 +130,11 @@ def test_a_stopped_controller_sends_a_hold_last_then_nothing(sig, code):
     """SIGTERM (exit 143) and Ctrl-C (exit 2, the command line's rule) while commanding: the last
     command on the topic is a hold (damping only), and the states that keep coming get nothing."""
     env = ros_env()
+    # SIGINT as a terminal delivers it: a test run started in the background (as .ci/run starts
+    # the slow tests) hands its children SIGINT ignored, and Ctrl-C would then not stop the node
     ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--period", "0.005", "--timeout", "0.2"],
-                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     probe = subprocess.Popen([sys.executable, str(HERE / "ros_probe.py"), "stream", "60"], env=env,
                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
