@@ -455,3 +455,13 @@ def test_a_joint_state_without_the_controllers_joints_is_none_of_its_business():
     assert L.needs_joints(terms, ["back_bkx"]) is True  # one of them: a partial state, refused by joint_sample
     with pytest.raises(L.Rejected, match="lacks"):
         L.joint_sample(terms, 0, ["back_bkx"], [0.0], [0.0])
+
+
+def test_a_clock_mismatch_says_what_to_set():
+    ns = L.NS
+    assert "--use-sim-time" in L.clock_hint(12 * ns, use_sim_time=False)  # sim time, wall-clock node
+    assert "without --use-sim-time" in L.clock_hint(1_798_000_000 * ns, use_sim_time=True)
+    assert L.clock_hint(1_798_000_000 * ns, use_sim_time=False) is None
+    assert L.clock_hint(12 * ns, use_sim_time=True) is None
+    # a sim-time stamp is refused as stale by a wall-clock node: the hint is what makes it clear
+    assert "ms old" in L.stamp_check(12 * ns, 1_798_000_000 * ns, 0.02, -1)

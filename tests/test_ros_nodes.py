@@ -227,6 +227,25 @@ def test_the_control_period_is_the_median_of_jittered_stamps():
     assert any(c["label"].startswith("stamp=") for c in cmds)
 
 
+@pytest.mark.parametrize("ctrl_args, sim_args, says", [
+    (["--period", "0.001"], [], "start the controller with --use-sim-time"),
+    (["--use-sim-time"], ["--lockstep"], "declare --period"),
+])
+def test_a_mismatched_clock_or_period_says_what_to_set(ctrl_args, sim_args, says):
+    """A controller on the wall clock facing the simulator's sim time holds and says to set
+    --use-sim-time; one measuring its period from the stamps facing a lockstep simulator (which
+    re-sends one state until it is answered) says to declare --period."""
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--timeout", "0.2"] + ctrl_args,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        sim = subprocess.run(PY + ["sim", "--params", "seed-example", "--duration", "1"] + sim_args, env=env,
+                             capture_output=True, text=True, timeout=180)
+    finally:
+        _, c_err = stop(ctrl)
+    assert says in c_err, (sim.stderr[-500:], c_err[-1500:])
+
+
 def _lines_json(text):
     raise AssertionError(f"the probe printed no JSON: {text[-500:]!r}")
 

@@ -209,7 +209,13 @@ class ControllerNode(LifecycleNode):
             if self.last_cmd is not None and self.active:
                 self.watchdog.fresh(time.monotonic())
                 self._publish(self.last_cmd, stamp)
+            elif self.period is None and self.active:  # a lockstep simulator waits: no second stamp comes
+                self._warn("lockstep", "the same state stamp is re-sent while the control period is measured from "
+                                       "the stamps (a lockstep simulator waits for an answer): declare --period")
         else:
+            hint = L.clock_hint(stamp, self.cfg.use_sim_time)
+            if hint:
+                self._warn("clock", hint)
             self._reject(why)
         return False
 

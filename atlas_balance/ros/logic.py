@@ -282,6 +282,23 @@ def stamp_check(stamp: int, now_ns: int, max_age: float, last_used: int, max_ahe
     return None
 
 
+#: ns: a stamp before this (2001-09-09) is not the wall clock: a simulator's time from 0
+WALL_CLOCK_EPOCH = 10**18
+
+
+def clock_hint(stamp: int, use_sim_time: bool) -> str | None:
+    """What to set when a refused state's stamp says the clocks differ: stamps near zero on the
+    wall clock are a simulator's sim time (--use-sim-time); wall-clock stamps on sim time are a
+    robot's (no --use-sim-time)."""
+    if not use_sim_time and 0 <= stamp < WALL_CLOCK_EPOCH:
+        return (f"states are stamped {stamp / NS:.3f} s from zero while this node runs on the wall clock: a "
+                "simulator on sim time? start the controller with --use-sim-time")
+    if use_sim_time and stamp >= WALL_CLOCK_EPOCH:
+        return ("states are stamped on the wall clock while this node runs on sim time (--use-sim-time): a real "
+                "robot or a wall-clock simulator? start the controller without --use-sim-time")
+    return None
+
+
 def reason_kind(reason: str) -> str:
     """A refusal's kind: its text with the numbers taken out, so that the node warns once a second
     per kind, not once per stamp or age."""
