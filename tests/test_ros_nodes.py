@@ -117,12 +117,17 @@ def test_watchdog_holds_when_the_simulator_dies():
         c_out, c_err = stop(ctrl)
     cmds = json.loads(p_out)["commands"] if p_out.strip().startswith("{") else _lines_json(p_out)
     assert any(c["label"].startswith("stamp=") for c in cmds), f"the loop never ran: {s_err[-800:]!r} {c_err[-800:]!r}"
-    tail = cmds[-5:]
-    assert tail and all(c["label"] == "hold" for c in tail)
+    # the commands' writer keeps only its latest sample (depth 1): a listener stalled under load
+    # gets the last of the holds, so the listener checks the last one and the node counts them
+    last_loop = max(i for i, c in enumerate(cmds) if c["label"].startswith("stamp="))
+    tail = cmds[last_loop + 1:]
+    assert tail and all(c["label"] == "hold" for c in tail), cmds[-5:]
     for c in tail:
         pos, vel, eff, kp, kv = c["data"]
         assert (vel, eff, kp) == (0.0, 0.0, 0.0) and kv > 0
     assert "holding back_bkx: no fresh state" in c_err
+    totals = json.loads(c_err.split("atlas-balance ros controller totals: ")[-1].splitlines()[0])
+    assert totals["holds"] >= 20  # every half timeout (25 ms) for the 3 s after the kill, at least 20
 
 
 @pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 2)])
