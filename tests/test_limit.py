@@ -247,7 +247,7 @@ def test_limit_cli_json():
 
 @pytest.mark.slow  # ~3 min with the NLP in casadi's virtual machine (the tests' setting)
 def test_a_tight_limit_set_is_found_where_the_maximisation_stops_below_its_start(tmp_path):
-    """The Atlas v5 acrobot (zero posture, lift 0: issue 20's table) with |q2| <= 0.3 rad,
+    """The Atlas v5 acrobot (zero posture, lift 0, as `identify --lift 0` writes it) with |q2| <= 0.3 rad,
     300 N m, 12 rad/s: the maximisation from the feasible start ended below it (a worse local
     optimum) and the search reported no lean; the feasibility bisection finds one, below the
     linear capture bound, and its torques replay within the limits."""

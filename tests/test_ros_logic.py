@@ -434,7 +434,7 @@ def test_the_3d_simulator_plant_with_the_node_mapping_is_the_in_process_loop(atl
 def test_the_control_period_is_robust_to_jitter_and_one_odd_stamp(period, t0, jitter):
     """Stamps k periods apart with up to 0.3 periods of jitter each, one of them a whole period
     late: the median interval stays inside the jitter's band, within 0.6 periods of the period,
-    whatever the odd stamp does (the first two stamps alone can be off by 1.6 periods)."""
+    whatever the odd stamp does (one interval beside it is off by a whole period and more)."""
     ns = L.NS
     stamps = [t0 + int((k + j) * period * ns) for k, j in enumerate(jitter)]
     stamps[1] += int(period * ns)

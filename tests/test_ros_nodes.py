@@ -159,10 +159,11 @@ def test_a_stopped_controller_sends_a_hold_last_then_nothing(sig, code):
     cmds = json.loads(p_out)["commands"]
     assert any(c["label"].startswith("stamp=") for c in cmds), f"the loop never ran: {c_err[-800:]!r}"
     last = cmds[-1]
-    assert last["label"] == "hold", cmds[-3:]
+    seen = f"last commands {cmds[-3:]!r}, stopped at {t_stop}, controller: {c_err[-1500:]!r}"
+    assert last["label"] == "hold", seen
     pos, vel, eff, kp, kv = last["data"]
-    assert (vel, eff, kp) == (0.0, 0.0, 0.0) and kv > 0 and pos == pytest.approx(0.01)
-    assert last["t"] >= t_stop and "no more commands" in c_err
+    assert (vel, eff, kp) == (0.0, 0.0, 0.0) and kv > 0 and pos == pytest.approx(0.01), seen
+    assert last["t"] >= t_stop and "no more commands" in c_err, seen
 
 
 @pytest.mark.parametrize("transition", ["TRANSITION_DEACTIVATE", "TRANSITION_ACTIVE_SHUTDOWN"])
@@ -205,7 +206,7 @@ def _stream(ctrl_args, seconds, *probe_args):
 def test_wiring_that_forgives_another_driver_and_another_publisher():
     """An IMU stamped 0.3 ms off the joints (another driver) pairs within the default tolerance,
     and a second /joint_states publisher of an arm joint at 20 Hz is ignored: commands, no holds
-    (before: 0 commands, and 24 holds a second each restarting the controller)."""
+    (a hold per arm message would restart the controller each time)."""
     cmds, c_err = _stream(["--period", "0.005"], 2.0, "--imu-offset-us", "300", "--arm-joints")
     after = [c for c in cmds if c["phase"] == "stream"]
     answered = sum(c["label"].startswith("stamp=") for c in after)
@@ -222,7 +223,7 @@ def test_pairing_that_fails_says_what_to_set():
 
 def test_the_control_period_is_the_median_of_jittered_stamps():
     """500 Hz states with +-0.4 ms of stamp jitter and no --period: the period the node logs is
-    2 ms within 5 % (the first two stamps alone gave 4.486 ms for a 500 Hz feed)."""
+    2 ms within 5 % (one interval alone can be off by 0.8 ms)."""
     import re
 
     cmds, c_err = _stream([], 1.0, "--rate-hz", "500", "--jitter-us", "400")

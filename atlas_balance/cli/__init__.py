@@ -178,12 +178,7 @@ def main(argv=None) -> int:
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
-        restore = _install_sigterm()
-        try:
-            return _run(args)
-        finally:
-            if restore is not None:
-                restore()
+        return _run_guarded(args)
 
 
 def run_script(parser, run, argv=None) -> int:
@@ -191,6 +186,11 @@ def run_script(parser, run, argv=None) -> int:
     command line's rules: bad input one line and exit 2, SIGTERM one line and exit 143."""
     args = parser.parse_args(argv)
     args.func = run
+    return _run_guarded(args)
+
+
+def _run_guarded(args) -> int:
+    """:func:`_run` with SIGTERM turned into the orderly stop for its duration."""
     restore = _install_sigterm()
     try:
         return _run(args)

@@ -35,7 +35,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import scipy.linalg
 
-from ..errors import InputError
+from ..rules import NON_NEGATIVE, POSITIVE, whole_in
 from ..model.state_space import linearize_upright_acceleration
 
 #: the LQR weight on q1, q2, q1_dot and on the input, relative to q2_dot's (the bound is their limit to 0)
@@ -130,11 +130,6 @@ def loop_covariance(Ad, Bd, K, L, W, R) -> np.ndarray:
     return scipy.linalg.solve_discrete_lyapunov(F, G @ N @ G.T)
 
 
-def _check(name, value, positive=False):
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and (value > 0 if positive else value >= 0)):
-        raise InputError(f"{name}={value!r} must be a finite number {'> 0' if positive else '>= 0'}")
-
-
 def rest_bound(params, lean_noise: float, lean_rate_noise: float, control_dt: float = 1e-3, accel_sd: float = 0.0,
                waist_noise: float = 0.0, waist_rate_noise: float = 0.0, angle_tol: float = 0.01,
                waist_tol: float = 0.05, rate_tol: float = 0.05, settle_hold: float = 0.5, windows: int = 2000,
@@ -143,15 +138,14 @@ def rest_bound(params, lean_noise: float, lean_rate_noise: float, control_dt: fl
     settle windows a search over LQR stabilisers finds (module docstring; ``search=False``: no
     search, window_share NaN). The lean's noise must be > 0 (a perfect lean sensor needs no
     waist motion: no bound); the defaults are the 3D loop's settle band and control period."""
-    _check("lean_noise", lean_noise, positive=True)
+    lean_noise = POSITIVE(lean_noise, "lean_noise")
     for name, v in (("lean_rate_noise", lean_rate_noise), ("accel_sd", accel_sd), ("waist_noise", waist_noise),
                     ("waist_rate_noise", waist_rate_noise)):
-        _check(name, v)
+        NON_NEGATIVE(v, name)
     for name, v in (("control_dt", control_dt), ("angle_tol", angle_tol), ("waist_tol", waist_tol),
                     ("rate_tol", rate_tol), ("settle_hold", settle_hold)):
-        _check(name, v, positive=True)
-    if not (isinstance(windows, int) and not isinstance(windows, bool) and windows >= 1):
-        raise InputError(f"windows={windows!r} must be an integer >= 1")
+        POSITIVE(v, name)
+    windows = whole_in(1)(windows, "windows")
     Ad, Bd = discrete_model(params, control_dt)
     W, R = noise_covariances(lean_noise, max(lean_rate_noise, 1e-9), accel_sd, control_dt, waist_noise,
                              waist_rate_noise)

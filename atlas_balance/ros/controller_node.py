@@ -418,8 +418,8 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
         _teardown("the services' executor", ex.shutdown, timeout_sec=1.0)
         if services is not None:
             # the services' executor thread must have left rclpy's wait before the nodes and the
-            # context go: a daemon thread still inside it at exit aborted the process ("terminate
-            # called without an active exception", exit -6) in about 1 of 10 stops
+            # context go: a daemon thread still inside it at exit aborts the process ("terminate
+            # called without an active exception", exit -6)
             services.join(timeout=2.0)
         if getattr(node, "io", None) is not None:
             _teardown("the io node", node.io.destroy_node)

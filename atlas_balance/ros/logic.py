@@ -24,10 +24,10 @@ MAX_RATE = 100.0
 #: s: the default pair tolerance of /joint_states and /imu/data stamps: an IMU and the joints
 #: read by separate drivers on one clock are stamped this close (the simulator's are equal). It
 #: must stay under half a control period, or a state pairs with the other stream's previous
-#: message (1 ms broke the 1 kHz lockstep run): 0.4 ms serves feeds up to 1.25 kHz
+#: message: 0.4 ms serves feeds up to 1.25 kHz
 PAIR_TOLERANCE = 4e-4
-#: stamp intervals whose median is the control period when none is declared (the first two
-#: stamps alone took 4.486 ms for a 500 Hz feed)
+#: stamp intervals whose median is the control period when none is declared (one interval
+#: alone is as far off as one late or early stamp makes it)
 PERIOD_SAMPLES = 20
 
 
