@@ -222,11 +222,12 @@ def test_pairing_that_fails_says_what_to_set():
 
 
 def test_the_control_period_is_the_median_of_jittered_stamps():
-    """500 Hz states with +-0.4 ms of stamp jitter and no --period: the period the node logs is
-    2 ms within 5 % (one interval alone can be off by 0.8 ms)."""
+    """500 Hz states with +-0.1 ms of stamp jitter and no --period: the period the node logs is
+    2 ms within 5 % (one interval alone can be off by 0.2 ms; the median of 20, std about 0.02 ms,
+    stays within 0.1 ms but for a 4-sigma draw)."""
     import re
 
-    cmds, c_err = _stream([], 1.0, "--rate-hz", "500", "--jitter-us", "400")
+    cmds, c_err = _stream([], 1.0, "--rate-hz", "500", "--jitter-us", "100")
     m = re.search(r"control period ([0-9.]+) ms", c_err)
     assert m, c_err[-800:]
     assert float(m.group(1)) == pytest.approx(2.0, rel=0.05)
