@@ -23,15 +23,27 @@ STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPo
 CMD_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=100)
 
 
+def opt(name, default):
+    """The value after ``name`` on the probe's command line, else ``default``."""
+    if name not in sys.argv:
+        return default
+    v = sys.argv[sys.argv.index(name) + 1]
+    return type(default)(v) if default is not None else v
+
+
+#: the robot's namespace (--ns /robot1): the controller's topics and services under it
+NS = opt("--ns", "")
+
+
 class Probe(Node):
     def __init__(self):
         super().__init__("atlas_balance_probe")
         self.phase = "start"
         self.log = []
         self.loop_heard = False
-        self.create_subscription(Float64MultiArray, "/back_bkx_controller/commands", self.on_cmd, CMD_QOS)
-        self.js = self.create_publisher(JointState, "/joint_states", STATE_QOS)
-        self.imu = self.create_publisher(Imu, "/imu/data", STATE_QOS)
+        self.create_subscription(Float64MultiArray, NS + "/back_bkx_controller/commands", self.on_cmd, CMD_QOS)
+        self.js = self.create_publisher(JointState, NS + "/joint_states", STATE_QOS)
+        self.imu = self.create_publisher(Imu, NS + "/imu/data", STATE_QOS)
 
     def on_cmd(self, msg):
         label = msg.layout.dim[0].label if msg.layout.dim else ""
@@ -59,6 +71,59 @@ class Probe(Node):
 STOP = []
 
 
+def params_mode(node):
+    """States at 200 Hz; once commands come: set kp (a gain: the controller built anew), then
+    hold_damping and timeout (live settings), then values that must be refused (a read-only
+    setting, use_sim_time, a gain and a setting out of their rules); then silence (the watchdog's
+    holds carry the new damping). Records every command by phase and each call's result."""
+    from rcl_interfaces.msg import Parameter as Msg, ParameterType, ParameterValue
+    from rcl_interfaces.srv import GetParameters, SetParameters
+
+    every = 0.005
+    good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
+    end = time.monotonic() + 60
+    while node.js.get_subscription_count() == 0 and time.monotonic() < end and not STOP:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.phase = "before"
+    while not node.loop_heard and time.monotonic() < end and not STOP:
+        spin_for(node, 0.05, every, good)
+    spin_for(node, 0.3, every, good)
+    srv = NS + "/atlas_balance_controller/"
+    set_cli = node.create_client(SetParameters, srv + "set_parameters")
+    get_cli = node.create_client(GetParameters, srv + "get_parameters")
+    set_cli.wait_for_service(timeout_sec=30)
+
+    def value(v):
+        if isinstance(v, bool):
+            return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
+        if isinstance(v, float):
+            return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+        return ParameterValue(type=ParameterType.PARAMETER_STRING, string_value=v)
+
+    def call(cli, req):
+        fut = cli.call_async(req)
+        while not fut.done() and time.monotonic() < end:
+            spin_for(node, 0.005, every, good if node.phase != "silence" else None)
+        return fut.result()
+
+    results = {}
+    for phase, name, v in (("kp", "kp", 3000.0), ("settings", "hold_damping", 123.0), ("settings", "timeout", 0.05),
+                           ("refused", "lean_source", "ankle"), ("refused", "use_sim_time", True),
+                           ("refused", "kv", -1.0), ("refused", "timeout", 0.0), ("refused", "nope", 1.0)):
+        r = call(set_cli, SetParameters.Request(parameters=[Msg(name=name, value=value(v))])).results[0]
+        results[f"{name}={v}"] = {"successful": r.successful, "reason": r.reason}
+        node.phase = f"after {phase}"
+        spin_for(node, 0.3, every, good)
+    names = ["kp", "hold_damping", "timeout", "lean_source", "use_sim_time", "controller"]
+    got = call(get_cli, GetParameters.Request(names=names)).values
+    node.got = {n: (v.double_value if v.type == ParameterType.PARAMETER_DOUBLE else
+                    v.bool_value if v.type == ParameterType.PARAMETER_BOOL else v.string_value)
+                for n, v in zip(names, got)}
+    node.results = results
+    node.phase = "silence"
+    spin_for(node, 0.5)
+
+
 def spin_for(node, seconds, every=None, publish=None):
     end = time.monotonic() + seconds
     nxt = time.monotonic()
@@ -82,9 +147,6 @@ def main():
     elif mode == "stream":  # good states at 200 Hz for S seconds, recording (a test stops the controller meanwhile)
         import random
 
-        def opt(name, default):
-            return float(sys.argv[sys.argv.index(name) + 1]) if name in sys.argv else default
-
         every = 1.0 / opt("--rate-hz", 200.0)
         offset = int(opt("--imu-offset-us", 0.0) * 1e3)  # the IMU stamped by another driver
         jitter = int(opt("--jitter-us", 0.0) * 1e3)  # the stamps' jitter (uniform, seeded)
@@ -105,6 +167,18 @@ def main():
                 arm.header.stamp.sec, arm.header.stamp.nanosec = divmod(time.time_ns(), 10**9)
                 arm_pub.publish(arm)
 
+        if "--observe" in sys.argv:  # the controller's /diagnostics and ~/status too
+            from diagnostic_msgs.msg import DiagnosticArray
+
+            node.diagnostics, node.status = [], []
+            node.create_subscription(DiagnosticArray, "/diagnostics", lambda m: node.diagnostics.append(
+                {"phase": node.phase, "stamp": m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec,
+                 "status": [{"level": s.level[0] if isinstance(s.level, bytes) else s.level, "name": s.name,
+                             "message": s.message, "values": {kv.key: kv.value for kv in s.values}}
+                            for s in m.status]}), CMD_QOS)
+            node.create_subscription(JointState, NS + "/atlas_balance_controller/status", lambda m: node.status.append(
+                {"phase": node.phase, "stamp": m.header.stamp.sec * 10**9 + m.header.stamp.nanosec,
+                 "why": m.header.frame_id, "fields": dict(zip(m.name, m.position))}), CMD_QOS)
         end = time.monotonic() + 60  # the controller's subscription first (its discovery)
         while node.js.get_subscription_count() == 0 and time.monotonic() < end and not STOP:
             rclpy.spin_once(node, timeout_sec=0.05)
@@ -118,7 +192,7 @@ def main():
             while not node.loop_heard and time.monotonic() < end and not STOP:
                 spin_for(node, 0.05, every, good)
             spin_for(node, 0.5, every, good)
-            cli = node.create_client(ChangeState, "/atlas_balance_controller/change_state")
+            cli = node.create_client(ChangeState, NS + "/atlas_balance_controller/change_state")
             cli.wait_for_service(timeout_sec=30)
             fut = cli.call_async(ChangeState.Request(transition=Transition(id=getattr(Transition, name))))
             while not fut.done() and time.monotonic() < end:
@@ -126,10 +200,31 @@ def main():
             node.activated = bool(fut.result() and fut.result().success)  # the transition's success
             node.phase = "after"
         spin_for(node, float(sys.argv[2]), every, good)
+    elif mode == "viewer":  # as robot_state_publisher and RViz subscribe: reliable, the description latched
+        from geometry_msgs.msg import PoseStamped
+        from rclpy.qos import DurabilityPolicy
+        from std_msgs.msg import String
+
+        got = {"joint_states": 0, "pelvis_pose": []}
+        latched = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        node.create_subscription(JointState, NS + "/joint_states",
+                                 lambda m: got.__setitem__("joint_states", got["joint_states"] + 1), STATE_QOS)
+        node.create_subscription(String, NS + "/robot_description", lambda m: got.__setitem__("description", m.data),
+                                 latched)
+        node.create_subscription(PoseStamped, NS + "/pelvis_pose", lambda m: got["pelvis_pose"].append(
+            [m.header.frame_id, m.pose.position.x, m.pose.position.y, m.pose.position.z, m.pose.orientation.w]),
+            STATE_QOS)
+        spin_for(node, float(sys.argv[2]))
+        node.viewer = {"joint_states": got["joint_states"], "description": got.get("description", "")[:200],
+                       "description_chars": len(got.get("description", "")), "poses": len(got["pelvis_pose"]),
+                       "last_pose": got["pelvis_pose"][-1] if got["pelvis_pose"] else None}
+    elif mode == "params":  # the controller's parameters set live, and what each change did
+        params_mode(node)
     else:
         # wait until the controller is there (its subscription and its command publisher)
         end = time.monotonic() + 60
-        while (node.js.get_subscription_count() == 0 or node.count_publishers("/back_bkx_controller/commands") == 0) \
+        while (node.js.get_subscription_count() == 0 or node.count_publishers(NS + "/back_bkx_controller/commands") == 0) \
                 and time.monotonic() < end:
             rclpy.spin_once(node, timeout_sec=0.05)
         good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
@@ -139,7 +234,7 @@ def main():
             from lifecycle_msgs.msg import Transition
             from lifecycle_msgs.srv import ChangeState
 
-            cli = node.create_client(ChangeState, "/atlas_balance_controller/change_state")
+            cli = node.create_client(ChangeState, NS + "/atlas_balance_controller/change_state")
             cli.wait_for_service(timeout_sec=30)
             fut = cli.call_async(ChangeState.Request(transition=Transition(id=Transition.TRANSITION_ACTIVATE)))
             rclpy.spin_until_future_complete(node, fut, timeout_sec=30)
@@ -163,7 +258,10 @@ def main():
         spin_for(node, 0.5, 0.005, good)
         node.phase = "silence"
         spin_for(node, 1.0)
-    print(json.dumps({"commands": node.log, "activated": getattr(node, "activated", None)}))
+    print(json.dumps({"commands": node.log, "activated": getattr(node, "activated", None),
+                      "diagnostics": getattr(node, "diagnostics", None), "status": getattr(node, "status", None),
+                      "viewer": getattr(node, "viewer", None),
+                      "results": getattr(node, "results", None), "parameters": getattr(node, "got", None)}))
     node.destroy_node()
     rclpy.shutdown()
 

@@ -43,7 +43,8 @@ ALLOWED = {
 
 #: the extras: imported only inside the functions that need them (ROS: the node modules too)
 OPTIONAL = ("mujoco", "cma", "casadi", "dask", "distributed", "matplotlib")
-ROS_PACKAGES = ("rclpy", "sensor_msgs", "std_msgs", "rosgraph_msgs", "builtin_interfaces", "lifecycle_msgs")
+ROS_PACKAGES = ("rclpy", "sensor_msgs", "std_msgs", "rosgraph_msgs", "builtin_interfaces", "lifecycle_msgs",
+                "rcl_interfaces", "geometry_msgs", "diagnostic_msgs")
 ROS_NODE_MODULES = {"ros/controller_node.py", "ros/sim_node.py", "ros/fastio.py"}
 
 

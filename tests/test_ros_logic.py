@@ -465,3 +465,28 @@ def test_a_clock_mismatch_says_what_to_set():
     assert L.clock_hint(12 * ns, use_sim_time=True) is None
     # a sim-time stamp is refused as stale by a wall-clock node: the hint is what makes it clear
     assert "ms old" in L.stamp_check(12 * ns, 1_798_000_000 * ns, 0.02, -1)
+
+
+# ------------------------------------------------------------------ diagnostics
+
+
+@pytest.mark.parametrize("phase, report, reason, level, message", [
+    ("running", {"commands": 200, "holds": 0, "rejected": 0}, None, L.OK, "running: commanding every state"),
+    ("inactive", {"commands": 0, "holds": 0, "rejected": 0}, None, L.OK, "inactive: commanding nothing"),
+    ("running", {"commands": 190, "holds": 10, "rejected": 1}, "a NaN", L.WARN,
+     "running: 10 holds, 1 states refused (last: a NaN)"),
+    ("holding", {"commands": 0, "holds": 40, "rejected": 0}, "no fresh state for 21 ms (timeout 20 ms)", L.ERROR,
+     "holding: no fresh state for 21 ms (timeout 20 ms)"),
+    ("holding", {"commands": 0, "holds": 0, "rejected": 0}, None, L.ERROR, "holding: no state received yet"),
+])
+def test_the_diagnostic_level_says_whether_the_robot_is_commanded(phase, report, reason, level, message):
+    d = L.diagnosis(phase, report, {"commands": 1}, reason, {"controller": "sliding-pd", "sigma": 0.5})
+    assert (d.level, d.message) == (level, message)
+    values = dict(d.values)
+    assert values["phase"] == phase and values["controller"] == "sliding-pd" and values["sigma"] == "0.5"
+    assert values["total commands"] == "1" and all(isinstance(v, str) for v in values.values())
+
+
+def test_the_status_fields_name_every_value_once():
+    assert len(set(L.STATUS_FIELDS)) == len(L.STATUS_FIELDS) == 20
+    assert L.STATUS_FIELDS[-5:] == ("position", "velocity", "effort", "stiffness", "damping")  # WaistCommand's order

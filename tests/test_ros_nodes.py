@@ -7,6 +7,7 @@ process. Skipped, with the reason, without the ROS 2 wheels (CI has them: the ``
 from __future__ import annotations
 
 import json
+import math
 import os
 import random
 import signal
@@ -333,3 +334,135 @@ def test_bad_parameters_of_a_real_process_exit_2_with_one_line():
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 2
     assert r.stderr.strip().splitlines() == ["atlas-balance: error: argument --rate: '0' must be a finite number > 0"]
+
+
+def test_parameters_are_set_live_and_refused_in_their_words():
+    """In a namespace (-r __ns:=/robot1): a gain set live changes the commands (kp is the
+    stiffness sent), a live hold_damping the watchdog's holds; a read-only setting,
+    use_sim_time, a gain and a setting out of their rules are refused with words that say why;
+    get_parameters reads back what was set."""
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--estimator", "none",
+                                  "--ros-args", "-r", "__ns:=/robot1", "-p", "timeout:=0.03"],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(HERE / "ros_probe.py"), "params", "--ns", "/robot1"], env=env,
+                               capture_output=True, text=True, timeout=180)
+    finally:
+        c_out, c_err = stop(ctrl)
+    assert probe.returncode == 0, probe.stderr
+    rep = json.loads(probe.stdout)
+    res, got = rep["results"], rep["parameters"]
+    by = {}
+    for c in rep["commands"]:
+        by.setdefault(c["phase"], []).append(c)
+    from atlas_balance.controllers import default_gains
+
+    default_kp = default_gains("sliding-pd", ab.AcrobotParams.seed_example())["kp"]
+    before = [c for c in by["before"] if c["label"].startswith("stamp=")]
+    after = [c for c in by["after kp"] if c["label"].startswith("stamp=")]
+    assert before and after, sorted(by)
+    assert before[-1]["data"][3] == pytest.approx(default_kp)  # the stiffness sent is kp
+    assert after[-1]["data"][3] == pytest.approx(3000.0)
+    assert all(r["successful"] for k, r in res.items() if k in ("kp=3000.0", "hold_damping=123.0", "timeout=0.05"))
+    assert res["lean_source=ankle"] == {"successful": False, "reason": "Trying to set a read-only parameter: lean_source."}
+    assert not res["use_sim_time=True"]["successful"] and "read when the node starts" in res["use_sim_time=True"]["reason"]
+    assert res["kv=-1.0"] == {"successful": False, "reason": "gain kv=-1.0 must be >= 0"}
+    assert res["timeout=0.0"] == {"successful": False, "reason": "timeout=0.0 must be a finite number > 0"}
+    assert not res["nope=1.0"]["successful"]
+    assert got == {"kp": 3000.0, "hold_damping": 123.0, "timeout": 0.05, "lean_source": "imu", "use_sim_time": False,
+                   "controller": "sliding-pd"}
+    holds = [c for c in by["silence"] if c["label"] == "hold"]
+    assert holds and all(c["data"][4] == pytest.approx(123.0) for c in holds)  # the hold's damping, set live
+    assert "robot1.atlas_balance_controller" in c_err  # the node is in the namespace
+
+
+def test_a_namespaced_controller_balances_the_namespaced_simulator():
+    """-r __ns:=/robot1 on both nodes: the relative topics meet under /robot1 (lockstep, so
+    nothing else could have answered the simulator)."""
+    from atlas_balance.cli.ros_cmd import run_pair
+
+    ns = ["--ros-args", "-r", "__ns:=/robot1"]
+    report = run_pair(PY + ["controller", "--params", "seed-example", "--use-sim-time", "--period", "0.001",
+                            "--timeout", "1.0"] + ns,
+                      PY + ["sim", "--params", "seed-example", "--lockstep", "--duration", "0.3", "--json"] + ns,
+                      ros_env(), timeout=300)
+    assert report["upright"] and report["status"] in ("balanced", "unsettled"), report  # 0.3 s: upright, settling
+    assert report["commands_received"] >= 301 and report["holds_received"] == 0
+    assert report["controller_exit"] == 143
+
+
+@pytest.mark.parametrize("ros_args, says", [
+    (["-p", "timeout:=0.0"], "timeout=0.0 must be a finite number > 0"),
+    (["-p", "timeout:=1"], "expecting type 'DOUBLE'"),
+    (["-p", "kpp:=1.0"], "'kpp' is not a parameter of atlas_balance_controller"),
+    (["-p", "lean_source:=foot"], "lean_source='foot' must be one of imu, ankle"),
+    (["--bogus"], "unknown ROS argument(s) --bogus"),
+    (["-p", "timeout"], "must be NAME:=VALUE"),
+])
+def test_a_bad_ros_argument_exits_2_with_one_line_before_anything_is_commanded(ros_args, says):
+    r = subprocess.run(PY + ["controller", "--params", "seed-example", "--ros-args", *ros_args], env=ros_env(),
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("atlas-balance: error: ") and says in lines[0], r.stderr
+
+
+def test_diagnostics_and_a_stamped_status_report_the_loop():
+    """/diagnostics once a second (OK while every state is commanded, the counts and latency as
+    key-values) and one ~/status message per command or hold, stamped with the state it answers,
+    carrying the measured state, the estimate and the command sent."""
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(HERE / "ros_probe.py"), "stream", "3", "--observe"], env=env,
+                               capture_output=True, text=True, timeout=180)
+    finally:
+        stop(ctrl)
+    assert probe.returncode == 0, probe.stderr
+    rep = json.loads(probe.stdout)
+    diags = [d["status"][0] for d in rep["diagnostics"] if d["status"]]
+    assert len(diags) >= 2, rep["diagnostics"]
+    last = diags[-1]
+    assert last["name"] == "/atlas_balance_controller: back_bkx balance"
+    assert last["level"] == 0 and last["message"] == "running: commanding every state", last
+    v = last["values"]
+    assert v["phase"] == "running" and v["watchdog"] == "fresh" and v["controller"] == "sliding-pd"
+    assert 150 < float(v["rate hz"]) < 250 and float(v["latency p50 ms"]) > 0
+    commands = {parse_stamp(c["label"]): c["data"] for c in rep["commands"] if c["label"].startswith("stamp=")}
+    status = {s["stamp"]: s for s in rep["status"] if s["why"] == "command"}
+    assert len(commands) > 300 and set(commands) <= set(status), "a status for every command, with its stamp"
+    for stamp, data in commands.items():
+        f = status[stamp]["fields"]
+        assert [f[k] for k in ("position", "velocity", "effort", "stiffness", "damping")] == pytest.approx(data)
+        assert f["q1"] == pytest.approx(0.005) and f["q2"] == pytest.approx(-0.01)  # the probe's state, mapped
+        assert f["q1_sd"] > 0 and math.isfinite(f["sigma"])
+    holds = [s for s in rep["status"] if s["why"].startswith("hold: ")]
+    assert holds and holds[0]["why"] == "hold: measuring the control period from the state stamps"
+
+
+def parse_stamp(label):
+    sec, ns = label[len("stamp="):].split(".")
+    return int(sec) * 10**9 + int(ns)
+
+
+def test_the_simulator_serves_a_ros_viewer(atlas_urdf, mujoco):
+    """What robot_state_publisher and RViz need: /joint_states reliable (their default QoS, which
+    a best-effort publisher does not serve), /robot_description latched (a late subscriber gets
+    the URDF), and the pelvis pose in the world frame."""
+    env = ros_env()
+    viewer = subprocess.Popen([sys.executable, str(HERE / "ros_probe.py"), "viewer", "120"], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        sim = subprocess.run(PY + ["sim", "--urdf", str(atlas_urdf), "--duration", "0.3", "--json"], env=env,
+                             capture_output=True, text=True, timeout=300)
+        time.sleep(0.5)
+    finally:
+        v_out, v_err = stop(viewer, signal.SIGINT)
+    assert sim.returncode == 0, sim.stderr
+    seen = json.loads(v_out)["viewer"]
+    assert seen["joint_states"] > 100
+    assert seen["description"].startswith("<?xml") and seen["description_chars"] == len(atlas_urdf.read_text())
+    frame, x, y, z, w = seen["last_pose"]
+    assert seen["poses"] > 100 and frame == "world" and 0.7 < z < 1.1 and abs(w) > 0.9  # standing, upright

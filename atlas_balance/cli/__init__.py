@@ -19,7 +19,7 @@ import threading
 import warnings
 
 from ..output import clear_stop, remove_temporaries, request_stop
-from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values, user_code_failure
+from .common import USER_ERRORS, ArgumentParser, fail, join_negative_values, split_ros_args, user_code_failure
 
 # subcommand modules, in the order shown by --help
 SUBCOMMANDS = ("demo", "simulate", "reproduce", "figures", "roa", "limit", "compare", "tune",
@@ -174,10 +174,18 @@ def main(argv=None) -> int:
         warnings.showwarning = _one_line_warnings(warnings.showwarning)
         _CompileNotice().install()
         parser = build_parser()
-        args = parser.parse_args(join_negative_values(list(sys.argv[1:] if argv is None else argv)))
+        try:
+            argv, ros_args = split_ros_args(list(sys.argv[1:] if argv is None else argv))
+        except USER_ERRORS as exc:
+            return fail(str(exc))
+        args = parser.parse_args(join_negative_values(argv))
         if not getattr(args, "func", None):
             parser.print_help()
             return 2
+        if ros_args is not None and not getattr(args, "takes_ros_args", False):
+            return fail("--ros-args are a ROS node's: `atlas-balance ros controller` and `atlas-balance ros sim` take "
+                        "them")
+        args.ros_args = ros_args or []
         return _run_guarded(args)
 
 

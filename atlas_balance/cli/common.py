@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 
 from .. import rules
@@ -557,6 +558,54 @@ def controller_from_args(args, params, choices: tuple[str, ...], attr: str = "co
     except UnknownControllerError as exc:
         raise UsageError(f"{exc}, or module:factory for your own (docs/extending.md)") from None
     return name, spec.make(params, limits=limits, **gains_from_args(name, args))
+
+
+def split_ros_args(argv: list[str]) -> tuple[list[str], list[str] | None]:
+    """(the command's own arguments, the ROS arguments or None): as for any ROS 2 node, what
+    follows ``--ros-args`` up to a lone ``--`` (or the end) is rclpy's (``-p``, ``--params-file``,
+    ``-r``); several such sections are joined."""
+    own: list[str] = []
+    ros: list[str] | None = None
+    inside = False
+    for tok in argv:
+        if tok == "--ros-args":
+            inside = True
+            ros = ros if ros is not None else []
+        elif inside and tok == "--":
+            inside = False
+        elif inside:
+            ros.append(tok)
+        else:
+            own.append(tok)
+    if ros:
+        check_ros_args(ros)
+    return own, ros
+
+
+#: ROS arguments that take a value, and what the value must hold (rcl's syntax)
+_ROS_VALUE_FLAGS = {"-p": ":=", "--param": ":=", "-r": ":=", "--remap": ":=", "--params-file": "",
+                    "--log-level": "", "-e": "", "--enclave": "", "--log-config-file": ""}
+
+
+def check_ros_args(ros: list[str]) -> None:
+    """The ROS arguments' shape, before rclpy (whose parser logs its own line before the error):
+    each of -p, -r, --params-file, --log-level with its value, -p and -r as NAME:=VALUE, a params
+    file that exists. UsageError naming the bad one; unknown arguments are rclpy's to name."""
+    i = 0
+    while i < len(ros):
+        flag = ros[i]
+        if flag in _ROS_VALUE_FLAGS:
+            if i + 1 >= len(ros) or ros[i + 1].startswith("--"):
+                raise UsageError(f"--ros-args {flag} needs a value"
+                                 + (" NAME:=VALUE" if _ROS_VALUE_FLAGS[flag] else ""))
+            value = ros[i + 1]
+            if _ROS_VALUE_FLAGS[flag] and (":=" not in value or value.startswith(":=")):
+                raise UsageError(f"--ros-args {flag} {value!r} must be NAME:=VALUE")
+            if flag == "--params-file" and not os.path.isfile(value):
+                raise UsageError(f"--ros-args --params-file {value!r}: no such file")
+            i += 2
+        else:
+            i += 1
 
 
 _NEGATIVE_VALUE = None

@@ -24,6 +24,7 @@ from .common import (
 )
 
 LEAN_SOURCES = ("imu", "ankle")
+STATE_QOS_NAMES = ("reliable", "best-effort")  # ros.sim_node.STATE_QOS's (that module imports rclpy)
 DEMO_LEAN = {"acrobot": 0.02, "atlas": 0.01}  # rad: recovered by sliding-pd also with a few ms of delay (docs/ros2.md)
 
 
@@ -62,11 +63,16 @@ def register(sub) -> None:
     c.add_argument("--io", default="waitset", metavar="waitset|executor",
                    help="how the states are waited for: rclpy's wait set alone (default, fastest) or rclpy's "
                         "executor (benchmarks/bench_ros.py)")
-    c.add_argument("--joint-states-topic", default="/joint_states", metavar="TOPIC")
-    c.add_argument("--imu-topic", default="/imu/data", metavar="TOPIC")
-    c.add_argument("--command-topic", default="/back_bkx_controller/commands", metavar="TOPIC")
+    c.add_argument("--joint-states-topic", default="joint_states", metavar="TOPIC",
+                   help="relative names are in the node's namespace (default joint_states)")
+    c.add_argument("--imu-topic", default="imu/data", metavar="TOPIC", help="(default imu/data)")
+    c.add_argument("--command-topic", default="back_bkx_controller/commands", metavar="TOPIC",
+                   help="(default back_bkx_controller/commands)")
     add_controller_args(c, names(), robot=True)
-    c.set_defaults(func=run_controller_cmd)
+    c.epilog = ("ROS arguments follow --ros-args, as for any ROS 2 node: -p NAME:=VALUE (every flag above and every "
+                "gain is a parameter; -p overrides the flag), --params-file FILE.yaml, -r __ns:=/robot1, "
+                "-r joint_states:=/other (docs/ros2.md)")
+    c.set_defaults(func=run_controller_cmd, takes_ros_args=True)
 
     s = rs.add_parser("sim", help="the 3D MuJoCo Atlas (--urdf) or the acrobot (--params) as a ROS 2 node")
     src = s.add_mutually_exclusive_group(required=True)
@@ -74,7 +80,8 @@ def register(sub) -> None:
     src.add_argument("--params", metavar="FILE|seed-example", help="the acrobot plant instead")
     _sim_args(s)
     s.add_argument("--json", action="store_true", help="print the run's report as one JSON object")
-    s.set_defaults(func=run_sim_cmd)
+    s.epilog = "ROS arguments follow --ros-args (-r __ns:=/robot1, remaps), as for any ROS 2 node"
+    s.set_defaults(func=run_sim_cmd, takes_ros_args=True)
 
     d = rs.add_parser("demo", help="controller and simulator as two processes on their own ROS domain: recover a lean")
     d.add_argument("--urdf", metavar="PATH", help="the 3D Atlas (default: the note's example acrobot)")
@@ -108,6 +115,9 @@ def _sim_args(s) -> None:
     s.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE")
     s.add_argument("--lift", type=lift_arg, default=SWING_LIFT, metavar="RAD")
     s.add_argument("--out", metavar="FILE.npz", help="save the simulated trajectory (t, q, qd)")
+    s.add_argument("--state-qos", default="reliable", metavar="reliable|best-effort",
+                   help="the QoS of joint_states, imu/data and pelvis_pose (default reliable, as /joint_states in "
+                        "ROS: robot_state_publisher and RViz subscribe reliable; the controller takes either)")
     s.add_argument("--io", default="waitset", metavar="waitset|executor",
                    help="how commands are waited for (and, in demo, the controller's states; executor: rclpy's "
                         "plain executors everywhere)")
@@ -178,10 +188,29 @@ def controller_setup(args):
     return ctrl, params, terms, cfg, name
 
 
-def _check_topic(flag, topic):
-    import re
+def live_gains(args, params, terms):
+    """(remake, gains) for the node's gain parameters: the running controller's gains (the
+    robot's defaults, the run's planning limits, the gain flags) and how to build the controller
+    anew with a full set of them, behind the estimator as at start. (None, {}) for a
+    ``module:factory`` controller: its gains are its own."""
+    if ":" in args.controller:
+        return None, {}
+    from ..ros.parameters import gain_values
 
-    if not re.fullmatch(r"/?[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*", topic or ""):
+    spec = get_controller(args.controller, names())
+    limits = planning_limits(terms)
+    gains = gain_values(spec, params, limits, gains_from_args(args.controller, args))
+
+    def remake(g: dict):
+        return behind_estimator(args, spec.make(params, limits=limits, **g), params)
+
+    return remake, gains
+
+
+def _check_topic(flag, topic):
+    from ..ros.parameters import TOPIC
+
+    if not TOPIC.fullmatch(topic or ""):
         raise UsageError(f"{flag} {topic!r} is not a ROS topic name")
 
 
@@ -189,10 +218,17 @@ def run_controller_cmd(args) -> int:
     from ..ros import ensure_ros_environment
 
     setup = controller_setup(args)
+    remake, gains = live_gains(args, setup[1], setup[2])
+    info = {"controller": (setup[4], "the controller running (--controller)"),
+            "estimator": (estimator_from_args(args, robot=True), "the state estimator (--estimator)"),
+            "params_file": (args.params, "the acrobot parameters and robot terms (--params)"),
+            "stance": (setup[2].stance, "the stance foot (--stance)")}
     ensure_ros_environment()
     from ..ros.controller_node import run_controller
 
-    totals = run_controller(*setup, io=args.io)
+    # a bad ROS argument or parameter override: ParameterRefused, an input error (exit 2, one line)
+    totals = run_controller(*setup, io=args.io, ros_args=getattr(args, "ros_args", []), remake=remake,
+                            gains=gains, info=info)
     print_json({"controller": setup[4], **totals})
     return 0
 
@@ -206,6 +242,8 @@ def sim_setup(args):
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
     if args.io not in ("waitset", "executor"):
         raise UsageError(f"--io {args.io!r} must be waitset or executor")
+    if args.state_qos not in STATE_QOS_NAMES:
+        raise UsageError(f"--state-qos {args.state_qos!r} must be {' or '.join(STATE_QOS_NAMES)}")
     duration, resend, push = args.duration, args.resend, args.push
     check_output("--out", args.out, ".npz")
     urdf = getattr(args, "urdf", None)
@@ -240,6 +278,16 @@ def sim_setup(args):
     return make, duration, args.lockstep, resend, lean, push or 0.0
 
 
+def robot_description(args) -> str | None:
+    """The URDF text the simulator publishes on robot_description (the 3D Atlas; None for the
+    acrobot, which has no URDF)."""
+    urdf = getattr(args, "urdf", None)
+    if not urdf:
+        return None
+    with open(urdf, encoding="utf-8") as f:
+        return f.read()
+
+
 def _save_run(path, summary, traj):
     import json
 
@@ -261,7 +309,9 @@ def run_sim_cmd(args) -> int:
 
     plant = make()
     try:
-        summary = run_sim(plant, duration, lockstep, resend=resend, after=0.3, io=args.io)
+        summary = run_sim(plant, duration, lockstep, resend=resend, after=0.3, io=args.io,
+                          ros_args=getattr(args, "ros_args", []), state_qos=args.state_qos,
+                          description=robot_description(args))
     except NoAnswer as exc:
         raise UsageError(f"the controller did not answer: {exc}") from None
     summary.update({"lean": lean, "push": push, "plant": type(plant).__name__})
@@ -322,7 +372,7 @@ def run_demo_cmd(args) -> int:
         for k, v in gains.items():
             ctrl_cmd += [f"{gain_flag(k)}={','.join(map(str, v)) if isinstance(v, tuple) else v}"]
         sim_cmd = py + ["sim", "--json", "--duration", repr(args.duration), "--resend", repr(args.resend),
-                        "--io", args.io]
+                        "--io", args.io, "--state-qos", args.state_qos]
         sim_cmd += ["--urdf", args.urdf, "--stance", args.stance, "--posture", args.posture, "--lift", str(args.lift)] \
             if args.urdf else ["--params", params_file]
         for flag in ("lean", "push", "out"):

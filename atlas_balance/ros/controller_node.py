@@ -15,28 +15,37 @@ from __future__ import annotations
 
 import json
 import math
+import queue
 import sys
 import time
+
 import numpy as np
 
 import rclpy
+from rclpy.callback_groups import CallbackGroup, MutuallyExclusiveCallbackGroup
 from rclpy.duration import Duration
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock as Clock_
 from sensor_msgs.msg import Imu, JointState
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 from ..identification.mapping import WaistCommand, hold_command, waist_command
 from ..model.kernels import N_CMD, guard_command, plant_vector
 from ..model.params import AcrobotParams, RobotTerms
 from . import logic as L
+from . import parameters as P
 from .logic import ControllerConfig
 from .fastio import SubscriptionWaiter
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
+#: ~/status: one stamped message per command or hold, for rosbag and plots (reliable: a recorder's default)
+STATUS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
+#: /diagnostics as diagnostic_updater publishes it
+DIAGNOSTICS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
 NODE_NAME = "atlas_balance_controller"
 STOP_ACK = 0.5  # s the last hold waits for its acknowledgement (stop_with_hold)
 
@@ -54,18 +63,41 @@ def parse_label(label: str) -> int | None:
     return int(sec) * L.NS + int(ns)
 
 
+class _OffExecutor(CallbackGroup):
+    """The group of the hot path's subscriptions: waited on by the node's own loop (fastio),
+    never by an executor, which leaves out every entity its group says it cannot execute."""
+
+    def can_execute(self, entity) -> bool:
+        return False
+
+    def beginning_execution(self, entity) -> bool:
+        return False
+
+    def ending_execution(self, entity) -> None:
+        pass
+
+
 class ControllerNode(LifecycleNode):
-    def __init__(self, controller, params: AcrobotParams, terms: RobotTerms, cfg: ControllerConfig, name: str):
-        # use_sim_time is honoured by this node's own /clock subscription on the hot path (see
-        # on_configure), not by rclpy's TimeSource, whose executor wake-up per clock message costs
-        # ~0.4 ms of CPU at 1 kHz (benchmarks/bench_ros.py); the parameter says which clock is used
+    """The one node: its lifecycle and parameter services (spun by an executor in a background
+    thread) and the hot path (the state subscriptions and /clock in a group no executor takes,
+    waited on by :func:`run_controller`'s loop; the command publisher).
+
+    ``remake(gains) -> controller`` builds the controller anew with a full set of gains (a live
+    gain parameter); ``gains`` are the running controller's (``parameters.gain_values``);
+    ``info`` read-only parameters that say what runs (the controller's name, the params file)."""
+
+    def __init__(self, controller, params: AcrobotParams, terms: RobotTerms, cfg: ControllerConfig, name: str,
+                 *, remake=None, gains: dict | None = None, info: dict | None = None, io: str = "waitset"):
         super().__init__(NODE_NAME, start_parameter_services=True)
-        self.declare_parameter("sim_time", cfg.use_sim_time)
-        self.ctrl, self.terms, self.cfg, self.ctrl_name = controller, terms, cfg, name
-        for pname, value in (("joint_states_topic", cfg.joint_states_topic), ("imu_topic", cfg.imu_topic),
-                             ("command_topic", cfg.command_topic), ("timeout", cfg.timeout),
-                             ("lean_source", cfg.lean_source), ("hold_damping", cfg.hold_damping)):
-            self.declare_parameter(pname, value)
+        self.hot_group = _OffExecutor() if io == "waitset" else MutuallyExclusiveCallbackGroup()
+        self.ctrl, self.terms, self.ctrl_name = controller, terms, name
+        self.remake = remake
+        self.gains = dict(gains or {})
+        self.cfg = cfg = self._declare_parameters(cfg, info or {})
+        _refuse_unknown_overrides(self)
+        self.requested_gains = dict(self.gains)  # the services thread's view (live changes queue up)
+        self.changes: queue.SimpleQueue = queue.SimpleQueue()
+        self.add_on_set_parameters_callback(self._on_set_parameters)
         self.plant = plant_vector(params, tau_max=terms.waist_effort)
         self.cmdv, self.last = np.zeros(N_CMD), np.zeros(N_CMD)
         self.pairer = L.StampPairer(int(round(cfg.pair_tolerance * L.NS)), need_imu=cfg.lean_source == "imu")
@@ -88,25 +120,138 @@ class ControllerNode(LifecycleNode):
         self.last_cmd: WaistCommand | None = None
         self.warned: dict[str, float] = {}
         self.t_report = time.monotonic()
-        self.pub = None
-        self.io = None
+        self.pub = self.pub_status = self.pub_diag = None
+        self.status_msg = JointState()
+        self.status_msg.name = list(L.STATUS_FIELDS)
+        self.status_row = [math.nan] * len(L.STATUS_FIELDS)
+        self.hold_reason: str | None = None
         self.hot = []
         self.sim_ns = 0
 
+    # --- parameters -----------------------------------------------------------------
+    def _declare_parameters(self, cfg: ControllerConfig, info: dict) -> ControllerConfig:
+        """Every setting and gain as a parameter, its initial value the command line's, overridden
+        by --ros-args (-p, --params-file) as for any rclpy node; returns the settings in force
+        and builds the controller anew if an override changed a gain. ParameterRefused names a
+        bad override (the command exits 2 with it)."""
+        from rcl_interfaces.msg import ParameterDescriptor
+        from rclpy.exceptions import ParameterException
+        from rclpy.parameter import Parameter
+
+        init = P.initial_values(cfg)
+        try:
+            for s in P.SETTINGS:
+                self.declare_parameter(s.name, init[s.name],
+                                       ParameterDescriptor(description=P.description(s), read_only=not s.live))
+            for k, v in self.gains.items():
+                self.declare_parameter(k, v, ParameterDescriptor(
+                    description=f"gain of {self.ctrl_name}; set live: the controller is built anew with it and "
+                                "reset from the measured state at the next state"))
+            for k, (v, text) in info.items():
+                self.declare_parameter(k, v, ParameterDescriptor(description=text, read_only=True))
+        except (ParameterException, TypeError, ValueError) as exc:
+            raise P.ParameterRefused(f"a parameter override (--ros-args -p/--params-file): {exc}"
+                                     " (a double parameter is written with a decimal point: 1.0, not 1)") from None
+        # the flag --use-sim-time gives use_sim_time (rclpy's own parameter) its initial value
+        # unless --ros-args overrides it
+        if cfg.use_sim_time and P.USE_SIM_TIME not in getattr(self, "_parameter_overrides", {}):
+            self.set_parameters([Parameter(P.USE_SIM_TIME, value=True)])
+        values = {n: self.get_parameter(n).value for n in [*P.BY_NAME, P.USE_SIM_TIME]}
+        cfg = P.config_with(cfg, values)
+        gains = {k: P.as_gain(self.get_parameter(k).value) for k in self.gains}
+        if gains != {k: P.as_gain(v) for k, v in self.gains.items()}:
+            self.ctrl = self._rebuilt(gains)
+            self.gains = gains
+        return cfg
+
+    def _rebuilt(self, gains: dict):
+        """The controller built anew with ``gains``; ParameterRefused with the controller's words."""
+        if self.remake is None:
+            raise P.ParameterRefused(f"{self.ctrl_name} cannot be built anew here")
+        try:
+            return self.remake({k: P.as_gain(v) for k, v in gains.items()})
+        except Exception as exc:  # noqa: BLE001 - the gains dataclass's own refusal, in its words
+            raise P.ParameterRefused(str(exc)) from None
+
+    def _on_set_parameters(self, parameters):
+        """A live change (the services thread): checked here, applied by the loop at its next turn
+        (:meth:`apply_changes`), so the control path never sees a half-made change."""
+        from rcl_interfaces.msg import SetParametersResult
+
+        settings, gains = {}, {}
+        for p in parameters:
+            if p.name == P.USE_SIM_TIME:
+                return SetParametersResult(successful=False, reason=P.USE_SIM_TIME_LIVE)
+            if p.name in P.BY_NAME:
+                settings[p.name] = p.value
+            elif p.name in self.requested_gains:
+                gains[p.name] = P.as_gain(p.value)
+        try:
+            P.config_with(self.cfg, settings)
+            ctrl = None
+            if gains:
+                wanted = {**self.requested_gains, **gains}
+                ctrl = self._rebuilt(wanted)
+                self.requested_gains = wanted
+        except P.ParameterRefused as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        self.changes.put((settings, dict(self.requested_gains), ctrl, sorted(gains)))
+        return SetParametersResult(successful=True)
+
+    def apply_changes(self) -> None:
+        """Apply the live parameter changes queued since the last turn of the loop: a setting at
+        once, new gains by handing over to the controller built with them (reset from the
+        measured state at the next state, as after a hold)."""
+        while not self.changes.empty():
+            settings, gains, ctrl, changed = self.changes.get_nowait()
+            if settings:
+                self.cfg = c = P.config_with(self.cfg, settings)
+                self.watchdog.timeout = c.timeout
+                self.max_age = c.max_age if c.max_age is not None else c.timeout
+                self.pairer.tol = int(round(c.pair_tolerance * L.NS))
+                self.get_logger().info("parameters set: " + ", ".join(f"{k}={v!r}" for k, v in settings.items()))
+            if ctrl is not None:
+                self.ctrl, self.gains = ctrl, gains
+                self.armed = False  # the new controller is reset from the measured state at the next state
+                self.get_logger().info(f"gains set ({', '.join(f'{k}={gains[k]!r}' for k in changed)}): "
+                                       f"{self.ctrl_name} built anew, reset at the next state")
+
     # --- lifecycle ------------------------------------------------------------------
     def on_configure(self, state) -> TransitionCallbackReturn:
-        """The hot path lives on a plain node of its own (``io``: the two state subscriptions and
-        the command publisher, nothing else), so it can be waited on apart from this node's
-        services (fastio); what it publishes is gated by this node's lifecycle state."""
+        """The hot path, made once (a configure after a cleanup finds it): the two state
+        subscriptions and /clock in the group no executor takes, waited on by the loop apart from
+        this node's services (fastio); the command publisher, gated by the lifecycle state."""
         c = self.cfg
-        self.io = rclpy.create_node(NODE_NAME + "_io", context=self.context, start_parameter_services=False,
-                                    enable_rosout=False)
-        self.pub = self.io.create_publisher(Float64MultiArray, c.command_topic, COMMAND_QOS)
-        self.hot = [self.io.create_subscription(JointState, c.joint_states_topic, self.on_joints, STATE_QOS)]
-        if c.lean_source == "imu":
-            self.hot.append(self.io.create_subscription(Imu, c.imu_topic, self.on_imu, STATE_QOS))
-        if c.use_sim_time:
-            self.hot.append(self.io.create_subscription(Clock_, "/clock", self.on_clock, STATE_QOS))
+        if self.pub is None:
+            g = self.hot_group
+            # in the hot group too: a publisher's QoS event handlers, spun by the services'
+            # executor, woke it at every command (10x the CPU, answers 100 ms late)
+            self.pub = self.create_publisher(Float64MultiArray, c.command_topic, COMMAND_QOS, callback_group=g)
+            self.pub_status = self.create_publisher(JointState, "~/status", STATUS_QOS, callback_group=g)
+            self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS, callback_group=g)
+            self.hot = [self.create_subscription(JointState, c.joint_states_topic, self.on_joints, STATE_QOS,
+                                                 callback_group=g)]
+            if c.lean_source == "imu":
+                self.hot.append(self.create_subscription(Imu, c.imu_topic, self.on_imu, STATE_QOS, callback_group=g))
+            if c.use_sim_time:  # rclpy's TimeSource subscribed to /clock: on the hot path too
+                for sub in self.subscriptions:
+                    if sub.topic_name == "/clock":
+                        for entity in [sub, *getattr(sub, "event_handlers", [])]:  # and its QoS events'
+                            entity.callback_group = g
+                            g.add_entity(entity)
+                        ros_clock = sub.callback
+                        sub.callback = lambda msg, ros_clock=ros_clock: (ros_clock(msg), self.on_clock(msg))
+                        self.hot.append(sub)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        """Back to unconfigured: the controller restarts on the next state after a configure; the
+        period is measured again from the stamps unless declared."""
+        self.armed = False
+        self.period_stamps = []
+        if self.cfg.period is None and self.cfg.rate is None:
+            self.period = None
+        self.last_cmd = None
         return TransitionCallbackReturn.SUCCESS
 
     def on_clock(self, msg) -> None:
@@ -137,7 +282,9 @@ class ControllerNode(LifecycleNode):
         self.active = False
         if self.pub is None or not math.isfinite(self.last_bkx):
             return  # nothing measured, nothing commanded: the robot's own hold is in force
-        self._publish(hold_command(self.last_bkx, self.cfg.hold_damping, self.terms), None)
+        hold = hold_command(self.last_bkx, self.cfg.hold_damping, self.terms)
+        self._publish(hold, None)
+        self._publish_status(None, f"hold: {reason}", None, hold)
         self.totals["holds"] += 1
         self.get_logger().info(f"{reason}: holding back_bkx at {self.last_bkx:+.4f} rad, no more commands")
         try:
@@ -259,6 +406,32 @@ class ControllerNode(LifecycleNode):
         msg.data = cmd.to_list()
         self.pub.publish(msg)
 
+    def _publish_status(self, stamp: int | None, why: str, x=None, cmd: WaistCommand | None = None) -> None:
+        """One ~/status message: the measured state, the estimate and sigma when there are, the
+        acrobot command and the joint command sent, stamped with the state's stamp (the node's
+        clock for a hold without one) and ``why`` in frame_id."""
+        row = self.status_row
+        for i in range(len(row)):
+            row[i] = math.nan
+        if x is not None:
+            row[0:4] = [float(v) for v in x[:4]]
+            est = getattr(self.ctrl, "last", None)
+            if est is not None and hasattr(est, "offset"):
+                row[4:9] = [est.q[0], est.qd[0], est.offset, est.sd[0], est.sd[2]]
+            internals = getattr(self.ctrl, "internals", None) or {}
+            sigma = internals.get("sigma") if hasattr(internals, "get") else None
+            if sigma is not None:
+                row[9] = float(sigma)
+            row[10:15] = self.cmdv[:5].tolist()
+        if cmd is not None:
+            row[15:20] = cmd.to_list()
+        msg = self.status_msg
+        ns = stamp if stamp is not None else self._now_ns()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = ns // L.NS, ns % L.NS
+        msg.header.frame_id = why
+        msg.position = row
+        self.pub_status.publish(msg)
+
     def _control(self, stamp: int, x) -> None:
         if not self.active:
             return
@@ -295,6 +468,7 @@ class ControllerNode(LifecycleNode):
         tau_ff, q2r, q2dr, kp, kv = self.cmdv[:5].tolist()
         cmd = waist_command(self.terms, tau_ff, q2r, q2dr, kp, kv, self.cfg.feed_forward)
         self._publish(cmd, stamp)
+        self._publish_status(stamp, "command", x, cmd)
         self.last_cmd = cmd
         self.last_state = x
         self.stats.commands += 1
@@ -307,7 +481,10 @@ class ControllerNode(LifecycleNode):
         self.last_cmd = None  # a repeat of an answered state after a hold is not answered again
         if self.armed:
             self.armed = False  # the controller restarts from the measured state when states resume
-        self._publish(hold_command(self.last_bkx, self.cfg.hold_damping, self.terms), None)
+        hold = hold_command(self.last_bkx, self.cfg.hold_damping, self.terms)
+        self._publish(hold, None)
+        self._publish_status(None, f"hold: {reason}", None, hold)
+        self.hold_reason = reason
         self.stats.holds += 1
         self.totals["holds"] += 1
         if warn:
@@ -344,45 +521,77 @@ class ControllerNode(LifecycleNode):
             extra += (f" estimate q1 {est.q[0]:+.4f} +- {est.sd[0]:.4f} offset {est.offset:+.4f} +- {est.sd[2]:.4f}"
                       f" held {est.held}")
         drift = f", joint/imu stamps drifted apart {self.pairer.drifted}x" if self.pairer.drifted else ""
+        self._publish_diagnostics(status, r, sigma, est)
         self.get_logger().info(
             f"{status}: {r['rate_hz']:.0f} commands/s, {r['holds']} holds, {r['rejected']} rejected, "
             f"latency p50 {r['latency_p50_ms']:.3f} ms max {r['latency_max_ms']:.3f} ms{extra}{drift}")
 
 
+    def _publish_diagnostics(self, phase: str, report: dict, sigma, est) -> None:
+        """/diagnostics once a second (logic.diagnosis): the watchdog's state, commands, holds,
+        refusals, latency, the controller's phase, sigma and the estimate."""
+        if self.pub_diag is None:
+            return
+        extra = {"controller": self.ctrl_name, "lean source": self.cfg.lean_source,
+                 "control period [s]": self.period if self.period is not None else math.nan}
+        if sigma is not None:
+            extra["sigma"] = float(sigma)
+        if est is not None and hasattr(est, "offset"):
+            extra.update({"q1 estimate [rad]": est.q[0], "q1 sd [rad]": est.sd[0], "offset estimate [rad]": est.offset})
+        d = L.diagnosis(phase, report, self.totals, self.hold_reason, extra)
+        st = DiagnosticStatus(level=bytes([d.level]), name=f"{self.get_fully_qualified_name()}: back_bkx balance",
+                              message=d.message, hardware_id="back_bkx",
+                              values=[KeyValue(key=k, value=v) for k, v in d.values])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp.sec, arr.header.stamp.nanosec = divmod(self._now_ns(), L.NS)
+        self.pub_diag.publish(arr)
+
+
 IO_PATHS = ("waitset", "executor")
 
 
-def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, io: str = "waitset") -> dict:
+def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, io: str = "waitset", *,
+                   ros_args: list[str] | None = None, remake=None, gains: dict | None = None,
+                   info: dict | None = None) -> dict:
     """Spin the node until SIGINT/SIGTERM (or ``cfg.duration``); returns its totals.
 
-    The lifecycle node (its lifecycle and parameter services) is spun by an executor in a
-    background thread, idle unless a service is called; the hot path (states, /clock, commands)
-    by this loop, with ``io``: ``waitset`` (fastio, the default) or ``executor`` (a
-    SingleThreadedExecutor of the io node; benchmarks/bench_ros.py compares them). The watchdog,
-    the ``--rate`` timer (node time) and the 1 Hz report are checked by this loop."""
+    ``ros_args`` (what follows ``--ros-args`` on the command line: ``-p``, ``--params-file``,
+    ``-r`` remaps and ``__ns``) go to rclpy as for any node; a bad one, or a parameter override
+    that breaks its rule, raises ParameterRefused before anything is commanded.
+
+    With ``io`` ``waitset`` (the default) the node's services are spun by an executor in a
+    background thread, idle unless a service is called, and the hot path (states, /clock) is
+    waited on by this loop with rclpy's bare wait set (fastio); with ``executor`` one
+    SingleThreadedExecutor spins everything in this loop (benchmarks/bench_ros.py compares
+    them). The watchdog, the ``rate`` timer (node time), the live parameter changes and the 1 Hz
+    report are checked by this loop."""
     import threading
 
-    rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = ControllerNode(controller, params, terms, cfg, name)
+    try:
+        rclpy.init(args=["atlas-balance", "--ros-args", *ros_args] if ros_args else None,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - rcl's parser: the words name the bad argument
+        raise P.ParameterRefused(ros_args_refusal(ros_args, exc)) from None
+    node = None
     ex = SingleThreadedExecutor()
-    ex.add_node(node)
     services = None
     try:
+        node = ControllerNode(controller, params, terms, cfg, name, remake=remake, gains=gains, info=info, io=io)
+        cfg = node.cfg
+        ex.add_node(node)
         node.warm_up()
         node.trigger_configure()
         if io == "waitset":
-            wait = SubscriptionWaiter(node.context, node.hot).spin_once
+            waiter = SubscriptionWaiter(node.context, node.hot)
+            wait = waiter.spin_once
+            services = threading.Thread(target=_spin_services, args=(ex,), name="atlas-balance-services", daemon=True)
+            services.start()
         else:
-            io_ex = SingleThreadedExecutor()
-            io_ex.add_node(node.io)
-            wait = io_ex.spin_once
-        services = threading.Thread(target=_spin_services, args=(ex,), name="atlas-balance-services", daemon=True)
-        services.start()
-        if not cfg.inactive:
+            wait = ex.spin_once
+        if not node.cfg.inactive:
             node.trigger_activate()
         end = time.monotonic() + cfg.duration if cfg.duration else math.inf
         c0 = time.process_time()
-        dog = cfg.timeout / 2
         next_dog = time.monotonic()
         next_report = next_dog + 1.0
         period_ns = int(round(L.NS / cfg.rate)) if cfg.rate else 0
@@ -391,6 +600,7 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
             now = time.monotonic()
             if now >= end:
                 break
+            dog = node.cfg.timeout / 2  # a live parameter
             timeout = min(dog, 0.01)
             if period_ns:
                 t_ns = node._now_ns()
@@ -402,6 +612,8 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
                 if not cfg.use_sim_time:
                     timeout = max(0.0, min(timeout, (next_tick - time.time_ns()) / L.NS))
             wait(timeout)
+            if not node.changes.empty():
+                node.apply_changes()
             now = time.monotonic()
             if now >= next_dog:
                 node.on_watchdog()
@@ -410,23 +622,53 @@ def run_controller(controller, params, terms, cfg: ControllerConfig, name: str, 
                 node.on_report()
                 next_report = now + 1.0
     finally:
-        _teardown("the last hold", node.stop_with_hold, "stopping")  # SIGINT, SIGTERM or --duration
-        totals = dict(node.totals)
-        totals["cpu_s"] = time.process_time() - c0 if "c0" in locals() else math.nan
-        # the last line, also when stopped by SIGTERM (how demo stops it): demo reads it
-        print("atlas-balance ros controller totals: " + json.dumps(totals), file=sys.stderr, flush=True)
+        totals = {}
+        if node is not None:
+            _teardown("the last hold", node.stop_with_hold, "stopping")  # SIGINT, SIGTERM or --duration
+            totals = dict(node.totals)
+            totals["cpu_s"] = time.process_time() - c0 if "c0" in locals() else math.nan
+            # the last line, also when stopped by SIGTERM (how demo stops it): demo reads it
+            print("atlas-balance ros controller totals: " + json.dumps(totals), file=sys.stderr, flush=True)
         _teardown("the services' executor", ex.shutdown, timeout_sec=1.0)
         if services is not None:
-            # the services' executor thread must have left rclpy's wait before the nodes and the
+            # the services' executor thread must have left rclpy's wait before the node and the
             # context go: a daemon thread still inside it at exit aborts the process ("terminate
             # called without an active exception", exit -6)
             services.join(timeout=2.0)
-        if getattr(node, "io", None) is not None:
-            _teardown("the io node", node.io.destroy_node)
-        _teardown("the node", node.destroy_node)
+        if node is not None:
+            _teardown("the node", node.destroy_node)
         if rclpy.ok():
             _teardown("rclpy", rclpy.shutdown)
     return totals
+
+
+def ros_args_refusal(ros_args, exc) -> str:
+    """The line for ROS arguments rclpy.init refused: rcl's words, or the unknown ones named."""
+    if type(exc).__name__ == "UnknownROSArgsError":  # rclpy's: its text is the list of the unknown arguments
+        import ast
+
+        try:
+            unknown = " ".join(map(str, ast.literal_eval(str(exc))))
+        except (ValueError, SyntaxError):
+            unknown = str(exc)
+        return f"--ros-args: unknown ROS argument(s) {unknown} (ROS 2's: -p NAME:=VALUE, --params-file FILE, " \
+               "-r FROM:=TO, --log-level LEVEL)"
+    return f"--ros-args {' '.join(ros_args or [])}: {exc}"
+
+
+#: parameters rclpy itself reads from overrides (not the node's to refuse)
+_RCLPY_OVERRIDES = ("use_sim_time", "start_type_description_service", "qos_overrides.")
+
+
+def _refuse_unknown_overrides(node) -> None:
+    """A ``-p NAME:=VALUE`` (or a params file's entry) for a parameter the node does not have is a
+    typo, not something to ignore (rclpy ignores it): ParameterRefused naming it."""
+    unknown = sorted(n for n in getattr(node, "_parameter_overrides", {})
+                     if not node.has_parameter(n) and not n.startswith(_RCLPY_OVERRIDES))
+    if unknown:
+        have = sorted(n for n in node.list_parameters([], 0).names if not n.startswith(_RCLPY_OVERRIDES))
+        raise P.ParameterRefused(f"parameter {', '.join(map(repr, unknown))} is not a parameter of {NODE_NAME} "
+                                 f"(its parameters: {', '.join(have)})")
 
 
 def _teardown(what: str, fn, *args, **kw) -> None:

@@ -66,9 +66,10 @@ class ControllerConfig:
     use_sim_time: bool = False
     inactive: bool = False
     duration: float | None = None  # s of steady time, then the node stops (None: until stopped)
-    joint_states_topic: str = "/joint_states"
-    imu_topic: str = "/imu/data"
-    command_topic: str = "/back_bkx_controller/commands"
+    # relative: in the node's namespace (--ros-args -r __ns:=/robot1); the root's gives /joint_states
+    joint_states_topic: str = "joint_states"
+    imu_topic: str = "imu/data"
+    command_topic: str = "back_bkx_controller/commands"
     feed_forward: bool = True
 
 
@@ -320,8 +321,9 @@ class LoopStats:
         def pct(p):
             return lat[min(len(lat) - 1, int(p * len(lat)))] if lat else math.nan
         out = {"rate_hz": self.commands / elapsed if elapsed > 0 else math.nan, "holds": self.holds,
-               "states": self.states, "rejected": self.rejected,
-               "latency_p50_ms": pct(0.5) * 1e3, "latency_max_ms": (lat[-1] if lat else math.nan) * 1e3}
+               "commands": self.commands, "states": self.states, "rejected": self.rejected,
+               "latency_p50_ms": pct(0.5) * 1e3, "latency_p99_ms": pct(0.99) * 1e3,
+               "latency_max_ms": (lat[-1] if lat else math.nan) * 1e3}
         self.commands = self.holds = self.states = self.rejected = 0
         self.latencies.clear()
         return out
@@ -338,3 +340,56 @@ def percentiles(values, ps=(0.5, 0.99)) -> dict:
         out[f"p{int(round(p * 100))}"] = v[min(len(v) - 1, max(0, math.ceil(p * len(v)) - 1))] if v else math.nan
     out["max"] = v[-1] if v else math.nan
     return out
+
+
+# ------------------------------------------------------------------ what the node reports
+
+#: the node's /diagnostics levels (diagnostic_msgs/DiagnosticStatus's OK, WARN, ERROR)
+OK, WARN, ERROR = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Diagnosis:
+    """One DiagnosticStatus of the node: level (OK, WARN, ERROR), message, and key-value pairs."""
+
+    level: int
+    message: str
+    values: tuple[tuple[str, str], ...]
+
+
+def diagnosis(phase: str, report: dict, totals: dict, hold_reason: str | None, extra: dict | None = None) -> Diagnosis:
+    """The node's state of the last report interval as diagnostics: OK while it commands every
+    state (or is inactive, commanding nothing by design); WARN when it held some of the time or
+    refused states; ERROR when it held the whole interval while active (no fresh state: the
+    robot is on its own hold). ``phase``: running, holding or inactive; ``report``:
+    :meth:`LoopStats.report`; ``totals``: the node's counts since start."""
+    commands, holds, rejected = report.get("commands", 0), report.get("holds", 0), report.get("rejected", 0)
+    if phase == "inactive":
+        level, message = OK, "inactive: commanding nothing"
+    elif commands == 0:
+        level, message = ERROR, f"holding: {hold_reason or 'no state received yet'}"
+    elif holds or rejected:
+        level, message = WARN, f"{phase}: {holds} holds, {rejected} states refused" + (
+            f" (last: {hold_reason})" if hold_reason else "")
+    else:
+        level, message = OK, f"{phase}: commanding every state"
+
+    def fmt(v):
+        return f"{v:.6g}" if isinstance(v, float) else str(v)
+
+    values = [("phase", phase), ("watchdog", "fresh" if commands and not holds else "holding" if phase != "inactive"
+                                  else "inactive"),
+              ("last hold reason", hold_reason or "")]
+    values += [(k.replace("_", " "), fmt(report[k])) for k in ("rate_hz", "holds", "rejected", "latency_p50_ms",
+                                                               "latency_p99_ms", "latency_max_ms") if k in report]
+    values += [(f"total {k}", fmt(v)) for k, v in totals.items()]
+    values += [(k, fmt(v)) for k, v in (extra or {}).items()]
+    return Diagnosis(level, message, tuple(values))
+
+
+#: the fields of the node's stamped status (a sensor_msgs/JointState on ~/status: ``name`` these,
+#: ``position`` their values, ``header.stamp`` the state's, ``header.frame_id`` why: command or
+#: "hold: <reason>"); NaN where a field has no value (a hold, a controller without sigma)
+STATUS_FIELDS = ("q1", "q2", "q1_dot", "q2_dot", "q1_estimate", "q1_dot_estimate", "offset_estimate", "q1_sd",
+                 "offset_sd", "sigma", "tau_ff", "q2_ref", "q2d_ref", "kp", "kv",
+                 "position", "velocity", "effort", "stiffness", "damping")

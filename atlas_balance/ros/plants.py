@@ -118,6 +118,11 @@ class AtlasPlant:
         omega = tuple(float(v) for v in d.qvel[3:6])  # the free joint's angular velocity, body frame
         return names, pos, vel, eff, quat, omega
 
+    def pelvis_pose(self):
+        """((x, y, z) [m], (w, x, y, z)) of the pelvis (the root body) in the world frame."""
+        d = self.st.data
+        return tuple(float(v) for v in d.xpos[self.root]), tuple(float(v) for v in d.xquat[self.root])
+
     def step(self, cmd: WaistCommand | None) -> None:
         """Advance one control period under ``cmd`` (None: the passive command; the stepper
         applies a command with a non-finite entry as the passive one)."""

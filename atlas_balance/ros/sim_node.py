@@ -21,17 +21,26 @@ import rclpy
 from builtin_interfaces.msg import Time
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
-from std_msgs.msg import Float64MultiArray
+from geometry_msgs.msg import PoseStamped
+from std_msgs.msg import Float64MultiArray, String
 
 from ..identification.mapping import WaistCommand
 from . import logic as L
-from .controller_node import parse_label
+from .controller_node import parse_label, ros_args_refusal
 from .fastio import SubscriptionWaiter
+from .parameters import ParameterRefused
 
-STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
+#: the states' QoS (--state-qos): reliable by default, as /joint_states is in ROS (robot_state_publisher
+#: and RViz subscribe reliable); the controller subscribes best effort, which takes either
+STATE_QOS = {q: QoSProfile(reliability=r, history=HistoryPolicy.KEEP_LAST, depth=1)
+             for q, r in (("reliable", ReliabilityPolicy.RELIABLE), ("best-effort", ReliabilityPolicy.BEST_EFFORT))}
+STATE_QOS_NAMES = tuple(STATE_QOS)
+#: /robot_description as robot_state_publisher offers it: latched (transient local), reliable
+DESCRIPTION_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
 # the simulator keeps every command it has not read yet (a hold arriving just after an answer
 # must not replace it); depth is no part of QoS compatibility
 COMMAND_SUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=16)
@@ -39,12 +48,20 @@ NODE_NAME = "atlas_balance_sim"
 
 
 class SimNode(Node):
-    def __init__(self, plant, command_topic="/back_bkx_controller/commands", joint_states_topic="/joint_states",
-                 imu_topic="/imu/data"):
+    def __init__(self, plant, command_topic="back_bkx_controller/commands", joint_states_topic="joint_states",
+                 imu_topic="imu/data", state_qos: str = "reliable", description: str | None = None):
+        """``description``: the robot's URDF text, published once on ``robot_description``
+        (latched) with the pelvis pose on ``pelvis_pose`` at every state (a plant with a pose)."""
         super().__init__(NODE_NAME, start_parameter_services=False)
         self.plant = plant
-        self.pub_js = self.create_publisher(JointState, joint_states_topic, STATE_QOS)
-        self.pub_imu = self.create_publisher(Imu, imu_topic, STATE_QOS)
+        self.pub_js = self.create_publisher(JointState, joint_states_topic, STATE_QOS[state_qos])
+        self.pub_imu = self.create_publisher(Imu, imu_topic, STATE_QOS[state_qos])
+        self.pub_pose = None
+        if description is not None:
+            self.pub_desc = self.create_publisher(String, "robot_description", DESCRIPTION_QOS)
+            self.pub_desc.publish(String(data=description))
+        if hasattr(plant, "pelvis_pose"):
+            self.pub_pose = self.create_publisher(PoseStamped, "pelvis_pose", STATE_QOS[state_qos])
         self.pub_clock = self.create_publisher(Clock, "/clock", 10)
         self.cmd_sub = self.create_subscription(Float64MultiArray, command_topic, self.on_command, COMMAND_SUB_QOS)
         self.latest: WaistCommand | None = None
@@ -95,6 +112,14 @@ class SimNode(Node):
         self.sent_at.setdefault(stamp_ns, time.perf_counter())
         self.pub_js.publish(js)
         self.pub_imu.publish(imu)
+        if self.pub_pose is not None:
+            pose = PoseStamped()
+            pose.header.stamp, pose.header.frame_id = st, "world"
+            (x, y, z), (w, qx, qy, qz) = self.plant.pelvis_pose()
+            p, o = pose.pose.position, pose.pose.orientation
+            p.x, p.y, p.z = x, y, z
+            o.w, o.x, o.y, o.z = w, qx, qy, qz
+            self.pub_pose.publish(pose)
         self.sent += 1
 
 
@@ -103,11 +128,18 @@ class NoAnswer(RuntimeError):
 
 
 def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up: float = 10.0,
-            wait_for_controller: float = 20.0, after: float = 0.0, io: str = "waitset") -> dict:
+            wait_for_controller: float = 20.0, after: float = 0.0, io: str = "waitset",
+            ros_args: list[str] | None = None, state_qos: str = "reliable", description: str | None = None) -> dict:
     """Run ``plant`` for ``duration`` s of sim time over ROS; returns the run's report. ``io``:
-    ``waitset`` (fastio) or ``executor`` (rclpy's SingleThreadedExecutor) for the commands."""
-    rclpy.init(args=None, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-    node = SimNode(plant)
+    ``waitset`` (fastio) or ``executor`` (rclpy's SingleThreadedExecutor) for the commands;
+    ``ros_args`` (after ``--ros-args``: ``-r __ns:=/robot1``, remaps) go to rclpy; a bad one
+    raises ParameterRefused with rcl's words."""
+    try:
+        rclpy.init(args=["atlas-balance", "--ros-args", *ros_args] if ros_args else None,
+                   signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+    except Exception as exc:  # noqa: BLE001 - rcl's parser: its words name the bad argument
+        raise ParameterRefused(ros_args_refusal(ros_args, exc)) from None
+    node = SimNode(plant, state_qos=state_qos, description=description)
     ex = SingleThreadedExecutor()
     if io == "waitset":
         spin = SubscriptionWaiter(node.context, [node.cmd_sub]).spin_once
@@ -125,7 +157,7 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
         while node.pub_js.get_subscription_count() == 0 and time.monotonic() < end:
             time.sleep(0.01)
         if node.pub_js.get_subscription_count() == 0:
-            raise NoAnswer(f"no subscriber of /joint_states within {wait_for_controller:g} s")
+            raise NoAnswer(f"no subscriber of {node.pub_js.topic_name} within {wait_for_controller:g} s")
         t_start = time.perf_counter()
         c_start = time.process_time()
         for k in range(n + 1):
