@@ -1113,6 +1113,32 @@ def measure_ros() -> dict:
 
 
 
+def measure_ros_interfaces() -> dict:
+    """docs/ros2.md's command-interface table: `atlas-balance ros demo --lockstep` with each
+    --command-interface, on the note's acrobot (0.02 rad, 3 s) and the 3D Atlas (0.01 rad, 6 s;
+    about a minute each)."""
+    import subprocess
+
+    out = {}
+    runs = [("acrobot", [], "3")] + ([("atlas", ["--urdf", str(URDF), "--lean", "0.01"], "6")] if URDF.is_file() else [])
+    for robot, extra, duration in runs:
+        for mode in ("pd", "effort", "position"):
+            cmd = [sys.executable, "-m", "atlas_balance", "ros", "demo", "--lockstep", "--duration", duration,
+                   "--command-interface", mode, "--json", *extra]
+            r = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+            if r.returncode != 0:
+                raise RuntimeError(f"{' '.join(cmd)}: {r.stderr.strip()[-500:]}")
+            d = json.loads(r.stdout)
+            src = f"atlas-balance ros demo --lockstep --command-interface {mode}" + (" --urdf atlas_v5.urdf" if extra else "")
+            key = f"ros.{robot}.{mode}"
+            out[key + ".status"] = _entry(d["status"], "", src)
+            t = d.get("settle_time")
+            out[key + ".settle_time"] = _entry(t if t is not None and math.isfinite(t) else None, ".2f", src)
+            out[key + ".max_q1"] = _entry(d["max_abs_q1"], ".4f", src + " [rad]")
+            out[key + ".max_q2"] = _entry(d["max_abs_q2"], ".4f", src + " [rad]")
+            out[key + ".max_torque"] = _entry(d["max_abs_back_torque"], ".0f", src + " [N m]")
+    return out
+
 
 # docs/physical-limit.md's convergence table: |q2| <= 0.6 rad, toward +q1; label -> LimitSettings fields
 CONVERGENCE = (
@@ -1308,7 +1334,7 @@ def measure_resting() -> dict:
 SLOW = (measure_identify_3d, measure_compare, measure_atlas, measure_limit, measure_limit_convergence,
         measure_tune, measure_robustness, measure_bench_batch, measure_atlas_3d_extras, measure_ros,
         measure_limit_aware, measure_atlas_robustness, measure_estimation_tuning, measure_estimation_acrobot,
-        measure_resting)
+        measure_resting, measure_ros_interfaces)
 
 
 # ------------------------------------------------------------------ text

@@ -33,6 +33,8 @@ def opt(name, default):
 
 #: the robot's namespace (--ns /robot1): the controller's topics and services under it
 NS = opt("--ns", "")
+#: --split-joints: the ankle and back_bkx in separate /joint_states messages
+SPLIT = "--split-joints" in sys.argv
 
 
 class Probe(Node):
@@ -61,6 +63,12 @@ class Probe(Node):
         j.name = ["r_leg_akx", "back_bkx"]
         j.position = [lean, bkx]
         j.velocity = [0.0, 0.0]
+        if SPLIT:  # legs and torso from separate drivers: one joint per message, the same stamp
+            legs = JointState()
+            legs.header = j.header
+            legs.name, legs.position, legs.velocity = ["r_leg_akx"], [lean], [0.0]
+            self.js.publish(legs)
+            j.name, j.position, j.velocity = ["back_bkx"], [bkx], [0.0]
         i = Imu()
         i.header.stamp.sec, i.header.stamp.nanosec = divmod(stamp_ns + imu_offset_ns, 10**9)
         i.orientation.w, i.orientation.x = math.cos(-lean / 2), math.sin(-lean / 2)

@@ -452,7 +452,7 @@ def test_a_joint_state_without_the_controllers_joints_is_none_of_its_business():
     terms = RobotTerms()
     assert L.needs_joints(terms, ["l_arm_shz", "l_arm_shx"]) is False
     assert L.needs_joints(terms, [terms.ankle_joint, "back_bkx", "l_arm_shz"]) is True
-    assert L.needs_joints(terms, ["back_bkx"]) is True  # one of them: a partial state, refused by joint_sample
+    assert L.needs_joints(terms, ["back_bkx"]) is True  # one of them: a partial state, merged (JointMerger)
     with pytest.raises(L.Rejected, match="lacks"):
         L.joint_sample(terms, 0, ["back_bkx"], [0.0], [0.0])
 
@@ -488,5 +488,126 @@ def test_the_diagnostic_level_says_whether_the_robot_is_commanded(phase, report,
 
 
 def test_the_status_fields_name_every_value_once():
-    assert len(set(L.STATUS_FIELDS)) == len(L.STATUS_FIELDS) == 20
-    assert L.STATUS_FIELDS[-5:] == ("position", "velocity", "effort", "stiffness", "damping")  # WaistCommand's order
+    assert len(set(L.STATUS_FIELDS)) == len(L.STATUS_FIELDS) == 21
+    assert L.STATUS_FIELDS[-6:-1] == M.COMMAND_FIELDS and L.STATUS_FIELDS[-1] == "sent"  # WaistCommand's order
+
+
+# ------------------------------------------------------------------ command interfaces
+
+_finite = st.floats(-50.0, 50.0, allow_nan=False)
+
+
+@settings(max_examples=300, deadline=None)
+@given(pos=_finite, vel=_finite, eff=_finite, kp=st.floats(0.0, 1e5), kv=st.floats(0.0, 1e3), q=_finite, qd=_finite)
+def test_the_effort_interface_sends_the_torque_the_pd_hardware_applies(pos, vel, eff, kp, kv, q, qd):
+    """The servo computed in the node (effort) is the servo the five-interface hardware
+    computes at the same joint state: tau = effort + stiffness (position - q) + damping
+    (velocity - q_dot); the simulator applies it as the torque alone."""
+    cmd = M.WaistCommand(pos, vel, eff, kp, kv)
+    (tau,) = L.interface_data("effort", cmd, q, qd)
+    pd = L.hardware_command("pd", cmd.to_list())
+    assert tau == pytest.approx(pd.effort + pd.stiffness * (pd.position - q) + pd.damping * (pd.velocity - qd),
+                                rel=1e-12, abs=1e-9)
+    hw = L.hardware_command("effort", [tau])
+    assert (hw.stiffness, hw.damping, hw.effort) == (0.0, 0.0, tau)
+
+
+def test_the_effort_interface_is_clipped_and_never_sends_a_non_finite_value():
+    cmd = M.WaistCommand(0.1, 0.0, 0.0, 1e5, 0.0)
+    assert L.interface_data("effort", cmd, 0.0, 0.0, effort_limit=300.0) == [300.0]
+    assert L.interface_data("effort", cmd, math.nan, 0.0) == [0.0]
+    assert L.interface_data("effort", M.WaistCommand(0.0, 0.0, math.inf, 0.0, 0.0), 0.0, 0.0) == [0.0]
+
+
+@settings(max_examples=300, deadline=None)
+@given(pos=_finite, vel=_finite, eff=_finite, kp=st.floats(0.0, 1e5), kv=st.floats(0.0, 1e3), q=_finite, qd=_finite,
+       kp_hw=st.floats(10.0, 1e5), kv_hw=st.floats(0.0, 1e3))
+def test_the_position_set_point_makes_the_joints_servo_apply_the_commanded_torque(pos, vel, eff, kp, kv, q, qd,
+                                                                                   kp_hw, kv_hw):
+    """A JointGroupPositionController's hardware applies kp_hw (p - q) - kv_hw q_dot (velocity
+    reference zero): the node's set-point p makes that the torque of the five-interface command."""
+    cmd = M.WaistCommand(pos, vel, eff, kp, kv)
+    (p,) = L.interface_data("position", cmd, q, qd, position_gains=(kp_hw, kv_hw))
+    hw = L.hardware_command("position", [p], (kp_hw, kv_hw))
+    assert (hw.position, hw.velocity, hw.effort, hw.stiffness, hw.damping) == (p, 0.0, 0.0, kp_hw, kv_hw)
+    want = eff + kp * (pos - q) + kv * (vel - qd)
+    got = hw.stiffness * (hw.position - q) + hw.damping * (hw.velocity - qd)
+    assert got == pytest.approx(want, rel=1e-9, abs=1e-6 * (1 + abs(kp_hw * q)))
+
+
+def test_the_position_set_point_is_bounded_and_never_non_finite():
+    cmd = M.WaistCommand(0.12, -0.5, 3.0, 100.0, 5.0)
+    assert L.interface_data("position", cmd) == [0.12]  # nothing measured: the command's position
+    assert L.interface_data("position", M.WaistCommand(0.0, 0.0, 1e6, 0.0, 0.0), 0.0, 0.0, effort_limit=300.0,
+                            position_gains=(1000.0, 0.0), position_range=(-0.5, 0.5)) == [0.3]
+    assert L.interface_data("position", M.WaistCommand(0.0, 0.0, 1e6, 0.0, 0.0), 0.0, 0.0,
+                            position_gains=(1000.0, 0.0), position_range=(-0.5, 0.5)) == [0.5]
+
+
+def test_each_interface_has_its_hold():
+    """pd: the hold itself (measured position, damping only); position: the measured position;
+    effort: zero torque (docs/ros2.md: the robot side needs its own command timeout)."""
+    hold = M.hold_command(0.05, 668.0)
+    assert L.interface_hold("pd", hold) == [0.05, 0.0, 0.0, 0.0, 668.0]
+    assert L.interface_hold("position", hold) == [0.05]
+    assert L.interface_hold("effort", hold) == [0.0]
+
+
+@pytest.mark.parametrize("interface, data, words", [
+    ("effort", [1.0, 2.0], "an effort command has 1 entry, got 2"),
+    ("pd", [1.0], "a pd command has 5 entries, got 1"),
+    ("velocity", [1.0], "unknown command interface 'velocity'"),
+])
+def test_a_command_of_the_wrong_shape_is_refused_naming_it(interface, data, words):
+    with pytest.raises(ValueError, match=words):
+        L.hardware_command(interface, data)
+
+
+# ------------------------------------------------------------------ joint states merged by name
+
+
+def test_joint_states_split_across_messages_are_merged_by_name():
+    """The ankle and back_bkx from separate publishers, stamped alike: one sample per pair of
+    messages, the later stamp, each joint's own reading; a message with both is a sample at once."""
+    m = L.JointMerger(TERMS, tolerance_ns=400_000)
+    ank = TERMS.ankle_joint
+    assert m.add(1_000_000, [ank, "l_arm_shz"], [0.01, 0.3], [0.1, 0.0]) is None  # back_bkx not yet
+    s = m.add(1_000_100, ["back_bkx"], [-0.02], [0.2])
+    assert s == L.JointSample(1_000_100, -0.02, 0.2, 0.01, 0.1) and m.merged == 1
+    assert m.add(2_000_000, [ank], [0.011], [0.1]) is None  # 0.9 ms from the last back_bkx: no pair
+    assert m.add(2_000_000, ["back_bkx"], [-0.021], [0.2]) == L.JointSample(2_000_000, -0.021, 0.2, 0.011, 0.1)
+    both = m.add(3_000_000, ["back_bkx", ank], [-0.03, 0.02], [0.0, 0.0])
+    assert both == L.JointSample(3_000_000, -0.03, 0.0, 0.02, 0.0) and m.merged == 2
+    assert m.add(3_000_000, ["l_arm_shz"], [0.3], [0.0]) is None  # neither: nothing
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(st.tuples(st.sampled_from(["ankle", "waist", "both"]), st.integers(0, 5_000_000),
+                          st.floats(-3.0, 3.0), st.floats(-50.0, 50.0)), min_size=1, max_size=30),
+       st.integers(0, 1_000_000))
+def test_a_merged_sample_is_made_of_readings_within_the_tolerance(msgs, tol):
+    """Whatever arrives in whatever order: every sample joins the latest reading of each joint,
+    their stamps at most the tolerance apart, stamped with the later of the two."""
+    m = L.JointMerger(TERMS, tol)
+    latest = {}
+    for kind, stamp, pos, vel in msgs:
+        names = {"ankle": [TERMS.ankle_joint], "waist": ["back_bkx"], "both": [TERMS.ankle_joint, "back_bkx"]}[kind]
+        s = m.add(stamp, names, [pos] * len(names), [vel] * len(names))
+        for n in names:
+            latest[n] = (stamp, pos, vel)
+        if kind == "both":
+            assert s == L.JointSample(stamp, pos, vel, pos, vel)
+        elif s is not None:
+            (sa, pa, va), (sb, pb, vb) = latest[TERMS.ankle_joint], latest["back_bkx"]
+            assert abs(sa - sb) <= tol and s == L.JointSample(max(sa, sb), pb, vb, pa, va)
+        else:
+            other = "back_bkx" if kind == "ankle" else TERMS.ankle_joint
+            assert other not in latest or abs(latest[other][0] - stamp) > tol
+
+
+def test_a_bad_joint_in_a_split_message_is_refused():
+    m = L.JointMerger(TERMS, 400_000)
+    with pytest.raises(L.Rejected, match="back_bkx"):
+        m.add(0, ["back_bkx"], [math.nan], [0.0])
+    with pytest.raises(L.Rejected, match="velocities"):
+        m.add(0, ["back_bkx"], [0.0], [])

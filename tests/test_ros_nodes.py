@@ -131,14 +131,17 @@ def test_watchdog_holds_when_the_simulator_dies():
     assert totals["holds"] >= 20  # every half timeout (25 ms) for the 3 s after the kill, at least 20
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 143), (signal.SIGINT, 2)])
-def test_a_stopped_controller_sends_a_hold_last_then_nothing(sig, code):
+@pytest.mark.parametrize("sig, code, interface", [(signal.SIGTERM, 143, "pd"), (signal.SIGINT, 2, "pd"),
+                                                   (signal.SIGTERM, 143, "effort"), (signal.SIGTERM, 143, "position")])
+def test_a_stopped_controller_sends_a_hold_last_then_nothing(sig, code, interface):
     """SIGTERM (exit 143) and Ctrl-C (exit 2, the command line's rule) while commanding: the last
-    command on the topic is a hold (damping only), and the states that keep coming get nothing."""
+    command on the topic is the interface's hold (pd: damping only; effort: zero torque;
+    position: the measured position), and the states that keep coming get nothing."""
     env = ros_env()
     # SIGINT as a terminal delivers it: a test run started in the background (as .ci/run starts
     # the slow tests) hands its children SIGINT ignored, and Ctrl-C would then not stop the node
-    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--period", "0.005", "--timeout", "0.2"],
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--period", "0.005", "--timeout", "0.2",
+                                  "--command-interface", interface],
                             env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     probe = subprocess.Popen([sys.executable, str(HERE / "ros_probe.py"), "stream", "60"], env=env,
@@ -162,8 +165,12 @@ def test_a_stopped_controller_sends_a_hold_last_then_nothing(sig, code):
     last = cmds[-1]
     seen = f"last commands {cmds[-3:]!r}, stopped at {t_stop}, controller: {c_err[-1500:]!r}"
     assert last["label"] == "hold", seen
-    pos, vel, eff, kp, kv = last["data"]
-    assert (vel, eff, kp) == (0.0, 0.0, 0.0) and kv > 0 and pos == pytest.approx(0.01), seen
+    if interface == "pd":
+        pos, vel, eff, kp, kv = last["data"]
+        assert (vel, eff, kp) == (0.0, 0.0, 0.0) and kv > 0 and pos == pytest.approx(0.01), seen
+    else:  # one value: the measured position, or no torque
+        assert all(len(c["data"]) == 1 for c in cmds), seen
+        assert last["data"] == ([0.0] if interface == "effort" else [pytest.approx(0.01)]), seen
     assert last["t"] >= t_stop and "no more commands" in c_err, seen
 
 
@@ -466,3 +473,54 @@ def test_the_simulator_serves_a_ros_viewer(atlas_urdf, mujoco):
     assert seen["description"].startswith("<?xml") and seen["description_chars"] == len(atlas_urdf.read_text())
     frame, x, y, z, w = seen["last_pose"]
     assert seen["poses"] > 100 and frame == "world" and 0.7 < z < 1.1 and abs(w) > 0.9  # standing, upright
+
+
+@pytest.mark.parametrize("interface", ["effort", "position"])
+def test_each_stock_ros2_control_interface_balances_the_robot(interface):
+    """The node's output for a JointGroupEffortController (the servo computed in the node) and
+    for a JointGroupPositionController (the set-point, tracked by the joint's own servo): the
+    simulator applying it as that hardware would balances the acrobot from the demo's lean."""
+    r = subprocess.run(PY + ["demo", "--lockstep", "--duration", "3", "--command-interface", interface, "--json"],
+                       env=ros_env(), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["status"] == "balanced" and rep["holds_received"] == 0 and rep["commands_received"] >= 3001, rep
+
+
+def test_a_params_file_sets_the_parameters_and_is_held_to_their_rules(tmp_path):
+    """--ros-args --params-file: a gain in it is the stiffness the node sends; a bad value in it
+    exits 2 naming it, before anything is commanded."""
+    good, bad = tmp_path / "good.yaml", tmp_path / "bad.yaml"
+    good.write_text("atlas_balance_controller:\n  ros__parameters:\n    kp: 3100.0\n    timeout: 0.05\n")
+    bad.write_text("/**:\n  ros__parameters:\n    timeout: 0.0\n")
+    r = subprocess.run(PY + ["controller", "--params", "seed-example", "--ros-args", "--params-file", str(bad)],
+                       env=ros_env(), capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [
+        "atlas-balance: error: timeout=0.0 must be a finite number > 0"], r.stderr
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--ros-args", "--params-file", str(good)],
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(HERE / "ros_probe.py"), "stream", "2"], env=env,
+                               capture_output=True, text=True, timeout=180)
+    finally:
+        stop(ctrl)
+    cmds = [c for c in json.loads(probe.stdout)["commands"] if c["label"].startswith("stamp=")]
+    assert cmds and all(c["data"][3] == 3100.0 for c in cmds)
+
+
+def test_joint_states_split_across_publishers_are_merged():
+    """The stance ankle and back_bkx in separate /joint_states messages (legs and torso from two
+    drivers, one stamp): every state is commanded, no hold after the period is measured."""
+    env = ros_env()
+    ctrl = subprocess.Popen(PY + ["controller", "--params", "seed-example", "--period", "0.005"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        probe = subprocess.run([sys.executable, str(HERE / "ros_probe.py"), "stream", "2", "--split-joints"], env=env,
+                               capture_output=True, text=True, timeout=180)
+    finally:
+        stop(ctrl)
+    cmds = json.loads(probe.stdout)["commands"]
+    answered = [c for c in cmds if c["label"].startswith("stamp=")]
+    first = next(i for i, c in enumerate(cmds) if c["label"].startswith("stamp="))
+    assert len(answered) > 300 and all(c["label"] != "hold" for c in cmds[first:]), cmds[-5:]

@@ -162,3 +162,27 @@ def test_well_formed_ros_arguments_pass(tmp_path):
     f.write_text("atlas_balance_controller:\n  ros__parameters:\n    timeout: 0.05\n")
     ros = ["-p", "timeout:=0.05", "-r", "__ns:=/robot1", "--params-file", str(f), "--log-level", "warn", "--x"]
     assert split_ros_args(["--ros-args", *ros]) == ([], ros)
+
+
+def _yaml_blocks(path):
+    import re
+
+    return re.findall(r"```yaml\n(.*?)```", path.read_text(), flags=re.S)
+
+
+def test_the_docs_yaml_are_ros_parameter_files_of_real_parameters():
+    """Each YAML of docs/ros2.md is a ROS parameter file (node -> ros__parameters -> values); the
+    controller's names only parameters the node declares (a setting, a gain of its controller,
+    or use_sim_time)."""
+    yaml = pytest.importorskip("yaml")
+    from pathlib import Path
+
+    blocks = _yaml_blocks(Path(__file__).resolve().parent.parent / "docs" / "ros2.md")
+    assert len(blocks) >= 4
+    gains = {f.name for n in names() for f in get(n).gain_fields()}
+    for text in blocks:
+        doc = yaml.safe_load(text)
+        assert doc and all(isinstance(v, dict) and set(v) == {"ros__parameters"} for v in doc.values()), text
+        if "atlas_balance_controller" in doc:
+            declared = set(P.BY_NAME) | gains | {P.USE_SIM_TIME}
+            assert set(doc["atlas_balance_controller"]["ros__parameters"]) <= declared

@@ -16,14 +16,20 @@ from ..controllers import get as get_controller, names
 from ..identification import STANCES
 from ..identification.reduce import SWING_LIFT
 from ..model.limits import planning_limits
-from ..ros.logic import PAIR_TOLERANCE
+from .. import rules
+from ..ros.logic import COMMAND_INTERFACES, PAIR_TOLERANCE
 from .common import (
     UsageError, add_controller_args, atomic_path, check_output, controller_from_args, duration_3d_arg,
-    estimator_from_args, gain_flag, gains_from_args, lean_3d_arg, lift_arg, number_in, positive_at_most, positive_float, print_json, push_arg,
+    estimator_from_args, gain_flag, gains_from_args, lean_3d_arg, lift_arg, number_in, numbers, positive_at_most,
+    positive_float, print_json, push_arg,
     whole_number,
 )
 
 LEAN_SOURCES = ("imu", "ankle")
+COMMAND_INTERFACE_HELP = ("what back_bkx's ros2_control controller takes: pd (default: position, velocity, effort, "
+                          "stiffness, damping for a MultiInterfaceForwardCommandController), effort (one torque for a "
+                          "JointGroupEffortController: the PD servo computed in the node) or position (one set-point "
+                          "for a JointGroupPositionController); docs/ros2.md")
 STATE_QOS_NAMES = ("reliable", "best-effort")  # ros.sim_node.STATE_QOS's (that module imports rclpy)
 DEMO_LEAN = {"acrobot": 0.02, "atlas": 0.01}  # rad: recovered by sliding-pd also with a few ms of delay (docs/ros2.md)
 
@@ -63,6 +69,7 @@ def register(sub) -> None:
     c.add_argument("--io", default="waitset", metavar="waitset|executor",
                    help="how the states are waited for: rclpy's wait set alone (default, fastest) or rclpy's "
                         "executor (benchmarks/bench_ros.py)")
+    _interface_args(c)
     c.add_argument("--joint-states-topic", default="joint_states", metavar="TOPIC",
                    help="relative names are in the node's namespace (default joint_states)")
     c.add_argument("--imu-topic", default="imu/data", metavar="TOPIC", help="(default imu/data)")
@@ -115,12 +122,35 @@ def _sim_args(s) -> None:
     s.add_argument("--posture", default="zero", metavar="zero|arms-down|FILE")
     s.add_argument("--lift", type=lift_arg, default=SWING_LIFT, metavar="RAD")
     s.add_argument("--out", metavar="FILE.npz", help="save the simulated trajectory (t, q, qd)")
+    _interface_args(s)
     s.add_argument("--state-qos", default="reliable", metavar="reliable|best-effort",
                    help="the QoS of joint_states, imu/data and pelvis_pose (default reliable, as /joint_states in "
                         "ROS: robot_state_publisher and RViz subscribe reliable; the controller takes either)")
     s.add_argument("--io", default="waitset", metavar="waitset|executor",
                    help="how commands are waited for (and, in demo, the controller's states; executor: rclpy's "
                         "plain executors everywhere)")
+
+
+def _interface_args(p) -> None:
+    p.add_argument("--command-interface", default="pd", metavar="|".join(COMMAND_INTERFACES),
+                   help=COMMAND_INTERFACE_HELP)
+    p.add_argument("--position-gains", type=numbers(2, rules.NON_NEGATIVE), default=None, metavar="KP,KV",
+                   help="with --command-interface position: the joint's own position servo, stiffness [N m/rad] and "
+                        "damping [N m s/rad] (default: the robot's default sliding-pd kp and kv)")
+
+
+def position_gains(args, params) -> tuple[float, float]:
+    """--position-gains, checked (only with --command-interface position, stiffness > 0), or the
+    default (:func:`default_position_gains`)."""
+    if args.position_gains is None:
+        return default_position_gains(params)
+    if args.command_interface != "position":
+        raise UsageError("--position-gains is the position servo's: give it with --command-interface position")
+    kp, kv = args.position_gains
+    if not kp > 0:
+        raise UsageError(f"--position-gains {kp:g},{kv:g}: the stiffness must be > 0 (the set-point moves the joint "
+                         "through it)")
+    return float(kp), float(kv)
 
 
 def _no_node(p) -> int:
@@ -156,6 +186,7 @@ def controller_setup(args):
         raise UsageError(f"--lean-source {args.lean_source!r} must be imu or ankle")
     if args.io not in ("waitset", "executor"):
         raise UsageError(f"--io {args.io!r} must be waitset or executor")
+    _check_interface(args.command_interface)
     rate, period, timeout, max_age = args.rate, args.period, args.timeout, args.max_age
     if rate is not None and period is not None:
         raise UsageError("--period is the timer's period with --rate: give one of them")
@@ -177,6 +208,7 @@ def controller_setup(args):
         hold_damping = args.hold_damping
     else:
         hold_damping = float(get_controller("sliding-pd").default_gains(params)["kv"])
+    pos_gains = position_gains(args, params)
     for flag, topic in (("--joint-states-topic", args.joint_states_topic), ("--imu-topic", args.imu_topic),
                         ("--command-topic", args.command_topic)):
         _check_topic(flag, topic)
@@ -184,7 +216,8 @@ def controller_setup(args):
                            pair_tolerance=tol, hold_damping=hold_damping, use_sim_time=args.use_sim_time,
                            inactive=args.inactive, duration=duration, joint_states_topic=args.joint_states_topic,
                            imu_topic=args.imu_topic, command_topic=args.command_topic,
-                           feed_forward=not args.no_feed_forward)
+                           feed_forward=not args.no_feed_forward, command_interface=args.command_interface,
+                           position_stiffness=pos_gains[0], position_damping=pos_gains[1])
     return ctrl, params, terms, cfg, name
 
 
@@ -205,6 +238,11 @@ def live_gains(args, params, terms):
         return behind_estimator(args, spec.make(params, limits=limits, **g), params)
 
     return remake, gains
+
+
+def _check_interface(interface):
+    if interface not in COMMAND_INTERFACES:
+        raise UsageError(f"--command-interface {interface!r} must be one of {', '.join(COMMAND_INTERFACES)}")
 
 
 def _check_topic(flag, topic):
@@ -242,6 +280,9 @@ def sim_setup(args):
         raise UsageError(f"--stance {args.stance!r}: unknown stance foot (choose right or left)")
     if args.io not in ("waitset", "executor"):
         raise UsageError(f"--io {args.io!r} must be waitset or executor")
+    _check_interface(args.command_interface)
+    if args.position_gains is not None:
+        position_gains(args, None)  # checked here; the default needs the plant's parameters
     if args.state_qos not in STATE_QOS_NAMES:
         raise UsageError(f"--state-qos {args.state_qos!r} must be {' or '.join(STATE_QOS_NAMES)}")
     duration, resend, push = args.duration, args.resend, args.push
@@ -278,6 +319,13 @@ def sim_setup(args):
     return make, duration, args.lockstep, resend, lean, push or 0.0
 
 
+def default_position_gains(params) -> tuple[float, float]:
+    """The simulated joint's position servo (--command-interface position): the stiffness and
+    damping of the robot's default sliding-pd gains, the servo the controller's model assumes."""
+    g = get_controller("sliding-pd").default_gains(params)
+    return float(g["kp"]), float(g["kv"])
+
+
 def robot_description(args) -> str | None:
     """The URDF text the simulator publishes on robot_description (the 3D Atlas; None for the
     acrobot, which has no URDF)."""
@@ -311,7 +359,8 @@ def run_sim_cmd(args) -> int:
     try:
         summary = run_sim(plant, duration, lockstep, resend=resend, after=0.3, io=args.io,
                           ros_args=getattr(args, "ros_args", []), state_qos=args.state_qos,
-                          description=robot_description(args))
+                          description=robot_description(args), command_interface=args.command_interface,
+                          position_gains=position_gains(args, plant.params))
     except NoAnswer as exc:
         raise UsageError(f"the controller did not answer: {exc}") from None
     summary.update({"lean": lean, "push": push, "plant": type(plant).__name__})
@@ -364,7 +413,7 @@ def run_demo_cmd(args) -> int:
             params_file = args.params or "seed-example"
         ctrl_cmd = py + ["controller", "--params", params_file, "--controller", args.controller,
                          "--lean-source", args.lean_source, "--use-sim-time", "--period", "0.001",
-                         "--io", args.io, "--estimator", args.estimator]
+                         "--io", args.io, "--estimator", args.estimator, "--command-interface", args.command_interface]
         if timeout is not None:
             ctrl_cmd += ["--timeout", str(timeout)]
         elif args.lockstep:
@@ -372,7 +421,11 @@ def run_demo_cmd(args) -> int:
         for k, v in gains.items():
             ctrl_cmd += [f"{gain_flag(k)}={','.join(map(str, v)) if isinstance(v, tuple) else v}"]
         sim_cmd = py + ["sim", "--json", "--duration", repr(args.duration), "--resend", repr(args.resend),
-                        "--io", args.io, "--state-qos", args.state_qos]
+                        "--io", args.io, "--state-qos", args.state_qos, "--command-interface", args.command_interface]
+        if args.position_gains is not None:
+            gains = ["--position-gains", ",".join(map(repr, args.position_gains))]
+            sim_cmd += gains
+            ctrl_cmd += gains
         sim_cmd += ["--urdf", args.urdf, "--stance", args.stance, "--posture", args.posture, "--lift", str(args.lift)] \
             if args.urdf else ["--params", params_file]
         for flag in ("lean", "push", "out"):

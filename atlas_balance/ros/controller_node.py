@@ -41,6 +41,10 @@ from .logic import ControllerConfig
 from .fastio import SubscriptionWaiter
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
+#: /joint_states keeps 4: the messages of one instant may be several (legs and torso from separate
+#: drivers, merged by name: logic.JointMerger), and with one kept the first was overwritten by the
+#: second before it was read (255 of 400 split states answered)
+JOINT_STATES_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=4)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
 #: ~/status: one stamped message per command or hold, for rosbag and plots (reliable: a recorder's default)
 STATUS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10)
@@ -101,6 +105,7 @@ class ControllerNode(LifecycleNode):
         self.plant = plant_vector(params, tau_max=terms.waist_effort)
         self.cmdv, self.last = np.zeros(N_CMD), np.zeros(N_CMD)
         self.pairer = L.StampPairer(int(round(cfg.pair_tolerance * L.NS)), need_imu=cfg.lean_source == "imu")
+        self.merger = L.JointMerger(terms, int(round(cfg.pair_tolerance * L.NS)))
         self.watchdog = L.Watchdog(cfg.timeout)
         self.max_age = cfg.max_age if cfg.max_age is not None else cfg.timeout
         self.stats = L.LoopStats()
@@ -117,7 +122,7 @@ class ControllerNode(LifecycleNode):
         self.pending = None  # latest pair (timer mode)
         self.arrival = 0.0
         self.last_state = None
-        self.last_cmd: WaistCommand | None = None
+        self.last_cmd: list[float] | None = None  # the data of the last answer (a repeat gets it again)
         self.warned: dict[str, float] = {}
         self.t_report = time.monotonic()
         self.pub = self.pub_status = self.pub_diag = None
@@ -208,7 +213,7 @@ class ControllerNode(LifecycleNode):
                 self.cfg = c = P.config_with(self.cfg, settings)
                 self.watchdog.timeout = c.timeout
                 self.max_age = c.max_age if c.max_age is not None else c.timeout
-                self.pairer.tol = int(round(c.pair_tolerance * L.NS))
+                self.pairer.tol = self.merger.tol = int(round(c.pair_tolerance * L.NS))
                 self.get_logger().info("parameters set: " + ", ".join(f"{k}={v!r}" for k, v in settings.items()))
             if ctrl is not None:
                 self.ctrl, self.gains = ctrl, gains
@@ -229,7 +234,7 @@ class ControllerNode(LifecycleNode):
             self.pub = self.create_publisher(Float64MultiArray, c.command_topic, COMMAND_QOS, callback_group=g)
             self.pub_status = self.create_publisher(JointState, "~/status", STATUS_QOS, callback_group=g)
             self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS, callback_group=g)
-            self.hot = [self.create_subscription(JointState, c.joint_states_topic, self.on_joints, STATE_QOS,
+            self.hot = [self.create_subscription(JointState, c.joint_states_topic, self.on_joints, JOINT_STATES_QOS,
                                                  callback_group=g)]
             if c.lean_source == "imu":
                 self.hot.append(self.create_subscription(Imu, c.imu_topic, self.on_imu, STATE_QOS, callback_group=g))
@@ -283,7 +288,7 @@ class ControllerNode(LifecycleNode):
         if self.pub is None or not math.isfinite(self.last_bkx):
             return  # nothing measured, nothing commanded: the robot's own hold is in force
         hold = hold_command(self.last_bkx, self.cfg.hold_damping, self.terms)
-        self._publish(hold, None)
+        self._publish(self._hold_data(hold), None)
         self._publish_status(None, f"hold: {reason}", None, hold)
         self.totals["holds"] += 1
         self.get_logger().info(f"{reason}: holding back_bkx at {self.last_bkx:+.4f} rad, no more commands")
@@ -323,7 +328,7 @@ class ControllerNode(LifecycleNode):
             self.totals["ignored"] += 1
             return
         try:
-            s = L.joint_sample(self.terms, stamp, msg.name, msg.position, msg.velocity)
+            s = self.merger.add(stamp, msg.name, msg.position, msg.velocity)
         except L.Rejected as exc:
             names = list(msg.name)
             if "back_bkx" in names and len(msg.position) == len(names):
@@ -331,8 +336,13 @@ class ControllerNode(LifecycleNode):
                 if math.isfinite(v):
                     self.last_bkx = float(v)
             return self._reject(exc.reason)
+        if s is None:  # one of the two joints: waiting for the other's message (JointMerger)
+            names = list(msg.name)
+            if "back_bkx" in names:
+                self.last_bkx = float(msg.position[names.index("back_bkx")])
+            return
         self.last_bkx = s.bkx
-        if self._stamp_ok(stamp):
+        if self._stamp_ok(s.stamp):
             self._offer(self.pairer.add_joints(s))
 
     def on_imu(self, msg: Imu) -> None:
@@ -355,7 +365,7 @@ class ControllerNode(LifecycleNode):
         if why == L.REPEAT:  # a re-sent state (its answer lost): alive, and answered the same way
             if self.last_cmd is not None and self.active:
                 self.watchdog.fresh(time.monotonic())
-                self._publish(self.last_cmd, stamp)
+                self._publish(self.last_cmd, stamp)  # the data sent last
             elif self.period is None and self.active:  # a lockstep simulator waits: no second stamp comes
                 self._warn("lockstep", "the same state stamp is re-sent while the control period is measured from "
                                        "the stamps (a lockstep simulator waits for an answer): declare --period")
@@ -400,13 +410,19 @@ class ControllerNode(LifecycleNode):
             self._control(stamp, x)
 
     # --- outputs --------------------------------------------------------------------
-    def _publish(self, cmd: WaistCommand, stamp: int | None) -> None:
+    def _publish(self, data: list[float], stamp: int | None) -> None:
+        """One command's data (the command interface's: logic.interface_data, interface_hold),
+        with the stamp it answers in the layout's label."""
         msg = Float64MultiArray()
-        msg.layout.dim = [MultiArrayDimension(label=stamp_label(stamp), size=5, stride=5)]
-        msg.data = cmd.to_list()
+        msg.layout.dim = [MultiArrayDimension(label=stamp_label(stamp), size=len(data), stride=len(data))]
+        msg.data = data
         self.pub.publish(msg)
 
-    def _publish_status(self, stamp: int | None, why: str, x=None, cmd: WaistCommand | None = None) -> None:
+    def _hold_data(self, hold: WaistCommand) -> list[float]:
+        return L.interface_hold(self.cfg.command_interface, hold)
+
+    def _publish_status(self, stamp: int | None, why: str, x=None, cmd: WaistCommand | None = None,
+                        data: list[float] | None = None) -> None:
         """One ~/status message: the measured state, the estimate and sigma when there are, the
         acrobot command and the joint command sent, stamped with the state's stamp (the node's
         clock for a hold without one) and ``why`` in frame_id."""
@@ -425,6 +441,8 @@ class ControllerNode(LifecycleNode):
             row[10:15] = self.cmdv[:5].tolist()
         if cmd is not None:
             row[15:20] = cmd.to_list()
+        if data is not None and len(data) == 1:
+            row[20] = data[0]
         msg = self.status_msg
         ns = stamp if stamp is not None else self._now_ns()
         msg.header.stamp.sec, msg.header.stamp.nanosec = ns // L.NS, ns % L.NS
@@ -467,9 +485,13 @@ class ControllerNode(LifecycleNode):
         guard_command(self.plant, self.cmdv, self.last)  # non-finite held, every entry bounded
         tau_ff, q2r, q2dr, kp, kv = self.cmdv[:5].tolist()
         cmd = waist_command(self.terms, tau_ff, q2r, q2dr, kp, kv, self.cfg.feed_forward)
-        self._publish(cmd, stamp)
-        self._publish_status(stamp, "command", x, cmd)
-        self.last_cmd = cmd
+        bkx, bkx_dot = self.terms.waist_posture - float(x[1]), -float(x[3])  # the measured joint
+        c, t = self.cfg, self.terms
+        data = L.interface_data(c.command_interface, cmd, bkx, bkx_dot, t.waist_effort,
+                                (c.position_stiffness, c.position_damping), (t.waist_lower, t.waist_upper))
+        self._publish(data, stamp)
+        self._publish_status(stamp, "command", x, cmd, data)
+        self.last_cmd = data
         self.last_state = x
         self.stats.commands += 1
         self.totals["commands"] += 1
@@ -482,7 +504,7 @@ class ControllerNode(LifecycleNode):
         if self.armed:
             self.armed = False  # the controller restarts from the measured state when states resume
         hold = hold_command(self.last_bkx, self.cfg.hold_damping, self.terms)
-        self._publish(hold, None)
+        self._publish(self._hold_data(hold), None)
         self._publish_status(None, f"hold: {reason}", None, hold)
         self.hold_reason = reason
         self.stats.holds += 1

@@ -11,7 +11,7 @@ import math
 import re
 from dataclasses import asdict, dataclass, field
 
-from ..identification.mapping import WAIST_JOINT, acrobot_state, lean_from_ankle, lean_from_imu
+from ..identification.mapping import WAIST_JOINT, WaistCommand, acrobot_state, lean_from_ankle, lean_from_imu
 from ..model.params import RobotTerms
 
 NS = 1_000_000_000
@@ -71,6 +71,10 @@ class ControllerConfig:
     imu_topic: str = "imu/data"
     command_topic: str = "back_bkx_controller/commands"
     feed_forward: bool = True
+    command_interface: str = "pd"  # COMMAND_INTERFACES: what the robot's ros2_control controller takes
+    # the joint's own position servo (command_interface position): stiffness [N m/rad], damping [N m s/rad]
+    position_stiffness: float = 1.0
+    position_damping: float = 0.0
 
 
 def stamp_ns(sec: int, nanosec: int) -> int:
@@ -127,14 +131,58 @@ def joint_sample(terms: RobotTerms, stamp: int, names, positions, velocities) ->
     missing = [n for n in want if n not in names]
     if missing:
         raise Rejected(f"/joint_states lacks {', '.join(missing)}")
+    return joint_sample_of(want, stamp, names, positions, velocities)
+
+
+class JointMerger:
+    """/joint_states merged by name: the stance ankle roll and back_bkx may come in separate
+    messages (legs and torso read by separate drivers, or one joint per message). A message with
+    both is a sample at once; one with only one of them is kept, and makes a sample with the
+    other's latest reading when their stamps are within ``tolerance_ns`` (the sample's stamp is the
+    later one); until then nothing (no hold). Each joint is validated as :func:`joint_sample`
+    validates it (Rejected)."""
+
+    def __init__(self, terms: RobotTerms, tolerance_ns: int = 0):
+        self.want = (terms.ankle_joint, WAIST_JOINT)
+        self.tol = int(tolerance_ns)
+        self.latest: dict[str, tuple[int, float, float]] = {}
+        self.merged = 0  # samples made of two messages
+
+    def add(self, stamp: int, names, positions, velocities) -> JointSample | None:
+        names = list(names)
+        present = [n for n in self.want if n in names]
+        if len(present) == 2:
+            s = joint_sample_of(self.want, stamp, names, positions, velocities)
+            self.latest[self.want[0]] = (stamp, s.akx, s.akx_dot)
+            self.latest[WAIST_JOINT] = (stamp, s.bkx, s.bkx_dot)
+            return s
+        if not present:
+            return None
+        _check_lengths(names, positions, velocities)
+        (name,) = present
+        i = names.index(name)
+        self.latest[name] = (stamp, _angle(name, positions[i]), _rate(name, velocities[i]))
+        other = self.want[1] if name == self.want[0] else self.want[0]
+        if other not in self.latest or abs(self.latest[other][0] - stamp) > self.tol:
+            return None
+        (sa, pa, va), (sb, pb, vb) = self.latest[self.want[0]], self.latest[self.want[1]]
+        self.merged += 1
+        return JointSample(max(sa, sb), pb, vb, pa, va)
+
+
+def _check_lengths(names, positions, velocities) -> None:
     if len(positions) != len(names):
         raise Rejected(f"/joint_states has {len(names)} names but {len(positions)} positions")
     if len(velocities) != len(names):
         raise Rejected(f"/joint_states has {len(names)} names but {len(velocities)} velocities "
                        "(the controller needs the joint rates)")
-    i, j = names.index(terms.ankle_joint), names.index(WAIST_JOINT)
+
+
+def joint_sample_of(want, stamp, names, positions, velocities) -> JointSample:
+    _check_lengths(names, positions, velocities)
+    i, j = names.index(want[0]), names.index(want[1])
     return JointSample(stamp, _angle(WAIST_JOINT, positions[j]), _rate(WAIST_JOINT, velocities[j]),
-                       _angle(terms.ankle_joint, positions[i]), _rate(terms.ankle_joint, velocities[i]))
+                       _angle(want[0], positions[i]), _rate(want[0], velocities[i]))
 
 
 def imu_sample(stamp: int, quat_wxyz, omega) -> ImuSample:
@@ -389,7 +437,77 @@ def diagnosis(phase: str, report: dict, totals: dict, hold_reason: str | None, e
 
 #: the fields of the node's stamped status (a sensor_msgs/JointState on ~/status: ``name`` these,
 #: ``position`` their values, ``header.stamp`` the state's, ``header.frame_id`` why: command or
-#: "hold: <reason>"); NaN where a field has no value (a hold, a controller without sigma)
+#: "hold: <reason>"); NaN where a field has no value (a hold, a controller without sigma). The five
+#: of back_bkx's command are followed by ``sent``: the one value sent with the effort or position
+#: interface (NaN with pd, which sends the five)
 STATUS_FIELDS = ("q1", "q2", "q1_dot", "q2_dot", "q1_estimate", "q1_dot_estimate", "offset_estimate", "q1_sd",
                  "offset_sd", "sigma", "tau_ff", "q2_ref", "q2d_ref", "kp", "kv",
-                 "position", "velocity", "effort", "stiffness", "damping")
+                 "position", "velocity", "effort", "stiffness", "damping", "sent")
+
+
+# ------------------------------------------------------------------ command interfaces
+
+#: what the node commands (--command-interface), each a stock ros2_control controller's data:
+#: ``pd`` the five interfaces of a MultiInterfaceForwardCommandController (position, velocity,
+#: effort, stiffness, damping: the servo in the hardware), ``effort`` one torque for a
+#: JointGroupEffortController (the PD servo computed in the node, at its rate, on the measured
+#: joint), ``position`` one set-point for a JointGroupPositionController (the hardware's own
+#: position servo tracks it; the velocity reference and the effort feed-forward are not sent)
+COMMAND_INTERFACES = ("pd", "effort", "position")
+
+
+def interface_data(interface: str, cmd: WaistCommand, bkx: float = math.nan, bkx_dot: float = math.nan,
+                   effort_limit: float = math.inf, position_gains: tuple[float, float] = (math.nan, math.nan),
+                   position_range: tuple[float, float] = (-math.inf, math.inf)) -> list[float]:
+    """The data of back_bkx's command ``cmd`` in ``interface``, on the measured joint (``bkx``,
+    ``bkx_dot``): for ``effort`` the servo's torque ``tau = effort + stiffness (position - bkx) +
+    damping (velocity - bkx_dot)``, clipped to +-effort_limit; for ``position`` the set-point at
+    which the joint's own servo, of ``position_gains`` (stiffness, damping) and velocity reference
+    zero, applies that torque: ``bkx + (tau + damping_hw bkx_dot) / stiffness_hw``, clipped to
+    ``position_range``. Where the measured joint is not finite, the hold's value (no torque, the
+    command's position): nothing non-finite is sent."""
+    if interface == "pd":
+        return cmd.to_list()
+    if interface not in ("effort", "position"):
+        raise ValueError(f"unknown command interface {interface!r} (choose from {', '.join(COMMAND_INTERFACES)})")
+    tau = cmd.effort + cmd.stiffness * (cmd.position - bkx) + cmd.damping * (cmd.velocity - bkx_dot)
+    if interface == "effort":
+        return [min(max(tau, -effort_limit), effort_limit)] if math.isfinite(tau) else [0.0]
+    kp_hw, kv_hw = position_gains
+    tau = min(max(tau, -effort_limit), effort_limit)
+    p = bkx + (tau + kv_hw * bkx_dot) / kp_hw
+    if not math.isfinite(p):
+        p = cmd.position
+    return [min(max(p, position_range[0]), position_range[1])]
+
+
+def interface_hold(interface: str, hold: WaistCommand) -> list[float]:
+    """A hold (``mapping.hold_command``) in ``interface``: ``pd`` the hold itself (the measured
+    position, damping only); ``position`` the measured position; ``effort`` zero torque (an effort
+    controller keeps its last value: the robot side needs its own command timeout)."""
+    if interface == "pd":
+        return hold.to_list()
+    if interface == "position":
+        return [hold.position]
+    if interface == "effort":
+        return [0.0]
+    raise ValueError(f"unknown command interface {interface!r} (choose from {', '.join(COMMAND_INTERFACES)})")
+
+
+def hardware_command(interface: str, data, position_gains: tuple[float, float] = (0.0, 0.0)) -> WaistCommand:
+    """What a robot's hardware applies for the data of ``interface`` (the simulator's side):
+    ``pd`` the five as received, ``effort`` the torque alone, ``position`` the hardware's
+    position servo with ``position_gains`` (stiffness, damping) towards the set-point at zero
+    velocity. ValueError for data of the wrong length."""
+    n = {"pd": 5, "effort": 1, "position": 1}.get(interface)
+    if n is None:
+        raise ValueError(f"unknown command interface {interface!r} (choose from {', '.join(COMMAND_INTERFACES)})")
+    if len(data) != n:
+        article = "an" if interface[0] in "aeiou" else "a"
+        raise ValueError(f"{article} {interface} command has {n} entr{'y' if n == 1 else 'ies'}, got {len(data)}")
+    if interface == "pd":
+        return WaistCommand.from_list(data)
+    if interface == "effort":
+        return WaistCommand(0.0, 0.0, float(data[0]), 0.0, 0.0)
+    kp, kv = position_gains
+    return WaistCommand(float(data[0]), 0.0, 0.0, float(kp), float(kv))

@@ -25,7 +25,7 @@ from dataclasses import dataclass, fields, replace
 
 from .. import rules
 from ..errors import InputError
-from .logic import ControllerConfig
+from .logic import COMMAND_INTERFACES, ControllerConfig
 
 
 class ParameterRefused(InputError):
@@ -89,6 +89,12 @@ SETTINGS: tuple[Setting, ...] = (
     Setting("joint_states_topic", False, "the robot's sensor_msgs/JointState (relative: in the node's namespace)",
             topic=True),
     Setting("imu_topic", False, "the pelvis sensor_msgs/Imu (relative: in the node's namespace)", topic=True),
+    Setting("command_interface", False, "what back_bkx's ros2_control controller takes: pd (five interfaces), "
+                                        "effort (JointGroupEffortController) or position (JointGroupPositionController)",
+            choices=COMMAND_INTERFACES),
+    Setting("position_stiffness", False, "N m/rad: the stiffness of the joint's own position servo (command_interface "
+                                         "position)", rules.POSITIVE),
+    Setting("position_damping", False, "N m s/rad: the damping of the joint's own position servo", rules.NON_NEGATIVE),
     Setting("command_topic", False, "back_bkx's std_msgs/Float64MultiArray command (relative: in the node's "
                                     "namespace)", topic=True),
 )

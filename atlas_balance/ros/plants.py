@@ -105,6 +105,11 @@ class AtlasPlant:
     def t(self) -> float:
         return self.st.t
 
+    @property
+    def params(self) -> AcrobotParams:
+        """The acrobot parameters identified from the robot (its default gains scale with them)."""
+        return self.ab.params
+
     def observe(self) -> int:
         return self.st.observe()[0]
 

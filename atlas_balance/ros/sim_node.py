@@ -49,11 +49,16 @@ NODE_NAME = "atlas_balance_sim"
 
 class SimNode(Node):
     def __init__(self, plant, command_topic="back_bkx_controller/commands", joint_states_topic="joint_states",
-                 imu_topic="imu/data", state_qos: str = "reliable", description: str | None = None):
+                 imu_topic="imu/data", state_qos: str = "reliable", description: str | None = None,
+                 command_interface: str = "pd", position_gains: tuple[float, float] = (0.0, 0.0)):
         """``description``: the robot's URDF text, published once on ``robot_description``
-        (latched) with the pelvis pose on ``pelvis_pose`` at every state (a plant with a pose)."""
+        (latched) with the pelvis pose on ``pelvis_pose`` at every state (a plant with a pose).
+        ``command_interface``: what the commands are (logic.COMMAND_INTERFACES), applied as the
+        hardware would (logic.hardware_command; ``position`` with the joint servo's
+        ``position_gains``, stiffness and damping)."""
         super().__init__(NODE_NAME, start_parameter_services=False)
         self.plant = plant
+        self.interface, self.position_gains = command_interface, position_gains
         self.pub_js = self.create_publisher(JointState, joint_states_topic, STATE_QOS[state_qos])
         self.pub_imu = self.create_publisher(Imu, imu_topic, STATE_QOS[state_qos])
         self.pub_pose = None
@@ -78,7 +83,7 @@ class SimNode(Node):
         now = time.perf_counter()
         self.received += 1
         try:
-            cmd = WaistCommand.from_list(msg.data)
+            cmd = L.hardware_command(self.interface, msg.data, self.position_gains)
         except ValueError as exc:
             self.get_logger().warning(f"ignored a command: {exc}")
             return
@@ -129,7 +134,8 @@ class NoAnswer(RuntimeError):
 
 def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up: float = 10.0,
             wait_for_controller: float = 20.0, after: float = 0.0, io: str = "waitset",
-            ros_args: list[str] | None = None, state_qos: str = "reliable", description: str | None = None) -> dict:
+            ros_args: list[str] | None = None, state_qos: str = "reliable", description: str | None = None,
+            command_interface: str = "pd", position_gains: tuple[float, float] = (0.0, 0.0)) -> dict:
     """Run ``plant`` for ``duration`` s of sim time over ROS; returns the run's report. ``io``:
     ``waitset`` (fastio) or ``executor`` (rclpy's SingleThreadedExecutor) for the commands;
     ``ros_args`` (after ``--ros-args``: ``-r __ns:=/robot1``, remaps) go to rclpy; a bad one
@@ -139,7 +145,8 @@ def run_sim(plant, duration: float, lockstep: bool, resend: float = 0.1, give_up
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     except Exception as exc:  # noqa: BLE001 - rcl's parser: its words name the bad argument
         raise ParameterRefused(ros_args_refusal(ros_args, exc)) from None
-    node = SimNode(plant, state_qos=state_qos, description=description)
+    node = SimNode(plant, state_qos=state_qos, description=description, command_interface=command_interface,
+                   position_gains=position_gains)
     ex = SingleThreadedExecutor()
     if io == "waitset":
         spin = SubscriptionWaiter(node.context, [node.cmd_sub]).spin_once
