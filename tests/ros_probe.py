@@ -227,6 +227,31 @@ def main():
         node.viewer = {"joint_states": got["joint_states"], "description": got.get("description", "")[:200],
                        "description_chars": len(got.get("description", "")), "poses": len(got["pelvis_pose"]),
                        "last_pose": got["pelvis_pose"][-1] if got["pelvis_pose"] else None}
+    elif mode == "cycle":  # deactivate, clean up, configure, activate again while states flow
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        every = 0.005
+        good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
+        end = time.monotonic() + 60
+        while node.js.get_subscription_count() == 0 and time.monotonic() < end and not STOP:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        node.phase = "first"
+        while not node.loop_heard and time.monotonic() < end and not STOP:
+            spin_for(node, 0.05, every, good)
+        spin_for(node, 0.3, every, good)
+        cli = node.create_client(ChangeState, NS + "/atlas_balance_controller/change_state")
+        cli.wait_for_service(timeout_sec=30)
+        node.cycle = {}
+        for name in ("TRANSITION_DEACTIVATE", "TRANSITION_CLEANUP", "TRANSITION_CONFIGURE", "TRANSITION_ACTIVATE"):
+            node.phase = "calling " + name  # the phase named after a transition: after it succeeded
+            fut = cli.call_async(ChangeState.Request(transition=Transition(id=getattr(Transition, name))))
+            while not fut.done() and time.monotonic() < end:
+                spin_for(node, 0.005, every, good)
+            node.cycle[name] = bool(fut.result() and fut.result().success)
+            node.phase = name
+            spin_for(node, 0.3, every, good)
+        node.cycle["nodes"] = sorted(f"{ns.rstrip('/')}/{n}" for n, ns in node.get_node_names_and_namespaces())
     elif mode == "params":  # the controller's parameters set live, and what each change did
         params_mode(node)
     else:
@@ -268,7 +293,7 @@ def main():
         spin_for(node, 1.0)
     print(json.dumps({"commands": node.log, "activated": getattr(node, "activated", None),
                       "diagnostics": getattr(node, "diagnostics", None), "status": getattr(node, "status", None),
-                      "viewer": getattr(node, "viewer", None),
+                      "viewer": getattr(node, "viewer", None), "cycle": getattr(node, "cycle", None),
                       "results": getattr(node, "results", None), "parameters": getattr(node, "got", None)}))
     node.destroy_node()
     rclpy.shutdown()
