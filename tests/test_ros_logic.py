@@ -611,3 +611,12 @@ def test_a_bad_joint_in_a_split_message_is_refused():
         m.add(0, ["back_bkx"], [math.nan], [0.0])
     with pytest.raises(L.Rejected, match="velocities"):
         m.add(0, ["back_bkx"], [0.0], [])
+
+
+def test_the_nodes_use_udp_unless_the_environment_names_its_transports():
+    """DDS_TRANSPORTS: a killed subscriber's shared-memory port held Fast DDS's sender (commands
+    to every other subscriber 1-2 s late); a user's own FASTDDS_BUILTIN_TRANSPORTS is kept."""
+    from atlas_balance.ros import DDS_TRANSPORTS, dds_defaults
+
+    assert dds_defaults({})[DDS_TRANSPORTS[0]] == "UDPv4"
+    assert dds_defaults({DDS_TRANSPORTS[0]: "SHM"})[DDS_TRANSPORTS[0]] == "SHM"

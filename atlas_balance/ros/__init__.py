@@ -77,13 +77,32 @@ def _is_our_process() -> bool:
                for a in argv)
 
 
+#: Fast DDS's transports for the package's nodes unless the environment names its own: UDPv4 only.
+#: With the default (shared memory first between processes of one machine) a subscriber that died
+#: without a goodbye (the simulator killed) held Fast DDS's sending thread on its shared-memory
+#: port's health check: every other subscriber then got the commands in a burst 1-2 s late, in 2
+#: of 28 kills (0 of 28 with UDPv4); on loopback UDP the latency is the same for these small
+#: messages (benchmarks/README.md)
+DDS_TRANSPORTS = ("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
+
+
+def dds_defaults(env=None) -> dict:
+    """``env`` (default os.environ, changed in place) with :data:`DDS_TRANSPORTS` unless it sets
+    the variable itself."""
+    env = os.environ if env is None else env
+    env.setdefault(*DDS_TRANSPORTS)
+    return env
+
+
 def ensure_ros_environment() -> None:
-    """Raise RosMissingError (exit 2, the install line) without the wheels; when the library
-    path lacks their folders, re-execute this ``atlas-balance`` process with it set (a library
-    caller gets the variable to set instead)."""
+    """Raise RosMissingError (exit 2, the install line) without the wheels; set the package's
+    DDS defaults (:func:`dds_defaults`); when the library path lacks their folders, re-execute
+    this ``atlas-balance`` process with it set (a library caller gets the variable to set
+    instead)."""
     site = find_rclpy()
     if site is None:
         raise RosMissingError(f"this needs the ROS 2 Python wheels (rclpy): install them with {INSTALL_LINE}")
+    dds_defaults()
     missing = missing_library_dirs(site)
     if not missing:
         return
