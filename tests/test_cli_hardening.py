@@ -423,3 +423,30 @@ def test_too_many_limit_rays_are_refused_before_the_nlp_is_built(folder, capsys)
                       "--duration", "0.01", "--plot", "x.png"], capsys)
     assert_one_line_error(rc, err, "--limit-rays", "'100000'", "360")
     assert not (folder / "x.png").exists()
+
+
+@pytest.mark.parametrize("sig, code, line", [
+    ("SIGTERM", 143, "atlas-balance: error: terminated (SIGTERM)"),
+    ("SIGINT", 2, "atlas-balance: error: interrupted"),
+])
+def test_a_signal_whose_exception_a_c_extension_replaced_still_stops_in_order(sig, code, line):
+    """rclpy's take_message turned the SIGTERM handler's exception into "RuntimeError: Unable to
+    convert call argument" (the handler ran inside its conversion of a message): the command
+    still exits as for the signal, with its one line and no traceback."""
+    import signal as _signal
+    import subprocess
+    import sys
+
+    code_text = (
+        "import signal, sys, types\n"
+        "from atlas_balance.cli import _run_guarded\n"
+        "def func(args):\n"
+        "    try:\n"
+        f"        signal.raise_signal(signal.{sig})\n"
+        "    except BaseException:\n"
+        "        raise RuntimeError(\"Unable to convert call argument '0' to Python object\") from None\n"
+        "sys.exit(_run_guarded(types.SimpleNamespace(func=func)))\n")
+    r = subprocess.run([sys.executable, "-c", code_text], capture_output=True, text=True, timeout=120,
+                       preexec_fn=lambda: _signal.signal(_signal.SIGINT, _signal.SIG_DFL))
+    assert r.returncode == code, r.stderr
+    assert r.stderr.strip().splitlines() == [line]

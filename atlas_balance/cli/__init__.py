@@ -77,6 +77,17 @@ class Terminated(KeyboardInterrupt):
 
 
 _terminated = False
+_interrupted = False
+
+
+def _on_sigint(signum, frame):
+    """Ctrl-C as Python's own handler does it (KeyboardInterrupt), remembered: an exception raised
+    by a signal handler inside a C extension's callback reaches the command as that extension's
+    error (rclpy's take_message: "RuntimeError: Unable to convert call argument"), and the flag
+    still says what it was."""
+    global _interrupted
+    _interrupted = True
+    raise KeyboardInterrupt
 
 
 def _on_sigterm(signum, frame):
@@ -123,12 +134,16 @@ def _watch(sock, done: threading.Event) -> None:
 def _install_sigterm():
     """The SIGTERM handler and its watchdog while a command runs (main thread only); returns
     the function that restores what was there (None off the main thread)."""
-    global _terminated
+    global _terminated, _interrupted
     if threading.current_thread() is not threading.main_thread():
         return None
-    _terminated = False
+    _terminated = _interrupted = False
     clear_stop()
     previous = signal.signal(signal.SIGTERM, _on_sigterm)
+    # Ctrl-C keeps Python's behaviour (and stays ignored where it was: a background job)
+    previous_int = signal.getsignal(signal.SIGINT)
+    if previous_int is signal.default_int_handler:
+        signal.signal(signal.SIGINT, _on_sigint)
     done = threading.Event()
     try:
         r, w = socket.socketpair()
@@ -150,6 +165,8 @@ def _install_sigterm():
             w.close()
             r.close()
         signal.signal(signal.SIGTERM, previous)
+        if previous_int is signal.default_int_handler:
+            signal.signal(signal.SIGINT, previous_int)
         clear_stop()
 
     return restore
@@ -229,6 +246,12 @@ def _run(args) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
     except Exception as exc:  # a user's module:factory controller failing as it runs: one line
+        # a signal's exception that a C extension turned into its own error on the way (rclpy)
+        if _terminated:
+            fail("terminated (SIGTERM)")
+            return TERMINATED
+        if _interrupted:
+            return fail("interrupted")
         message = user_code_failure(exc)
         if message is None:
             raise
