@@ -79,6 +79,19 @@ class Probe(Node):
 STOP = []
 
 
+def until_commanding(node, phase, every, good):
+    """Wait for the controller's subscription, then stream good states (phase ``phase``) until its
+    loop commands, and 0.3 s more; returns the deadline the waits kept to."""
+    end = time.monotonic() + 60
+    while node.js.get_subscription_count() == 0 and time.monotonic() < end and not STOP:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    node.phase = phase
+    while not node.loop_heard and time.monotonic() < end and not STOP:
+        spin_for(node, 0.05, every, good)
+    spin_for(node, 0.3, every, good)
+    return end
+
+
 def params_mode(node):
     """States at 200 Hz; once commands come: set kp (a gain: the controller built anew), then
     hold_damping and timeout (live settings), then values that must be refused (a read-only
@@ -89,13 +102,7 @@ def params_mode(node):
 
     every = 0.005
     good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
-    end = time.monotonic() + 60
-    while node.js.get_subscription_count() == 0 and time.monotonic() < end and not STOP:
-        rclpy.spin_once(node, timeout_sec=0.05)
-    node.phase = "before"
-    while not node.loop_heard and time.monotonic() < end and not STOP:
-        spin_for(node, 0.05, every, good)
-    spin_for(node, 0.3, every, good)
+    end = until_commanding(node, "before", every, good)
     srv = NS + "/atlas_balance_controller/"
     set_cli = node.create_client(SetParameters, srv + "set_parameters")
     get_cli = node.create_client(GetParameters, srv + "get_parameters")
@@ -233,13 +240,7 @@ def main():
 
         every = 0.005
         good = lambda: node.state(time.time_ns(), 0.01, 0.005)  # noqa: E731
-        end = time.monotonic() + 60
-        while node.js.get_subscription_count() == 0 and time.monotonic() < end and not STOP:
-            rclpy.spin_once(node, timeout_sec=0.05)
-        node.phase = "first"
-        while not node.loop_heard and time.monotonic() < end and not STOP:
-            spin_for(node, 0.05, every, good)
-        spin_for(node, 0.3, every, good)
+        end = until_commanding(node, "first", every, good)
         cli = node.create_client(ChangeState, NS + "/atlas_balance_controller/change_state")
         cli.wait_for_service(timeout_sec=30)
         node.cycle = {}
