@@ -78,11 +78,10 @@ def _is_our_process() -> bool:
 
 
 #: Fast DDS's transports for the package's nodes unless the environment names its own: UDPv4 only.
-#: With the default (shared memory first between processes of one machine) a subscriber that died
-#: without a goodbye (the simulator killed) held Fast DDS's sending thread on its shared-memory
-#: port's health check: every other subscriber then got the commands in a burst 1-2 s late, in 2
-#: of 28 kills (0 of 28 with UDPv4); on loopback UDP the latency is the same for these small
-#: messages (benchmarks/README.md)
+#: With shared memory (Fast DDS's default between processes of one machine) a subscriber that
+#: dies without a goodbye holds the sending thread on its port's health check, and every other
+#: subscriber gets the commands late, in a burst; on loopback UDP the latency of these small
+#: messages is the same (benchmarks/bench_ros_kills.py, benchmarks/README.md)
 DDS_TRANSPORTS = ("FASTDDS_BUILTIN_TRANSPORTS", "UDPv4")
 
 

@@ -42,8 +42,8 @@ from .fastio import SubscriptionWaiter
 
 STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1)
 #: /joint_states keeps 4: the messages of one instant may be several (legs and torso from separate
-#: drivers, merged by name: logic.JointMerger), and with one kept the first was overwritten by the
-#: second before it was read (255 of 400 split states answered)
+#: drivers, merged by name: logic.JointMerger), and with one kept the second overwrites the first
+#: before it is read
 JOINT_STATES_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=4)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1)
 #: ~/status: one stamped message per command or hold, for rosbag and plots (reliable: a recorder's default)
@@ -229,8 +229,8 @@ class ControllerNode(LifecycleNode):
         c = self.cfg
         if self.pub is None:
             g = self.hot_group
-            # in the hot group too: a publisher's QoS event handlers, spun by the services'
-            # executor, woke it at every command (10x the CPU, answers 100 ms late)
+            # in the hot group too: a publisher's QoS event handlers on the services' executor
+            # would wake it at every command
             self.pub = self.create_publisher(Float64MultiArray, c.command_topic, COMMAND_QOS, callback_group=g)
             self.pub_status = self.create_publisher(JointState, "~/status", STATUS_QOS, callback_group=g)
             self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS, callback_group=g)
@@ -431,11 +431,9 @@ class ControllerNode(LifecycleNode):
             row[i] = math.nan
         if x is not None:
             row[0:4] = [float(v) for v in x[:4]]
-            est = getattr(self.ctrl, "last", None)
-            if est is not None and hasattr(est, "offset"):
+            sigma, est = self._sigma_and_estimate()
+            if est is not None:
                 row[4:9] = [est.q[0], est.qd[0], est.offset, est.sd[0], est.sd[2]]
-            internals = getattr(self.ctrl, "internals", None) or {}
-            sigma = internals.get("sigma") if hasattr(internals, "get") else None
             if sigma is not None:
                 row[9] = float(sigma)
             row[10:15] = self.cmdv[:5].tolist()
@@ -533,13 +531,11 @@ class ControllerNode(LifecycleNode):
         self.t_report = now
         status = "inactive" if not self.active else ("running" if self.armed else "holding")
         x = self.last_state
-        internals = getattr(self.ctrl, "internals", None) or {}
-        sigma = internals.get("sigma") if hasattr(internals, "get") else None
+        sigma, est = self._sigma_and_estimate()
         extra = f" q1 {x[0]:+.4f} q2 {x[1]:+.4f}" if x is not None else ""
         if sigma is not None and math.isfinite(sigma):
             extra += f" sigma {sigma:+.3g}"
-        est = getattr(self.ctrl, "last", None)  # behind the estimator (estimation.Estimated)
-        if est is not None and hasattr(est, "offset"):
+        if est is not None:
             extra += (f" estimate q1 {est.q[0]:+.4f} +- {est.sd[0]:.4f} offset {est.offset:+.4f} +- {est.sd[2]:.4f}"
                       f" held {est.held}")
         drift = f", joint/imu stamps drifted apart {self.pairer.drifted}x" if self.pairer.drifted else ""
@@ -548,6 +544,15 @@ class ControllerNode(LifecycleNode):
             f"{status}: {r['rate_hz']:.0f} commands/s, {r['holds']} holds, {r['rejected']} rejected, "
             f"latency p50 {r['latency_p50_ms']:.3f} ms max {r['latency_max_ms']:.3f} ms{extra}{drift}")
 
+
+    def _sigma_and_estimate(self):
+        """(sigma, estimate) of the controller now: its ``internals['sigma']`` if it has one, and the
+        filter's last estimate behind the estimator (estimation.Estimated's ``last``); None each
+        where there is none."""
+        internals = getattr(self.ctrl, "internals", None) or {}
+        sigma = internals.get("sigma") if hasattr(internals, "get") else None
+        est = getattr(self.ctrl, "last", None)
+        return sigma, (est if est is not None and hasattr(est, "offset") else None)
 
     def _publish_diagnostics(self, phase: str, report: dict, sigma, est) -> None:
         """/diagnostics once a second (logic.diagnosis): the watchdog's state, commands, holds,
@@ -558,7 +563,7 @@ class ControllerNode(LifecycleNode):
                  "control period [s]": self.period if self.period is not None else math.nan}
         if sigma is not None:
             extra["sigma"] = float(sigma)
-        if est is not None and hasattr(est, "offset"):
+        if est is not None:
             extra.update({"q1 estimate [rad]": est.q[0], "q1 sd [rad]": est.sd[0], "offset estimate [rad]": est.offset})
         d = L.diagnosis(phase, report, self.totals, self.hold_reason, extra)
         st = DiagnosticStatus(level=bytes([d.level]), name=f"{self.get_fully_qualified_name()}: back_bkx balance",

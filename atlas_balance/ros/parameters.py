@@ -50,13 +50,12 @@ class Setting:
 
     def refusal(self, value) -> str | None:
         """Why ``value`` is not a value of this setting (None: it is)."""
-        kind = type(getattr(ControllerConfig(), self.name))
         if self.choices:
             return None if value in self.choices else f"{self.name}={value!r} must be one of {', '.join(self.choices)}"
         if self.topic:
             ok = isinstance(value, str) and TOPIC.fullmatch(value)
             return None if ok else f"{self.name}={value!r} is not a ROS topic name"
-        if kind is bool or self.rule is None:
+        if self.rule is None:  # a switch
             return None if isinstance(value, bool) else f"{self.name}={value!r} must be true or false"
         if self.optional and isinstance(value, (int, float)) and not isinstance(value, bool) and value == 0:
             return None
